@@ -1,0 +1,245 @@
+"""Command line: ``mav-ahrs simulate | replay | compare``.
+
+Every user error is one line on stderr (what, where, what to do) with exit code 2; no tracebacks.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from .core import layout as L
+from .errors import EXIT_INTERRUPTED, MavAhrsError
+from .params import load_params
+
+STRATEGY_ORDER = ("liwang2013", "wang2004", "munguia2011", "fixed")
+STRATEGY_LABEL = {"liwang2013": "liwang2013 (AKF_III)", "wang2004": "wang2004 (AKF_I)",
+                  "munguia2011": "munguia2011 (AKF_II)", "fixed": "fixed"}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse's own code)
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _progress(enabled: bool, desc: str):
+    """A tqdm progress callback taking a fraction 0..1, or None."""
+    if not enabled:
+        return None, lambda: None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None, lambda: None
+    bar = tqdm(total=100, desc=desc, unit="%", leave=False, file=sys.stderr)
+
+    def cb(frac):
+        bar.n = int(frac * 100)
+        bar.refresh()
+
+    return cb, bar.close
+
+
+def _load(args, strategy=None):
+    p = load_params(args.params)
+    if strategy is not None:
+        p = p.replace(strategy=strategy)
+    elif getattr(args, "strategy", None):
+        p = p.replace(strategy=args.strategy)
+    return p
+
+
+def _read(args):
+    from .io.mavlog import describe, read_log
+
+    cb, close = _progress(args.progress or (sys.stderr.isatty() and not args.no_progress), "reading")
+    try:
+        log = read_log(args.log if hasattr(args, "log") else args, imu_instance=args.imu, mag_instance=args.mag,
+                       progress=cb)
+    finally:
+        close()
+    print(describe(log))
+    return log
+
+
+def _fmt(x):
+    return "    nan" if not math.isfinite(x) else f"{x:7.3f}"
+
+
+def cmd_simulate(args) -> int:
+    from .sim.logs import write_dataflash, write_tlog
+    from .sim.sensors import simulate_sensors
+    from .sim.trajectory import make_trajectory
+
+    p = load_params(args.params)
+    sp = p.simulation
+    if args.rate is not None:
+        if args.rate <= 0:
+            raise MavAhrsError(f"--rate must be positive, got {args.rate}")
+        sp.imu_rate_hz = float(args.rate)
+        sp.mag_rate_hz = min(sp.mag_rate_hz, sp.imu_rate_hz)
+    if args.duration is not None and args.duration <= 2:
+        raise MavAhrsError(f"--duration must be longer than 2 s, got {args.duration}")
+    out = Path(args.out)
+    suffix = out.suffix.lower()
+    if suffix not in (".bin", ".tlog"):
+        raise MavAhrsError(f"--out {out}: give a .bin (dataflash) or .tlog (telemetry) file name")
+    traj = make_trajectory(args.scenario, args.duration, seed=args.seed)
+    sim = simulate_sensors(traj, sp, seed=args.seed)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if suffix == ".bin":
+            write_dataflash(sim, out)
+        else:
+            write_tlog(sim, out, imu_message=args.tlog_imu)
+    except OSError as e:
+        raise MavAhrsError(f"cannot write {out}: {e.strerror}: choose a writable path") from None
+    print(f"wrote {out}: {args.scenario}, {sim.t_imu_s.size} IMU samples at {sp.imu_rate_hz:g} Hz, "
+          f"{sim.t_mag_s.size} magnetometer samples, seed {args.seed}")
+    return 0
+
+
+def _print_score_line(label, s):
+    if s is None or s.n == 0:
+        print(f"  {label}: no overlap with the estimate")
+        return
+    y, pch, r = s.yaw_pitch_roll
+    print(f"  {label}: RMS yaw {y:.3f}°  pitch {pch:.3f}°  roll {r:.3f}°  ({s.n} reference samples)")
+
+
+def cmd_replay(args) -> int:
+    from .io.sinks import write_csv, write_json, write_plot
+    from .pipeline import replay_log
+
+    params = _load(args)
+    log = _read(args)
+    res = replay_log(log, params, (args.start, args.end))
+    b = res.batch
+    modes = b.mode[b.valid]
+    counts = ", ".join(f"{L.MODE_NAMES[m]} {int((modes == m).sum())}"
+                       for m in (L.MODE_NON_ACC, L.MODE_LOW_ACC, L.MODE_HIGH_ACC))
+    print(f"strategy {params.strategy}; declination {math.degrees(res.declination_rad):.2f}° "
+          f"({res.declination_source}); modes: {counts}")
+    for n in res.notes:
+        print(f"  note: {n}")
+    if res.vs_truth is not None:
+        _print_score_line(f"vs truth ({res.vs_truth.reference})", res.vs_truth)
+        if res.autopilot_vs_truth is not None:
+            _print_score_line(f"autopilot ({res.log.autopilot.name}) vs truth", res.autopilot_vs_truth)
+    elif res.vs_autopilot is not None:
+        _print_score_line(f"vs the autopilot's estimate ({res.vs_autopilot.reference}; no truth in this log)",
+                          res.vs_autopilot)
+    else:
+        print("  no reference attitude in this log: nothing to score against")
+    if args.csv:
+        n = write_csv(res, args.csv)
+        print(f"wrote {args.csv} ({n} rows)")
+    if args.json:
+        write_json(res, args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        write_plot(res, args.plot)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    from .io.mavlog import read_log
+    from .pipeline import replay_log
+
+    strategies = args.strategies.split(",") if args.strategies else list(STRATEGY_ORDER)
+    for s in strategies:
+        if s not in L.STRATEGIES:
+            raise MavAhrsError(f"--strategies: unknown strategy '{s}' (one of {', '.join(L.STRATEGIES)})")
+    base = load_params(args.params)
+    status = 0
+    for path in args.logs:
+        try:
+            log = read_log(path, imu_instance=args.imu, mag_instance=args.mag)
+        except MavAhrsError as e:
+            print(f"mav-ahrs: error: {e}", file=sys.stderr)
+            status = e.exit_code
+            continue
+        rows = []
+        ref_name = None
+        for s in strategies:
+            res = replay_log(log, base.replace(strategy=s), (args.start, args.end))
+            sc = res.primary
+            ref_name = sc.reference if sc is not None else None
+            rows.append((STRATEGY_LABEL[s], sc))
+        if res.vs_truth is not None and res.autopilot_vs_truth is not None:
+            rows.append((f"autopilot ({log.autopilot.name})", res.autopilot_vs_truth))
+        kind = "truth" if res.vs_truth is not None else "autopilot estimate"
+        print(f"\n{path}  —  RMS error (deg) against the {kind} ({ref_name}), {log.n_imu} IMU samples")
+        if res.notes:
+            for n in res.notes:
+                print(f"  note: {n}")
+        print(f"  {'':24s} {'Yaw/deg':>8s} {'Pitch/deg':>10s} {'Roll/deg':>9s}")
+        for label, sc in rows:
+            if sc is None or sc.n == 0:
+                print(f"  {label:24s} {'-':>8s} {'-':>10s} {'-':>9s}")
+                continue
+            y, pch, r = sc.yaw_pitch_roll
+            print(f"  {label:24s} {_fmt(y):>8s} {_fmt(pch):>10s} {_fmt(r):>9s}")
+    return status
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="mav-ahrs", description="Adaptive Kalman filter AHRS (Li & Wang 2013) for MAVLink logs "
+                                               "and companion computers.")
+    sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+    def common_log(p):
+        p.add_argument("--params", default=None, help="params YAML or shipped name (default: params/default.yaml)")
+        p.add_argument("--imu", type=int, default=0, help="IMU instance to use (default 0)")
+        p.add_argument("--mag", type=int, default=0, help="magnetometer instance to use (default 0)")
+        p.add_argument("--start", type=float, default=None, help="score from this log time (s)")
+        p.add_argument("--end", type=float, default=None, help="score up to this log time (s)")
+
+    p = sub.add_parser("simulate", help="write a simulated ArduPilot log (.bin or .tlog) with the truth inside")
+    p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic"))
+    p.add_argument("--out", required=True, help="output FILE.bin or FILE.tlog")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=None, help="seconds (default per scenario)")
+    p.add_argument("--rate", type=float, default=None, help="IMU rate Hz (default params simulation.imu_rate_hz)")
+    p.add_argument("--params", default="xsens_mti", help="params with the simulation section (default xsens_mti)")
+    p.add_argument("--tlog-imu", default="HIGHRES_IMU", choices=("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2",
+                                                                  "SCALED_IMU3", "RAW_IMU"))
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("replay", help="run the estimator over a .bin/.tlog and score it")
+    p.add_argument("log")
+    common_log(p)
+    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
+    p.add_argument("--csv", default=None, help="write one row per IMU sample")
+    p.add_argument("--json", default=None, help="write a JSON summary")
+    p.add_argument("--plot", default=None, help="write a PNG of the angle errors (needs matplotlib)")
+    p.add_argument("--progress", action="store_true", help="force the progress bar")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("compare", help="the paper's table layout: a row per strategy, per log")
+    p.add_argument("logs", nargs="+")
+    common_log(p)
+    p.add_argument("--strategies", default=None, help="comma list (default all four)")
+    p.set_defaults(func=cmd_compare)
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except MavAhrsError as e:
+        print(f"mav-ahrs: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("mav-ahrs: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

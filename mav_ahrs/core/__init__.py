@@ -1,0 +1,1 @@
+"""Pure core: math, compass, the AKF kernel.  No I/O."""

@@ -1,0 +1,25 @@
+"""Optional numba compilation of the hot path.
+
+The kernel is written in a subset of Python that numba compiles (scalars, float64 arrays, loops).  When numba is
+missing, or ``MAV_AHRS_NO_NUMBA=1`` is set, the very same functions run as plain Python: identical results, only
+slower (about 1000x).  ``JIT_ENABLED`` tells which one is in use.
+"""
+from __future__ import annotations
+
+import os
+
+JIT_ENABLED = False
+if os.environ.get("MAV_AHRS_NO_NUMBA", "") not in ("1", "true", "yes"):
+    try:
+        import numba as _numba
+
+        JIT_ENABLED = True
+    except ImportError:  # pragma: no cover - depends on the machine
+        _numba = None
+
+
+def njit(func):
+    """Compile ``func`` with numba (nopython, cached on disk) where available, else return it unchanged."""
+    if JIT_ENABLED:
+        return _numba.njit(cache=True, nogil=True, fastmath=False)(func)
+    return func

@@ -1,0 +1,495 @@
+"""The adaptive Kalman filter of Li & Wang (2013), §3: the compiled hot path.
+
+Pure computation, no I/O.  Everything here works on flat float64 arrays (layout in ``layout.py``) so that numba
+compiles it; without numba the same functions run as plain Python.  Names follow the textbook (filterpy): Φ (Phi),
+Q, H, R, P, K, x, z.
+
+Error state X = [Ψ_N Ψ_E Ψ_D, G_bx G_by G_bz, G_sx G_sy G_sz] (eq. 9):
+  Ψ  rotation vector from the true n frame to the computed n_c frame, rad (C_b^{nc} = (I − [Ψ×]) C_b^n, eq. 16);
+  G_b residual gyro bias, rad/s (body);  G_s residual gyro scale-factor error (body, dimensionless).
+The gyro model is ω̃ = (1 + s) ω + b, corrected as ω = (ω̃ − Ĝ_b) / (1 + Ĝ_s); the residual rate error
+ε ≈ G_b + diag(ω) G_s gives Ψ̇ = Ψ × ω_in − C_b^{nc} ε (eq. 7 with eq. 10's blocks; sign derived in
+``paper-notes``: Ψ̇ = −C_b^{nc} ε).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import njit
+from .compass import accel_tilt, tilt_compensated_heading
+from .layout import (
+    C_ACC_GATE, C_ACC_RANGE, C_ALIGN_ACC_STD, C_ALIGN_BIAS, C_ALIGN_GYR_STD, C_ALIGN_WIN, C_ALPHA0, C_ARW2,
+    C_DECL, C_G, C_GYR_RANGE, C_HEAD_GATE, C_HEAD_MIN_HORIZ, C_K, C_MAG_MAX, C_MAG_MIN, C_MAX_DT, C_P0_BIAS2,
+    C_P0_HEAD2, C_P0_SCALE2, C_P0_TILT2, C_RRW2, C_SA2, C_SFS2, C_SPSI2, C_STRATEGY, C_THACC, C_THL, C_WIE,
+    I_ALPHA, I_GB, I_GS, I_HEAD_RES, I_MODE, I_PDIAG, I_STATUS, I_W, MODE_ALIGN, MODE_HIGH_ACC, MODE_LOW_ACC,
+    MODE_NON_ACC, N_STATE, S_AL_ACC, S_AL_ACC2, S_AL_GYR, S_AL_GYR2, S_AL_MAG, S_AL_N, S_AL_NMAG, S_AL_T0,
+    S_ALIGNED, S_ALPHA, S_GAPS, S_HAVE_T, S_HEAD_RES, S_MAG, S_MAG_PENDING, S_MODE, S_N_GATED, S_N_HEAD_UPD,
+    S_N_IMU, S_N_MAG, S_R, S_SKIP_MAG, S_SKIP_NONFINITE, S_SKIP_SATURATED, S_SKIP_TIME, S_T_LAST, S_T_PREV, S_W,
+    ST_ALIGNED, ST_ALIGNING, ST_GAP, ST_OK, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME, STRAT_FIXED,
+    STRAT_LIWANG2013, STRAT_MUNGUIA2011, STRAT_WANG2004,
+)
+from .quat import euler_to_quat_into, quat_mul_into, quat_normalize, quat_to_dcm_into, rotvec_to_quat_into
+
+
+# --------------------------------------------------------------------------------------------------- state set-up
+
+
+@njit
+def reset_state(q, P, gb, gs, s, coef):
+    """Back to 'not aligned': identity attitude, zero bias/scale, initial P, cleared accumulators (not counters)."""
+    q[0], q[1], q[2], q[3] = 1.0, 0.0, 0.0, 0.0
+    for i in range(3):
+        gb[i] = 0.0
+        gs[i] = 0.0
+    init_covariance(P, coef)
+    s[S_ALIGNED] = 0.0
+    s[S_HAVE_T] = 0.0
+    s[S_MODE] = MODE_ALIGN
+    s[S_ALPHA] = 0.0
+    s[S_MAG_PENDING] = 0.0
+    for i in range(S_AL_N, S_AL_ACC2 + 3):
+        s[i] = 0.0
+
+
+@njit
+def init_covariance(P, coef):
+    """P0 = diag(tilt², tilt², heading², bias² ×3, scale² ×3)."""
+    for i in range(9):
+        for j in range(9):
+            P[i, j] = 0.0
+    P[0, 0] = coef[C_P0_TILT2]
+    P[1, 1] = coef[C_P0_TILT2]
+    P[2, 2] = coef[C_P0_HEAD2]
+    for i in range(3, 6):
+        P[i, i] = coef[C_P0_BIAS2]
+    for i in range(6, 9):
+        P[i, i] = coef[C_P0_SCALE2]
+
+
+# ---------------------------------------------------------------------------------------------------- prediction
+
+
+@njit
+def predict(q, P, gb, gs, s, gx, gy, gz, dt, coef):
+    """Time update over dt (s) with the measured rate (gx, gy, gz) rad/s.
+
+    Attitude: q ← q ⊗ q{ω dt} with the bias- and scale-corrected rate (and, if enabled, the earth rate removed on the
+    navigation side: q ← q{−ω_ie dt} ⊗ q).  Covariance: P ← Φ P Φᵀ + Q with Φ = I + F dt (eq. 10),
+      Φ[Ψ,Ψ] = I − [ω_in×] dt,  Φ[Ψ,G_b] = −C_b^{nc} dt,  Φ[Ψ,G_s] = −C_b^{nc} diag(G), G = ω̃ dt (eq. 10's G),
+    and Q = diag(ARW² dt I₃, RRW² dt I₃, SFS² dt I₃) (eq. 22; C Q_a Cᵀ = Q_a for an isotropic ARW).
+    Only the first block row/column of P changes, which the code exploits (≈ 150 multiply-adds).
+    """
+    wx = (gx - gb[0]) / (1.0 + gs[0])
+    wy = (gy - gb[1]) / (1.0 + gs[1])
+    wz = (gz - gb[2]) / (1.0 + gs[2])
+    s[S_W] = wx
+    s[S_W + 1] = wy
+    s[S_W + 2] = wz
+    dq = np.empty(4)
+    qn = np.empty(4)
+    rotvec_to_quat_into(wx * dt, wy * dt, wz * dt, dq)
+    quat_mul_into(q, dq, qn)
+    en, ee, ed = coef[C_WIE], coef[C_WIE + 1], coef[C_WIE + 2]
+    earth = en != 0.0 or ee != 0.0 or ed != 0.0
+    if earth:
+        rotvec_to_quat_into(-en * dt, -ee * dt, -ed * dt, dq)
+        quat_mul_into(dq, qn, q)
+    else:
+        q[0], q[1], q[2], q[3] = qn[0], qn[1], qn[2], qn[3]
+    quat_normalize(q)
+
+    C = np.empty((3, 3))
+    quat_to_dcm_into(q, C)
+    d0, d1, d2 = gx * dt, gy * dt, gz * dt  # eq. 10's G: the measured angular increment
+    # Φ00 = I − [ω_ie×] dt
+    F00 = np.zeros((3, 3))
+    F00[0, 0] = 1.0
+    F00[1, 1] = 1.0
+    F00[2, 2] = 1.0
+    if earth:
+        F00[0, 1] = ed * dt
+        F00[0, 2] = -ee * dt
+        F00[1, 0] = -ed * dt
+        F00[1, 2] = en * dt
+        F00[2, 0] = ee * dt
+        F00[2, 1] = -en * dt
+    # T = dt P[3:6, :] + diag(G) P[6:9, :]   (so that A P1 + B P2 = −C T)
+    T = np.empty((3, 9))
+    for c in range(9):
+        T[0, c] = dt * P[3, c] + d0 * P[6, c]
+        T[1, c] = dt * P[4, c] + d1 * P[7, c]
+        T[2, c] = dt * P[5, c] + d2 * P[8, c]
+    # M = first block row of Φ P = Φ00 P[0:3, :] − C T
+    M = np.empty((3, 9))
+    for i in range(3):
+        for c in range(9):
+            M[i, c] = (F00[i, 0] * P[0, c] + F00[i, 1] * P[1, c] + F00[i, 2] * P[2, c]
+                       - C[i, 0] * T[0, c] - C[i, 1] * T[1, c] - C[i, 2] * T[2, c])
+    # P'[0:3, 3:9] = M[:, 3:9];  P'[0:3, 0:3] = M[:, 0:3] Φ00ᵀ − V Cᵀ with V = dt M[:,3:6] + M[:,6:9] diag(G)
+    for i in range(3):
+        v0 = dt * M[i, 3] + d0 * M[i, 6]
+        v1 = dt * M[i, 4] + d1 * M[i, 7]
+        v2 = dt * M[i, 5] + d2 * M[i, 8]
+        for j in range(3):
+            P[i, j] = (M[i, 0] * F00[j, 0] + M[i, 1] * F00[j, 1] + M[i, 2] * F00[j, 2]
+                       - v0 * C[j, 0] - v1 * C[j, 1] - v2 * C[j, 2])
+        for c in range(3, 9):
+            P[i, c] = M[i, c]
+            P[c, i] = M[i, c]
+    for i in range(3):  # exact symmetry of the attitude block
+        for j in range(i + 1, 3):
+            m = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = m
+            P[j, i] = m
+    add_process_noise(P, dt, coef)
+
+
+@njit
+def add_process_noise(P, dt, coef):
+    """P += Q dt (eq. 22)."""
+    qa = coef[C_ARW2] * dt
+    qb = coef[C_RRW2] * dt
+    qs = coef[C_SFS2] * dt
+    for i in range(3):
+        P[i, i] += qa
+        P[3 + i, 3 + i] += qb
+        P[6 + i, 6 + i] += qs
+
+
+# ------------------------------------------------------------------------------------------------ measurement update
+
+
+@njit
+def scalar_update(P, x, j, c, z, r):
+    """Sequential scalar update with the row h = c·e_j (every row of eq. 20 has a single non-zero).
+
+    S = h P hᵀ + r, K = P hᵀ / S, x ← x + K (z − h x), and the Joseph form
+    P ← (I − K h) P (I − K h)ᵀ + K r Kᵀ, which keeps P symmetric positive definite.  Returns the innovation
+    normalised by √S.
+    """
+    n = 9
+    b = np.empty(n)
+    for i in range(n):
+        b[i] = c * P[i, j]
+    S = c * b[j] + r
+    K = np.empty(n)
+    for i in range(n):
+        K[i] = b[i] / S
+    innov = z - c * x[j]
+    for i in range(n):
+        x[i] += K[i] * innov
+    # U = P − K b ᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c U[:, j]
+    u = np.empty(n)
+    for i in range(n):
+        u[i] = c * (P[i, j] - K[i] * b[j])
+    for i in range(n):
+        for l in range(i, n):
+            v = P[i, l] - K[i] * b[l] - u[i] * K[l] + r * K[i] * K[l]
+            P[i, l] = v
+            P[l, i] = v
+    return innov / math.sqrt(S)
+
+
+@njit
+def adaptive_r(alpha, rn0, re0, rpsi0, coef, out):
+    """R diagonal (δf_N, δf_E, δψ) and mode for the dynamic scalar α (§3.3.2).  Returns the mode.
+
+    liwang2013 (AKF_III): α ≤ √(σx²+σy²+σz²): R of eqs. 23–24; ≤ Th_acc: eq. 26 (+kα², +kα², +k(α/g)²);
+      above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS).
+    wang2004 (AKF_I): the accelerometer rows switched off above Th_acc (R = Th_L), else eqs. 23–24; the heading row
+      keeps the static compass variance whatever the dynamics ("heading not considered").
+    munguia2011 (AKF_II): additive kα² on the accelerometer rows only, no cut-off; heading row static.
+    fixed: eqs. 23–24 always.
+    """
+    strat = int(coef[C_STRATEGY])
+    k = coef[C_K]
+    th = coef[C_THACC]
+    thl = coef[C_THL]
+    g = coef[C_G]
+    out[0], out[1], out[2] = rn0, re0, rpsi0
+    mode = MODE_NON_ACC
+    if strat == STRAT_LIWANG2013:
+        if alpha > th:
+            mode = MODE_HIGH_ACC
+            out[0], out[1], out[2] = thl, thl, thl  # eq. 27
+        elif alpha > coef[C_ALPHA0]:
+            mode = MODE_LOW_ACC
+            a2 = k * alpha * alpha  # eq. 26
+            out[0] = rn0 + a2
+            out[1] = re0 + a2
+            out[2] = rpsi0 + k * (alpha / g) * (alpha / g)
+    elif strat == STRAT_WANG2004:
+        if alpha > th:
+            mode = MODE_HIGH_ACC
+            out[0], out[1] = thl, thl
+    elif strat == STRAT_MUNGUIA2011:
+        if alpha > coef[C_ALPHA0]:
+            mode = MODE_LOW_ACC
+            a2 = k * alpha * alpha
+            out[0] = rn0 + a2
+            out[1] = re0 + a2
+    return mode
+
+
+@njit
+def wrap_angle(a):
+    """Wrap to (−π, π]."""
+    two_pi = 2.0 * math.pi
+    w = a - two_pi * math.floor((a + math.pi) / two_pi)
+    if w <= -math.pi:
+        w += two_pi
+    elif w > math.pi:
+        w -= two_pi
+    return w
+
+
+@njit
+def measurement_update(q, P, gb, gs, s, ax, ay, az, use_mag, coef):
+    """Measurement update with Z = [δf_N, δf_E, δψ] (eqs. 13–20) and closed-loop correction.
+
+    z_N, z_E = −(C_b^{nc} f^b)_{N,E}, since f^n = (0, 0, −g) at rest (eq. 12 with the sign of paper-notes);
+    H rows [0 −g 0 | 0], [g 0 0 | 0], [0 0 −1 | 0] (eq. 20).  δψ = ψ̂ − ψ_c (eq. 18) with ψ̂ from C_b^{nc} and ψ_c the
+    tilt-compensated compass heading plus declination, wrapped to (−π, π]; used only when a new magnetometer sample
+    has arrived (``use_mag``).  After the update Ψ corrects the attitude on the navigation side
+    (C_b^n = (I + [Ψ×]) C_b^{nc}, i.e. q ← q{Ψ} ⊗ q), G_b and G_s the gyro, and X resets to zero.
+    """
+    g = coef[C_G]
+    C = np.empty((3, 3))
+    quat_to_dcm_into(q, C)
+    fn = C[0, 0] * ax + C[0, 1] * ay + C[0, 2] * az
+    fe = C[1, 0] * ax + C[1, 1] * ay + C[1, 2] * az
+    fnorm = math.sqrt(ax * ax + ay * ay + az * az)
+    alpha = abs(fnorm - g)  # eq. 25 read as | |f^b| − g |
+    # eq. 24: σ_fN², σ_fE² = diag(C Σ_b Cᵀ)[N, E]
+    sa0, sa1, sa2 = coef[C_SA2], coef[C_SA2 + 1], coef[C_SA2 + 2]
+    rn0 = C[0, 0] * C[0, 0] * sa0 + C[0, 1] * C[0, 1] * sa1 + C[0, 2] * C[0, 2] * sa2
+    re0 = C[1, 0] * C[1, 0] * sa0 + C[1, 1] * C[1, 1] * sa1 + C[1, 2] * C[1, 2] * sa2
+    R = np.empty(3)
+    mode = adaptive_r(alpha, rn0, re0, coef[C_SPSI2], coef, R)
+    s[S_ALPHA] = alpha
+    s[S_MODE] = mode
+    s[S_R] = R[0]
+    s[S_R + 1] = R[1]
+    s[S_R + 2] = R[2]
+
+    x = np.zeros(9)
+    acc_gate = coef[C_ACC_GATE]
+    # δf_N = −g Ψ_E  → h = −g e_1 ;  δf_E = g Ψ_N → h = g e_0   (eq. 17)
+    zn = -fn
+    ze = -fe
+    if acc_gate > 0.0:
+        sn = math.sqrt(g * g * P[1, 1] + R[0])
+        se = math.sqrt(g * g * P[0, 0] + R[1])
+        if abs(zn) > acc_gate * sn or abs(ze) > acc_gate * se:
+            s[S_N_GATED] += 1.0
+        else:
+            scalar_update(P, x, 1, -g, zn, R[0])
+            scalar_update(P, x, 0, g, ze, R[1])
+    else:
+        scalar_update(P, x, 1, -g, zn, R[0])
+        scalar_update(P, x, 0, g, ze, R[1])
+
+    if use_mag:
+        mx, my, mz = s[S_MAG], s[S_MAG + 1], s[S_MAG + 2]
+        pitch, roll = accel_tilt(ax, ay, az)  # eq. 2
+        # horizontal part of the field after levelling: too small (near a magnetic pole, or pitch ±90° with the
+        # field along the body's x axis) makes eq. 6 meaningless
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        cr, sr = math.cos(roll), math.sin(roll)
+        hx = cp * mx + sr * sp * my + cr * sp * mz
+        hy = cr * my - sr * mz
+        hnorm = math.sqrt(mx * mx + my * my + mz * mz)
+        if math.sqrt(hx * hx + hy * hy) > coef[C_HEAD_MIN_HORIZ] * hnorm:
+            psi_c = tilt_compensated_heading(pitch, roll, mx, my, mz) + coef[C_DECL]  # eqs. 3–6
+            psi_hat = math.atan2(C[1, 0], C[0, 0])
+            dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
+            s[S_HEAD_RES] = dpsi
+            gate = coef[C_HEAD_GATE]
+            if gate > 0.0 and abs(dpsi) > gate * math.sqrt(P[2, 2] + R[2]):
+                s[S_N_GATED] += 1.0
+            else:
+                scalar_update(P, x, 2, -1.0, dpsi, R[2])
+                s[S_N_HEAD_UPD] += 1.0
+        s[S_MAG_PENDING] = 0.0
+
+    # closed loop: q ← q{Ψ} ⊗ q, Ĝ_b += X_b, Ĝ_s += X_s, X = 0
+    dq = np.empty(4)
+    qn = np.empty(4)
+    rotvec_to_quat_into(x[0], x[1], x[2], dq)
+    quat_mul_into(dq, q, qn)
+    q[0], q[1], q[2], q[3] = qn[0], qn[1], qn[2], qn[3]
+    quat_normalize(q)
+    for i in range(3):
+        gb[i] += x[3 + i]
+        gs[i] += x[6 + i]
+
+
+# ------------------------------------------------------------------------------------------------------ alignment
+
+
+@njit
+def alignment_attitude(q, s, coef):
+    """Attitude of the electronic compass from the window's mean f^b and H^b (eqs. 2 and 6 + declination)."""
+    n = s[S_AL_N]
+    ax, ay, az = s[S_AL_ACC] / n, s[S_AL_ACC + 1] / n, s[S_AL_ACC + 2] / n
+    pitch, roll = accel_tilt(ax, ay, az)
+    yaw = 0.0
+    if s[S_AL_NMAG] > 0:
+        nm = s[S_AL_NMAG]
+        yaw = tilt_compensated_heading(pitch, roll, s[S_AL_MAG] / nm, s[S_AL_MAG + 1] / nm,
+                                       s[S_AL_MAG + 2] / nm) + coef[C_DECL]
+    euler_to_quat_into(roll, pitch, yaw, q)
+
+
+@njit
+def align_step(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef):
+    """Accumulate one sample of the initial alignment; finish when the window is full and a compass sample exists."""
+    if s[S_AL_N] == 0.0:
+        s[S_AL_T0] = t
+    s[S_AL_N] += 1.0
+    s[S_AL_ACC] += ax
+    s[S_AL_ACC + 1] += ay
+    s[S_AL_ACC + 2] += az
+    s[S_AL_ACC2] += ax * ax
+    s[S_AL_ACC2 + 1] += ay * ay
+    s[S_AL_ACC2 + 2] += az * az
+    s[S_AL_GYR] += gx
+    s[S_AL_GYR + 1] += gy
+    s[S_AL_GYR + 2] += gz
+    s[S_AL_GYR2] += gx * gx
+    s[S_AL_GYR2 + 1] += gy * gy
+    s[S_AL_GYR2 + 2] += gz * gz
+    if s[S_MAG_PENDING] != 0.0:
+        s[S_AL_MAG] += s[S_MAG]
+        s[S_AL_MAG + 1] += s[S_MAG + 1]
+        s[S_AL_MAG + 2] += s[S_MAG + 2]
+        s[S_AL_NMAG] += 1.0
+        s[S_MAG_PENDING] = 0.0
+    alignment_attitude(q, s, coef)  # provisional attitude, refined as the window fills
+    s[S_W] = gx
+    s[S_W + 1] = gy
+    s[S_W + 2] = gz
+    if t - s[S_AL_T0] + 1e-9 < coef[C_ALIGN_WIN] or s[S_AL_NMAG] < 1.0:
+        return ST_ALIGNING
+    n = s[S_AL_N]
+    bias_set = False
+    if coef[C_ALIGN_BIAS] != 0.0 and n >= 2.0:
+        still = True
+        for i in range(3):
+            m = s[S_AL_GYR + i] / n
+            var = max(s[S_AL_GYR2 + i] / n - m * m, 0.0)
+            if math.sqrt(var) > coef[C_ALIGN_GYR_STD]:
+                still = False
+            ma = s[S_AL_ACC + i] / n
+            vara = max(s[S_AL_ACC2 + i] / n - ma * ma, 0.0)
+            if math.sqrt(vara) > coef[C_ALIGN_ACC_STD]:
+                still = False
+        if still:
+            bias_set = True
+            for i in range(3):
+                gb[i] = s[S_AL_GYR + i] / n
+                s[S_W + i] = s[S_W + i] - gb[i]
+    init_covariance(P, coef)
+    if bias_set:
+        # the mean over the window leaves an uncertainty of σ_gyro/√n; keep P honest but not over-confident
+        for i in range(3, 6):
+            P[i, i] = min(coef[C_P0_BIAS2], max(coef[C_ARW2] / max(t - s[S_AL_T0], 1e-3), 1e-10) * 4.0)
+    s[S_ALIGNED] = 1.0
+    s[S_MODE] = MODE_NON_ACC
+    return ST_ALIGNED
+
+
+# --------------------------------------------------------------------------------------------- per-sample entry
+
+
+@njit
+def process_mag(s, mx, my, mz, coef):
+    """Queue one magnetometer sample (gauss, body) for the next IMU epoch.  Returns 1 if accepted, 0 if rejected."""
+    if not (math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz)):
+        s[S_SKIP_MAG] += 1.0
+        return 0
+    n = math.sqrt(mx * mx + my * my + mz * mz)
+    if n < coef[C_MAG_MIN] or n > coef[C_MAG_MAX]:
+        s[S_SKIP_MAG] += 1.0
+        return 0
+    s[S_MAG] = mx
+    s[S_MAG + 1] = my
+    s[S_MAG + 2] = mz
+    s[S_MAG_PENDING] = 1.0
+    s[S_N_MAG] += 1.0
+    return 1
+
+
+@njit
+def process_imu(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef):
+    """One IMU sample (time s, rate rad/s, specific force m/s², body FRD).  Returns a status code (layout.ST_*).
+
+    Bad samples (non-finite, saturated, time not increasing) are counted and never reach the state.
+    """
+    if not (math.isfinite(t) and math.isfinite(gx) and math.isfinite(gy) and math.isfinite(gz)
+            and math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+        s[S_SKIP_NONFINITE] += 1.0
+        return ST_SKIP_NONFINITE
+    gr = coef[C_GYR_RANGE]
+    ar = coef[C_ACC_RANGE]
+    if abs(gx) >= gr or abs(gy) >= gr or abs(gz) >= gr or abs(ax) >= ar or abs(ay) >= ar or abs(az) >= ar:
+        s[S_SKIP_SATURATED] += 1.0
+        return ST_SKIP_SATURATED
+    if ax == 0.0 and ay == 0.0 and az == 0.0:
+        s[S_SKIP_SATURATED] += 1.0  # a dead accelerometer: no specific force at all
+        return ST_SKIP_SATURATED
+    if s[S_HAVE_T] != 0.0 and t <= s[S_T_LAST]:
+        s[S_SKIP_TIME] += 1.0
+        return ST_SKIP_TIME
+    s[S_N_IMU] += 1.0
+    s[S_HAVE_T] = 1.0
+    s[S_T_LAST] = t
+    if s[S_ALIGNED] == 0.0:
+        st = align_step(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef)
+        s[S_T_PREV] = t
+        return st
+    dt = t - s[S_T_PREV]
+    s[S_T_PREV] = t
+    if dt > coef[C_MAX_DT]:
+        # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap
+        s[S_GAPS] += 1.0
+        add_process_noise(P, dt, coef)
+        measurement_update(q, P, gb, gs, s, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)
+        return ST_GAP
+    predict(q, P, gb, gs, s, gx, gy, gz, dt, coef)
+    measurement_update(q, P, gb, gs, s, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)
+    return ST_OK
+
+
+@njit
+def run_batch(t, gyr, acc, mag, has_mag, q, P, gb, gs, s, coef, out_q, out_info):
+    """Offline loop over N IMU samples: ``has_mag[i]`` says a magnetometer sample ``mag[i]`` arrived before IMU
+    sample i.  Fills ``out_q`` (N, 4) and ``out_info`` (N, N_INFO) (layout.I_*); the state arrays are advanced, so
+    a batch can continue a live run and vice versa."""
+    n = t.shape[0]
+    for i in range(n):
+        if has_mag[i]:
+            process_mag(s, mag[i, 0], mag[i, 1], mag[i, 2], coef)
+        st = process_imu(q, P, gb, gs, s, t[i], gyr[i, 0], gyr[i, 1], gyr[i, 2], acc[i, 0], acc[i, 1], acc[i, 2],
+                         coef)
+        out_q[i, 0] = q[0]
+        out_q[i, 1] = q[1]
+        out_q[i, 2] = q[2]
+        out_q[i, 3] = q[3]
+        out_info[i, I_STATUS] = st
+        out_info[i, I_MODE] = s[S_MODE]
+        out_info[i, I_ALPHA] = s[S_ALPHA]
+        for k in range(3):
+            out_info[i, I_GB + k] = gb[k]
+            out_info[i, I_GS + k] = gs[k]
+            out_info[i, I_W + k] = s[S_W + k]
+        for k in range(9):
+            out_info[i, I_PDIAG + k] = P[k, k]
+        out_info[i, I_HEAD_RES] = s[S_HEAD_RES]
+
+
+def new_state_arrays():
+    """Fresh (q, P, gb, gs, s) arrays."""
+    return np.array([1.0, 0.0, 0.0, 0.0]), np.zeros((9, 9)), np.zeros(3), np.zeros(3), np.zeros(N_STATE)

@@ -1,0 +1,104 @@
+"""Index layout of the kernel's flat arrays.
+
+The hot path works on plain float64 arrays so that numba can compile it: ``coef`` holds the derived coefficients
+(built once from ``Params`` by ``mav_ahrs.params.derive_coefficients``), ``s`` the scalar part of the filter state,
+``info`` one output row per IMU sample in the batch call.  Names are the only place these numbers appear.
+"""
+
+# ---- strategies (paper Tables 3/4) ----
+STRAT_LIWANG2013 = 0  # AKF_III, the paper's filter
+STRAT_WANG2004 = 1  # AKF_I
+STRAT_MUNGUIA2011 = 2  # AKF_II
+STRAT_FIXED = 3  # no adaptation
+STRATEGIES = {"liwang2013": STRAT_LIWANG2013, "wang2004": STRAT_WANG2004, "munguia2011": STRAT_MUNGUIA2011,
+              "fixed": STRAT_FIXED}
+
+# ---- adaptive modes (§3.3.2) ----
+MODE_ALIGN = -1  # initial alignment, no filter yet
+MODE_NON_ACC = 0
+MODE_LOW_ACC = 1
+MODE_HIGH_ACC = 2
+MODE_NAMES = {MODE_ALIGN: "align", MODE_NON_ACC: "non-acc", MODE_LOW_ACC: "low-acc", MODE_HIGH_ACC: "high-acc"}
+
+# ---- status codes returned by process_imu ----
+ST_OK = 0
+ST_ALIGNING = 1
+ST_ALIGNED = 2
+ST_GAP = 3  # accepted, but the time step was too long to integrate: attitude held, covariance grown
+ST_SKIP_NONFINITE = -1
+ST_SKIP_SATURATED = -2
+ST_SKIP_TIME = -3
+
+# ---- coefficients ----
+C_G = 0  # gravity, m/s²
+C_STRATEGY = 1
+C_ARW2 = 2  # gyro angle random walk², rad²/s   (Q_a, eq. 22)
+C_RRW2 = 3  # gyro rate random walk², rad²/s³   (Q_b, eq. 22)
+C_SFS2 = 4  # scale-factor stability², 1/s      (Q_s, eq. 22)
+C_SA2 = 5  # 5,6,7: accelerometer variance per body axis, (m/s²)² (eq. 24)
+C_SPSI2 = 8  # compass heading variance, rad²   (eq. 23)
+C_K = 9  # additive-noise scale k (eq. 26)
+C_THACC = 10  # Th_acc, m/s² (eq. 26/27)
+C_THL = 11  # Th_L (eq. 27)
+C_DECL = 12  # magnetic declination, rad (east positive)
+C_WIE = 13  # 13,14,15: earth rate in NED, rad/s (zero when disabled)
+C_ALIGN_WIN = 16  # alignment window, s
+C_ALIGN_BIAS = 17  # 1: initial gyro bias = mean gyro over the window when still
+C_ALIGN_GYR_STD = 18  # stillness test: max gyro std, rad/s
+C_ALIGN_ACC_STD = 19  # stillness test: max accelerometer std, m/s²
+C_P0_TILT2 = 20  # initial covariances
+C_P0_HEAD2 = 21
+C_P0_BIAS2 = 22
+C_P0_SCALE2 = 23
+C_GYR_RANGE = 24  # rad/s: |gyro| at or above is saturated
+C_ACC_RANGE = 25  # m/s²
+C_MAG_MIN = 26  # gauss: accepted magnetometer norm range
+C_MAG_MAX = 27
+C_MAX_DT = 28  # s: longer IMU steps are gaps
+C_ALPHA0 = 29  # non-acceleration threshold sqrt(σx²+σy²+σz²), m/s² (§3.3.2)
+C_HEAD_MIN_HORIZ = 30  # minimum horizontal field fraction for a heading update (|H_h|/|H|)
+C_ACC_GATE = 31  # innovation gate on accelerometer rows (sigma, 0 = off)
+C_HEAD_GATE = 32  # innovation gate on the heading row (sigma, 0 = off)
+N_COEF = 40
+
+# ---- scalar state ----
+S_ALIGNED = 0
+S_HAVE_T = 1
+S_T_PREV = 2
+S_ALPHA = 3
+S_MODE = 4
+S_HEAD_RES = 5  # last heading residual δψ, rad (eq. 18)
+S_MAG_PENDING = 6  # a magnetometer sample waits for the next IMU epoch
+S_MAG = 7  # 7,8,9: that sample, gauss
+S_W = 10  # 10,11,12: last corrected body rate, rad/s
+S_N_IMU = 13  # counters
+S_N_MAG = 14
+S_SKIP_NONFINITE = 15
+S_SKIP_SATURATED = 16
+S_SKIP_TIME = 17
+S_SKIP_MAG = 18
+S_GAPS = 19
+S_N_HEAD_UPD = 20
+S_AL_N = 21  # alignment accumulators
+S_AL_T0 = 22
+S_AL_ACC = 23  # 23..25 sum of f^b
+S_AL_MAG = 26  # 26..28 sum of H^b
+S_AL_NMAG = 29
+S_AL_GYR = 30  # 30..32 sum of ω
+S_AL_GYR2 = 33  # 33..35 sum of ω²
+S_AL_ACC2 = 36  # 36..38 sum of f²
+S_R = 39  # 39..41 R diagonal used at the last epoch
+S_T_LAST = 42  # time of the last accepted IMU sample, s
+S_N_GATED = 43
+N_STATE = 48
+
+# ---- batch output columns ----
+I_STATUS = 0
+I_MODE = 1
+I_ALPHA = 2
+I_GB = 3  # 3..5 gyro bias estimate, rad/s
+I_GS = 6  # 6..8 gyro scale-factor estimate
+I_PDIAG = 9  # 9..17 diag(P)
+I_HEAD_RES = 18
+I_W = 19  # 19..21 corrected body rate, rad/s
+N_INFO = 22

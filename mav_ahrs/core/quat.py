@@ -1,0 +1,181 @@
+"""Quaternion and rotation helpers (Hamilton, scalar first, body -> NED; see ``mav_ahrs.conventions``).
+
+Scalar-level functions here are numba-compilable and used by the kernel; the ``*_array`` variants are vectorised
+numpy for offline work (evaluation, simulation, plotting).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import njit
+
+
+@njit
+def quat_mul_into(a, b, out):
+    """out = a ⊗ b (Hamilton product); ``out`` may alias neither input."""
+    aw, ax, ay, az = a[0], a[1], a[2], a[3]
+    bw, bx, by, bz = b[0], b[1], b[2], b[3]
+    out[0] = aw * bw - ax * bx - ay * by - az * bz
+    out[1] = aw * bx + ax * bw + ay * bz - az * by
+    out[2] = aw * by - ax * bz + ay * bw + az * bx
+    out[3] = aw * bz + ax * by - ay * bx + az * bw
+
+
+@njit
+def quat_normalize(q):
+    """Normalise in place, with a positive scalar part (q and -q are the same rotation)."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not (n > 1e-12) or not math.isfinite(n):
+        q[0], q[1], q[2], q[3] = 1.0, 0.0, 0.0, 0.0
+        return
+    if q[0] < 0.0:
+        n = -n
+    q[0] /= n
+    q[1] /= n
+    q[2] /= n
+    q[3] /= n
+
+
+@njit
+def rotvec_to_quat_into(vx, vy, vz, out):
+    """Quaternion of the rotation vector v (rad): (cos(|v|/2), sin(|v|/2) v/|v|)."""
+    ang = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if ang < 1e-9:
+        out[0] = 1.0
+        out[1] = 0.5 * vx
+        out[2] = 0.5 * vy
+        out[3] = 0.5 * vz
+    else:
+        s = math.sin(0.5 * ang) / ang
+        out[0] = math.cos(0.5 * ang)
+        out[1] = s * vx
+        out[2] = s * vy
+        out[3] = s * vz
+
+
+@njit
+def quat_to_dcm_into(q, C):
+    """C = C_b^n (3x3, body -> NED) of the unit quaternion q."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    C[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    C[0, 1] = 2.0 * (x * y - w * z)
+    C[0, 2] = 2.0 * (x * z + w * y)
+    C[1, 0] = 2.0 * (x * y + w * z)
+    C[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    C[1, 2] = 2.0 * (y * z - w * x)
+    C[2, 0] = 2.0 * (x * z - w * y)
+    C[2, 1] = 2.0 * (y * z + w * x)
+    C[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@njit
+def euler_to_quat_into(roll, pitch, yaw, out):
+    """q_nb of ZYX Euler angles (rad): C_b^n = R_z(yaw) R_y(pitch) R_x(roll)."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    out[0] = cr * cp * cy + sr * sp * sy
+    out[1] = sr * cp * cy - cr * sp * sy
+    out[2] = cr * sp * cy + sr * cp * sy
+    out[3] = cr * cp * sy - sr * sp * cy
+    quat_normalize(out)
+
+
+# ----------------------------------------------------------------------------------------------- vectorised numpy
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a ⊗ b for arrays of shape (..., 4)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
+
+
+def quat_conj(q: np.ndarray) -> np.ndarray:
+    q = np.array(q, float, copy=True)
+    q[..., 1:] *= -1.0
+    return q
+
+
+def quat_from_euler(roll, pitch, yaw) -> np.ndarray:
+    """q_nb (..., 4) from ZYX Euler angles in rad (arrays broadcast)."""
+    roll, pitch, yaw = np.broadcast_arrays(*(np.asarray(v, float) for v in (roll, pitch, yaw)))
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    q = np.stack(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ],
+        axis=-1,
+    )
+    return q * np.where(q[..., :1] < 0, -1.0, 1.0)
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """(..., 3) roll, pitch, yaw in rad (ZYX) of q_nb (..., 4); yaw in (-pi, pi]."""
+    q = np.asarray(q, float)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def quat_to_dcm(q: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) C_b^n of q_nb (..., 4)."""
+    q = np.asarray(q, float)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    C = np.empty(q.shape[:-1] + (3, 3))
+    C[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    C[..., 0, 1] = 2 * (x * y - w * z)
+    C[..., 0, 2] = 2 * (x * z + w * y)
+    C[..., 1, 0] = 2 * (x * y + w * z)
+    C[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    C[..., 1, 2] = 2 * (y * z - w * x)
+    C[..., 2, 0] = 2 * (x * z - w * y)
+    C[..., 2, 1] = 2 * (y * z + w * x)
+    C[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return C
+
+
+def quat_from_rotvec(v: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternion of rotation vectors (..., 3) in rad."""
+    v = np.asarray(v, float)
+    ang = np.linalg.norm(v, axis=-1, keepdims=True)
+    small = ang < 1e-9
+    safe = np.where(small, 1.0, ang)
+    s = np.where(small, 0.5, np.sin(0.5 * safe) / safe)
+    return np.concatenate([np.cos(0.5 * ang), s * v], axis=-1)
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """(..., 3) rotation vector (rad) of unit quaternions (..., 4), angle in [0, pi]."""
+    q = np.asarray(q, float)
+    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
+    vn = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    ang = 2.0 * np.arctan2(vn, q[..., :1])
+    scale = np.where(vn < 1e-12, 2.0, ang / np.where(vn < 1e-12, 1.0, vn))
+    return scale * q[..., 1:]
+
+
+def wrap_pi(a):
+    """Wrap angles (rad) to (-pi, pi]."""
+    a = np.asarray(a, float)
+    w = np.mod(a + np.pi, 2.0 * np.pi) - np.pi
+    return np.where(w == -np.pi, np.pi, w)

@@ -1,0 +1,205 @@
+"""The estimator's public API, in the spirit of vqf: ``Estimator(params)`` with one update per sensor and a batch call.
+
+    est = Estimator(load_params("default"))
+    est.update_mag(mag_gauss)                    # whenever a magnetometer sample arrives (used at the next IMU epoch)
+    est.update_imu(t_s, gyr_rad_s, acc_m_s2)     # drives prediction + accelerometer rows (+ heading row if new mag)
+    e = est.estimate()                           # Estimate: q_nb, Euler, mode, α, biases, P diagonal ...
+
+    out = estimate_batch(t_s, gyr, acc, mag, has_mag, params)   # offline arrays, same kernel
+
+Both paths call the same compiled kernel (``core.akf.process_imu``), so a live run and a replay of its log agree
+sample for sample.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .core import akf
+from .core import layout as L
+from .core.quat import quat_to_euler
+from .params import Params, derive_coefficients
+
+
+@dataclass
+class Estimate:
+    """One output of the estimator (SI units; body FRD -> NED, quaternion w, x, y, z)."""
+
+    time_s: float
+    q_nb: np.ndarray  # (4,) w, x, y, z
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float  # true heading, (-pi, pi]
+    mode: str  # align | non-acc | low-acc | high-acc
+    alpha_m_s2: float  # dynamic scalar | |f^b| - g | (eq. 25)
+    gyro_bias_rad_s: np.ndarray  # (3,) Ĝ_b
+    gyro_scale: np.ndarray  # (3,) Ĝ_s
+    rate_rad_s: np.ndarray  # (3,) bias/scale-corrected body rate
+    p_diag: np.ndarray  # (9,) diag(P)
+    aligned: bool
+
+    @property
+    def euler_deg(self) -> tuple[float, float, float]:
+        return tuple(math.degrees(v) for v in (self.roll_rad, self.pitch_rad, self.yaw_rad))
+
+    @property
+    def heading_std_rad(self) -> float:
+        return math.sqrt(max(self.p_diag[2], 0.0))
+
+
+class Estimator:
+    """Live, sample-by-sample AKF (Li & Wang 2013).  All mutable state lives in ``self.state`` arrays."""
+
+    def __init__(self, params: Params | None = None):
+        self.params = params if params is not None else Params()
+        self.coef = derive_coefficients(self.params)
+        self.q, self.P, self.gb, self.gs, self.s = akf.new_state_arrays()
+        akf.reset_state(self.q, self.P, self.gb, self.gs, self.s, self.coef)
+        self.last_status = L.ST_ALIGNING
+        self.time_s = float("nan")
+
+    # ------------------------------------------------------------------ configuration
+    def set_declination(self, declination_rad: float) -> None:
+        """Use this magnetic declination (east positive) from now on, e.g. the autopilot's COMPASS_DEC."""
+        self.coef[L.C_DECL] = float(declination_rad)
+
+    @property
+    def declination_rad(self) -> float:
+        return float(self.coef[L.C_DECL])
+
+    def reset(self) -> None:
+        """Start over with a new alignment (e.g. after an autopilot reboot); counters are kept."""
+        akf.reset_state(self.q, self.P, self.gb, self.gs, self.s, self.coef)
+
+    # ------------------------------------------------------------------ per-sensor updates
+    def update_mag(self, mag_gauss) -> bool:
+        """Queue a magnetometer sample (body, gauss; any unit works, only the direction is used... within the
+        accepted norm range of the params).  Returns False if it was rejected (non-finite or out of range)."""
+        return bool(akf.process_mag(self.s, float(mag_gauss[0]), float(mag_gauss[1]), float(mag_gauss[2]),
+                                    self.coef))
+
+    def update_imu(self, t_s: float, gyr_rad_s, acc_m_s2) -> int:
+        """One IMU sample: time (s, the sensor's own clock), body rate (rad/s), specific force (m/s²).
+
+        Returns the kernel status (``layout.ST_*``): negative means the sample was skipped (non-finite, saturated,
+        time not increasing) and counted; the state is untouched then."""
+        st = akf.process_imu(self.q, self.P, self.gb, self.gs, self.s, float(t_s),
+                             float(gyr_rad_s[0]), float(gyr_rad_s[1]), float(gyr_rad_s[2]),
+                             float(acc_m_s2[0]), float(acc_m_s2[1]), float(acc_m_s2[2]), self.coef)
+        self.last_status = st
+        if st >= 0:
+            self.time_s = float(t_s)
+        return st
+
+    # ------------------------------------------------------------------ getters
+    @property
+    def aligned(self) -> bool:
+        return self.s[L.S_ALIGNED] != 0.0
+
+    @property
+    def mode(self) -> str:
+        return L.MODE_NAMES[int(self.s[L.S_MODE])]
+
+    @property
+    def alpha_m_s2(self) -> float:
+        return float(self.s[L.S_ALPHA])
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        return self.q.copy()
+
+    @property
+    def stats(self) -> dict:
+        """Counters: accepted and skipped samples by reason, gaps, heading updates, gated innovations."""
+        s = self.s
+        return {
+            "imu": int(s[L.S_N_IMU]),
+            "mag": int(s[L.S_N_MAG]),
+            "skipped_nonfinite": int(s[L.S_SKIP_NONFINITE]),
+            "skipped_saturated": int(s[L.S_SKIP_SATURATED]),
+            "skipped_time": int(s[L.S_SKIP_TIME]),
+            "skipped_mag": int(s[L.S_SKIP_MAG]),
+            "gaps": int(s[L.S_GAPS]),
+            "heading_updates": int(s[L.S_N_HEAD_UPD]),
+            "gated": int(s[L.S_N_GATED]),
+        }
+
+    def estimate(self) -> Estimate:
+        e = quat_to_euler(self.q)
+        return Estimate(
+            time_s=self.time_s,
+            q_nb=self.q.copy(),
+            roll_rad=float(e[0]),
+            pitch_rad=float(e[1]),
+            yaw_rad=float(e[2]),
+            mode=self.mode,
+            alpha_m_s2=self.alpha_m_s2,
+            gyro_bias_rad_s=self.gb.copy(),
+            gyro_scale=self.gs.copy(),
+            rate_rad_s=self.s[L.S_W:L.S_W + 3].copy(),
+            p_diag=np.diag(self.P).copy(),
+            aligned=self.aligned,
+        )
+
+
+@dataclass
+class BatchResult:
+    """Per-IMU-sample outputs of ``estimate_batch`` (N rows)."""
+
+    t_s: np.ndarray  # (N,)
+    q_nb: np.ndarray  # (N, 4)
+    info: np.ndarray  # (N, layout.N_INFO)
+    stats: dict
+
+    @property
+    def status(self) -> np.ndarray:
+        return self.info[:, L.I_STATUS].astype(int)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Rows that are real filter outputs: sample accepted and filter aligned."""
+        st = self.status
+        return (st == L.ST_OK) | (st == L.ST_ALIGNED) | (st == L.ST_GAP)
+
+    @property
+    def mode(self) -> np.ndarray:
+        return self.info[:, L.I_MODE].astype(int)
+
+    @property
+    def alpha(self) -> np.ndarray:
+        return self.info[:, L.I_ALPHA]
+
+    @property
+    def euler_rad(self) -> np.ndarray:
+        return quat_to_euler(self.q_nb)
+
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        return self.info[:, L.I_GB:L.I_GB + 3]
+
+
+def estimate_batch(t_s, gyr_rad_s, acc_m_s2, mag_gauss=None, has_mag=None, params: Params | None = None,
+                   estimator: Estimator | None = None) -> BatchResult:
+    """Run the AKF over arrays: t (N,), gyr (N,3), acc (N,3), mag (N,3) with ``has_mag`` (N,) bool marking the rows
+    where a new magnetometer sample arrived (default: every finite mag row).  Pass ``estimator`` to continue its
+    state (its params are used then)."""
+    t = np.ascontiguousarray(t_s, dtype=np.float64)
+    n = t.shape[0]
+    gyr = np.ascontiguousarray(gyr_rad_s, dtype=np.float64).reshape(n, 3)
+    acc = np.ascontiguousarray(acc_m_s2, dtype=np.float64).reshape(n, 3)
+    if mag_gauss is None:
+        mag = np.zeros((n, 3))
+        hm = np.zeros(n, dtype=np.bool_)
+    else:
+        mag = np.ascontiguousarray(mag_gauss, dtype=np.float64).reshape(n, 3)
+        hm = (np.isfinite(mag).all(axis=1) if has_mag is None
+              else np.ascontiguousarray(has_mag, dtype=np.bool_).reshape(n))
+    est = estimator if estimator is not None else Estimator(params)
+    out_q = np.empty((n, 4))
+    out_info = np.empty((n, L.N_INFO))
+    akf.run_batch(t, gyr, acc, mag, hm, est.q, est.P, est.gb, est.gs, est.s, est.coef, out_q, out_info)
+    if n:
+        est.time_s = float(t[-1])
+    return BatchResult(t_s=t, q_nb=out_q, info=out_info, stats=est.stats)

@@ -1,0 +1,276 @@
+"""Read ArduPilot dataflash (.bin) and telemetry (.tlog) logs through pymavlink into SI sample arrays.
+
+Dataflash: IMU (rad/s, m/s²) and MAG (milligauss, offsets applied) with ``TimeUS`` (Copter ≥ 3.4) or ``TimeMS``
+(≤ 3.3); several sensors come as an instance field ``I`` (4.x) or as IMU2/IMU3, MAG2/MAG3 messages (3.3).
+Truth: SIM (Roll/Pitch/Yaw deg, ArduPilot SITL); the autopilot's estimate: ATT.  Declination: PARM COMPASS_DEC.
+Telemetry: HIGHRES_IMU / SCALED_IMU* / RAW_IMU (``io.mavmsg``); truth SIMSTATE; estimate ATTITUDE; PARAM_VALUE.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LogError
+from .mavmsg import IMU_MESSAGES, imu_sample_from_msg
+
+
+@dataclass
+class Reference:
+    """A reference attitude track: truth (SIM/SIMSTATE) or the autopilot's own estimate (ATT/ATTITUDE)."""
+
+    name: str  # message name it came from
+    t_s: np.ndarray  # (M,) on the same clock as the IMU samples
+    euler_rad: np.ndarray  # (M, 3) roll, pitch, yaw
+
+
+@dataclass
+class SensorLog:
+    """IMU rows with the magnetometer samples merged in (``has_mag[i]``: a new mag sample before IMU row i)."""
+
+    path: str
+    kind: str  # dataflash | tlog
+    imu_source: str
+    mag_source: str
+    t_s: np.ndarray
+    gyr_rad_s: np.ndarray
+    acc_m_s2: np.ndarray
+    mag_gauss: np.ndarray
+    has_mag: np.ndarray
+    truth: Reference | None = None
+    autopilot: Reference | None = None
+    declination_rad: float | None = None
+    notes: list = field(default_factory=list)
+    corrupt_bytes: int = 0
+    bad_packets: int = 0
+
+    @property
+    def n_imu(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def n_mag(self) -> int:
+        return int(self.has_mag.sum())
+
+
+def _merge_mag(t_imu: np.ndarray, t_mag: np.ndarray, mag: np.ndarray):
+    """Attach each magnetometer sample to the first IMU sample at or after it (the latest one wins)."""
+    n = t_imu.size
+    out = np.full((n, 3), np.nan)
+    has = np.zeros(n, dtype=bool)
+    if t_mag.size and n:
+        idx = np.searchsorted(t_imu, t_mag, side="left")
+        ok = idx < n
+        out[idx[ok]] = mag[ok]
+        has[idx[ok]] = True
+    return out, has
+
+
+def _check_file(path: Path) -> None:
+    if not path.exists():
+        raise LogError(f"log {path} not found: check the path")
+    if path.is_dir():
+        raise LogError(f"log {path} is a directory: give a .bin or .tlog file")
+    if path.stat().st_size == 0:
+        raise LogError(f"log {path} is empty (0 bytes): nothing to replay")
+    if path.suffix.lower() not in (".bin", ".tlog"):
+        raise LogError(f"log {path}: unknown log type '{path.suffix}' (expected .bin dataflash or .tlog telemetry)")
+
+
+_SKIP_RE = re.compile(r"Skipped (\d+) bad bytes")
+
+
+def _count_corrupt(text: str) -> int:
+    n = sum(int(m) for m in _SKIP_RE.findall(text))
+    n += text.count("bad header")
+    return n
+
+
+def read_log(path: str | os.PathLike, imu_instance: int = 0, mag_instance: int = 0, progress=None) -> SensorLog:
+    """Read a .bin or .tlog file; ``imu_instance`` / ``mag_instance`` pick the sensor where several are logged
+    (instance field I, or IMU2/MAG2 for instance 1 in old logs, SCALED_IMU2 for 1 in tlogs)."""
+    path = Path(path)
+    _check_file(path)
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
+            if path.suffix.lower() == ".bin":
+                log = _read_dataflash(path, imu_instance, mag_instance, progress)
+            else:
+                log = _read_tlog(path, imu_instance, progress)
+    except LogError:
+        raise
+    except Exception as e:  # pymavlink raises assorted errors on garbage
+        raise LogError(f"log {path} cannot be parsed ({type(e).__name__}: {e}): is it a complete "
+                       f"{'dataflash' if path.suffix.lower() == '.bin' else 'telemetry'} log?") from None
+    log.corrupt_bytes += _count_corrupt(captured.getvalue())
+    if log.corrupt_bytes:
+        log.notes.append(f"skipped {log.corrupt_bytes} bytes of corrupt data")
+    if log.bad_packets:
+        log.notes.append(f"skipped {log.bad_packets} corrupt packets")
+    if log.n_imu == 0:
+        raise LogError(f"log {path} has no IMU samples ({log.imu_source}): nothing to estimate from"
+                       + (f"; {log.notes[-1]}" if log.notes else ""))
+    if log.n_mag == 0:
+        raise LogError(f"log {path} has no magnetometer samples ({log.mag_source}): the heading cannot be "
+                       f"observed; use a log with MAG data")
+    return log
+
+
+# ------------------------------------------------------------------------------------------------------ dataflash
+
+
+def _time_s(m) -> float:
+    us = getattr(m, "TimeUS", None)
+    if us is not None:
+        return us * 1e-6
+    return m.TimeMS * 1e-3
+
+
+def _read_dataflash(path: Path, imu_instance: int, mag_instance: int, progress) -> SensorLog:
+    from pymavlink import DFReader
+
+    r = DFReader.DFReader_binary(str(path), zero_time_base=False)
+    imu_names = {"IMU"} | ({f"IMU{imu_instance + 1}"} if imu_instance > 0 else set())
+    mag_names = {"MAG"} | ({f"MAG{mag_instance + 1}"} if mag_instance > 0 else set())
+    types = sorted(imu_names | mag_names | {"ATT", "SIM", "PARM"})
+    imu, mag, att, sim = [], [], [], []
+    decl = None
+    seen_instances = set()
+    count = 0
+    while True:
+        m = r.recv_match(type=types)
+        if m is None:
+            break
+        count += 1
+        if progress is not None and count % 2000 == 0:
+            progress(r.offset / max(r.data_len, 1))
+        kind = m.get_type()
+        try:
+            if kind in imu_names:
+                inst = getattr(m, "I", 0 if kind == "IMU" else imu_instance)
+                seen_instances.add(("IMU", inst, kind))
+                if imu_instance > 0 and kind == "IMU" and not hasattr(m, "I"):
+                    continue  # old log: instance 1 is IMU2
+                if inst != imu_instance:
+                    continue
+                imu.append((_time_s(m), m.GyrX, m.GyrY, m.GyrZ, m.AccX, m.AccY, m.AccZ))
+            elif kind in mag_names:
+                inst = getattr(m, "I", 0 if kind == "MAG" else mag_instance)
+                if mag_instance > 0 and kind == "MAG" and not hasattr(m, "I"):
+                    continue
+                if inst != mag_instance:
+                    continue
+                mag.append((_time_s(m), m.MagX * 1e-3, m.MagY * 1e-3, m.MagZ * 1e-3))  # milligauss -> gauss
+            elif kind == "ATT":
+                att.append((_time_s(m), m.Roll, m.Pitch, m.Yaw))
+            elif kind == "SIM":
+                sim.append((_time_s(m), m.Roll, m.Pitch, m.Yaw))
+            elif kind == "PARM":
+                if str(m.Name) == "COMPASS_DEC":
+                    decl = float(m.Value)
+        except AttributeError:
+            continue  # a record whose format lacks the fields (corrupt FMT)
+    imu_src = "IMU" + (f" instance {imu_instance}" if imu_instance else "")
+    mag_src = "MAG" + (f" instance {mag_instance}" if mag_instance else "")
+    return _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, decl, deg=True)
+
+
+def _reference(name: str, rows: list, deg: bool) -> Reference | None:
+    if not rows:
+        return None
+    a = np.array(rows, dtype=float)
+    a = a[np.isfinite(a).all(axis=1)]
+    if a.size == 0:
+        return None
+    order = np.argsort(a[:, 0], kind="stable")
+    a = a[order]
+    e = np.radians(a[:, 1:4]) if deg else a[:, 1:4]
+    e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
+    return Reference(name, a[:, 0], e)
+
+
+def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, decl, deg) -> SensorLog:
+    imu_a = np.array(imu, dtype=float).reshape(-1, 7)
+    mag_a = np.array(mag, dtype=float).reshape(-1, 4)
+    t = imu_a[:, 0]
+    mag_rows, has = _merge_mag(t, mag_a[:, 0], mag_a[:, 1:4])
+    return SensorLog(
+        path=str(path), kind=kind, imu_source=imu_src, mag_source=mag_src, t_s=t,
+        gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
+        truth=_reference("SIM" if kind == "dataflash" else "SIMSTATE", sim, deg),
+        autopilot=_reference("ATT" if kind == "dataflash" else "ATTITUDE", att, deg),
+        declination_rad=decl,
+    )
+
+
+# ------------------------------------------------------------------------------------------------------ telemetry
+
+
+def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(path), robust_parsing=True, notimestamps=False)
+    # which IMU message: HIGHRES_IMU if present, else SCALED_IMU{n}/RAW_IMU by instance
+    prefer = ["HIGHRES_IMU"] + (["RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"])
+    rows = {k: [] for k in IMU_MESSAGES}
+    mags = {k: [] for k in IMU_MESSAGES}
+    att, sim = [], []
+    decl = None
+    bad = 0
+    last_boot_ms = 0
+    count = 0
+    size = max(path.stat().st_size, 1)
+    while True:
+        m = conn.recv_msg()
+        if m is None:
+            break
+        count += 1
+        if progress is not None and count % 2000 == 0:
+            progress(conn.f.tell() / size)
+        kind = m.get_type()
+        if kind == "BAD_DATA":
+            bad += 1
+            continue
+        if kind in rows:
+            s = imu_sample_from_msg(m)
+            rows[kind].append((s.t_s,) + s.gyr_rad_s + s.acc_m_s2)
+            if s.mag_gauss is not None:
+                mags[kind].append((s.t_s,) + s.mag_gauss)
+        elif kind == "ATTITUDE":
+            last_boot_ms = m.time_boot_ms
+            att.append((m.time_boot_ms * 1e-3, m.roll, m.pitch, m.yaw))
+        elif kind == "SIMSTATE":
+            # SIMSTATE has no time field: stamp it with the latest autopilot boot time seen
+            sim.append((last_boot_ms * 1e-3, m.roll, m.pitch, m.yaw))
+        elif kind == "PARAM_VALUE":
+            pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="ignore")
+            if pid.rstrip("\x00") == "COMPASS_DEC":
+                decl = float(m.param_value)
+    chosen = next((k for k in prefer if rows.get(k)), None)
+    if chosen is None:
+        chosen = next((k for k in IMU_MESSAGES if rows[k]), prefer[0])
+    log = _assemble(path, "tlog", chosen, chosen + " (magnetometer fields)", rows[chosen], mags[chosen], att, sim,
+                    decl, deg=False)
+    log.bad_packets = bad
+    if chosen in ("RAW_IMU", "HIGHRES_IMU") and log.n_imu and att:
+        # RAW_IMU/HIGHRES_IMU carry time_usec, ATTITUDE time_boot_ms: the same boot clock on ArduPilot
+        pass
+    return log
+
+
+def describe(log: SensorLog) -> str:
+    dur = log.t_s[-1] - log.t_s[0] if log.n_imu > 1 else 0.0
+    rate = (log.n_imu - 1) / dur if dur > 0 else float("nan")
+    return (f"{log.path}: {log.kind}, {log.n_imu} IMU samples ({log.imu_source}, {rate:.0f} Hz, {dur:.1f} s), "
+            f"{log.n_mag} magnetometer samples ({log.mag_source})")
+
+
+def fmt_deg(x: float) -> str:
+    return "nan" if not math.isfinite(x) else f"{x:.3f}"

@@ -1,0 +1,58 @@
+"""MAVLink IMU messages -> SI samples (shared by log replay and the live service).
+
+Units per message (pymavlink 2.4.50 / ArduPilot, see paper-notes):
+* HIGHRES_IMU: m/s², rad/s, gauss (floats); ``time_usec``; ``fields_updated`` bits 0-2 acc, 3-5 gyro, 6-8 mag.
+* SCALED_IMU / SCALED_IMU2 / SCALED_IMU3: int16 mG, mrad/s, mgauss; ``time_boot_ms``.
+* RAW_IMU from ArduPilot: the same calibrated units as SCALED_IMU (not ADC counts); ``time_usec``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ..conventions import GRAVITY_M_S2
+
+IMU_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
+MG_TO_M_S2 = GRAVITY_M_S2 / 1000.0
+HIGHRES_MAG_BITS = (1 << 6) | (1 << 7) | (1 << 8)
+
+
+@dataclass
+class ImuSample:
+    """One IMU sample in SI: time on the sensor's clock (s), body FRD rate/specific force/field."""
+
+    t_s: float
+    gyr_rad_s: tuple
+    acc_m_s2: tuple
+    mag_gauss: tuple | None  # None when the message carries no new magnetometer data
+
+
+def imu_sample_from_msg(msg) -> ImuSample | None:
+    """Convert one MAVLink IMU message; None for other message types."""
+    kind = msg.get_type()
+    if kind == "HIGHRES_IMU":
+        mag = (float(msg.xmag), float(msg.ymag), float(msg.zmag))
+        updated = int(getattr(msg, "fields_updated", 0xFFFF))
+        if updated and not (updated & HIGHRES_MAG_BITS):
+            mag = None
+        return ImuSample(msg.time_usec * 1e-6, (float(msg.xgyro), float(msg.ygyro), float(msg.zgyro)),
+                         (float(msg.xacc), float(msg.yacc), float(msg.zacc)), mag)
+    if kind in ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"):
+        t = msg.time_usec * 1e-6 if kind == "RAW_IMU" else msg.time_boot_ms * 1e-3
+        mag = (msg.xmag * 1e-3, msg.ymag * 1e-3, msg.zmag * 1e-3)
+        if mag == (0.0, 0.0, 0.0):
+            mag = None  # no compass on this instance
+        return ImuSample(t, (msg.xgyro * 1e-3, msg.ygyro * 1e-3, msg.zgyro * 1e-3),
+                         (msg.xacc * MG_TO_M_S2, msg.yacc * MG_TO_M_S2, msg.zacc * MG_TO_M_S2), mag)
+    return None
+
+
+def attitude_from_msg(msg):
+    """(time_s, roll, pitch, yaw) rad from ATTITUDE, or None."""
+    if msg.get_type() != "ATTITUDE":
+        return None
+    return msg.time_boot_ms * 1e-3, float(msg.roll), float(msg.pitch), float(msg.yaw)
+
+
+def finite(*vals) -> bool:
+    return all(math.isfinite(v) for v in vals)

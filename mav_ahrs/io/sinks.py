@@ -1,0 +1,114 @@
+"""Offline sinks: CSV (one row per IMU sample), JSON summary, PNG plot of the angle errors."""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..core import layout as L
+from ..core.quat import quat_to_euler
+from ..errors import MavAhrsError
+
+CSV_COLUMNS = ["time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha",
+               "gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s", "heading_std_deg", "status"]
+
+
+def _open_out(path):
+    try:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        return open(path, "w", newline="")
+    except OSError as e:
+        raise MavAhrsError(f"cannot write {path}: {e.strerror}: choose a writable path") from None
+
+
+def write_csv(result, path) -> int:
+    """Rows of accepted IMU samples; ``time_s`` is the log's own sample time.  Returns the row count."""
+    b = result.batch
+    keep = b.status >= 0
+    e = np.degrees(quat_to_euler(b.q_nb))
+    hs = np.degrees(np.sqrt(np.maximum(b.info[:, L.I_PDIAG + 2], 0.0)))
+    n = 0
+    with _open_out(path) as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for i in np.flatnonzero(keep):
+            q = b.q_nb[i]
+            inf = b.info[i]
+            w.writerow([f"{b.t_s[i]:.6f}", f"{q[0]:.8f}", f"{q[1]:.8f}", f"{q[2]:.8f}", f"{q[3]:.8f}",
+                        f"{e[i, 0]:.4f}", f"{e[i, 1]:.4f}", f"{e[i, 2]:.4f}", L.MODE_NAMES[int(inf[L.I_MODE])],
+                        f"{inf[L.I_ALPHA]:.5f}", f"{inf[L.I_GB]:.7f}", f"{inf[L.I_GB + 1]:.7f}",
+                        f"{inf[L.I_GB + 2]:.7f}", f"{hs[i]:.4f}", int(inf[L.I_STATUS])])
+            n += 1
+    return n
+
+
+def _score_dict(s):
+    if s is None:
+        return None
+    f = lambda v: None if not math.isfinite(v) else round(float(v), 4)  # noqa: E731
+    return {"reference": s.reference, "samples": s.n, "rms_deg": {"roll": f(s.rms_deg[0]), "pitch": f(s.rms_deg[1]),
+                                                                  "yaw": f(s.rms_deg[2])},
+            "max_deg": {"roll": f(s.max_deg[0]), "pitch": f(s.max_deg[1]), "yaw": f(s.max_deg[2])}}
+
+
+def summary_dict(result) -> dict:
+    b = result.batch
+    modes = b.mode[b.valid]
+    counts = {L.MODE_NAMES[m]: int((modes == m).sum()) for m in (L.MODE_NON_ACC, L.MODE_LOW_ACC, L.MODE_HIGH_ACC)}
+    return {
+        "log": result.log.path,
+        "kind": result.log.kind,
+        "imu_source": result.log.imu_source,
+        "mag_source": result.log.mag_source,
+        "strategy": result.params.strategy,
+        "declination_deg": round(math.degrees(result.declination_rad), 4),
+        "declination_source": result.declination_source,
+        "samples": b.stats,
+        "mode_counts": counts,
+        "vs_truth": _score_dict(result.vs_truth),
+        "vs_autopilot": _score_dict(result.vs_autopilot),
+        "autopilot_vs_truth": _score_dict(result.autopilot_vs_truth),
+        "final_gyro_bias_rad_s": [round(float(v), 7) for v in b.info[-1, L.I_GB:L.I_GB + 3]] if len(b.t_s) else None,
+        "notes": result.notes,
+    }
+
+
+def write_json(result, path) -> None:
+    with _open_out(path) as f:
+        json.dump(summary_dict(result), f, indent=2)
+        f.write("\n")
+
+
+def write_plot(result, path) -> None:
+    """Angle errors over time against the primary reference (needs matplotlib: ``pip install mav-ahrs[plot]``)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise MavAhrsError("--plot needs matplotlib: pip install 'mav-ahrs[plot]'") from None
+    s = result.primary
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    b = result.batch
+    if s is not None and s.n:
+        for k, name in enumerate(("roll", "pitch", "yaw")):
+            axes[k].plot(s.t_s, s.err_deg[:, k], lw=0.8)
+            axes[k].set_ylabel(f"{name} err (deg)")
+            axes[k].grid(True, alpha=0.3)
+            axes[k].set_title(f"{name}: RMS {s.rms_deg[k]:.3f}° vs {s.reference}", fontsize=9, loc="left")
+    axes[3].plot(b.t_s, b.alpha, lw=0.6, label="α (m/s²)")
+    axes[3].plot(b.t_s, b.mode, lw=0.8, label="mode (0 non, 1 low, 2 high)")
+    axes[3].legend(fontsize=8)
+    axes[3].set_xlabel("log time (s)")
+    fig.suptitle(f"{Path(result.log.path).name} — {result.params.strategy}")
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=90)
+    except OSError as e:
+        raise MavAhrsError(f"cannot write {path}: {e.strerror}: choose a writable path") from None
+    finally:
+        plt.close(fig)

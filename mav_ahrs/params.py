@@ -1,0 +1,261 @@
+"""Parameters: one documented dataclass per section, loaded from YAML with validation.
+
+Every key carries its unit in its name (``*_deg`` keys are converted to rad when the coefficients are derived;
+nothing else is).  ``derive_coefficients`` turns a ``Params`` into the kernel's flat coefficient array, so the
+estimator never reads YAML-level names on its hot path.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .conventions import GRAVITY_M_S2
+from .core import layout as L
+from .errors import ParamsError
+
+PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
+
+
+@dataclass
+class SensorParams:
+    """Sensor error model the filter assumes (Q of eq. 22, R of eqs. 23–24, initial P)."""
+
+    gyro_arw_rad_s_sqrt_hz: float = 8.7e-4  # angle random walk density, rad/s/√Hz (MTi: 0.05 °/s/√Hz) -> Q_a
+    gyro_rrw_rad_s2_sqrt_hz: float = 1.0e-4  # rate random walk density, rad/s²/√Hz -> Q_b
+    gyro_scale_stability_per_sqrt_s: float = 1.0e-5  # scale-factor random walk, 1/√s -> Q_s
+    gyro_bias_init_rad_s: float = 0.01745  # 1σ initial gyro bias (MTi: 1 °/s) -> P0
+    gyro_scale_init: float = 0.005  # 1σ initial scale-factor error (dimensionless) -> P0
+    acc_std_m_s2: list = field(default_factory=lambda: [0.02, 0.02, 0.02])  # per-sample σ of f^b x,y,z (eq. 24)
+    compass_std_deg: float = 0.5  # σ of the compass heading (eq. 23)
+    gyro_range_rad_s: float = 34.9  # |ω| at or above this is a saturated sample (2000 °/s)
+    acc_range_m_s2: float = 156.9  # |f| at or above this is a saturated sample (16 g)
+    mag_norm_min_gauss: float = 0.05  # magnetometer samples outside [min, max] are rejected
+    mag_norm_max_gauss: float = 5.0
+
+
+@dataclass
+class AdaptiveParams:
+    """Adaptive tuning of R (§3.3.2)."""
+
+    k: float = 1.0  # scale of the additive noise kα² / k(α/g)² (eq. 26), dimensionless
+    th_acc_m_s2: float = 1.5  # Th_acc: low/high acceleration boundary on α, m/s²
+    th_large: float = 1.0e6  # Th_L: R diagonal in high-acceleration mode (eq. 27), (m/s²)² and rad²
+    acc_gate_sigma: float = 0.0  # innovation gate on the accelerometer rows, σ (0 = off; not in the paper)
+    heading_gate_sigma: float = 0.0  # innovation gate on the heading row, σ (0 = off; not in the paper)
+
+
+@dataclass
+class EnvironmentParams:
+    gravity_m_s2: float = GRAVITY_M_S2  # g in eqs. 1, 17, 25
+    declination_deg: float = 0.0  # magnetic declination, east positive; a log's COMPASS_DEC overrides it
+    earth_rate: bool = False  # include ω_ie in F (eq. 10) and the propagation
+    latitude_deg: float = 0.0  # for the earth rate only
+
+
+@dataclass
+class InitParams:
+    """Initial alignment (eqs. 2 and 6 averaged over a window) and initial covariance."""
+
+    align_window_s: float = 1.0  # averaging window, s (needs at least one magnetometer sample)
+    align_gyro_bias: bool = True  # when still over the window, start the gyro bias at the mean rate
+    still_gyro_std_rad_s: float = 0.03  # stillness test: per-axis gyro std below this, rad/s
+    still_acc_std_m_s2: float = 0.3  # stillness test: per-axis accelerometer std below this, m/s²
+    tilt_std_deg: float = 2.0  # 1σ initial roll/pitch uncertainty
+    heading_std_deg: float = 5.0  # 1σ initial heading uncertainty
+
+
+@dataclass
+class TimingParams:
+    max_dt_s: float = 0.25  # IMU steps longer than this are gaps: attitude held, covariance grown
+
+
+@dataclass
+class SimulationParams:
+    """Sensor errors the simulator injects (``mav-ahrs simulate``); the filter never reads these."""
+
+    imu_rate_hz: float = 100.0
+    mag_rate_hz: float = 100.0
+    gyro_bias_deg_s: float = 1.0  # 1σ per-axis turn-on bias (MTi Table 2: 1 °/s)
+    gyro_arw_rad_s_sqrt_hz: float = 8.7e-4  # white rate noise density
+    gyro_rrw_rad_s2_sqrt_hz: float = 2.0e-5  # bias random walk
+    gyro_scale_error: float = 0.002  # 1σ per-axis scale-factor error
+    gyro_quant_rad_s: float = 0.0  # quantisation step (0 = none)
+    acc_bias_m_s2: float = 0.0049  # 1σ per-axis residual bias after calibration (see README: 2 mg caps tilt at 0.11°)
+    acc_noise_m_s2_sqrt_hz: float = 1.0e-3  # white noise density
+    acc_quant_m_s2: float = 0.0
+    mag_noise_gauss: float = 0.001  # per-sample σ
+    mag_quant_gauss: float = 0.0
+    mag_field_gauss: float = 0.5  # earth field strength
+    mag_dip_deg: float = 60.0  # inclination
+    declination_deg: float = 12.8  # written to the log as COMPASS_DEC
+
+
+@dataclass
+class Params:
+    strategy: str = "liwang2013"  # liwang2013 (AKF_III) | wang2004 (AKF_I) | munguia2011 (AKF_II) | fixed
+    sensor: SensorParams = field(default_factory=SensorParams)
+    adaptive: AdaptiveParams = field(default_factory=AdaptiveParams)
+    environment: EnvironmentParams = field(default_factory=EnvironmentParams)
+    init: InitParams = field(default_factory=InitParams)
+    timing: TimingParams = field(default_factory=TimingParams)
+    simulation: SimulationParams = field(default_factory=SimulationParams)
+
+    def replace(self, **changes) -> "Params":
+        """Copy with top-level fields or dotted section fields replaced: ``p.replace(**{'adaptive.k': 2})``."""
+        new = dataclasses.replace(self, **{k: v for k, v in changes.items() if "." not in k})
+        for sec in ("sensor", "adaptive", "environment", "init", "timing", "simulation"):
+            setattr(new, sec, dataclasses.replace(getattr(new, sec)))
+        for key, v in changes.items():
+            if "." in key:
+                sec, name = key.split(".", 1)
+                setattr(getattr(new, sec), name, v)
+        return new
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+SECTIONS = {
+    "sensor": SensorParams,
+    "adaptive": AdaptiveParams,
+    "environment": EnvironmentParams,
+    "init": InitParams,
+    "timing": TimingParams,
+    "simulation": SimulationParams,
+}
+# keys that may be negative (everything else numeric must be >= 0)
+SIGNED_KEYS = {"declination_deg", "latitude_deg"}
+_YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
+
+
+def _check_value(path: str, key: str, default: Any, value: Any) -> Any:
+    where = f"{path}: {key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ParamsError(f"{where} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, (int, float)):
+        if isinstance(value, str) and _YAML11_FLOAT.match(value.strip()):
+            value = float(value)  # PyYAML reads 1.0e6 (no exponent sign) as a string
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamsError(f"{where} must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParamsError(f"{where} must be finite, got {value!r}")
+        if value < 0 and key.split(".")[-1] not in SIGNED_KEYS:
+            raise ParamsError(f"{where} must not be negative, got {value!r}")
+        return value
+    if isinstance(default, list):
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value] * len(default)
+        if not isinstance(value, list) or len(value) != len(default):
+            raise ParamsError(f"{where} must be a number or a list of {len(default)} numbers, got {value!r}")
+        return [_check_value(path, key, default[0], v) for v in value]
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ParamsError(f"{where} must be a string, got {value!r}")
+        return value
+    raise ParamsError(f"{where}: unsupported value {value!r}")  # pragma: no cover
+
+
+def params_from_dict(data: Any, path: str = "<params>") -> Params:
+    """Validate a parsed YAML mapping (partial: missing keys keep their defaults) and build ``Params``."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ParamsError(f"{path}: top level must be a mapping of sections, got {type(data).__name__}")
+    p = Params()
+    for key, value in data.items():
+        if key == "strategy":
+            if not isinstance(value, str) or value not in L.STRATEGIES:
+                raise ParamsError(f"{path}: strategy must be one of {', '.join(L.STRATEGIES)}, got {value!r}")
+            p.strategy = value
+            continue
+        if key not in SECTIONS:
+            raise ParamsError(f"{path}: unknown key '{key}' (known: strategy, {', '.join(SECTIONS)})")
+        if value is None:
+            continue
+        if not isinstance(value, dict):
+            raise ParamsError(f"{path}: section '{key}' must be a mapping, got {value!r}")
+        section = getattr(p, key)
+        names = {f.name for f in dataclasses.fields(section)}
+        for name, v in value.items():
+            if name not in names:
+                raise ParamsError(f"{path}: unknown key '{key}.{name}' (known in {key}: {', '.join(sorted(names))})")
+            setattr(section, name, _check_value(path, f"{key}.{name}", getattr(section, name), v))
+    return p
+
+
+def resolve_params_path(name: str | Path) -> Path:
+    """A path as given, or the name of a shipped set (``default``, ``xsens_mti``, ``ardupilot_sitl``)."""
+    path = Path(name)
+    if path.exists() or path.suffix in (".yaml", ".yml") or "/" in str(name):
+        return path
+    return PARAMS_DIR / f"{name}.yaml"
+
+
+def load_params(name: str | Path | None = None) -> Params:
+    """Load and validate a params YAML (a path or a shipped name); ``None`` gives ``params/default.yaml``."""
+    import yaml
+
+    path = resolve_params_path(name if name is not None else "default")
+    if not path.exists():
+        raise ParamsError(f"params file {path} not found: give an existing YAML file or one of "
+                          f"{', '.join(sorted(p.stem for p in PARAMS_DIR.glob('*.yaml')))}")
+    try:
+        text = path.read_text()
+        data = yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError) as e:
+        raise ParamsError(f"params file {path} cannot be read: {e}") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ParamsError(f"params file {path} is not valid YAML{at}: {getattr(e, 'problem', e)}") from None
+    return params_from_dict(data, str(path))
+
+
+def derive_coefficients(p: Params) -> np.ndarray:
+    """The kernel's coefficient array (layout.C_*) from ``Params``: SI units, variances, flags as 0/1."""
+    c = np.zeros(L.N_COEF)
+    s, a, e, i = p.sensor, p.adaptive, p.environment, p.init
+    d2r = math.pi / 180.0
+    c[L.C_G] = e.gravity_m_s2
+    c[L.C_STRATEGY] = L.STRATEGIES[p.strategy]
+    c[L.C_ARW2] = s.gyro_arw_rad_s_sqrt_hz ** 2
+    c[L.C_RRW2] = s.gyro_rrw_rad_s2_sqrt_hz ** 2
+    c[L.C_SFS2] = s.gyro_scale_stability_per_sqrt_s ** 2
+    for k in range(3):
+        c[L.C_SA2 + k] = s.acc_std_m_s2[k] ** 2
+    c[L.C_SPSI2] = (s.compass_std_deg * d2r) ** 2
+    c[L.C_K] = a.k
+    c[L.C_THACC] = a.th_acc_m_s2
+    c[L.C_THL] = a.th_large
+    c[L.C_DECL] = e.declination_deg * d2r
+    if e.earth_rate:
+        omega = 7.292115e-5  # rad/s
+        lat = e.latitude_deg * d2r
+        c[L.C_WIE], c[L.C_WIE + 1], c[L.C_WIE + 2] = omega * math.cos(lat), 0.0, -omega * math.sin(lat)
+    c[L.C_ALIGN_WIN] = i.align_window_s
+    c[L.C_ALIGN_BIAS] = 1.0 if i.align_gyro_bias else 0.0
+    c[L.C_ALIGN_GYR_STD] = i.still_gyro_std_rad_s
+    c[L.C_ALIGN_ACC_STD] = i.still_acc_std_m_s2
+    c[L.C_P0_TILT2] = (i.tilt_std_deg * d2r) ** 2
+    c[L.C_P0_HEAD2] = (i.heading_std_deg * d2r) ** 2
+    c[L.C_P0_BIAS2] = s.gyro_bias_init_rad_s ** 2
+    c[L.C_P0_SCALE2] = s.gyro_scale_init ** 2
+    c[L.C_GYR_RANGE] = s.gyro_range_rad_s
+    c[L.C_ACC_RANGE] = s.acc_range_m_s2
+    c[L.C_MAG_MIN] = s.mag_norm_min_gauss
+    c[L.C_MAG_MAX] = s.mag_norm_max_gauss
+    c[L.C_MAX_DT] = p.timing.max_dt_s
+    c[L.C_ALPHA0] = math.sqrt(sum(v * v for v in s.acc_std_m_s2))  # §3.3.2 non-acceleration bound
+    c[L.C_HEAD_MIN_HORIZ] = 0.05
+    c[L.C_ACC_GATE] = a.acc_gate_sigma
+    c[L.C_HEAD_GATE] = a.heading_gate_sigma
+    return c

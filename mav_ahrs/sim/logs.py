@@ -1,0 +1,180 @@
+"""Write a simulation as a real ArduPilot log: dataflash (.bin) or telemetry (.tlog).
+
+The .bin has FMT records, PARM COMPASS_DEC (deg), IMU (rad/s, m/s²), MAG (milligauss), ATT (the simulated
+autopilot's estimate, deg) and SIM (the truth, deg, with Q1..Q4) as ArduPilot SITL logs them, all stamped with
+TimeUS.  The .tlog has HEARTBEAT, PARAM_VALUE COMPASS_DEC, the IMU message chosen (HIGHRES_IMU in SI/gauss, or
+SCALED_IMU / RAW_IMU in mG, mrad/s, mgauss), ATTITUDE and SIMSTATE (truth, rad).
+
+The "autopilot's estimate" is a Mahony complementary filter (kp 0.5, ki 0.02) on the same samples, so that
+``compare`` has an independent second row, as ATT is on a real log.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..conventions import GRAVITY_M_S2
+from ..core.quat import quat_to_euler
+from ..io.writers import DataflashWriter, TlogWriter
+from .sensors import SimData
+
+BOOT_OFFSET_S = 5.0  # sensor clock at the first sample (a log never starts at boot)
+
+
+def mahony(t, gyr, acc, mag_rows, has_mag, decl_rad, kp=0.5, ki=0.02, q0=None):
+    """A plain Mahony filter (the simulated autopilot's own AHRS), NED/FRD, returns (N, 4) q_nb."""
+    n = t.size
+    out = np.empty((n, 4))
+    if q0 is None:
+        q0 = (1.0, 0.0, 0.0, 0.0)
+    w, x, y, z = q0
+    bx = by = bz = 0.0
+    mx = my = mz = 0.0
+    have_mag = False
+    for i in range(n):
+        if has_mag[i]:
+            mx, my, mz = mag_rows[i]
+            have_mag = True
+        dt = t[i] - t[i - 1] if i else 0.0
+        ax, ay, az = acc[i]
+        an = math.sqrt(ax * ax + ay * ay + az * az)
+        ex = ey = ez = 0.0
+        if an > 0:
+            # predicted gravity direction (up in body): -C^T e_D ... specific force points up: f^b ≈ -g C^T e_D
+            vx = -2.0 * (x * z - w * y)
+            vy = -2.0 * (y * z + w * x)
+            vz = -(1.0 - 2.0 * (x * x + y * y))
+            ux, uy, uz = ax / an, ay / an, az / an
+            ex += uy * vz - uz * vy
+            ey += uz * vx - ux * vz
+            ez += ux * vy - uy * vx
+        if have_mag:
+            # heading error about body-frame down, from the horizontal field
+            c00 = 1 - 2 * (y * y + z * z)
+            c01 = 2 * (x * y - w * z)
+            c02 = 2 * (x * z + w * y)
+            c10 = 2 * (x * y + w * z)
+            c11 = 1 - 2 * (x * x + z * z)
+            c12 = 2 * (y * z - w * x)
+            hn = c00 * mx + c01 * my + c02 * mz
+            he = c10 * mx + c11 * my + c12 * mz
+            # the field's bearing in the estimated nav frame is decl + (ψ̂ − ψ): rotate back by that error
+            bearing = math.atan2(he, hn) - decl_rad
+            err = math.atan2(math.sin(bearing), math.cos(bearing))
+            c20 = 2 * (x * z - w * y)
+            c21 = 2 * (y * z + w * x)
+            c22 = 1 - 2 * (x * x + y * y)
+            ex += -err * c20
+            ey += -err * c21
+            ez += -err * c22
+        bx += ki * ex * dt
+        by += ki * ey * dt
+        bz += ki * ez * dt
+        gx = gyr[i][0] + kp * ex + bx
+        gy = gyr[i][1] + kp * ey + by
+        gz = gyr[i][2] + kp * ez + bz
+        hw = 0.5 * dt
+        w, x, y, z = (w - hw * (x * gx + y * gy + z * gz), x + hw * (w * gx + y * gz - z * gy),
+                      y + hw * (w * gy - x * gz + z * gx), z + hw * (w * gz + x * gy - y * gx))
+        nq = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / nq, x / nq, y / nq, z / nq
+        out[i] = (w, x, y, z)
+    return out
+
+
+def _mag_rows(sim: SimData):
+    n = sim.t_imu_s.size
+    idx = np.searchsorted(sim.t_imu_s, sim.t_mag_s)
+    rows = np.zeros((n, 3))
+    has = np.zeros(n, dtype=bool)
+    rows[idx] = sim.mag_gauss
+    has[idx] = True
+    return rows, has
+
+
+def autopilot_estimate(sim: SimData) -> np.ndarray:
+    rows, has = _mag_rows(sim)
+    return mahony(sim.t_imu_s, sim.gyr_rad_s, sim.acc_m_s2, rows, has, sim.declination_rad, q0=tuple(sim.q_true[0]))
+
+
+def write_dataflash(sim: SimData, path: str | Path, att_rate_hz: float = 10.0) -> None:
+    """Write ``sim`` as an ArduPilot dataflash log."""
+    q_ap = autopilot_estimate(sim)
+    e_ap = np.degrees(quat_to_euler(q_ap))
+    e_tr = np.degrees(sim.euler_true_rad)
+    t_us = np.round((sim.t_imu_s - sim.t_imu_s[0] + BOOT_OFFSET_S) * 1e6).astype(np.int64)
+    mag_idx = set(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist())
+    mag_iter = iter(sim.mag_gauss)
+    att_every = max(int(round((sim.t_imu_s.size - 1) / max(sim.t_imu_s[-1] - sim.t_imu_s[0], 1e-9) / att_rate_hz)),
+                    1)
+    with DataflashWriter(path) as w:
+        w.add_format("PARM", "QNf", "TimeUS,Name,Value")
+        w.add_format("IMU", "QBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ")
+        w.add_format("MAG", "QBhhhhhh", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ")
+        w.add_format("ATT", "Qffffff", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw")
+        w.add_format("SIM", "QfffLLLffff", "TimeUS,Roll,Pitch,Yaw,Alt,Lat,Lng,Q1,Q2,Q3,Q4")
+        w.write("PARM", int(t_us[0]), "COMPASS_DEC", float(sim.declination_rad))
+        w.write("PARM", int(t_us[0]), "INS_GYRO_RATE", float(round((sim.t_imu_s.size - 1) /
+                                                                   (sim.t_imu_s[-1] - sim.t_imu_s[0]))))
+        for i in range(sim.t_imu_s.size):
+            tu = int(t_us[i])
+            if i in mag_idx:
+                m = np.clip(np.round(next(mag_iter) * 1000.0), -32768, 32767).astype(int)  # gauss -> milligauss
+                w.write("MAG", tu, 0, int(m[0]), int(m[1]), int(m[2]), 0, 0, 0)
+            g, a = sim.gyr_rad_s[i], sim.acc_m_s2[i]
+            w.write("IMU", tu, 0, *(float(v) for v in g), *(float(v) for v in a))
+            q = sim.q_true[i]
+            lat = int(round(-35.3632621e7 + sim.pos_n_m[i, 0] / 111_320.0 * 1e7))
+            lng = int(round(149.1652374e7 + sim.pos_n_m[i, 1] / 90_800.0 * 1e7))
+            w.write("SIM", tu, float(e_tr[i, 0]), float(e_tr[i, 1]), float(e_tr[i, 2] % 360.0),
+                    int(round(584.0 - sim.pos_n_m[i, 2])), lat, lng, *(float(v) for v in q))
+            if i % att_every == 0:
+                w.write("ATT", tu, 0.0, float(e_ap[i, 0]), 0.0, float(e_ap[i, 1]), 0.0, float(e_ap[i, 2] % 360.0))
+
+
+def write_tlog(sim: SimData, path: str | Path, imu_message: str = "HIGHRES_IMU", att_rate_hz: float = 10.0,
+               wall_start_s: float = 1_767_225_600.0) -> None:
+    """Write ``sim`` as a MAVLink telemetry log with the chosen IMU message at the IMU rate."""
+    q_ap = autopilot_estimate(sim)
+    e_ap = quat_to_euler(q_ap)
+    t_boot = sim.t_imu_s - sim.t_imu_s[0] + BOOT_OFFSET_S
+    mag_rows, has = _mag_rows(sim)
+    last_mag = sim.mag_gauss[0]
+    att_every = max(int(round((sim.t_imu_s.size - 1) / max(sim.t_imu_s[-1] - sim.t_imu_s[0], 1e-9) / att_rate_hz)),
+                    1)
+    with TlogWriter(path) as w:
+        m = w.mavlink
+        wall0 = wall_start_s
+        w.write(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3), wall0)
+        w.write(m.MAVLink_param_value_message(b"COMPASS_DEC", float(sim.declination_rad), m.MAV_PARAM_TYPE_REAL32,
+                                              1, 0), wall0)
+        for i in range(sim.t_imu_s.size):
+            tb = float(t_boot[i])
+            wall = wall0 + tb
+            if has[i]:
+                last_mag = mag_rows[i]
+            g, a = sim.gyr_rad_s[i], sim.acc_m_s2[i]
+            if imu_message == "HIGHRES_IMU":
+                updated = 0x3F | (0x1C0 if has[i] else 0)
+                msg = m.MAVLink_highres_imu_message(int(round(tb * 1e6)), *a, *g, *last_mag, 0.0, 0.0, 0.0, 25.0,
+                                                    updated, 0)
+            else:
+                acc_mg = [int(np.clip(round(v / GRAVITY_M_S2 * 1000.0), -32768, 32767)) for v in a]
+                gyr_mrad = [int(np.clip(round(v * 1000.0), -32768, 32767)) for v in g]
+                mag_mg = [int(np.clip(round(v * 1000.0), -32768, 32767)) for v in last_mag]
+                if imu_message == "RAW_IMU":
+                    msg = m.MAVLink_raw_imu_message(int(round(tb * 1e6)), *acc_mg, *gyr_mrad, *mag_mg)
+                else:
+                    cls = {"SCALED_IMU": m.MAVLink_scaled_imu_message, "SCALED_IMU2": m.MAVLink_scaled_imu2_message,
+                           "SCALED_IMU3": m.MAVLink_scaled_imu3_message}[imu_message]
+                    msg = cls(int(round(tb * 1e3)), *acc_mg, *gyr_mrad, *mag_mg)
+            w.write(msg, wall)
+            if i % att_every == 0:
+                w.write(m.MAVLink_attitude_message(int(round(tb * 1e3)), *(float(v) for v in e_ap[i]), *g), wall)
+                e = sim.euler_true_rad[i]
+                w.write(m.MAVLink_simstate_message(float(e[0]), float(e[1]), float(e[2]), *a, *g, 0, 0), wall)
+            if i % int(max(round(1.0 / max(sim.t_imu_s[1] - sim.t_imu_s[0], 1e-6)), 1)) == 0:
+                w.write(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3),
+                        wall)

@@ -1,0 +1,78 @@
+"""MEMS sensor models for the simulator: bias, ARW, RRW, scale factor, noise, quantisation (params.simulation)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..conventions import GRAVITY_M_S2
+from ..core.quat import quat_conj, quat_mul, quat_to_dcm, quat_to_rotvec
+from ..params import SimulationParams
+from .trajectory import FINE_HZ, Trajectory
+
+
+@dataclass
+class SimData:
+    """Simulated sensor streams (SI, body FRD) with the truth at the IMU sample times."""
+
+    t_imu_s: np.ndarray  # (N,)
+    gyr_rad_s: np.ndarray  # (N, 3)
+    acc_m_s2: np.ndarray  # (N, 3)
+    t_mag_s: np.ndarray  # (M,)
+    mag_gauss: np.ndarray  # (M, 3)
+    q_true: np.ndarray  # (N, 4) body -> NED
+    euler_true_rad: np.ndarray  # (N, 3)
+    gyro_bias_rad_s: np.ndarray  # (N, 3) the injected bias (truth)
+    declination_rad: float
+    vel_n_m_s: np.ndarray  # (N, 3)
+    pos_n_m: np.ndarray  # (N, 3)
+
+
+def _quantise(x: np.ndarray, step: float) -> np.ndarray:
+    return np.round(x / step) * step if step > 0 else x
+
+
+def earth_field_ned(sp: SimulationParams) -> np.ndarray:
+    """H^n (gauss) from strength, dip (down positive) and declination (east positive)."""
+    dip = np.radians(sp.mag_dip_deg)
+    dec = np.radians(sp.declination_deg)
+    return sp.mag_field_gauss * np.array([np.cos(dip) * np.cos(dec), np.cos(dip) * np.sin(dec), np.sin(dip)])
+
+
+def simulate_sensors(traj: Trajectory, sp: SimulationParams, seed: int = 0) -> SimData:
+    """Sample the trajectory at the IMU rate and corrupt it with the MEMS error model of ``sp``."""
+    rng = np.random.default_rng(seed)
+    step = max(int(round(FINE_HZ / sp.imu_rate_hz)), 1)
+    idx = np.arange(0, traj.t_s.size, step)
+    t = traj.t_s[idx]
+    n = t.size
+    dt = step / FINE_HZ
+    q = traj.q_nb[idx]
+    # gyro: mean rate over the interval ending at each sample, from the exact relative rotation
+    dq = quat_mul(quat_conj(q[:-1]), q[1:])
+    w = np.zeros((n, 3))
+    w[1:] = quat_to_rotvec(dq) / dt
+    w[0] = w[1] if n > 1 else 0.0
+    b0 = rng.normal(0.0, np.radians(sp.gyro_bias_deg_s), 3)
+    rw = np.cumsum(rng.normal(0.0, sp.gyro_rrw_rad_s2_sqrt_hz * np.sqrt(dt), (n, 3)), axis=0)
+    bias = b0 + rw
+    scale = rng.normal(0.0, sp.gyro_scale_error, 3)
+    gyr = (1.0 + scale) * w + bias + rng.normal(0.0, sp.gyro_arw_rad_s_sqrt_hz * np.sqrt(sp.imu_rate_hz), (n, 3))
+    gyr = _quantise(gyr, sp.gyro_quant_rad_s)
+    # accelerometer: f^b = C_n^b (a^n - g^n), g^n = (0, 0, g)
+    Cbn = quat_to_dcm(q)
+    f_n = traj.acc_n_m_s2[idx] - np.array([0.0, 0.0, GRAVITY_M_S2])
+    f_b = np.einsum("nji,nj->ni", Cbn, f_n)
+    acc = f_b + rng.normal(0.0, sp.acc_bias_m_s2, 3)
+    acc = acc + rng.normal(0.0, sp.acc_noise_m_s2_sqrt_hz * np.sqrt(sp.imu_rate_hz), (n, 3))
+    acc = _quantise(acc, sp.acc_quant_m_s2)
+    # magnetometer at its own rate (on IMU sample instants)
+    mstep = max(int(round(sp.imu_rate_hz / sp.mag_rate_hz)), 1)
+    midx = np.arange(0, n, mstep)
+    h_n = earth_field_ned(sp)
+    mag = np.einsum("nji,j->ni", Cbn[midx], h_n) + rng.normal(0.0, sp.mag_noise_gauss, (midx.size, 3))
+    mag = _quantise(mag, sp.mag_quant_gauss)
+    return SimData(t_imu_s=t, gyr_rad_s=gyr, acc_m_s2=acc, t_mag_s=t[midx], mag_gauss=mag, q_true=q,
+                   euler_true_rad=traj.euler_rad[idx], gyro_bias_rad_s=bias,
+                   declination_rad=float(np.radians(sp.declination_deg)), vel_n_m_s=traj.vel_n_m_s[idx],
+                   pos_n_m=traj.pos_n_m[idx])

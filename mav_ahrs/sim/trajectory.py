@@ -1,0 +1,120 @@
+"""Reference trajectories in the spirit of the paper's three tests (§4): stationary, low dynamic, high dynamic.
+
+A trajectory is built on a fine grid (1 kHz) from smooth control profiles — yaw rate ψ̇(t), speed rate v̇(t),
+extra pitch/roll — then integrated: v, ψ; velocity in NED v^n = v (cos ψ, sin ψ, 0) + climb; acceleration a^n by
+differentiation.  Banked turns are coordinated (roll = atan(v ψ̇ / g) for ``vehicle='aircraft'``) or flat with
+lateral acceleration (``vehicle='ground'``).
+
+Scenarios (durations are defaults; ``duration_s`` overrides):
+* ``stationary`` — 60 s at a fixed attitude (roll 1.5°, pitch −2°, yaw 35°).
+* ``low-dynamic`` — 120 s slow ground vehicle / cart: stop-and-go up to 0.6 m/s, accelerations ≤ 0.15 m/s²,
+  turns at 4 °/s (centripetal ≤ 0.04 m/s²), ±3° terrain pitch/roll.
+* ``high-dynamic`` — 120 s aircraft: 10 s still, then accelerations of ±4 m/s², coordinated banked turns up to
+  ≈ 40° at 20 m/s (centripetal ≈ 7 m/s²), S-turns, pull-ups; sustained accelerations of several m/s².
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..conventions import GRAVITY_M_S2
+from ..core.quat import quat_from_euler
+
+SCENARIOS = ("stationary", "low-dynamic", "high-dynamic")
+DEFAULT_DURATION_S = {"stationary": 60.0, "low-dynamic": 120.0, "high-dynamic": 120.0}
+FINE_HZ = 1000.0
+
+
+@dataclass
+class Trajectory:
+    """Truth on the fine grid."""
+
+    t_s: np.ndarray  # (M,)
+    q_nb: np.ndarray  # (M, 4)
+    euler_rad: np.ndarray  # (M, 3) roll, pitch, yaw
+    acc_n_m_s2: np.ndarray  # (M, 3) kinematic acceleration in NED
+    vel_n_m_s: np.ndarray  # (M, 3)
+    pos_n_m: np.ndarray  # (M, 3)
+
+
+def _smooth(x: np.ndarray, width_s: float) -> np.ndarray:
+    """Moving average over width_s (twice, for continuous derivatives)."""
+    n = max(int(width_s * FINE_HZ), 1)
+    k = np.ones(n) / n
+    for _ in range(2):
+        x = np.convolve(np.pad(x, (n, n), mode="edge"), k, mode="same")[n:-n]
+    return x
+
+
+def _piecewise(t: np.ndarray, segments: list[tuple[float, float, float]]) -> np.ndarray:
+    """Sum of boxcars: (start_s, end_s, value)."""
+    out = np.zeros_like(t)
+    for a, b, v in segments:
+        out[(t >= a) & (t < b)] += v
+    return out
+
+
+def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 0) -> Trajectory:
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r} (one of {', '.join(SCENARIOS)})")
+    dur = float(duration_s if duration_s is not None else DEFAULT_DURATION_S[scenario])
+    rng = np.random.default_rng(seed + 1000)
+    t = np.arange(int(round(dur * FINE_HZ)) + 2) / FINE_HZ
+    d2r = np.pi / 180.0
+    g = GRAVITY_M_S2
+    yaw0 = rng.uniform(-np.pi, np.pi)
+
+    if scenario == "stationary":
+        roll = np.full_like(t, 1.5 * d2r)
+        pitch = np.full_like(t, -2.0 * d2r)
+        yaw = np.full_like(t, 35.0 * d2r)
+        acc = np.zeros((t.size, 3))
+        vel = np.zeros((t.size, 3))
+    else:
+        if scenario == "low-dynamic":
+            v0 = 0.0
+            segs_vdot, segs_psidot = [], []
+            tt = 10.0
+            while tt < dur - 10:
+                segs_vdot.append((tt, tt + 4, 0.15))
+                segs_psidot.append((tt + 5, tt + 5 + rng.uniform(5, 10), rng.choice([-1, 1]) * 4 * d2r))
+                segs_vdot.append((tt + 16, tt + 20, -0.15))
+                tt += 25
+            vdot = _smooth(_piecewise(t, segs_vdot), 1.5)
+            psidot = _smooth(_piecewise(t, segs_psidot), 2.0)
+            vehicle = "ground"
+            extra_pitch = 3 * d2r * np.sin(2 * np.pi * t / 23.0 + rng.uniform(0, 6))
+            extra_roll = 3 * d2r * np.sin(2 * np.pi * t / 17.0 + rng.uniform(0, 6))
+            climb = np.zeros_like(t)
+        else:  # high-dynamic
+            v0 = 0.0
+            segs_vdot = [(10, 15, 4.0), (40, 43, -3.0), (55, 58, 3.0), (75, 78, -4.0), (90, 93, 4.0),
+                         (105, 108, -3.0)]
+            turns = [(18, 27, 20.0), (30, 36, -20.0), (45, 52, 15.0), (60, 66, -22.0), (66, 72, 22.0),
+                     (82, 89, -18.0), (95, 101, 20.0), (110, 115, -15.0)]
+            segs_psidot = [(a, b, v * d2r) for a, b, v in turns]
+            vdot = _smooth(_piecewise(t, [s for s in segs_vdot if s[0] < dur]), 0.4)
+            psidot = _smooth(_piecewise(t, [s for s in segs_psidot if s[0] < dur]), 0.6)
+            vehicle = "aircraft"
+            extra_pitch = _smooth(_piecewise(t, [(36, 40, 8 * d2r), (72, 75, -6 * d2r), (101, 104, 7 * d2r)]), 1.0)
+            extra_roll = np.zeros_like(t)
+            climb = -np.sin(extra_pitch)  # per unit speed, NED down
+        v = v0 + np.cumsum(vdot) / FINE_HZ
+        v = np.maximum(v, 0.0)
+        yaw = yaw0 + np.cumsum(psidot) / FINE_HZ
+        vel = np.stack([v * np.cos(yaw) * np.cos(extra_pitch), v * np.sin(yaw) * np.cos(extra_pitch), v * climb],
+                       axis=-1)
+        acc = np.gradient(vel, 1.0 / FINE_HZ, axis=0)
+        if vehicle == "aircraft":
+            # coordinated: bank balances the centripetal acceleration; pitch follows the flight path
+            lateral = v * psidot
+            roll = np.arctan2(lateral, g)
+            pitch = extra_pitch
+        else:
+            roll = extra_roll
+            pitch = extra_pitch
+    q = quat_from_euler(roll, pitch, yaw)
+    e = np.stack([roll, pitch, np.angle(np.exp(1j * yaw))], axis=-1)
+    pos = np.cumsum(vel, axis=0) / FINE_HZ
+    return Trajectory(t_s=t, q_nb=q, euler_rad=e, acc_n_m_s2=acc, vel_n_m_s=vel, pos_n_m=pos)
