@@ -50,6 +50,16 @@ class AdaptiveParams:
     heading_gate_sigma: float = 0.0  # innovation gate on the heading row, σ (0 = off; not in the paper)
 
 
+HEADING_TILT_SOURCES = ("accelerometer", "filter")
+
+
+@dataclass
+class OptionsParams:
+    """Named, documented departures from the paper (all off by default = the paper's filter)."""
+
+    heading_tilt: str = "accelerometer"  # tilt that levels the field for ψ_c: accelerometer (eq. 2) | filter
+
+
 @dataclass
 class EnvironmentParams:
     gravity_m_s2: float = GRAVITY_M_S2  # g in eqs. 1, 17, 25
@@ -104,12 +114,13 @@ class Params:
     environment: EnvironmentParams = field(default_factory=EnvironmentParams)
     init: InitParams = field(default_factory=InitParams)
     timing: TimingParams = field(default_factory=TimingParams)
+    options: OptionsParams = field(default_factory=OptionsParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
 
     def replace(self, **changes) -> "Params":
         """Copy with top-level fields or dotted section fields replaced: ``p.replace(**{'adaptive.k': 2})``."""
         new = dataclasses.replace(self, **{k: v for k, v in changes.items() if "." not in k})
-        for sec in ("sensor", "adaptive", "environment", "init", "timing", "simulation"):
+        for sec in SECTIONS:
             setattr(new, sec, dataclasses.replace(getattr(new, sec)))
         for key, v in changes.items():
             if "." in key:
@@ -127,8 +138,10 @@ SECTIONS = {
     "environment": EnvironmentParams,
     "init": InitParams,
     "timing": TimingParams,
+    "options": OptionsParams,
     "simulation": SimulationParams,
 }
+CHOICES = {"options.heading_tilt": HEADING_TILT_SOURCES}
 # keys that may be negative (everything else numeric must be >= 0)
 SIGNED_KEYS = {"declination_deg", "latitude_deg"}
 _YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
@@ -158,8 +171,9 @@ def _check_value(path: str, key: str, default: Any, value: Any) -> Any:
             raise ParamsError(f"{where} must be a number or a list of {len(default)} numbers, got {value!r}")
         return [_check_value(path, key, default[0], v) for v in value]
     if isinstance(default, str):
-        if not isinstance(value, str):
-            raise ParamsError(f"{where} must be a string, got {value!r}")
+        choices = CHOICES.get(key)
+        if not isinstance(value, str) or (choices and value not in choices):
+            raise ParamsError(f"{where} must be one of {', '.join(choices or ('a string',))}, got {value!r}")
         return value
     raise ParamsError(f"{where}: unsupported value {value!r}")  # pragma: no cover
 
@@ -258,4 +272,5 @@ def derive_coefficients(p: Params) -> np.ndarray:
     c[L.C_HEAD_MIN_HORIZ] = 0.05
     c[L.C_ACC_GATE] = a.acc_gate_sigma
     c[L.C_HEAD_GATE] = a.heading_gate_sigma
+    c[L.C_HEAD_TILT] = float(HEADING_TILT_SOURCES.index(p.options.heading_tilt))
     return c

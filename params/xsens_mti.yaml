@@ -18,7 +18,7 @@ sensor:                         # what the filter assumes (Q eq. 22, R eqs. 23-2
 adaptive:                       # §3.3.2
   k: 10000.0                    # additive noise scale of eq. 26 (k alpha^2, k (alpha/g)^2)
   th_acc_m_s2: 0.1              # Th_acc: above it, high-acceleration mode (eq. 27)
-  th_large: 1.0e6               # Th_L of eq. 27
+  th_large: 1.0e+6              # Th_L of eq. 27
   acc_gate_sigma: 0.0           # off (not in the paper)
   heading_gate_sigma: 0.0       # off (not in the paper)
 
@@ -38,6 +38,9 @@ init:
 
 timing:
   max_dt_s: 0.25                # longer IMU steps are gaps
+
+options:                        # named departures from the paper, all off here
+  heading_tilt: accelerometer   # accelerometer (eq. 2, the paper) | filter (the filter's own tilt)
 
 simulation:                     # errors injected by `mav-ahrs simulate` (the filter never reads these)
   imu_rate_hz: 100.0            # §4: 100 Hz

@@ -21,7 +21,7 @@ from ._jit import njit
 from .compass import accel_tilt, tilt_compensated_heading
 from .layout import (
     C_ACC_GATE, C_ACC_RANGE, C_ALIGN_ACC_STD, C_ALIGN_BIAS, C_ALIGN_GYR_STD, C_ALIGN_WIN, C_ALPHA0, C_ARW2,
-    C_DECL, C_G, C_GYR_RANGE, C_HEAD_GATE, C_HEAD_MIN_HORIZ, C_K, C_MAG_MAX, C_MAG_MIN, C_MAX_DT, C_P0_BIAS2,
+    C_DECL, C_G, C_GYR_RANGE, C_HEAD_GATE, C_HEAD_MIN_HORIZ, C_HEAD_TILT, C_K, C_MAG_MAX, C_MAG_MIN, C_MAX_DT, C_P0_BIAS2,
     C_P0_HEAD2, C_P0_SCALE2, C_P0_TILT2, C_RRW2, C_SA2, C_SFS2, C_SPSI2, C_STRATEGY, C_THACC, C_THL, C_WIE,
     I_ALPHA, I_GB, I_GS, I_HEAD_RES, I_MODE, I_PDIAG, I_STATUS, I_W, MODE_ALIGN, MODE_HIGH_ACC, MODE_LOW_ACC,
     MODE_NON_ACC, N_STATE, S_AL_ACC, S_AL_ACC2, S_AL_GYR, S_AL_GYR2, S_AL_MAG, S_AL_N, S_AL_NMAG, S_AL_T0,
@@ -293,7 +293,12 @@ def measurement_update(q, P, gb, gs, s, ax, ay, az, use_mag, coef):
 
     if use_mag:
         mx, my, mz = s[S_MAG], s[S_MAG + 1], s[S_MAG + 2]
-        pitch, roll = accel_tilt(ax, ay, az)  # eq. 2
+        if coef[C_HEAD_TILT] != 0.0:
+            # option: level the field with the filter's own tilt (C_b^{nc}) instead of the accelerometer's
+            pitch = math.asin(max(-1.0, min(1.0, -C[2, 0])))
+            roll = math.atan2(C[2, 1], C[2, 2])
+        else:
+            pitch, roll = accel_tilt(ax, ay, az)  # eq. 2
         # horizontal part of the field after levelling: too small (near a magnetic pole, or pitch ±90° with the
         # field along the body's x axis) makes eq. 6 meaningless
         cp, sp = math.cos(pitch), math.sin(pitch)

@@ -59,6 +59,7 @@ C_ALPHA0 = 29  # non-acceleration threshold sqrt(σx²+σy²+σz²), m/s² (§3.
 C_HEAD_MIN_HORIZ = 30  # minimum horizontal field fraction for a heading update (|H_h|/|H|)
 C_ACC_GATE = 31  # innovation gate on accelerometer rows (sigma, 0 = off)
 C_HEAD_GATE = 32  # innovation gate on the heading row (sigma, 0 = off)
+C_HEAD_TILT = 33  # tilt used for the compass heading: 0 accelerometer (eq. 2, the paper), 1 the filter's attitude
 N_COEF = 40
 
 # ---- scalar state ----

@@ -1,0 +1,62 @@
+"""Shared test helpers: paths, simulated runs through the public API."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared"
+LOGS = SHARED / "data" / "logs"
+
+
+def shared_log(name: str) -> Path:
+    p = LOGS / name
+    assert p.exists(), f"{p} missing: the tests need ../shared/data/logs beside the clone (as CI has)"
+    return p
+
+
+def run_cli(*args, env=None, timeout=300):
+    """Run ``python -m mav_ahrs.cli`` as a user would; returns CompletedProcess (text)."""
+    e = dict(os.environ)
+    if env:
+        e.update(env)
+    return subprocess.run([sys.executable, "-m", "mav_ahrs.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, env=e, timeout=timeout)
+
+
+def simulate_arrays(scenario: str, seed: int, params, duration_s=None):
+    """(SimData, mag rows merged onto IMU rows, has_mag) for a scenario."""
+    from mav_ahrs.sim.sensors import simulate_sensors
+    from mav_ahrs.sim.trajectory import make_trajectory
+
+    d = simulate_sensors(make_trajectory(scenario, duration_s, seed=seed), params.simulation, seed=seed)
+    n = d.t_imu_s.size
+    mag = np.full((n, 3), np.nan)
+    has = np.zeros(n, dtype=bool)
+    idx = np.searchsorted(d.t_imu_s, d.t_mag_s)
+    mag[idx] = d.mag_gauss
+    has[idx] = True
+    return d, mag, has
+
+
+def rms_errors_deg(scenario: str, seed: int, params, duration_s=None):
+    """RMS roll, pitch, yaw error (deg) of the batch estimator on a fresh simulation, over aligned samples."""
+    from mav_ahrs.core.quat import quat_to_euler, wrap_pi
+    from mav_ahrs.estimator import estimate_batch
+
+    d, mag, has = simulate_arrays(scenario, seed, params, duration_s)
+    r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, params)
+    e = np.degrees(wrap_pi(quat_to_euler(r.q_nb) - d.euler_true_rad))[r.valid]
+    return np.sqrt(np.mean(e ** 2, axis=0))
+
+
+@pytest.fixture(scope="session")
+def mti():
+    from mav_ahrs.params import load_params
+
+    return load_params("xsens_mti")

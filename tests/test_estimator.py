@@ -1,0 +1,138 @@
+"""Estimator API: live per-sensor updates == batch, bad samples skipped and counted, P stays SPD, output unit."""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, rms_errors_deg, simulate_arrays
+from mav_ahrs.core import layout as L
+from mav_ahrs.estimator import Estimator, estimate_batch
+
+
+def test_live_updates_equal_batch(mti):
+    d, mag, has = simulate_arrays("high-dynamic", 5, mti, duration_s=30)
+    batch = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, mti)
+    est = Estimator(mti)
+    q_live = np.empty_like(batch.q_nb)
+    for i in range(d.t_imu_s.size):
+        if has[i]:
+            est.update_mag(mag[i])
+        est.update_imu(d.t_imu_s[i], d.gyr_rad_s[i], d.acc_m_s2[i])
+        q_live[i] = est.quaternion
+    assert np.array_equal(q_live, batch.q_nb)  # one kernel, bit-identical
+    e = est.estimate()
+    assert e.aligned and e.mode in ("non-acc", "low-acc", "high-acc")
+    assert np.allclose(e.p_diag, batch.info[-1, L.I_PDIAG:L.I_PDIAG + 9])
+
+
+def test_output_is_always_a_unit_quaternion_and_P_spd(mti):
+    d, mag, has = simulate_arrays("high-dynamic", 6, mti, duration_s=60)
+    est = Estimator(mti)
+    r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, estimator=est)
+    assert np.isfinite(r.q_nb).all()
+    assert np.allclose(np.linalg.norm(r.q_nb, axis=1), 1.0, atol=1e-12)
+    assert np.allclose(est.P, est.P.T, atol=0.0)
+    assert np.linalg.eigvalsh(est.P).min() > 0
+
+
+def test_bad_samples_are_skipped_counted_and_never_reach_the_state(mti):
+    d, mag, has = simulate_arrays("low-dynamic", 7, mti, duration_s=20)
+    clean = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, mti)
+    t, gyr, acc = d.t_imu_s.copy(), d.gyr_rad_s.copy(), d.acc_m_s2.copy()
+    mag2 = mag.copy()
+    # insert bad rows: NaN gyro, inf accel, saturated gyro, time going backwards, NaN magnetometer
+    bad_rows = []
+    for k, (col, val) in enumerate([("gyr", np.nan), ("acc", np.inf), ("gyr", 1e3), ("t", None), ("acc", -np.inf)]):
+        i = 500 + 300 * k
+        bad_rows.append((i, col, val))
+    rows_t, rows_g, rows_a, rows_m, rows_h = list(t), list(gyr), list(acc), list(mag2), list(has)
+    for off, (i, col, val) in enumerate(bad_rows):
+        j = i + off
+        g, a, tt = rows_g[j].copy(), rows_a[j].copy(), rows_t[j]
+        if col == "gyr":
+            g[1] = val
+        elif col == "acc":
+            a[2] = val
+        else:
+            tt = rows_t[j] - 0.5  # backwards
+        rows_t.insert(j + 1, tt if col == "t" else rows_t[j])  # duplicate time for the value faults too
+        rows_g.insert(j + 1, g)
+        rows_a.insert(j + 1, a)
+        rows_m.insert(j + 1, np.array([np.nan, 0.0, 0.0]))
+        rows_h.insert(j + 1, True)  # a NaN magnetometer sample arrives with each bad row
+    r = estimate_batch(np.array(rows_t), np.array(rows_g), np.array(rows_a), np.array(rows_m), np.array(rows_h),
+                       mti)
+    st = r.stats
+    assert st["skipped_nonfinite"] == 3 and st["skipped_saturated"] == 1 and st["skipped_time"] == 1
+    assert st["skipped_mag"] == 5
+    good = r.status >= 0
+    assert good.sum() == clean.q_nb.shape[0]
+    assert np.array_equal(r.q_nb[good], clean.q_nb)  # the bad rows changed nothing
+    assert np.isfinite(r.q_nb).all()
+
+
+def test_gap_holds_attitude_and_is_counted(mti):
+    d, mag, has = simulate_arrays("stationary", 8, mti, duration_s=20)
+    keep = (d.t_imu_s < 8) | (d.t_imu_s > 9)  # a 1 s hole in the IMU stream
+    r = estimate_batch(d.t_imu_s[keep], d.gyr_rad_s[keep], d.acc_m_s2[keep], mag[keep], has[keep], mti)
+    assert r.stats["gaps"] == 1
+    assert np.isfinite(r.q_nb).all()
+
+
+def test_initial_alignment_within_1deg_on_a_stationary_log(mti):
+    from mav_ahrs.core.quat import quat_to_euler, wrap_pi
+
+    for seed in (21, 22, 23):
+        d, mag, has = simulate_arrays("stationary", seed, mti, duration_s=5)
+        r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, mti)
+        i = int(np.flatnonzero(r.status == L.ST_ALIGNED)[0])
+        assert d.t_imu_s[i] - d.t_imu_s[0] == pytest.approx(mti.init.align_window_s, abs=0.02)
+        err = np.degrees(np.abs(wrap_pi(quat_to_euler(r.q_nb[i]) - d.euler_true_rad[i])))
+        assert err.max() < 1.0, err
+        # the 1 °/s-class gyro bias is taken from the still window (mean of 1 s: σ ≈ 0.05 °/s)
+        assert np.abs(np.degrees(r.gyro_bias[i] - d.gyro_bias_rad_s[i])).max() < 0.25
+
+
+def test_tilt_is_limited_by_the_accelerometer_bias(mti):
+    """A documented physical limit, not a filter property: with Table 2's 2 mg accelerometer bias, the level
+    attitude the filter converges to is off by bias/g (≈ 0.11° per 2 mg), as §2 of the paper says."""
+    from mav_ahrs.core.quat import quat_to_euler, wrap_pi
+
+    from mav_ahrs.core.compass import accel_tilt
+
+    p = mti.replace(**{"simulation.acc_bias_m_s2": 0.0196})
+    d, mag, has = simulate_arrays("stationary", 31, p, duration_s=120)
+    r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, p)
+    err = wrap_pi(quat_to_euler(r.q_nb[500:]) - d.euler_true_rad[500:]).mean(axis=0)  # averages the tilt wander
+    pitch_acc, roll_acc = accel_tilt(*d.acc_m_s2.mean(axis=0))  # eq. 2 on the biased accelerometer
+    expected = np.array([roll_acc, pitch_acc]) - d.euler_true_rad[-1, :2]
+    assert np.abs(np.degrees(expected)).max() > 0.05  # the bias is visible...
+    assert np.allclose(err[:2], expected, atol=math.radians(0.04))  # ...and the filter converges onto it
+
+
+@pytest.mark.parametrize("scenario,seed", [("stationary", 41)])
+def test_pure_python_kernel_matches_numba(mti, scenario, seed):
+    """The kernel runs unchanged without numba (MAV_AHRS_NO_NUMBA=1): same numbers."""
+    code = (
+        "import sys, numpy as np; sys.path.insert(0, 'tests');"
+        "from conftest import simulate_arrays; from mav_ahrs.params import load_params;"
+        "from mav_ahrs.estimator import estimate_batch; from mav_ahrs.core._jit import JIT_ENABLED;"
+        "p = load_params('xsens_mti');"
+        f"d, m, h = simulate_arrays('{scenario}', {seed}, p, duration_s=3);"
+        "r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, m, h, p);"
+        "np.save(sys.argv[1], r.q_nb); print(JIT_ENABLED)"
+    )
+    outs = {}
+    for flag in ("0", "1"):
+        path = ROOT / f".pytest_cache_q_{flag}.npy"
+        env = dict(os.environ, MAV_AHRS_NO_NUMBA=flag)
+        cp = subprocess.run([sys.executable, "-c", code, str(path)], cwd=ROOT, env=env, capture_output=True,
+                            text=True, timeout=300)
+        assert cp.returncode == 0, cp.stderr
+        assert cp.stdout.strip() == ("True" if flag == "0" else "False")
+        outs[flag] = np.load(path)
+        path.unlink()
+    assert np.allclose(outs["0"], outs["1"], atol=1e-12)
