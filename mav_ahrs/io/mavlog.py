@@ -83,6 +83,39 @@ def _check_file(path: Path) -> None:
         raise LogError(f"log {path}: unknown log type '{path.suffix}' (expected .bin dataflash or .tlog telemetry)")
 
 
+class _Captured:
+    text = ""
+
+
+@contextlib.contextmanager
+def _captured_output():
+    """Capture what pymavlink prints about corrupt data (Python-level and C-level writes to fd 1/2)."""
+    import sys
+    import tempfile
+
+    cap = _Captured()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        saved = []
+        try:
+            for fd in (1, 2):
+                try:
+                    saved.append((fd, os.dup(fd)))
+                    os.dup2(tmp.fileno(), fd)
+                except OSError:
+                    pass
+            buf = io.StringIO()
+            with contextlib.redirect_stderr(buf), contextlib.redirect_stdout(buf):
+                yield cap
+        finally:
+            for fd, old in saved:
+                os.dup2(old, fd)
+                os.close(old)
+            tmp.seek(0)
+            cap.text = tmp.read().decode(errors="replace") + buf.getvalue()
+
+
 _SKIP_RE = re.compile(r"Skipped (\d+) bad bytes")
 
 
@@ -97,9 +130,8 @@ def read_log(path: str | os.PathLike, imu_instance: int = 0, mag_instance: int =
     (instance field I, or IMU2/MAG2 for instance 1 in old logs, SCALED_IMU2 for 1 in tlogs)."""
     path = Path(path)
     _check_file(path)
-    captured = io.StringIO()
     try:
-        with contextlib.redirect_stderr(captured), contextlib.redirect_stdout(captured):
+        with _captured_output() as captured:
             if path.suffix.lower() == ".bin":
                 log = _read_dataflash(path, imu_instance, mag_instance, progress)
             else:
@@ -109,7 +141,7 @@ def read_log(path: str | os.PathLike, imu_instance: int = 0, mag_instance: int =
     except Exception as e:  # pymavlink raises assorted errors on garbage
         raise LogError(f"log {path} cannot be parsed ({type(e).__name__}: {e}): is it a complete "
                        f"{'dataflash' if path.suffix.lower() == '.bin' else 'telemetry'} log?") from None
-    log.corrupt_bytes += _count_corrupt(captured.getvalue())
+    log.corrupt_bytes += _count_corrupt(captured.text)
     if log.corrupt_bytes:
         log.notes.append(f"skipped {log.corrupt_bytes} bytes of corrupt data")
     if log.bad_packets:

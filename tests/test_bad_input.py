@@ -1,0 +1,146 @@
+"""Bad input: one-line error naming what and where, exit code 2, no traceback; readable parts still replay."""
+import random
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, run_cli
+from mav_ahrs.io.writers import DataflashWriter
+
+
+def one_line_error(cp, *needles):
+    assert cp.returncode == 2, (cp.returncode, cp.stdout, cp.stderr)
+    err = cp.stderr.strip()
+    assert "Traceback" not in cp.stderr and len(err.splitlines()) == 1, cp.stderr
+    assert err.startswith("mav-ahrs: error: ")
+    for n in needles:
+        assert n in err, err
+    return err
+
+
+def test_missing_log(tmp_path):
+    one_line_error(run_cli("replay", tmp_path / "nope.bin"), "nope.bin", "not found")
+
+
+def test_empty_log(tmp_path):
+    (tmp_path / "e.bin").write_bytes(b"")
+    one_line_error(run_cli("replay", tmp_path / "e.bin"), "e.bin", "empty")
+
+
+@pytest.mark.parametrize("suffix", [".bin", ".tlog"])
+def test_random_bytes(tmp_path, suffix):
+    f = tmp_path / f"r{suffix}"
+    f.write_bytes(random.Random(5).randbytes(100_000))
+    one_line_error(run_cli("replay", f), f.name, "no IMU samples")
+
+
+def test_unknown_extension(tmp_path):
+    f = tmp_path / "x.csv"
+    f.write_text("a,b\n")
+    one_line_error(run_cli("replay", f), "x.csv", "unknown log type")
+
+
+@pytest.mark.parametrize("name,cut", [("low_dynamic.bin", 400_000), ("high_dynamic.tlog", 300_123)])
+def test_truncated_log_replays_what_is_there(tmp_path, name, cut):
+    f = tmp_path / name
+    f.write_bytes((ROOT / "sitl_logs" / name).read_bytes()[:cut])
+    cp = run_cli("replay", f, "--params", "xsens_mti")
+    assert cp.returncode == 0, cp.stderr
+    assert "vs truth" in cp.stdout
+
+
+@pytest.mark.parametrize("name", ["low_dynamic.bin", "high_dynamic.tlog"])
+def test_corrupt_records_are_skipped_and_reported(tmp_path, name):
+    d = bytearray((ROOT / "sitl_logs" / name).read_bytes())
+    rng = random.Random(3)
+    for _ in range(40):
+        i = rng.randrange(20_000, len(d) - 100)
+        d[i:i + 16] = rng.randbytes(16)
+    f = tmp_path / name
+    f.write_bytes(bytes(d))
+    cp = run_cli("replay", f, "--params", "xsens_mti", "--json", tmp_path / "o.json")
+    assert cp.returncode == 0, cp.stderr
+    assert "Traceback" not in cp.stderr and "bad header" not in cp.stderr + cp.stdout
+    assert ("bytes of corrupt data" in cp.stdout) or ("corrupt packets" in cp.stdout)
+    import json
+
+    j = json.load(open(tmp_path / "o.json"))
+    assert j["samples"]["imu"] > 9000  # most of the 12001 samples still replay
+    assert j["vs_truth"]["samples"] > 900
+
+
+def _write_log(path, imu=True, mag=True, bad_values=False):
+    with DataflashWriter(path) as w:
+        w.add_format("IMU", "QBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ")
+        w.add_format("MAG", "QBhhhhhh", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ")
+        for i in range(400):
+            t = 1_000_000 + i * 10_000
+            if mag and i % 10 == 0:
+                w.write("MAG", t, 0, 250, 0, 430, 0, 0, 0)
+            if imu:
+                g = [0.001, -0.002, 0.0005]
+                a = [0.0, 0.0, -9.81]
+                if bad_values and i in (100, 200, 300):
+                    g[0] = float("nan")
+                if bad_values and i == 250:
+                    a[2] = float("inf")
+                w.write("IMU", t, 0, *g, *a)
+
+
+def test_log_without_mag_says_so(tmp_path):
+    _write_log(tmp_path / "nomag.bin", mag=False)
+    one_line_error(run_cli("replay", tmp_path / "nomag.bin"), "nomag.bin", "no magnetometer samples", "MAG")
+
+
+def test_log_without_imu_says_so(tmp_path):
+    _write_log(tmp_path / "noimu.bin", imu=False)
+    one_line_error(run_cli("replay", tmp_path / "noimu.bin"), "noimu.bin", "no IMU samples", "IMU")
+
+
+def test_nan_and_inf_samples_in_a_log_are_skipped_and_counted(tmp_path):
+    _write_log(tmp_path / "nan.bin", bad_values=True)
+    cp = run_cli("replay", tmp_path / "nan.bin", "--csv", tmp_path / "o.csv")
+    assert cp.returncode == 0, cp.stderr
+    assert "skipped samples: 4 non-finite" in cp.stdout
+    rows = (tmp_path / "o.csv").read_text().splitlines()
+    assert len(rows) == 1 + 396
+    assert "nan" not in (tmp_path / "o.csv").read_text().lower()
+
+
+# ------------------------------------------------------------------------------------------------ params files
+
+@pytest.mark.parametrize("text,needles", [
+    ("sensor: [1, 2", ["not valid YAML", "line"]),
+    ("sensor:\n  bogus_key: 1\n", ["unknown key 'sensor.bogus_key'"]),
+    ("nonsense: 1\n", ["unknown key 'nonsense'"]),
+    ("adaptive:\n  k: fast\n", ["adaptive.k", "must be a number"]),
+    ("sensor:\n  compass_std_deg: -0.5\n", ["sensor.compass_std_deg", "must not be negative"]),
+    ("sensor:\n  acc_std_m_s2: [0.1, -0.1, 0.1]\n", ["sensor.acc_std_m_s2", "must not be negative"]),
+    ("init:\n  align_gyro_bias: 3\n", ["init.align_gyro_bias", "true or false"]),
+    ("strategy: kalman\n", ["strategy must be one of"]),
+    ("options:\n  heading_tilt: gps\n", ["options.heading_tilt", "accelerometer, filter"]),
+    ("- 1\n- 2\n", ["top level must be a mapping"]),
+])
+def test_bad_params_file(tmp_path, text, needles):
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    one_line_error(run_cli("replay", ROOT / "sitl_logs" / "stationary.bin", "--params", f), "p.yaml", *needles)
+
+
+def test_missing_params_file(tmp_path):
+    one_line_error(run_cli("replay", ROOT / "sitl_logs" / "stationary.bin", "--params", tmp_path / "none.yaml"),
+                   "none.yaml", "not found")
+
+
+def test_shipped_params_load():
+    from mav_ahrs.params import load_params
+
+    for name in ("default", "xsens_mti", "ardupilot_sitl"):
+        p = load_params(name)
+        assert p.strategy == "liwang2013"
+    assert load_params("xsens_mti").simulation.gyro_bias_deg_s == 1.0  # Table 2
+
+
+def test_unwritable_output_is_one_line(tmp_path):
+    one_line_error(run_cli("replay", ROOT / "sitl_logs" / "stationary.bin", "--csv", "/proc/nope/o.csv"),
+                   "/proc/nope/o.csv")

@@ -1,0 +1,166 @@
+"""Simulated logs are real ArduPilot logs: pymavlink's own readers and mavlogdump.py accept them; replay reads them
+and the shared real logs."""
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from conftest import ROOT, run_cli, shared_log
+from mav_ahrs.io.mavlog import read_log
+
+
+def mavlogdump():
+    p = shutil.which("mavlogdump.py") or str(Path(sysconfig.get_path("scripts")) / "mavlogdump.py")
+    assert Path(p).exists(), "pymavlink's mavlogdump.py not installed"
+    return p
+
+
+@pytest.fixture(scope="module")
+def sim_logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sim")
+    out = {}
+    for name, extra in [("hd.bin", []), ("hd.tlog", []), ("hd_raw.tlog", ["--tlog-imu", "RAW_IMU"]),
+                        ("hd_scaled3.tlog", ["--tlog-imu", "SCALED_IMU3"])]:
+        cp = run_cli("simulate", "--scenario", "high-dynamic", "--duration", "20", "--seed", "77", "--out", d / name,
+                     *extra)
+        assert cp.returncode == 0, cp.stderr
+        out[name] = d / name
+    return out
+
+
+def test_dataflash_is_read_by_pymavlink(sim_logs):
+    m = mavutil.mavlink_connection(str(sim_logs["hd.bin"]))
+    counts = {}
+    dec = None
+    while (msg := m.recv_match()) is not None:
+        counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+        if msg.get_type() == "PARM" and msg.Name == "COMPASS_DEC":
+            dec = msg.Value
+    assert counts["IMU"] == 2001 and counts["MAG"] == 2001 and counts["SIM"] == 2001 and counts["ATT"] > 150
+    assert dec == pytest.approx(np.radians(12.8), rel=1e-6)
+
+
+@pytest.mark.parametrize("name,imu", [("hd.tlog", "HIGHRES_IMU"), ("hd_raw.tlog", "RAW_IMU"),
+                                      ("hd_scaled3.tlog", "SCALED_IMU3")])
+def test_tlog_is_read_by_pymavlink(sim_logs, name, imu):
+    m = mavutil.mavlink_connection(str(sim_logs[name]))
+    counts = {}
+    while (msg := m.recv_match()) is not None:
+        counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    assert counts[imu] == 2001 and counts["SIMSTATE"] > 150 and counts["ATTITUDE"] > 150
+    assert counts.get("BAD_DATA", 0) == 0
+
+
+@pytest.mark.parametrize("name,types", [("hd.bin", "IMU,MAG,SIM,ATT,PARM"), ("hd.tlog", "HIGHRES_IMU,SIMSTATE")])
+def test_mavlogdump_reads_them(sim_logs, name, types):
+    cp = subprocess.run([sys.executable, mavlogdump(), "--types", types, str(sim_logs[name])], capture_output=True,
+                        text=True, timeout=120)
+    assert cp.returncode == 0, cp.stderr
+    first = types.split(",")[0]
+    assert cp.stdout.count(f"{first} {{") == 2001
+
+
+def test_units_survive_the_round_trip(sim_logs):
+    """IMU in the .bin equals the simulator's SI values; MAG in milligauss reads back as gauss (1 mG steps); the
+    RAW_IMU tlog carries mG / mrad/s / mgauss and converts back within its quantisation."""
+    a = read_log(sim_logs["hd.bin"])
+    b = read_log(sim_logs["hd_raw.tlog"])
+    assert a.n_imu == b.n_imu == 2001
+    assert np.allclose(a.gyr_rad_s, b.gyr_rad_s, atol=0.6e-3)
+    assert np.allclose(a.acc_m_s2, b.acc_m_s2, atol=0.6e-3 * 9.81)
+    m = a.mag_gauss[a.has_mag]
+    assert np.allclose(m * 1000, np.round(m * 1000))
+    assert 0.45 < np.linalg.norm(m, axis=1).mean() < 0.55
+    assert a.truth.name == "SIM" and b.truth.name == "SIMSTATE"
+    assert a.declination_rad == pytest.approx(b.declination_rad, rel=1e-6)
+
+
+def test_replay_csv_json_plot(sim_logs, tmp_path):
+    csv, js, png = tmp_path / "o.csv", tmp_path / "o.json", tmp_path / "o.png"
+    cp = run_cli("replay", sim_logs["hd.bin"], "--params", "xsens_mti", "--csv", csv, "--json", js, "--plot", png)
+    assert cp.returncode == 0, cp.stderr
+    assert "vs truth (SIM)" in cp.stdout and "declination 12.80° (log COMPASS_DEC)" in cp.stdout
+    import csv as csvmod
+    import json
+
+    rows = list(csvmod.DictReader(open(csv)))
+    assert len(rows) == 2001
+    for col in ("time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha"):
+        assert col in rows[0]
+    assert float(rows[0]["time_s"]) == pytest.approx(5.0)  # the log's TimeUS * 1e-6
+    assert float(rows[-1]["time_s"]) == pytest.approx(25.0)
+    assert {r["mode"] for r in rows} >= {"align", "non-acc", "high-acc"}
+    q = np.array([[float(r[c]) for c in ("qw", "qx", "qy", "qz")] for r in rows])
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-7)
+    j = json.load(open(js))
+    assert j["vs_truth"]["reference"] == "SIM" and j["samples"]["imu"] == 2001
+    assert png.stat().st_size > 10_000
+
+
+def test_tlog_time_is_time_usec(sim_logs, tmp_path):
+    csv = tmp_path / "t.csv"
+    cp = run_cli("replay", sim_logs["hd_scaled3.tlog"], "--params", "xsens_mti", "--csv", csv)
+    assert cp.returncode == 0, cp.stderr
+    lines = csv.read_text().splitlines()
+    assert lines[1].startswith("5.000000,")  # SCALED_IMU3 time_boot_ms * 1e-3
+
+
+def test_committed_logs_are_reproducible(tmp_path):
+    """sitl_logs/ is exactly what scripts/make_sitl_logs.py writes (deterministic seeds)."""
+    cp = run_cli("simulate", "--scenario", "stationary", "--seed", "1001", "--duration", "30", "--out",
+                 tmp_path / "s.bin")
+    assert cp.returncode == 0, cp.stderr
+    assert (tmp_path / "s.bin").read_bytes() == (ROOT / "sitl_logs" / "stationary.bin").read_bytes()
+
+
+# ------------------------------------------------------------------------------------------------ real logs
+
+def test_copter47_sitl_against_sim_truth():
+    """ArduCopter 4.7 SITL: roll and pitch <= 1.0°, yaw <= 2.0° against SIM, with params/ardupilot_sitl.yaml."""
+    from mav_ahrs.params import load_params
+    from mav_ahrs.pipeline import replay
+
+    r = replay(shared_log("sitl_copter47_guided.bin"), load_params("ardupilot_sitl"))
+    roll, pitch, yaw = r.vs_truth.rms_deg
+    assert r.vs_truth.reference == "SIM" and r.vs_truth.n > 300
+    assert roll <= 1.0 and pitch <= 1.0 and yaw <= 2.0, r.vs_truth.rms_deg
+    # the paper-faithful compass (accelerometer tilt, eq. 2) passes too, with less margin on yaw
+    r2 = replay(shared_log("sitl_copter47_guided.bin"),
+                load_params("ardupilot_sitl").replace(**{"options.heading_tilt": "accelerometer"}))
+    assert max(r2.vs_truth.rms_deg[:2]) <= 1.0 and r2.vs_truth.rms_deg[2] <= 2.0, r2.vs_truth.rms_deg
+    assert r.declination_source == "log COMPASS_DEC"
+
+
+def test_copter47_imu_instance_is_selectable():
+    a = read_log(shared_log("sitl_copter47_guided.bin"), imu_instance=0)
+    b = read_log(shared_log("sitl_copter47_guided.bin"), imu_instance=1, mag_instance=1)
+    assert a.n_imu > 800 and b.n_imu > 800
+    assert not np.array_equal(a.gyr_rad_s[:100], b.gyr_rad_s[:100])
+
+
+def test_copter33_timems_and_imu2_mag2():
+    a = read_log(shared_log("copter33_log171.bin"))
+    b = read_log(shared_log("copter33_log171.bin"), imu_instance=1, mag_instance=1)
+    assert a.imu_source == "IMU" and b.imu_source == "IMU instance 1"
+    assert a.n_imu == b.n_imu == 11916 and a.n_mag > 2000 and b.n_mag > 2000
+    assert a.t_s[0] == pytest.approx(11.46)  # TimeMS * 1e-3
+    assert a.truth is None and a.autopilot.name == "ATT"
+    cp = run_cli("replay", shared_log("copter33_log171.bin"), "--params", "ardupilot_sitl", "--imu", "1",
+                 "--mag", "1", "--end", "200")
+    assert cp.returncode == 0, cp.stderr
+    assert "vs the autopilot's estimate (ATT; no truth in this log)" in cp.stdout
+
+
+def test_plane_tlog_raw_imu_and_scaled_imu2():
+    a = read_log(shared_log("sitl_plane_vtol.tlog"))
+    b = read_log(shared_log("sitl_plane_vtol.tlog"), imu_instance=1)
+    assert a.imu_source == "RAW_IMU" and b.imu_source == "SCALED_IMU2"
+    assert a.n_imu > 700 and b.n_imu > 700 and a.truth.name == "SIMSTATE"
+    cp = run_cli("compare", shared_log("sitl_plane_vtol.tlog"), "--params", "ardupilot_sitl")
+    assert cp.returncode == 0, cp.stderr
+    assert "liwang2013 (AKF_III)" in cp.stdout and "autopilot (ATTITUDE)" in cp.stdout
