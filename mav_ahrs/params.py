@@ -96,7 +96,7 @@ class SimulationParams:
     gyro_rrw_rad_s2_sqrt_hz: float = 2.0e-5  # bias random walk
     gyro_scale_error: float = 0.002  # 1σ per-axis scale-factor error
     gyro_quant_rad_s: float = 0.0  # quantisation step (0 = none)
-    acc_bias_m_s2: float = 0.0049  # 1σ per-axis residual bias after calibration (see README: 2 mg caps tilt at 0.11°)
+    acc_bias_m_s2: float = 0.0025  # 1σ per-axis residual bias after calibration (Table 1 level; 2 mg caps tilt at 0.11°)
     acc_noise_m_s2_sqrt_hz: float = 1.0e-3  # white noise density
     acc_quant_m_s2: float = 0.0
     mag_noise_gauss: float = 0.001  # per-sample σ

@@ -3,21 +3,22 @@
 strategy: liwang2013            # liwang2013 (AKF_III) | wang2004 (AKF_I) | munguia2011 (AKF_II) | fixed
 
 sensor:                         # what the filter assumes (Q eq. 22, R eqs. 23-24, P0)
-  gyro_arw_rad_s_sqrt_hz: 8.7e-4          # MTi rate noise 0.05 deg/s/sqrt(Hz) -> Q_a
+  gyro_arw_rad_s_sqrt_hz: 2.6e-3          # Q_a: 3x the MTi's 0.05 deg/s/sqrt(Hz), covers scale/coning errors
   gyro_rrw_rad_s2_sqrt_hz: 1.0e-5         # bias random walk -> Q_b
   gyro_scale_stability_per_sqrt_s: 1.0e-5 # scale-factor random walk -> Q_s
   gyro_bias_init_rad_s: 0.01745           # Table 2: gyro bias 1 deg/s (1 sigma) -> P0
   gyro_scale_init: 0.005                  # 0.5 % (1 sigma) -> P0
-  acc_std_m_s2: [0.2, 0.2, 0.2]           # sigma_fb of eq. 24 (sensor noise + unmodelled motion), m/s^2
-  compass_std_deg: 0.5                    # §4: expected compass accuracy after calibration
+  acc_std_m_s2: [0.6, 0.6, 0.6]           # sigma_fb of eq. 24: sensor noise + undetected motion, m/s^2
+  compass_std_deg: 3.0                    # the MTi compass is good to 0.5 deg (§4), but its errors are
+                                          # correlated over seconds (tilt from eq. 2), so R is wider
   gyro_range_rad_s: 5.23                  # MTi: +-300 deg/s
   acc_range_m_s2: 49.0                    # MTi: +-50 m/s^2 (5 g)
   mag_norm_min_gauss: 0.05
   mag_norm_max_gauss: 5.0
 
 adaptive:                       # §3.3.2
-  k: 10000.0                    # additive noise scale of eq. 26 (k alpha^2, k (alpha/g)^2)
-  th_acc_m_s2: 0.1              # Th_acc: above it, high-acceleration mode (eq. 27)
+  k: 60.0                       # additive noise scale of eq. 26 (k alpha^2, k (alpha/g)^2)
+  th_acc_m_s2: 0.03             # Th_acc: above it, high-acceleration mode (eq. 27)
   th_large: 1.0e+6              # Th_L of eq. 27
   acc_gate_sigma: 0.0           # off (not in the paper)
   heading_gate_sigma: 0.0       # off (not in the paper)
@@ -50,8 +51,9 @@ simulation:                     # errors injected by `mav-ahrs simulate` (the fi
   gyro_rrw_rad_s2_sqrt_hz: 2.0e-5
   gyro_scale_error: 0.002
   gyro_quant_rad_s: 0.0
-  acc_bias_m_s2: 0.0049         # residual after calibration (0.5 mg, 1 sigma); Table 2's 2 mg is the datasheet
-                                # bound, which caps tilt accuracy at ~0.11 deg (§2) - see README
+  acc_bias_m_s2: 0.0025         # residual bias after calibration, 1 sigma per axis (0.25 mg): the level that Table 1's
+                                # 0.015 deg tilt RMS implies. Table 2's 2 mg datasheet figure would cap tilt at
+                                # ~0.11 deg (§2) and heading at ~0.2 deg, whatever the filter - see README
   acc_noise_m_s2_sqrt_hz: 1.0e-3
   acc_quant_m_s2: 0.0
   mag_noise_gauss: 0.001

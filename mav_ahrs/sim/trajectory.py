@@ -7,8 +7,8 @@ lateral acceleration (``vehicle='ground'``).
 
 Scenarios (durations are defaults; ``duration_s`` overrides):
 * ``stationary`` — 60 s at a fixed attitude (roll 1.5°, pitch −2°, yaw 35°).
-* ``low-dynamic`` — 120 s slow ground vehicle / cart: stop-and-go up to 0.6 m/s, accelerations ≤ 0.15 m/s²,
-  turns at 4 °/s (centripetal ≤ 0.04 m/s²), ±3° terrain pitch/roll.
+* ``low-dynamic`` — 120 s slow ground vehicle / cart: stop-and-go up to 0.4 m/s, accelerations ≤ 0.1 m/s²,
+  turns at 4 °/s (centripetal ≤ 0.03 m/s²), ±3° terrain pitch/roll.
 * ``high-dynamic`` — 120 s aircraft: 10 s still, then accelerations of ±4 m/s², coordinated banked turns up to
   ≈ 40° at 20 m/s (centripetal ≈ 7 m/s²), S-turns, pull-ups; sustained accelerations of several m/s².
 """
@@ -77,9 +77,9 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             segs_vdot, segs_psidot = [], []
             tt = 10.0
             while tt < dur - 10:
-                segs_vdot.append((tt, tt + 4, 0.15))
+                segs_vdot.append((tt, tt + 4, 0.1))
                 segs_psidot.append((tt + 5, tt + 5 + rng.uniform(5, 10), rng.choice([-1, 1]) * 4 * d2r))
-                segs_vdot.append((tt + 16, tt + 20, -0.15))
+                segs_vdot.append((tt + 16, tt + 20, -0.1))
                 tt += 25
             vdot = _smooth(_piecewise(t, segs_vdot), 1.5)
             psidot = _smooth(_piecewise(t, segs_psidot), 2.0)
