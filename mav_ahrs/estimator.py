@@ -55,7 +55,7 @@ class Estimator:
     def __init__(self, params: Params | None = None):
         self.params = params if params is not None else Params()
         self.coef = derive_coefficients(self.params)
-        self.q, self.P, self.gb, self.gs, self.s = akf.new_state_arrays()
+        self.q, self.P, self.gb, self.gs, self.s, self.W = akf.new_state_arrays()
         akf.reset_state(self.q, self.P, self.gb, self.gs, self.s, self.coef)
         self.last_status = L.ST_ALIGNING
         self.time_s = float("nan")
@@ -85,7 +85,7 @@ class Estimator:
 
         Returns the kernel status (``layout.ST_*``): negative means the sample was skipped (non-finite, saturated,
         time not increasing) and counted; the state is untouched then."""
-        st = akf.process_imu(self.q, self.P, self.gb, self.gs, self.s, float(t_s),
+        st = akf.process_imu(self.q, self.P, self.gb, self.gs, self.s, self.W, float(t_s),
                              float(gyr_rad_s[0]), float(gyr_rad_s[1]), float(gyr_rad_s[2]),
                              float(acc_m_s2[0]), float(acc_m_s2[1]), float(acc_m_s2[2]), self.coef)
         self.last_status = st
@@ -127,19 +127,19 @@ class Estimator:
         }
 
     def estimate(self) -> Estimate:
-        e = quat_to_euler(self.q)
+        w, x, y, z = self.q.tolist()
         return Estimate(
             time_s=self.time_s,
             q_nb=self.q.copy(),
-            roll_rad=float(e[0]),
-            pitch_rad=float(e[1]),
-            yaw_rad=float(e[2]),
+            roll_rad=math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+            pitch_rad=math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x)))),
+            yaw_rad=math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
             mode=self.mode,
             alpha_m_s2=self.alpha_m_s2,
             gyro_bias_rad_s=self.gb.copy(),
             gyro_scale=self.gs.copy(),
             rate_rad_s=self.s[L.S_W:L.S_W + 3].copy(),
-            p_diag=np.diag(self.P).copy(),
+            p_diag=self.P.diagonal().copy(),
             aligned=self.aligned,
         )
 
@@ -199,7 +199,7 @@ def estimate_batch(t_s, gyr_rad_s, acc_m_s2, mag_gauss=None, has_mag=None, param
     est = estimator if estimator is not None else Estimator(params)
     out_q = np.empty((n, 4))
     out_info = np.empty((n, L.N_INFO))
-    akf.run_batch(t, gyr, acc, mag, hm, est.q, est.P, est.gb, est.gs, est.s, est.coef, out_q, out_info)
+    akf.run_batch(t, gyr, acc, mag, hm, est.q, est.P, est.gb, est.gs, est.s, est.W, est.coef, out_q, out_info)
     if n:
         est.time_s = float(t[-1])
     return BatchResult(t_s=t, q_nb=out_q, info=out_info, stats=est.stats)

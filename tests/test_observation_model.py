@@ -72,13 +72,13 @@ def test_kernel_residual_signs_match_H():
     assert coef.size == N_COEF
     q_true = quat_from_euler(0.2, -0.3, 1.0)
     psi = np.radians([0.5, -0.4, 0.8])
-    q, P, gb, gs, s = akf.new_state_arrays()
+    q, P, gb, gs, s, W = akf.new_state_arrays()
     akf.init_covariance(P, coef)
     q[:] = quat_mul(quat_from_rotvec(-psi), q_true)
     C = quat_to_dcm(q_true)
     f_b = C.T @ [0, 0, -G]
     akf.process_mag(s, *(C.T @ H_N), coef)
-    akf.measurement_update(q, P, gb, gs, s, *f_b, True, coef)
+    akf.measurement_update(q, P, gb, gs, s, W, *f_b, True, coef)
     def angle_deg(qa):
         d = quat_mul(qa, q_true * [1, -1, -1, -1])
         return 2 * math.degrees(math.acos(min(1.0, abs(d[0]))))

@@ -30,7 +30,53 @@ from .layout import (
     ST_ALIGNED, ST_ALIGNING, ST_GAP, ST_OK, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME, STRAT_FIXED,
     STRAT_LIWANG2013, STRAT_MUNGUIA2011, STRAT_WANG2004,
 )
-from .quat import euler_to_quat_into, quat_mul_into, quat_normalize, quat_to_dcm_into, rotvec_to_quat_into
+from .quat import euler_to_quat_into, quat_normalize, quat_to_dcm_into
+
+
+# ------------------------------------------------------------------------------------------- allocation-free helpers
+# The hot path allocates nothing: small temporaries live in the work array W (N_WORK x 9), see new_state_arrays.
+W_T = 0  # rows 0..2: T of the prediction
+W_M = 3  # rows 3..5: first block row of Φ P
+W_C = 6  # rows 6..8, cols 0..2: C_b^{nc}
+W_B = 9  # P hᵀ of a scalar update
+W_K = 10  # Kalman gain
+W_U = 11  # (I − K h) P hᵀ
+W_X = 12  # error state X of the epoch
+N_WORK = 13
+
+
+@njit
+def quat_rotate_body(q, vx, vy, vz):
+    """q ← q ⊗ q{v} (rotation vector v in the body frame, rad), normalised."""
+    ang = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if ang < 1e-9:
+        bw, bx, by, bz = 1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz
+    else:
+        sn = math.sin(0.5 * ang) / ang
+        bw, bx, by, bz = math.cos(0.5 * ang), sn * vx, sn * vy, sn * vz
+    aw, ax, ay, az = q[0], q[1], q[2], q[3]
+    q[0] = aw * bw - ax * bx - ay * by - az * bz
+    q[1] = aw * bx + ax * bw + ay * bz - az * by
+    q[2] = aw * by - ax * bz + ay * bw + az * bx
+    q[3] = aw * bz + ax * by - ay * bx + az * bw
+    quat_normalize(q)
+
+
+@njit
+def quat_rotate_nav(q, vx, vy, vz):
+    """q ← q{v} ⊗ q (rotation vector v in the navigation frame, rad), normalised."""
+    ang = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if ang < 1e-9:
+        aw, ax, ay, az = 1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz
+    else:
+        sn = math.sin(0.5 * ang) / ang
+        aw, ax, ay, az = math.cos(0.5 * ang), sn * vx, sn * vy, sn * vz
+    bw, bx, by, bz = q[0], q[1], q[2], q[3]
+    q[0] = aw * bw - ax * bx - ay * by - az * bz
+    q[1] = aw * bx + ax * bw + ay * bz - az * by
+    q[2] = aw * by - ax * bz + ay * bw + az * bx
+    q[3] = aw * bz + ax * by - ay * bx + az * bw
+    quat_normalize(q)
 
 
 # --------------------------------------------------------------------------------------------------- state set-up
@@ -72,7 +118,7 @@ def init_covariance(P, coef):
 
 
 @njit
-def predict(q, P, gb, gs, s, gx, gy, gz, dt, coef):
+def predict(q, P, gb, gs, s, W, gx, gy, gz, dt, coef):
     """Time update over dt (s) with the measured rate (gx, gy, gz) rad/s.
 
     Attitude: q ← q ⊗ q{ω dt} with the bias- and scale-corrected rate (and, if enabled, the earth rate removed on the
@@ -87,54 +133,51 @@ def predict(q, P, gb, gs, s, gx, gy, gz, dt, coef):
     s[S_W] = wx
     s[S_W + 1] = wy
     s[S_W + 2] = wz
-    dq = np.empty(4)
-    qn = np.empty(4)
-    rotvec_to_quat_into(wx * dt, wy * dt, wz * dt, dq)
-    quat_mul_into(q, dq, qn)
+    quat_rotate_body(q, wx * dt, wy * dt, wz * dt)
     en, ee, ed = coef[C_WIE], coef[C_WIE + 1], coef[C_WIE + 2]
     earth = en != 0.0 or ee != 0.0 or ed != 0.0
     if earth:
-        rotvec_to_quat_into(-en * dt, -ee * dt, -ed * dt, dq)
-        quat_mul_into(dq, qn, q)
-    else:
-        q[0], q[1], q[2], q[3] = qn[0], qn[1], qn[2], qn[3]
-    quat_normalize(q)
+        quat_rotate_nav(q, -en * dt, -ee * dt, -ed * dt)
 
-    C = np.empty((3, 3))
+    C = W[W_C:W_C + 3, 0:3]
     quat_to_dcm_into(q, C)
     d0, d1, d2 = gx * dt, gy * dt, gz * dt  # eq. 10's G: the measured angular increment
-    # Φ00 = I − [ω_ie×] dt
-    F00 = np.zeros((3, 3))
-    F00[0, 0] = 1.0
-    F00[1, 1] = 1.0
-    F00[2, 2] = 1.0
-    if earth:
-        F00[0, 1] = ed * dt
-        F00[0, 2] = -ee * dt
-        F00[1, 0] = -ed * dt
-        F00[1, 2] = en * dt
-        F00[2, 0] = ee * dt
-        F00[2, 1] = -en * dt
+    # Φ00 = I − [ω_ie×] dt  (f_ij: off-diagonal terms, zero without earth rate)
+    f01, f02, f10, f12, f20, f21 = ed * dt, -ee * dt, -ed * dt, en * dt, ee * dt, -en * dt
     # T = dt P[3:6, :] + diag(G) P[6:9, :]   (so that A P1 + B P2 = −C T)
-    T = np.empty((3, 9))
+    T = W[W_T:W_T + 3]
     for c in range(9):
         T[0, c] = dt * P[3, c] + d0 * P[6, c]
         T[1, c] = dt * P[4, c] + d1 * P[7, c]
         T[2, c] = dt * P[5, c] + d2 * P[8, c]
     # M = first block row of Φ P = Φ00 P[0:3, :] − C T
-    M = np.empty((3, 9))
+    M = W[W_M:W_M + 3]
     for i in range(3):
+        ci0, ci1, ci2 = C[i, 0], C[i, 1], C[i, 2]
         for c in range(9):
-            M[i, c] = (F00[i, 0] * P[0, c] + F00[i, 1] * P[1, c] + F00[i, 2] * P[2, c]
-                       - C[i, 0] * T[0, c] - C[i, 1] * T[1, c] - C[i, 2] * T[2, c])
+            M[i, c] = P[i, c] - ci0 * T[0, c] - ci1 * T[1, c] - ci2 * T[2, c]
+    if earth:
+        for c in range(9):
+            p0, p1, p2 = P[0, c], P[1, c], P[2, c]
+            M[0, c] += f01 * p1 + f02 * p2
+            M[1, c] += f10 * p0 + f12 * p2
+            M[2, c] += f20 * p0 + f21 * p1
     # P'[0:3, 3:9] = M[:, 3:9];  P'[0:3, 0:3] = M[:, 0:3] Φ00ᵀ − V Cᵀ with V = dt M[:,3:6] + M[:,6:9] diag(G)
     for i in range(3):
         v0 = dt * M[i, 3] + d0 * M[i, 6]
         v1 = dt * M[i, 4] + d1 * M[i, 7]
         v2 = dt * M[i, 5] + d2 * M[i, 8]
+        m0, m1, m2 = M[i, 0], M[i, 1], M[i, 2]
         for j in range(3):
-            P[i, j] = (M[i, 0] * F00[j, 0] + M[i, 1] * F00[j, 1] + M[i, 2] * F00[j, 2]
-                       - v0 * C[j, 0] - v1 * C[j, 1] - v2 * C[j, 2])
+            a = M[i, j]  # (M Φ00ᵀ)[i, j] = M[i, j] + Σ_{l≠j} M[i, l] f_jl
+            if earth:
+                if j == 0:
+                    a += m1 * f01 + m2 * f02
+                elif j == 1:
+                    a += m0 * f10 + m2 * f12
+                else:
+                    a += m0 * f20 + m1 * f21
+            P[i, j] = a - v0 * C[j, 0] - v1 * C[j, 1] - v2 * C[j, 2]
         for c in range(3, 9):
             P[i, c] = M[i, c]
             P[c, i] = M[i, c]
@@ -162,7 +205,7 @@ def add_process_noise(P, dt, coef):
 
 
 @njit
-def scalar_update(P, x, j, c, z, r):
+def scalar_update(P, x, W, j, c, z, r):
     """Sequential scalar update with the row h = c·e_j (every row of eq. 20 has a single non-zero).
 
     S = h P hᵀ + r, K = P hᵀ / S, x ← x + K (z − h x), and the Joseph form
@@ -170,23 +213,27 @@ def scalar_update(P, x, j, c, z, r):
     normalised by √S.
     """
     n = 9
-    b = np.empty(n)
+    b = W[W_B]
+    K = W[W_K]
+    u = W[W_U]
     for i in range(n):
         b[i] = c * P[i, j]
     S = c * b[j] + r
-    K = np.empty(n)
+    inv = 1.0 / S
     for i in range(n):
-        K[i] = b[i] / S
+        K[i] = b[i] * inv
     innov = z - c * x[j]
     for i in range(n):
         x[i] += K[i] * innov
-    # U = P − K b ᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c U[:, j]
-    u = np.empty(n)
+    # U = P − K bᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c U[:, j]
+    bj = b[j]
     for i in range(n):
-        u[i] = c * (P[i, j] - K[i] * b[j])
+        u[i] = c * (P[i, j] - K[i] * bj)
     for i in range(n):
+        ki, ui = K[i], u[i]
+        rki = r * ki
         for l in range(i, n):
-            v = P[i, l] - K[i] * b[l] - u[i] * K[l] + r * K[i] * K[l]
+            v = P[i, l] - ki * b[l] - ui * K[l] + rki * K[l]
             P[i, l] = v
             P[l, i] = v
     return innov / math.sqrt(S)
@@ -246,7 +293,7 @@ def wrap_angle(a):
 
 
 @njit
-def measurement_update(q, P, gb, gs, s, ax, ay, az, use_mag, coef):
+def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
     """Measurement update with Z = [δf_N, δf_E, δψ] (eqs. 13–20) and closed-loop correction.
 
     z_N, z_E = −(C_b^{nc} f^b)_{N,E}, since f^n = (0, 0, −g) at rest (eq. 12 with the sign of paper-notes);
@@ -256,7 +303,7 @@ def measurement_update(q, P, gb, gs, s, ax, ay, az, use_mag, coef):
     (C_b^n = (I + [Ψ×]) C_b^{nc}, i.e. q ← q{Ψ} ⊗ q), G_b and G_s the gyro, and X resets to zero.
     """
     g = coef[C_G]
-    C = np.empty((3, 3))
+    C = W[W_C:W_C + 3, 0:3]
     quat_to_dcm_into(q, C)
     fn = C[0, 0] * ax + C[0, 1] * ay + C[0, 2] * az
     fe = C[1, 0] * ax + C[1, 1] * ay + C[1, 2] * az
@@ -266,15 +313,14 @@ def measurement_update(q, P, gb, gs, s, ax, ay, az, use_mag, coef):
     sa0, sa1, sa2 = coef[C_SA2], coef[C_SA2 + 1], coef[C_SA2 + 2]
     rn0 = C[0, 0] * C[0, 0] * sa0 + C[0, 1] * C[0, 1] * sa1 + C[0, 2] * C[0, 2] * sa2
     re0 = C[1, 0] * C[1, 0] * sa0 + C[1, 1] * C[1, 1] * sa1 + C[1, 2] * C[1, 2] * sa2
-    R = np.empty(3)
+    R = s[S_R:S_R + 3]  # the R diagonal of this epoch, kept for diagnostics
     mode = adaptive_r(alpha, rn0, re0, coef[C_SPSI2], coef, R)
     s[S_ALPHA] = alpha
     s[S_MODE] = mode
-    s[S_R] = R[0]
-    s[S_R + 1] = R[1]
-    s[S_R + 2] = R[2]
 
-    x = np.zeros(9)
+    x = W[W_X]
+    for i in range(9):
+        x[i] = 0.0
     acc_gate = coef[C_ACC_GATE]
     # δf_N = −g Ψ_E  → h = −g e_1 ;  δf_E = g Ψ_N → h = g e_0   (eq. 17)
     zn = -fn
@@ -285,11 +331,11 @@ def measurement_update(q, P, gb, gs, s, ax, ay, az, use_mag, coef):
         if abs(zn) > acc_gate * sn or abs(ze) > acc_gate * se:
             s[S_N_GATED] += 1.0
         else:
-            scalar_update(P, x, 1, -g, zn, R[0])
-            scalar_update(P, x, 0, g, ze, R[1])
+            scalar_update(P, x, W, 1, -g, zn, R[0])
+            scalar_update(P, x, W, 0, g, ze, R[1])
     else:
-        scalar_update(P, x, 1, -g, zn, R[0])
-        scalar_update(P, x, 0, g, ze, R[1])
+        scalar_update(P, x, W, 1, -g, zn, R[0])
+        scalar_update(P, x, W, 0, g, ze, R[1])
 
     if use_mag:
         mx, my, mz = s[S_MAG], s[S_MAG + 1], s[S_MAG + 2]
@@ -315,17 +361,12 @@ def measurement_update(q, P, gb, gs, s, ax, ay, az, use_mag, coef):
             if gate > 0.0 and abs(dpsi) > gate * math.sqrt(P[2, 2] + R[2]):
                 s[S_N_GATED] += 1.0
             else:
-                scalar_update(P, x, 2, -1.0, dpsi, R[2])
+                scalar_update(P, x, W, 2, -1.0, dpsi, R[2])
                 s[S_N_HEAD_UPD] += 1.0
         s[S_MAG_PENDING] = 0.0
 
     # closed loop: q ← q{Ψ} ⊗ q, Ĝ_b += X_b, Ĝ_s += X_s, X = 0
-    dq = np.empty(4)
-    qn = np.empty(4)
-    rotvec_to_quat_into(x[0], x[1], x[2], dq)
-    quat_mul_into(dq, q, qn)
-    q[0], q[1], q[2], q[3] = qn[0], qn[1], qn[2], qn[3]
-    quat_normalize(q)
+    quat_rotate_nav(q, x[0], x[1], x[2])
     for i in range(3):
         gb[i] += x[3 + i]
         gs[i] += x[6 + i]
@@ -428,7 +469,7 @@ def process_mag(s, mx, my, mz, coef):
 
 
 @njit
-def process_imu(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef):
+def process_imu(q, P, gb, gs, s, W, t, gx, gy, gz, ax, ay, az, coef):
     """One IMU sample (time s, rate rad/s, specific force m/s², body FRD).  Returns a status code (layout.ST_*).
 
     Bad samples (non-finite, saturated, time not increasing) are counted and never reach the state.
@@ -461,15 +502,15 @@ def process_imu(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef):
         # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap
         s[S_GAPS] += 1.0
         add_process_noise(P, dt, coef)
-        measurement_update(q, P, gb, gs, s, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)
+        measurement_update(q, P, gb, gs, s, W, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)
         return ST_GAP
-    predict(q, P, gb, gs, s, gx, gy, gz, dt, coef)
-    measurement_update(q, P, gb, gs, s, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)
+    predict(q, P, gb, gs, s, W, gx, gy, gz, dt, coef)
+    measurement_update(q, P, gb, gs, s, W, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)
     return ST_OK
 
 
 @njit
-def run_batch(t, gyr, acc, mag, has_mag, q, P, gb, gs, s, coef, out_q, out_info):
+def run_batch(t, gyr, acc, mag, has_mag, q, P, gb, gs, s, W, coef, out_q, out_info):
     """Offline loop over N IMU samples: ``has_mag[i]`` says a magnetometer sample ``mag[i]`` arrived before IMU
     sample i.  Fills ``out_q`` (N, 4) and ``out_info`` (N, N_INFO) (layout.I_*); the state arrays are advanced, so
     a batch can continue a live run and vice versa."""
@@ -477,7 +518,7 @@ def run_batch(t, gyr, acc, mag, has_mag, q, P, gb, gs, s, coef, out_q, out_info)
     for i in range(n):
         if has_mag[i]:
             process_mag(s, mag[i, 0], mag[i, 1], mag[i, 2], coef)
-        st = process_imu(q, P, gb, gs, s, t[i], gyr[i, 0], gyr[i, 1], gyr[i, 2], acc[i, 0], acc[i, 1], acc[i, 2],
+        st = process_imu(q, P, gb, gs, s, W, t[i], gyr[i, 0], gyr[i, 1], gyr[i, 2], acc[i, 0], acc[i, 1], acc[i, 2],
                          coef)
         out_q[i, 0] = q[0]
         out_q[i, 1] = q[1]
@@ -496,5 +537,6 @@ def run_batch(t, gyr, acc, mag, has_mag, q, P, gb, gs, s, coef, out_q, out_info)
 
 
 def new_state_arrays():
-    """Fresh (q, P, gb, gs, s) arrays."""
-    return np.array([1.0, 0.0, 0.0, 0.0]), np.zeros((9, 9)), np.zeros(3), np.zeros(3), np.zeros(N_STATE)
+    """Fresh (q, P, gb, gs, s, W) arrays: attitude, covariance, gyro bias, gyro scale, scalar state, work space."""
+    return (np.array([1.0, 0.0, 0.0, 0.0]), np.zeros((9, 9)), np.zeros(3), np.zeros(3), np.zeros(N_STATE),
+            np.zeros((N_WORK, 9)))
