@@ -10,7 +10,6 @@ Compilation is excluded (warm-up run first).  Needs the bench extra: ``pip insta
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import sys
 import time

@@ -1,7 +1,6 @@
 """Bad input: one-line error naming what and where, exit code 2, no traceback; readable parts still replay."""
 import random
 
-import numpy as np
 import pytest
 
 from conftest import ROOT, run_cli

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT, rms_errors_deg, simulate_arrays
+from conftest import ROOT, simulate_arrays
 from mav_ahrs.core import layout as L
 from mav_ahrs.estimator import Estimator, estimate_batch
 

@@ -27,10 +27,10 @@ from .layout import (
     MODE_NON_ACC, N_STATE, S_AL_ACC, S_AL_ACC2, S_AL_GYR, S_AL_GYR2, S_AL_MAG, S_AL_N, S_AL_NMAG, S_AL_T0,
     S_ALIGNED, S_ALPHA, S_GAPS, S_HAVE_T, S_HEAD_RES, S_MAG, S_MAG_PENDING, S_MODE, S_N_GATED, S_N_HEAD_UPD,
     S_N_IMU, S_N_MAG, S_R, S_SKIP_MAG, S_SKIP_NONFINITE, S_SKIP_SATURATED, S_SKIP_TIME, S_T_LAST, S_T_PREV, S_W,
-    ST_ALIGNED, ST_ALIGNING, ST_GAP, ST_OK, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME, STRAT_FIXED,
+    ST_ALIGNED, ST_ALIGNING, ST_GAP, ST_OK, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME,
     STRAT_LIWANG2013, STRAT_MUNGUIA2011, STRAT_WANG2004,
 )
-from .quat import euler_to_quat_into, quat_normalize, quat_to_dcm_into
+from .quat import euler_to_quat_into, hamilton, quat_normalize, quat_to_dcm_into, rotvec_quat
 
 
 # ------------------------------------------------------------------------------------------- allocation-free helpers
@@ -48,34 +48,16 @@ N_WORK = 13
 @njit
 def quat_rotate_body(q, vx, vy, vz):
     """q ← q ⊗ q{v} (rotation vector v in the body frame, rad), normalised."""
-    ang = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if ang < 1e-9:
-        bw, bx, by, bz = 1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz
-    else:
-        sn = math.sin(0.5 * ang) / ang
-        bw, bx, by, bz = math.cos(0.5 * ang), sn * vx, sn * vy, sn * vz
-    aw, ax, ay, az = q[0], q[1], q[2], q[3]
-    q[0] = aw * bw - ax * bx - ay * by - az * bz
-    q[1] = aw * bx + ax * bw + ay * bz - az * by
-    q[2] = aw * by - ax * bz + ay * bw + az * bx
-    q[3] = aw * bz + ax * by - ay * bx + az * bw
+    bw, bx, by, bz = rotvec_quat(vx, vy, vz)
+    q[0], q[1], q[2], q[3] = hamilton(q[0], q[1], q[2], q[3], bw, bx, by, bz)
     quat_normalize(q)
 
 
 @njit
 def quat_rotate_nav(q, vx, vy, vz):
     """q ← q{v} ⊗ q (rotation vector v in the navigation frame, rad), normalised."""
-    ang = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if ang < 1e-9:
-        aw, ax, ay, az = 1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz
-    else:
-        sn = math.sin(0.5 * ang) / ang
-        aw, ax, ay, az = math.cos(0.5 * ang), sn * vx, sn * vy, sn * vz
-    bw, bx, by, bz = q[0], q[1], q[2], q[3]
-    q[0] = aw * bw - ax * bx - ay * by - az * bz
-    q[1] = aw * bx + ax * bw + ay * bz - az * by
-    q[2] = aw * by - ax * bz + ay * bw + az * bx
-    q[3] = aw * bz + ax * by - ay * bx + az * bw
+    aw, ax, ay, az = rotvec_quat(vx, vy, vz)
+    q[0], q[1], q[2], q[3] = hamilton(aw, ax, ay, az, q[0], q[1], q[2], q[3])
     quat_normalize(q)
 
 

@@ -13,14 +13,12 @@ from ._jit import njit
 
 
 @njit
-def quat_mul_into(a, b, out):
-    """out = a ⊗ b (Hamilton product); ``out`` may alias neither input."""
-    aw, ax, ay, az = a[0], a[1], a[2], a[3]
-    bw, bx, by, bz = b[0], b[1], b[2], b[3]
-    out[0] = aw * bw - ax * bx - ay * by - az * bz
-    out[1] = aw * bx + ax * bw + ay * bz - az * by
-    out[2] = aw * by - ax * bz + ay * bw + az * bx
-    out[3] = aw * bz + ax * by - ay * bx + az * bw
+def hamilton(aw, ax, ay, az, bw, bx, by, bz):
+    """Hamilton product a ⊗ b of two quaternions given as scalars; returns (w, x, y, z)."""
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
 
 
 @njit
@@ -39,20 +37,13 @@ def quat_normalize(q):
 
 
 @njit
-def rotvec_to_quat_into(vx, vy, vz, out):
-    """Quaternion of the rotation vector v (rad): (cos(|v|/2), sin(|v|/2) v/|v|)."""
+def rotvec_quat(vx, vy, vz):
+    """Quaternion (w, x, y, z) of the rotation vector v (rad): (cos(|v|/2), sin(|v|/2) v/|v|)."""
     ang = math.sqrt(vx * vx + vy * vy + vz * vz)
     if ang < 1e-9:
-        out[0] = 1.0
-        out[1] = 0.5 * vx
-        out[2] = 0.5 * vy
-        out[3] = 0.5 * vz
-    else:
-        s = math.sin(0.5 * ang) / ang
-        out[0] = math.cos(0.5 * ang)
-        out[1] = s * vx
-        out[2] = s * vy
-        out[3] = s * vz
+        return 1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz
+    sn = math.sin(0.5 * ang) / ang
+    return math.cos(0.5 * ang), sn * vx, sn * vy, sn * vz
 
 
 @njit

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import io
-import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -290,10 +289,7 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
         chosen = next((k for k in IMU_MESSAGES if rows[k]), prefer[0])
     log = _assemble(path, "tlog", chosen, chosen + " (magnetometer fields)", rows[chosen], mags[chosen], att, sim,
                     decl, deg=False)
-    log.bad_packets = bad
-    if chosen in ("RAW_IMU", "HIGHRES_IMU") and log.n_imu and att:
-        # RAW_IMU/HIGHRES_IMU carry time_usec, ATTITUDE time_boot_ms: the same boot clock on ArduPilot
-        pass
+    log.bad_packets = bad  # RAW_IMU/HIGHRES_IMU time_usec and ATTITUDE time_boot_ms share ArduPilot's boot clock
     return log
 
 
@@ -302,7 +298,3 @@ def describe(log: SensorLog) -> str:
     rate = (log.n_imu - 1) / dur if dur > 0 else float("nan")
     return (f"{log.path}: {log.kind}, {log.n_imu} IMU samples ({log.imu_source}, {rate:.0f} Hz, {dur:.1f} s), "
             f"{log.n_mag} magnetometer samples ({log.mag_source})")
-
-
-def fmt_deg(x: float) -> str:
-    return "nan" if not math.isfinite(x) else f"{x:.3f}"

@@ -15,11 +15,27 @@ _DF_CODES = {"B": "B", "b": "b", "h": "h", "H": "H", "i": "i", "I": "I", "f": "f
 HEAD = b"\xa3\x95"
 
 
-class DataflashWriter:
-    """Minimal AP_Logger-compatible writer: declare formats, then write records."""
+class _BinaryFile:
+    """A binary output file usable as a context manager."""
 
     def __init__(self, path: str | Path):
         self.f = open(path, "wb")
+
+    def close(self) -> None:
+        self.f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class DataflashWriter(_BinaryFile):
+    """Minimal AP_Logger-compatible writer: declare formats, then write records."""
+
+    def __init__(self, path: str | Path):
+        super().__init__(path)
         self.formats: dict[str, tuple[int, struct.Struct]] = {}
         self._next_type = 129
         fmt_struct = struct.Struct("<BB4s16s64s")
@@ -44,35 +60,17 @@ class DataflashWriter:
         vals = [v.encode() if isinstance(v, str) else v for v in values]
         self.f.write(HEAD + bytes([type_id]) + st.pack(*vals))
 
-    def close(self) -> None:
-        self.f.close()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-
-class TlogWriter:
+class TlogWriter(_BinaryFile):
     """Write MAVLink 2 packets with tlog timestamps (pymavlink's own encoder)."""
 
     def __init__(self, path: str | Path, system_id: int = 1, component_id: int = 1):
         from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-        self.f = open(path, "wb")
+        super().__init__(path)
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mavlink = mavlink2
 
     def write(self, msg, wall_time_s: float) -> None:
         buf = msg.pack(self.mav)
         self.f.write(struct.pack(">Q", int(round(wall_time_s * 1e6))) + buf)
-
-    def close(self) -> None:
-        self.f.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
