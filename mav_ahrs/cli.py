@@ -184,6 +184,62 @@ def cmd_compare(args) -> int:
     return status
 
 
+def cmd_run(args) -> int:
+    from .live.config import load_run_config, validate
+    from .live.service import run_service
+
+    cfg = load_run_config(args.config)
+    for key in ("master", "params", "target_system", "component_id", "imu_message", "imu_rate_hz",
+                "attitude_rate_hz", "telemetry_rate_hz", "warn_threshold_deg", "warn_interval_s", "duration_s",
+                "heartbeat_timeout_s", "signing_key_file", "signing_passphrase", "record", "csv",
+                "status_interval_s", "declination_timeout_s"):
+        v = getattr(args, key, None)
+        if v is not None:
+            setattr(cfg, key, v)
+    if args.out:
+        cfg.out = list(args.out)
+    if args.allow_unsigned:
+        cfg.allow_unsigned = True
+    validate(cfg)
+    params = load_params(cfg.params)
+    return run_service(cfg, params)
+
+
+def cmd_sim_autopilot(args) -> int:
+    from .live.service import open_link
+    from .sim.autopilot import Faults, SimAutopilot
+    from .sim.sensors import simulate_sensors
+    from .sim.trajectory import make_trajectory
+
+    p = load_params(args.params)
+    if args.rate:
+        p.simulation.imu_rate_hz = args.rate
+        p.simulation.mag_rate_hz = min(p.simulation.mag_rate_hz, args.rate)
+    sim = simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed), p.simulation,
+                           seed=args.seed)
+    key = None
+    if args.signing_passphrase:
+        import hashlib
+
+        key = hashlib.sha256(args.signing_passphrase.encode()).digest()
+    conn = open_link(args.out, "--out", 1, key, True)
+    faults = Faults(silence_at_s=args.silence_at, silence_for_s=args.silence_for, reboot_at_s=args.reboot_at,
+                    garbage_every=args.garbage_every, other_system_every=args.other_system_every,
+                    nan_every=args.nan_every)
+    supported = args.supported.split(",") if args.supported else ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2",
+                                                                  "SCALED_IMU3", "RAW_IMU")
+    ap = SimAutopilot(sim, conn, system_id=args.system_id, speed=args.speed, supported=supported, faults=faults,
+                      seed=args.seed)
+    print(f"sim-autopilot: {args.scenario}, {sim.t_imu_s.size} IMU samples at {p.simulation.imu_rate_hz:g} Hz, "
+          f"{args.speed:g}x real time, to {args.out}", flush=True)
+    stats = ap.run()
+    conn.close()
+    sent = ", ".join(f"{v} {k}" for k, v in sorted(stats.sent.items()))
+    print(f"sim-autopilot: done: sent {sent}; {len(stats.requests)} stream requests; {stats.reboots} reboots",
+          flush=True)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="mav-ahrs", description="Adaptive Kalman filter AHRS (Li & Wang 2013) for MAVLink logs "
                                                "and companion computers.")
@@ -217,6 +273,51 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--progress", action="store_true", help="force the progress bar")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("run", help="the live service beside an autopilot (MAVLink in, attitude telemetry out)")
+    p.add_argument("--master", default=None, help="autopilot link: udpin:HOST:PORT, udpout:..., tcp:..., "
+                                                   "/dev/ttyACM0,921600 (default udpin:127.0.0.1:14550)")
+    p.add_argument("--out", action="append", default=None, help="another link for the telemetry (repeatable)")
+    p.add_argument("--config", default=None, help="YAML with the same settings (flags override it)")
+    p.add_argument("--params", default=None)
+    p.add_argument("--target-system", dest="target_system", type=int, default=None)
+    p.add_argument("--component-id", dest="component_id", type=int, default=None)
+    p.add_argument("--imu-message", dest="imu_message", default=None,
+                   choices=("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"))
+    p.add_argument("--imu-rate", dest="imu_rate_hz", type=float, default=None)
+    p.add_argument("--attitude-rate", dest="attitude_rate_hz", type=float, default=None)
+    p.add_argument("--telemetry-rate", dest="telemetry_rate_hz", type=float, default=None)
+    p.add_argument("--warn-threshold", dest="warn_threshold_deg", type=float, default=None)
+    p.add_argument("--warn-interval", dest="warn_interval_s", type=float, default=None)
+    p.add_argument("--duration", dest="duration_s", type=float, default=None, help="stop after S seconds")
+    p.add_argument("--heartbeat-timeout", dest="heartbeat_timeout_s", type=float, default=None)
+    p.add_argument("--declination-timeout", dest="declination_timeout_s", type=float, default=None)
+    p.add_argument("--status-interval", dest="status_interval_s", type=float, default=None)
+    p.add_argument("--signing-key", dest="signing_key_file", default=None, help="32-byte key file")
+    p.add_argument("--signing-passphrase", dest="signing_passphrase", default=None)
+    p.add_argument("--allow-unsigned", action="store_true", help="with signing, still accept unsigned input")
+    p.add_argument("--record", default=None, help="record the autopilot's messages to this .tlog")
+    p.add_argument("--csv", default=None, help="write the estimates to this CSV")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("sim-autopilot", help="stream the simulator's IMU as ArduPilot would (for demos and tests)")
+    p.add_argument("--out", required=True, help="link to the service, e.g. udpout:127.0.0.1:14550")
+    p.add_argument("--scenario", default="low-dynamic", choices=("stationary", "low-dynamic", "high-dynamic"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--rate", type=float, default=None, help="IMU rate Hz of the simulated sensor")
+    p.add_argument("--speed", type=float, default=1.0, help="pace: this many times real time")
+    p.add_argument("--params", default="xsens_mti")
+    p.add_argument("--system-id", dest="system_id", type=int, default=1)
+    p.add_argument("--supported", default=None, help="comma list of IMU messages it will stream")
+    p.add_argument("--signing-passphrase", default=None)
+    p.add_argument("--silence-at", type=float, default=None, help="go silent at this sim time (s)")
+    p.add_argument("--silence-for", type=float, default=5.0)
+    p.add_argument("--reboot-at", type=float, default=None, help="reboot at this sim time (s)")
+    p.add_argument("--garbage-every", type=int, default=0)
+    p.add_argument("--other-system-every", type=int, default=0)
+    p.add_argument("--nan-every", type=int, default=0)
+    p.set_defaults(func=cmd_sim_autopilot)
 
     p = sub.add_parser("compare", help="the paper's table layout: a row per strategy, per log")
     p.add_argument("logs", nargs="+")

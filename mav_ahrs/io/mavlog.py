@@ -245,9 +245,9 @@ def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, decl, deg) -> Se
 
 
 def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
-    from pymavlink import mavutil
+    from .mavconn import mavutil
 
-    conn = mavutil.mavlink_connection(str(path), robust_parsing=True, notimestamps=False)
+    conn = mavutil().mavlink_connection(str(path), robust_parsing=True, notimestamps=False)
     # which IMU message: HIGHRES_IMU if present, else SCALED_IMU{n}/RAW_IMU by instance
     prefer = ["HIGHRES_IMU"] + (["RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"])
     rows = {k: [] for k in IMU_MESSAGES}

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 
 from ..core import layout as L
-from ..core.quat import quat_to_euler
 from ..errors import MavAhrsError
 
 CSV_COLUMNS = ["time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha",
@@ -24,25 +23,43 @@ def _open_out(path):
         raise MavAhrsError(f"cannot write {path}: {e.strerror}: choose a writable path") from None
 
 
+class CsvSink:
+    """Streaming CSV of estimates, one row per accepted IMU sample (the columns of CSV_COLUMNS)."""
+
+    def __init__(self, path):
+        self.path = path
+        self.f = _open_out(path)
+        self.w = csv.writer(self.f)
+        self.w.writerow(CSV_COLUMNS)
+        self.rows = 0
+
+    def write(self, t_s, q, mode: int, alpha, gb, heading_var, status: int) -> None:
+        w_, x, y, z = (float(v) for v in q)
+        roll = math.degrees(math.atan2(2.0 * (w_ * x + y * z), 1.0 - 2.0 * (x * x + y * y)))
+        pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2.0 * (w_ * y - z * x)))))
+        yaw = math.degrees(math.atan2(2.0 * (w_ * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+        self.w.writerow([f"{t_s:.6f}", f"{w_:.8f}", f"{x:.8f}", f"{y:.8f}", f"{z:.8f}", f"{roll:.4f}",
+                         f"{pitch:.4f}", f"{yaw:.4f}", L.MODE_NAMES[int(mode)], f"{alpha:.5f}", f"{gb[0]:.7f}",
+                         f"{gb[1]:.7f}", f"{gb[2]:.7f}", f"{math.degrees(math.sqrt(max(heading_var, 0.0))):.4f}",
+                         int(status)])
+        self.rows += 1
+
+    def close(self) -> None:
+        self.f.close()
+
+
 def write_csv(result, path) -> int:
     """Rows of accepted IMU samples; ``time_s`` is the log's own sample time.  Returns the row count."""
     b = result.batch
-    keep = b.status >= 0
-    e = np.degrees(quat_to_euler(b.q_nb))
-    hs = np.degrees(np.sqrt(np.maximum(b.info[:, L.I_PDIAG + 2], 0.0)))
-    n = 0
-    with _open_out(path) as f:
-        w = csv.writer(f)
-        w.writerow(CSV_COLUMNS)
-        for i in np.flatnonzero(keep):
-            q = b.q_nb[i]
+    sink = CsvSink(path)
+    try:
+        for i in np.flatnonzero(b.status >= 0):
             inf = b.info[i]
-            w.writerow([f"{b.t_s[i]:.6f}", f"{q[0]:.8f}", f"{q[1]:.8f}", f"{q[2]:.8f}", f"{q[3]:.8f}",
-                        f"{e[i, 0]:.4f}", f"{e[i, 1]:.4f}", f"{e[i, 2]:.4f}", L.MODE_NAMES[int(inf[L.I_MODE])],
-                        f"{inf[L.I_ALPHA]:.5f}", f"{inf[L.I_GB]:.7f}", f"{inf[L.I_GB + 1]:.7f}",
-                        f"{inf[L.I_GB + 2]:.7f}", f"{hs[i]:.4f}", int(inf[L.I_STATUS])])
-            n += 1
-    return n
+            sink.write(b.t_s[i], b.q_nb[i], inf[L.I_MODE], inf[L.I_ALPHA], inf[L.I_GB:L.I_GB + 3],
+                       inf[L.I_PDIAG + 2], inf[L.I_STATUS])
+    finally:
+        sink.close()
+    return sink.rows
 
 
 def _score_dict(s):

@@ -1,0 +1,1 @@
+"""The live companion-computer service: MAVLink in, attitude telemetry out."""

@@ -1,0 +1,85 @@
+"""Settings of ``mav-ahrs run``: one dataclass, loadable from YAML (``--config``); command-line flags override."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import MavAhrsError
+
+IMU_CHOICES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
+
+
+@dataclass
+class RunConfig:
+    master: str = "udpin:127.0.0.1:14550"  # pymavlink connection string of the autopilot link
+    out: list = field(default_factory=list)  # more links the telemetry goes to (ground stations)
+    params: str = "default"  # params YAML or shipped name
+    target_system: int = 0  # autopilot system id to follow; 0 = the first autopilot heard
+    component_id: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+    imu_message: str = "auto"  # auto | HIGHRES_IMU | SCALED_IMU | SCALED_IMU2 | SCALED_IMU3 | RAW_IMU
+    imu_rate_hz: float = 50.0  # rate asked for with SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM
+    attitude_rate_hz: float = 50.0  # ATTITUDE_QUATERNION rate (in sensor time)
+    telemetry_rate_hz: float = 5.0  # NAMED_VALUE_FLOAT rate
+    heartbeat_rate_hz: float = 1.0
+    warn_threshold_deg: float = 10.0  # STATUSTEXT when the attitude differs from the autopilot's by more
+    warn_interval_s: float = 10.0  # at most one such warning per interval
+    declination_timeout_s: float = 3.0  # wait this long for COMPASS_DEC before using params' declination
+    imu_timeout_s: float = 2.0  # no IMU for this long: ask again (auto: fall back to the next message)
+    silence_report_s: float = 1.0  # a link silent longer than this is reported as a gap when data resumes
+    heartbeat_timeout_s: float = 0.0  # give up if no autopilot heartbeat within this (0 = wait forever)
+    duration_s: float = 0.0  # stop after this long (0 = run until SIGINT/SIGTERM)
+    status_interval_s: float = 10.0  # a status line on stdout this often (0 = never)
+    signing_key_file: str = ""  # MAVLink 2 signing: a file holding the 32-byte key (raw or 64 hex digits)
+    signing_passphrase: str = ""  # ... or a passphrase, hashed with SHA-256 as MAVProxy does
+    allow_unsigned: bool = False  # with signing: still accept unsigned incoming messages
+    record: str = ""  # write every accepted message from the autopilot to this .tlog
+    csv: str = ""  # write the estimates (replay's CSV columns) to this file
+    forward: list = field(default_factory=list)  # message types to forward from the autopilot to the outs
+
+
+def load_run_config(path: str | None) -> RunConfig:
+    cfg = RunConfig()
+    if not path:
+        return cfg
+    import yaml
+
+    p = Path(path)
+    if not p.exists():
+        raise MavAhrsError(f"config file {p} not found: give an existing YAML file")
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise MavAhrsError(f"config file {p} is not valid YAML{at}: {getattr(e, 'problem', e)}") from None
+    if not isinstance(data, dict):
+        raise MavAhrsError(f"config file {p}: top level must be a mapping of settings")
+    fields = {f.name: f for f in dataclasses.fields(RunConfig)}
+    for key, value in data.items():
+        if key not in fields:
+            raise MavAhrsError(f"config file {p}: unknown key '{key}' (known: {', '.join(fields)})")
+        default = getattr(cfg, key)
+        ok = (isinstance(value, list) and all(isinstance(v, str) for v in value) if isinstance(default, list)
+              else isinstance(value, bool) if isinstance(default, bool)
+              else isinstance(value, (int, float)) and not isinstance(value, bool) if isinstance(default, (int, float))
+              else isinstance(value, str))
+        if not ok:
+            raise MavAhrsError(f"config file {p}: {key} must be {type(default).__name__}, got {value!r}")
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            if value < 0:
+                raise MavAhrsError(f"config file {p}: {key} must not be negative, got {value!r}")
+            value = type(default)(value)
+        setattr(cfg, key, value)
+    validate(cfg, str(p))
+    return cfg
+
+
+def validate(cfg: RunConfig, where: str = "--") -> None:
+    if cfg.imu_message not in IMU_CHOICES:
+        raise MavAhrsError(f"{where}: imu_message must be one of {', '.join(IMU_CHOICES)}, got {cfg.imu_message!r}")
+    for name in ("imu_rate_hz", "attitude_rate_hz", "telemetry_rate_hz", "heartbeat_rate_hz"):
+        if getattr(cfg, name) <= 0:
+            raise MavAhrsError(f"{where}: {name} must be positive, got {getattr(cfg, name)}")
+    if not 0 <= cfg.component_id <= 255 or not 0 <= cfg.target_system <= 255:
+        raise MavAhrsError(f"{where}: component_id and target_system must be 0..255")
