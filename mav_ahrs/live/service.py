@@ -232,7 +232,10 @@ class LiveService:
             if msg.command == 511 and msg.result not in (0,) and self.imu_type is None:
                 self._next_candidate(now, f"SET_MESSAGE_INTERVAL refused (result {msg.result})")
         elif kind == "ATTITUDE":
-            self.ap_att = (msg.time_boot_ms * 1e-3, msg.roll, msg.pitch, msg.yaw)
+            tb = msg.time_boot_ms * 1e-3
+            if self.ap_att is not None and tb < self.ap_att[0] - REBOOT_BACKSTEP_S:
+                self.on_reboot(now, f"ATTITUDE time {self.ap_att[0]:.3f} -> {tb:.3f} s")
+            self.ap_att = (tb, msg.roll, msg.pitch, msg.yaw)
         elif kind in IMU_MESSAGES:
             if self.imu_type is None:
                 if kind not in self.candidates:
@@ -256,20 +259,25 @@ class LiveService:
         self.last_imu_wall = now
         self.n.imu += 1
         if self.last_imu_t is not None and s.t_s < self.last_imu_t - REBOOT_BACKSTEP_S:
-            self.n.reboots += 1
-            self.log(f"mav-ahrs run: autopilot reboot detected (IMU time {self.last_imu_t:.3f} -> {s.t_s:.3f} s): "
-                     f"new alignment, streams asked for again")
-            self.est.reset()
-            self.next_att_t = self.next_nvf_t = -1e18
-            self.request_streams(now)
+            self.on_reboot(now, f"IMU time {self.last_imu_t:.3f} -> {s.t_s:.3f} s")
         self.last_imu_t = s.t_s
         self.pending.append(s)
         self.flush_pending(now)
 
-    def flush_pending(self, now: float) -> None:
+    def on_reboot(self, now: float, why: str) -> None:
+        """The autopilot's clock restarted: new alignment, streams and COMPASS_DEC asked for again at once."""
+        self.n.reboots += 1
+        self.log(f"mav-ahrs run: autopilot reboot detected ({why}): new alignment, streams asked for again")
+        self.flush_pending(now, force=True)
+        self.est.reset()
+        self.last_imu_t = None
+        self.next_att_t = self.next_nvf_t = -1e18
+        self.request_streams(now)
+
+    def flush_pending(self, now: float, force: bool = False) -> None:
         """Feed the buffered samples once the declination is known (or its wait is over), so that every sample —
         the alignment's first ones included — sees the same declination as a replay of the recorded log."""
-        if not self.pending or (not self.declination_known and now < self.decl_deadline):
+        if not self.pending or (not force and not self.declination_known and now < self.decl_deadline):
             return
         if not self.declination_known:
             self.log(f"mav-ahrs run: no COMPASS_DEC within {self.cfg.declination_timeout_s:g} s: declination "

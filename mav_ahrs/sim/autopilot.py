@@ -113,12 +113,17 @@ class SimAutopilot:
                 self._send(m.param_value_encode(b"COMPASS_DEC", float(self.sim.declination_rad),
                                                 self.ml.MAV_PARAM_TYPE_REAL32, 1, 0))
 
+    def _silent(self, t_sim) -> bool:
+        f = self.faults
+        rel = t_sim - self.sim.t_imu_s[0]
+        return f.silence_at_s is not None and f.silence_at_s <= rel < f.silence_at_s + f.silence_for_s
+
     def _poll(self, t_sim):
         while True:
             msg = self.conn.recv_msg()
             if msg is None:
                 return
-            if msg.get_type() != "BAD_DATA":
+            if msg.get_type() != "BAD_DATA" and not self._silent(t_sim):  # a silent link answers nothing
                 self._handle(msg, t_sim)
 
     # ------------------------------------------------------------------ streaming
@@ -184,7 +189,7 @@ class SimAutopilot:
                     break
                 time.sleep(min(target - now, 0.002))
             rel = t - t0
-            if f.silence_at_s is not None and f.silence_at_s <= rel < f.silence_at_s + f.silence_for_s:
+            if self._silent(t):
                 continue
             if f.reboot_at_s is not None and not rebooted and rel >= f.reboot_at_s:
                 rebooted = True

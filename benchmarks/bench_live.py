@@ -1,0 +1,115 @@
+#!/usr/bin/env python3
+"""Live service throughput and latency over UDP on 127.0.0.1 (not a test; prints figures).
+
+    python benchmarks/bench_live.py [--rate 1000] [--seconds 10]
+
+A pymavlink "autopilot" in this process streams HIGHRES_IMU at --rate to ``mav-ahrs run`` (a subprocess, with
+--attitude-rate equal to the IMU rate so that every sample is answered) and receives its ATTITUDE_QUATERNION on
+the same socket.  Printed: samples sent / estimated (drops), latency from sending an IMU message to receiving its
+ATTITUDE_QUATERNION (matched by time_boot_ms), p50/p99/max, and the service's CPU time per message.
+"""
+from __future__ import annotations
+
+import argparse
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from mav_ahrs.io.mavconn import mavutil  # noqa: E402
+from mav_ahrs.params import load_params  # noqa: E402
+from mav_ahrs.sim.sensors import simulate_sensors  # noqa: E402
+from mav_ahrs.sim.trajectory import make_trajectory  # noqa: E402
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    import os
+
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    args = ap.parse_args()
+    p = load_params("xsens_mti")
+    p.simulation.imu_rate_hz = p.simulation.mag_rate_hz = args.rate
+    sim = simulate_sensors(make_trajectory("high-dynamic", args.seconds + 2, seed=3), p.simulation, seed=3)
+    port = free_port()
+    svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}",
+                            "--attitude-rate", str(args.rate), "--imu-rate", str(args.rate), "--duration",
+                            str(args.seconds + 8), "--status-interval", "0", "--declination-timeout", "0.2",
+                            "--params", "xsens_mti"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    time.sleep(1.5)
+    mu = mavutil()
+    conn = mu.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    m = conn.mav
+    for _ in range(3):
+        m.heartbeat_send(2, 3, 0, 0, 4, 3)
+        time.sleep(0.1)
+    m.param_value_send(b"COMPASS_DEC", 0.2234, 9, 1, 0)
+    time.sleep(0.5)
+    sent_at = {}
+    recv_at = {}
+    n = min(int(args.seconds * args.rate), sim.t_imu_s.size)
+    period = 1.0 / args.rate
+    cpu0 = cpu_seconds(svc.pid)
+    t0 = time.perf_counter()
+    next_hb = t0
+    for i in range(n):
+        target = t0 + i * period
+        while True:
+            now = time.perf_counter()
+            while (msg := conn.recv_msg()) is not None:
+                if msg.get_type() == "ATTITUDE_QUATERNION":
+                    recv_at.setdefault(msg.time_boot_ms, time.perf_counter())
+            if now >= target:
+                break
+        if now >= next_hb:
+            next_hb = now + 1.0
+            m.heartbeat_send(2, 3, 0, 0, 4, 3)
+        tb_us = int(round((5.0 + i * period) * 1e6))
+        g, a, mg = sim.gyr_rad_s[i], sim.acc_m_s2[i], sim.mag_gauss[min(i, sim.mag_gauss.shape[0] - 1)]
+        m.highres_imu_send(tb_us, *map(float, a), *map(float, g), *map(float, mg), 1013.0, 0, 0, 25.0, 0x1FF, 0)
+        sent_at[tb_us // 1000] = time.perf_counter()
+    send_wall = time.perf_counter() - t0
+    end = time.perf_counter() + 1.0
+    while time.perf_counter() < end:
+        while (msg := conn.recv_msg()) is not None:
+            if msg.get_type() == "ATTITUDE_QUATERNION":
+                recv_at.setdefault(msg.time_boot_ms, time.perf_counter())
+        time.sleep(0.001)
+    cpu1 = cpu_seconds(svc.pid)
+    svc.terminate()
+    out, _ = svc.communicate(timeout=20)
+    summary = out.strip().splitlines()[-1] if out.strip() else ""
+    est = int(summary.split(" IMU samples")[0].split()[-1]) if " IMU samples" in summary else -1
+    lat = np.array([recv_at[k] - sent_at[k] for k in sent_at if k in recv_at]) * 1e3
+    print(f"# {n} HIGHRES_IMU at {args.rate:g} Hz sent in {send_wall:.2f} s ({n / send_wall:.0f} Hz achieved)")
+    print(f"samples received by the service: {est} of {n} ({n - est} dropped)")
+    print(f"ATTITUDE_QUATERNION answered: {lat.size} (the first second is the alignment window)")
+    if lat.size:
+        print(f"latency IMU sent -> ATTITUDE_QUATERNION received (ms): p50 {np.percentile(lat, 50):.3f}  "
+              f"p99 {np.percentile(lat, 99):.3f}  max {lat.max():.3f}")
+    print(f"service CPU: {(cpu1 - cpu0) / max(est, 1) * 1e6:.1f} µs per IMU message "
+          f"({(cpu1 - cpu0) / send_wall * 100:.0f} % of one core)")
+    print(summary)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,338 @@
+"""The live service over real UDP sockets on 127.0.0.1: mav-ahrs sim-autopilot -> mav-ahrs run -> listeners.
+
+Every process is bounded (--duration, timeouts) and killed in a finally block."""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+PY = sys.executable
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def spawn(*args):
+    return subprocess.Popen([PY, "-m", "mav_ahrs.cli", *map(str, args)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def finish(p, timeout=60):
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+    return p.returncode, out, err
+
+
+class Listener(threading.Thread):
+    """A third-party pymavlink ground station on udpin:127.0.0.1:PORT collecting what it receives."""
+
+    def __init__(self, port, seconds, key=None):
+        super().__init__(daemon=True)
+        from mav_ahrs.io.mavconn import mavutil
+
+        self.conn = mavutil().mavlink_connection(f"udpin:127.0.0.1:{port}", robust_parsing=True)
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=False)
+        self.seconds = seconds
+        self.msgs = []
+        self.bad = 0
+
+    def run(self):
+        end = time.monotonic() + self.seconds
+        while time.monotonic() < end:
+            m = self.conn.recv_match(blocking=True, timeout=0.1)
+            if m is None:
+                continue
+            if m.get_type() == "BAD_DATA":
+                self.bad += 1
+            else:
+                self.msgs.append(m)
+        self.conn.close()
+
+    def of(self, kind):
+        return [m for m in self.msgs if m.get_type() == kind]
+
+
+def run_pair(tmp_path, scenario="low-dynamic", duration=24, speed=4.0, seed=5, run_s=None, ap_args=(),
+             run_args=(), listen=True, key=None):
+    port, out_port = free_port(), free_port()
+    run_s = run_s or duration / speed + 4
+    listener = Listener(out_port, run_s + 1, key=key) if listen else None
+    if listener:
+        listener.start()
+    svc = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}",
+                "--duration", run_s, "--status-interval", 0, "--params", "xsens_mti", "--imu-rate", 100,
+                "--record", tmp_path / "rec.tlog", "--csv", tmp_path / "live.csv", *run_args)
+    time.sleep(0.8)  # the service binds its port first
+    ap = spawn("sim-autopilot", "--out", f"udpout:127.0.0.1:{port}", "--scenario", scenario, "--duration", duration,
+               "--speed", speed, "--seed", seed, *ap_args)
+    try:
+        rc_ap, out_ap, err_ap = finish(ap, timeout=duration / speed + 30)
+        rc, out, err = finish(svc, timeout=run_s + 30)
+    finally:
+        for p in (ap, svc):
+            if p.poll() is None:
+                p.kill()
+    if listener:
+        listener.join(timeout=run_s + 5)
+    assert rc_ap == 0, err_ap
+    return rc, out, err, listener
+
+
+def truth(scenario, duration, seed):
+    from mav_ahrs.params import load_params
+    from mav_ahrs.sim.sensors import simulate_sensors
+    from mav_ahrs.sim.trajectory import make_trajectory
+
+    p = load_params("xsens_mti")
+    return simulate_sensors(make_trajectory(scenario, duration, seed=seed), p.simulation, seed=seed)
+
+
+def rms_vs_truth(att_msgs, sim):
+    from mav_ahrs.core.quat import quat_to_euler, wrap_pi
+    from mav_ahrs.sim.logs import BOOT_OFFSET_S
+
+    t = np.array([m.time_boot_ms * 1e-3 - BOOT_OFFSET_S + sim.t_imu_s[0] for m in att_msgs])
+    q = np.array([[m.q1, m.q2, m.q3, m.q4] for m in att_msgs])
+    idx = np.clip(np.searchsorted(sim.t_imu_s, t - 1e-4), 0, sim.t_imu_s.size - 1)
+    assert np.abs(sim.t_imu_s[idx] - t).max() < 1e-3
+    e = np.degrees(wrap_pi(quat_to_euler(q) - sim.euler_true_rad[idx]))
+    return np.sqrt(np.mean(e ** 2, axis=0))
+
+
+def test_live_attitude_matches_truth_and_replay(tmp_path):
+    rc, out, err, lis = run_pair(tmp_path, scenario="high-dynamic", duration=60, speed=5.0, seed=5)
+    assert rc == 0, err
+    assert "stopped (duration" in out and "Traceback" not in err
+    att = lis.of("ATTITUDE_QUATERNION")
+    assert len(att) > 2500  # 50 Hz over ~59 s of sensor time
+    assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 191 for m in att)
+    q = np.array([[m.q1, m.q2, m.q3, m.q4] for m in att])
+    assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+    rms_live = rms_vs_truth(att, truth("high-dynamic", 60, 5))
+    # the same stream recorded and replayed: identical estimates (one code path) and the same accuracy
+    from conftest import run_cli
+
+    cp = run_cli("replay", tmp_path / "rec.tlog", "--params", "xsens_mti", "--csv", tmp_path / "replay.csv",
+                 "--json", tmp_path / "replay.json")
+    assert cp.returncode == 0, cp.stderr
+    live_rows = list(csv.DictReader(open(tmp_path / "live.csv")))
+    replay_rows = list(csv.DictReader(open(tmp_path / "replay.csv")))
+    assert len(live_rows) == len(replay_rows) > 5000
+    for a, b in zip(live_rows, replay_rows):
+        assert a == b
+    import json
+
+    rep = json.load(open(tmp_path / "replay.json"))["vs_truth"]["rms_deg"]
+    rms_replay = np.array([rep["roll"], rep["pitch"], rep["yaw"]])
+    assert (rms_live < np.maximum(1.25 * rms_replay, rms_replay + 0.1)).all(), (rms_live, rms_replay)
+    assert (rms_live < 1.0).all(), rms_live  # the paper's high-dynamic claim holds live too
+    # telemetry
+    names = {m.name for m in lis.of("NAMED_VALUE_FLOAT")}
+    assert {"AHRS_MODE", "AHRS_ALPHA", "AHRS_GBX", "AHRS_GBY", "AHRS_GBZ", "AHRS_HSTD", "AHRS_DATT",
+            "AHRS_DYAW"} <= names
+    modes = {m.value for m in lis.of("NAMED_VALUE_FLOAT") if m.name == "AHRS_MODE"}
+    assert {0.0, 2.0} <= modes
+    hb = [m for m in lis.of("HEARTBEAT") if m.get_srcComponent() == 191]
+    assert hb and hb[0].type == 18 and hb[0].autopilot == 8
+    # the simulated autopilot's Mahony filter is far off in the turns: the second-opinion warning fires
+    warn = [m for m in lis.of("STATUSTEXT") if "differs from autopilot" in m.text]
+    assert 1 <= len(warn) <= 60 / 5 / 10 + 2  # rate-limited (10 s wall interval)
+
+
+def test_faults_silence_garbage_other_systems_nan(tmp_path):
+    rc, out, err, lis = run_pair(tmp_path, scenario="low-dynamic", duration=40, speed=4.0, seed=6,
+                                 run_s=10 + 5 + 4,
+                                 ap_args=("--silence-at", 12, "--silence-for", 20, "--garbage-every", 50,
+                                          "--other-system-every", 40, "--nan-every", 60))
+    assert rc == 0, err
+    summary = out.strip().splitlines()[-1]
+    assert "link silent for" in out
+    gaps = int(summary.split(" link gaps")[0].split()[-1])
+    longest = float(summary.split("longest ")[1].split(" s)")[0])
+    assert gaps >= 1 and 4.0 < longest < 7.0, summary
+    bad = int(summary.split(" bad packets")[0].split()[-1])
+    other = int(summary.split(" from other systems")[0].split()[-1])
+    nonfinite = int(summary.split(" non-finite")[0].split()[-1])
+    assert bad > 10 and other > 10 and nonfinite > 10, summary
+    # still running after the silence: attitude keeps coming with sensor time past the gap
+    att = lis.of("ATTITUDE_QUATERNION")
+    tb = np.array([m.time_boot_ms for m in att]) * 1e-3 - 5.0
+    assert (tb > 35).any() and (tb < 10).any()
+    q = np.array([[m.q1, m.q2, m.q3, m.q4] for m in att])
+    assert np.isfinite(q).all()
+
+
+def test_reboot_rerequests_streams_and_carries_on(tmp_path):
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=30, speed=3.0, seed=7,
+                                 ap_args=("--reboot-at", 12))
+    assert rc == 0, err
+    assert "autopilot reboot detected" in out
+    summary = out.strip().splitlines()[-1]
+    assert " 1 reboots" in summary
+    att = lis.of("ATTITUDE_QUATERNION")
+    tb = np.array([m.time_boot_ms for m in att]) * 1e-3
+    back = np.flatnonzero(np.diff(tb) < -1.0)
+    assert back.size == 1  # time_boot_ms restarted once
+    after = tb[back[0] + 1:]
+    assert after.size > 200 and after[0] < 3.0  # re-aligned and streaming again on the new time base
+
+
+def test_auto_falls_back_to_raw_imu(tmp_path):
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=20, speed=2.0, seed=8,
+                                 ap_args=("--supported", "RAW_IMU,SCALED_IMU2"), run_args=("--params", "xsens_mti"))
+    assert rc == 0, err
+    assert "refused" in out and "using RAW_IMU" in out
+    assert len(lis.of("ATTITUDE_QUATERNION")) > 100
+
+
+def test_signing(tmp_path):
+    import hashlib
+
+    key = hashlib.sha256(b"mav-ahrs test").digest()
+    # unsigned autopilot, signing service: every message refused, nothing estimated
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=3.0, seed=9,
+                                 run_args=("--signing-passphrase", "mav-ahrs test", "--heartbeat-timeout", 0),
+                                 listen=False)
+    assert rc == 0, err
+    summary = out.strip().splitlines()[-1]
+    assert " 0 IMU samples" in summary and int(summary.split(" unsigned rejected")[0].split()[-1]) > 50
+    # ... unless allowed
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=3.0, seed=9,
+                                 run_args=("--signing-passphrase", "mav-ahrs test", "--allow-unsigned"), key=key)
+    assert rc == 0, err
+    assert len(lis.of("ATTITUDE_QUATERNION")) > 100
+    # signed autopilot: accepted; the listener with the key verifies the service's signatures
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=3.0, seed=9,
+                                 ap_args=("--signing-passphrase", "mav-ahrs test"),
+                                 run_args=("--signing-passphrase", "mav-ahrs test"), key=key)
+    assert rc == 0, err
+    att = lis.of("ATTITUDE_QUATERNION")
+    assert len(att) > 100 and all(m._signed for m in att)
+    assert lis.bad == 0
+
+
+def test_busy_udp_port_is_a_one_line_error():
+    port = free_port()
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", port))
+    try:
+        cp = subprocess.run([PY, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}", "--duration",
+                             "3"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    finally:
+        blocker.close()
+    assert cp.returncode == 2, (cp.stdout, cp.stderr)
+    assert len(cp.stderr.strip().splitlines()) == 1 and "Traceback" not in cp.stderr
+    assert "in use" in cp.stderr and f"127.0.0.1:{port}" in cp.stderr
+
+
+def test_unreachable_serial_port_is_a_one_line_error():
+    cp = subprocess.run([PY, "-m", "mav_ahrs.cli", "run", "--master", "/dev/ttyNOPE0,921600", "--duration", "3"],
+                        cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert cp.returncode == 2, (cp.stdout, cp.stderr)
+    assert len(cp.stderr.strip().splitlines()) == 1 and "Traceback" not in cp.stderr
+    assert "/dev/ttyNOPE0" in cp.stderr
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_stops_cleanly_with_a_summary(sig):
+    port = free_port()
+    p = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--duration", 30)
+    try:
+        time.sleep(2.0)
+        p.send_signal(sig)
+        rc, out, err = finish(p, timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert rc == 0, err
+    assert f"stopped ({sig.name})" in out and "Traceback" not in err
+
+
+def test_mavproxy_as_ground_station(tmp_path):
+    """MAVProxy (PyPI MAVProxy), headless, as the GCS on the --out port: its tlog holds our telemetry."""
+    mavproxy = shutil.which("mavproxy.py")
+    assert mavproxy, "MAVProxy is not installed (pip install MAVProxy)"
+    port, gcs_port = free_port(), free_port()
+    gcs = subprocess.Popen([PY, mavproxy, "--master", f"udpin:127.0.0.1:{gcs_port}", "--logfile",
+                            str(tmp_path / "gcs.tlog"), "--daemon", "--non-interactive", "--default-modules", "",
+                            "--state-basedir", str(tmp_path)], cwd=tmp_path, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    svc = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{gcs_port}", "--duration",
+                10, "--status-interval", 0)
+    time.sleep(1.0)
+    ap = spawn("sim-autopilot", "--out", f"udpout:127.0.0.1:{port}", "--scenario", "low-dynamic", "--duration", 24,
+               "--speed", 3)
+    try:
+        finish(ap, timeout=40)
+        rc, out, err = finish(svc, timeout=40)
+        assert rc == 0, err
+    finally:
+        for p in (ap, svc):
+            if p.poll() is None:
+                p.kill()
+        gcs.send_signal(signal.SIGTERM)
+        try:
+            gcs.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            gcs.kill()
+            gcs.communicate()
+    from mav_ahrs.io.mavconn import mavutil
+
+    m = mavutil().mavlink_connection(str(tmp_path / "gcs.tlog"))
+    counts = {}
+    names = set()
+    while (x := m.recv_match()) is not None:
+        counts[x.get_type()] = counts.get(x.get_type(), 0) + 1
+        if x.get_type() == "NAMED_VALUE_FLOAT":
+            names.add(x.name)
+    assert counts.get("ATTITUDE_QUATERNION", 0) > 200, counts
+    assert {"AHRS_MODE", "AHRS_ALPHA", "AHRS_HSTD", "AHRS_DATT"} <= names
+
+
+def test_config_file_and_flag_override(tmp_path):
+    from mav_ahrs.live.config import load_run_config
+
+    cfg = load_run_config(str(ROOT / "deploy" / "mav-ahrs.yaml"))
+    assert cfg.master == "udpin:127.0.0.1:14551" and cfg.out == ["udpout:127.0.0.1:14550"]
+    assert cfg.component_id == 191 and cfg.imu_message == "auto"
+    bad = tmp_path / "c.yaml"
+    bad.write_text("master: udpin:127.0.0.1:1\nimu_rate: 5\n")
+    cp = subprocess.run([PY, "-m", "mav_ahrs.cli", "run", "--config", str(bad)], cwd=ROOT, capture_output=True,
+                        text=True, timeout=60)
+    assert cp.returncode == 2 and "unknown key 'imu_rate'" in cp.stderr and "c.yaml" in cp.stderr
+    assert len(cp.stderr.strip().splitlines()) == 1
+    # a flag overrides the file: the --master given on the command line is the one that is opened
+    good = tmp_path / "g.yaml"
+    port = free_port()
+    good.write_text(f"master: udpin:127.0.0.1:{port}\nduration_s: 30\n")
+    blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    blocker.bind(("127.0.0.1", port))
+    try:
+        port2 = free_port()
+        cp = subprocess.run([PY, "-m", "mav_ahrs.cli", "run", "--config", str(good), "--master",
+                             f"udpin:127.0.0.1:{port2}", "--duration", "1"], cwd=ROOT, capture_output=True,
+                            text=True, timeout=60)
+    finally:
+        blocker.close()
+    assert cp.returncode == 0, cp.stderr
+    assert f"udpin:127.0.0.1:{port2}" in cp.stdout and "stopped (duration 1 s)" in cp.stdout
