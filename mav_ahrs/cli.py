@@ -49,13 +49,23 @@ def _load(args, strategy=None):
     return p
 
 
+def read_any(path, args, progress=None):
+    """A dataflash/telemetry log through pymavlink, or a CAN log (.log/.asc/.blf) through python-can."""
+    from .io.can import CAN_LOG_SUFFIXES, read_can_log
+    from .io.mavlog import read_log
+
+    if Path(path).suffix.lower() in CAN_LOG_SUFFIXES:
+        return read_can_log(path, profile=args.can_profile or "dronecan", node_id=args.can_node,
+                            truth_csv=args.truth)
+    return read_log(path, imu_instance=args.imu, mag_instance=args.mag, progress=progress)
+
+
 def _read(args):
-    from .io.mavlog import describe, read_log
+    from .io.mavlog import describe
 
     cb, close = _progress(args.progress or (sys.stderr.isatty() and not args.no_progress), "reading")
     try:
-        log = read_log(args.log if hasattr(args, "log") else args, imu_instance=args.imu, mag_instance=args.mag,
-                       progress=cb)
+        log = read_any(args.log, args, progress=cb)
     finally:
         close()
     print(describe(log))
@@ -82,16 +92,23 @@ def cmd_simulate(args) -> int:
         raise MavAhrsError(f"--duration must be longer than 2 s, got {args.duration}")
     out = Path(args.out)
     suffix = out.suffix.lower()
-    if suffix not in (".bin", ".tlog"):
-        raise MavAhrsError(f"--out {out}: give a .bin (dataflash) or .tlog (telemetry) file name")
+    if suffix not in (".bin", ".tlog", ".log", ".asc", ".blf"):
+        raise MavAhrsError(f"--out {out}: give a .bin (dataflash), .tlog (telemetry) or .log/.asc/.blf (CAN) file")
+    if suffix in (".log", ".asc", ".blf") and args.format not in ("dronecan", "plain"):
+        raise MavAhrsError(f"--out {out}: a CAN log needs --format dronecan or --format plain")
     traj = make_trajectory(args.scenario, args.duration, seed=args.seed)
     sim = simulate_sensors(traj, sp, seed=args.seed)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         if suffix == ".bin":
             write_dataflash(sim, out)
-        else:
+        elif suffix == ".tlog":
             write_tlog(sim, out, imu_message=args.tlog_imu)
+        else:
+            from .sim.canlog import write_can_log
+
+            n = write_can_log(sim, out, fmt=args.format, seed=args.seed)
+            print(f"wrote {n} CAN frames ({args.format}) and the truth in {out.with_suffix('.truth.csv')}")
     except OSError as e:
         raise MavAhrsError(f"cannot write {out}: {e.strerror}: choose a writable path") from None
     print(f"wrote {out}: {args.scenario}, {sim.t_imu_s.size} IMU samples at {sp.imu_rate_hz:g} Hz, "
@@ -144,7 +161,6 @@ def cmd_replay(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .io.mavlog import read_log
     from .pipeline import replay_log
 
     strategies = args.strategies.split(",") if args.strategies else list(STRATEGY_ORDER)
@@ -155,7 +171,7 @@ def cmd_compare(args) -> int:
     status = 0
     for path in args.logs:
         try:
-            log = read_log(path, imu_instance=args.imu, mag_instance=args.mag)
+            log = read_any(path, args)
         except MavAhrsError as e:
             print(f"mav-ahrs: error: {e}", file=sys.stderr)
             status = e.exit_code
@@ -189,7 +205,7 @@ def cmd_run(args) -> int:
     from .live.service import run_service
 
     cfg = load_run_config(args.config)
-    for key in ("master", "params", "target_system", "component_id", "imu_message", "imu_rate_hz",
+    for key in ("master", "can", "can_profile", "can_node", "system_id", "params", "target_system", "component_id", "imu_message", "imu_rate_hz",
                 "attitude_rate_hz", "telemetry_rate_hz", "warn_threshold_deg", "warn_interval_s", "duration_s",
                 "heartbeat_timeout_s", "signing_key_file", "signing_passphrase", "record", "csv",
                 "status_interval_s", "declination_timeout_s"):
@@ -251,6 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--mag", type=int, default=0, help="magnetometer instance to use (default 0)")
         p.add_argument("--start", type=float, default=None, help="score from this log time (s)")
         p.add_argument("--end", type=float, default=None, help="score up to this log time (s)")
+        p.add_argument("--can-profile", dest="can_profile", default=None,
+                       help="CAN logs (.log/.asc/.blf): dronecan (default) or a plain-profile YAML")
+        p.add_argument("--can-node", dest="can_node", type=int, default=0,
+                       help="DroneCAN source node (default: the first IMU node seen)")
+        p.add_argument("--truth", default=None, help="truth CSV for a CAN log (default: <log>.truth.csv)")
 
     p = sub.add_parser("simulate", help="write a simulated ArduPilot log (.bin or .tlog) with the truth inside")
     p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic"))
@@ -261,6 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default="xsens_mti", help="params with the simulation section (default xsens_mti)")
     p.add_argument("--tlog-imu", default="HIGHRES_IMU", choices=("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2",
                                                                   "SCALED_IMU3", "RAW_IMU"))
+    p.add_argument("--format", default=None, choices=("dronecan", "plain"),
+                   help="for a CAN log: DroneCAN RawIMU/MagneticFieldStrength2, or params/can_plain_example.yaml")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("replay", help="run the estimator over a .bin/.tlog and score it")
@@ -279,6 +302,12 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "/dev/ttyACM0,921600 (default udpin:127.0.0.1:14550)")
     p.add_argument("--out", action="append", default=None, help="another link for the telemetry (repeatable)")
     p.add_argument("--config", default=None, help="YAML with the same settings (flags override it)")
+    p.add_argument("--can", default=None, help="read the IMU from a CAN bus instead: socketcan:can0, "
+                                               "slcan:/dev/ttyACM0@1000000, pcan:PCAN_USBBUS1, virtual:name")
+    p.add_argument("--can-profile", dest="can_profile", default=None, help="dronecan (default) or a YAML profile")
+    p.add_argument("--can-node", dest="can_node", type=int, default=None, help="DroneCAN IMU node (0 = first)")
+    p.add_argument("--system-id", dest="system_id", type=int, default=None,
+                   help="MAVLink system id of the telemetry with --can (default 1)")
     p.add_argument("--params", default=None)
     p.add_argument("--target-system", dest="target_system", type=int, default=None)
     p.add_argument("--component-id", dest="component_id", type=int, default=None)

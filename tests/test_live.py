@@ -4,8 +4,6 @@ Every process is bounded (--duration, timeouts) and killed in a finally block.""
 from __future__ import annotations
 
 import csv
-import math
-import os
 import shutil
 import signal
 import socket

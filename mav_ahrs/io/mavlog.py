@@ -34,7 +34,7 @@ class SensorLog:
     """IMU rows with the magnetometer samples merged in (``has_mag[i]``: a new mag sample before IMU row i)."""
 
     path: str
-    kind: str  # dataflash | tlog
+    kind: str  # dataflash | tlog | can
     imu_source: str
     mag_source: str
     t_s: np.ndarray

@@ -8,23 +8,13 @@ Units per message (pymavlink 2.4.50 / ArduPilot, see paper-notes):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from ..conventions import GRAVITY_M_S2
+from ..samples import ImuSample
 
 IMU_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
 MG_TO_M_S2 = GRAVITY_M_S2 / 1000.0
 HIGHRES_MAG_BITS = (1 << 6) | (1 << 7) | (1 << 8)
-
-
-@dataclass
-class ImuSample:
-    """One IMU sample in SI: time on the sensor's clock (s), body FRD rate/specific force/field."""
-
-    t_s: float
-    gyr_rad_s: tuple
-    acc_m_s2: tuple
-    mag_gauss: tuple | None  # None when the message carries no new magnetometer data
 
 
 def imu_sample_from_msg(msg) -> ImuSample | None:

@@ -13,6 +13,10 @@ IMU_CHOICES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3"
 @dataclass
 class RunConfig:
     master: str = "udpin:127.0.0.1:14550"  # pymavlink connection string of the autopilot link
+    can: str = ""  # instead of --master: a python-can bus INTERFACE:CHANNEL (socketcan:can0, virtual:x, ...)
+    can_profile: str = "dronecan"  # dronecan | a plain-profile YAML
+    can_node: int = 0  # DroneCAN IMU node (0 = the first seen)
+    system_id: int = 1  # MAVLink system id of the telemetry when the IMU comes from CAN
     out: list = field(default_factory=list)  # more links the telemetry goes to (ground stations)
     params: str = "default"  # params YAML or shipped name
     target_system: int = 0  # autopilot system id to follow; 0 = the first autopilot heard

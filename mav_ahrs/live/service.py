@@ -122,13 +122,26 @@ class LiveService:
         self.last_warn_wall = -1e9
         self.record_f = None
         self.csv = None
+        self.bus = None
+        self.decoder = None
+        self.mav = None
+        self.stop_flag = {"sig": None}
         self.key = signing_key(cfg)
 
     # ------------------------------------------------------------------ links
     def open(self) -> None:
         c = self.cfg
-        self.master = open_link(c.master, "--master", c.component_id, self.key, c.allow_unsigned)
-        self.links = [self.master]
+        if c.can:
+            from ..io.can import make_decoder, open_bus
+
+            self.decoder = make_decoder(c.can_profile, c.can_node)
+            self.bus = open_bus(c.can)
+            self.links = []
+            self.target_system = c.system_id
+            self.declination_known = True  # no autopilot parameters on a CAN bus: the params' declination
+        else:
+            self.master = open_link(c.master, "--master", c.component_id, self.key, c.allow_unsigned)
+            self.links = [self.master]
         for o in c.out:
             self.links.append(open_link(o, "--out", c.component_id, self.key, True))
         if c.record:
@@ -140,10 +153,22 @@ class LiveService:
             from ..io.sinks import CsvSink
 
             self.csv = CsvSink(c.csv)
-        if c.target_system:
-            self._set_identity(c.target_system)
+        if c.can:
+            from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+            self.mav = mavlink2.MAVLink(None, srcSystem=c.system_id, srcComponent=c.component_id)  # an encoder
+            self._set_identity(c.system_id)
+        else:
+            self.mav = self.master.mav
+            if c.target_system:
+                self._set_identity(c.target_system)
 
     def close(self) -> None:
+        if self.bus is not None:
+            try:
+                self.bus.shutdown()
+            except Exception:
+                pass
         for link in self.links:
             try:
                 link.close()
@@ -183,7 +208,7 @@ class LiveService:
         self.n.stream_requests += 1
 
     def heartbeat(self) -> None:
-        m = self.master.mav
+        m = self.mav
         self.send(m.heartbeat_encode(18, 8, 0, 0, 4, 3))  # MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID
 
     # ------------------------------------------------------------------ message handling
@@ -299,6 +324,8 @@ class LiveService:
             self.csv.write(s.t_s, est.q, est.s[L.S_MODE], est.s[L.S_ALPHA], est.gb, est.P[2, 2], st)
         if not est.aligned:
             return
+        if self.master is None and s.t_s < self.next_att_t - 1.0:
+            self.next_att_t = self.next_nvf_t = -1e18  # the sensor restarted its clock
         if s.t_s >= self.next_att_t:
             self.next_att_t = max(self.next_att_t + 1.0 / self.cfg.attitude_rate_hz, s.t_s - 0.5 / self.cfg.attitude_rate_hz)
             self.send_attitude(s.t_s)
@@ -308,7 +335,7 @@ class LiveService:
 
     # ------------------------------------------------------------------ telemetry
     def send_attitude(self, t_s: float) -> None:
-        m = self.master.mav
+        m = self.mav
         q = self.est.q
         w = self.est.s[L.S_W:L.S_W + 3]
         self.send(m.attitude_quaternion_encode(int(round(t_s * 1e3)) & 0xFFFFFFFF, float(q[0]), float(q[1]),
@@ -330,7 +357,7 @@ class LiveService:
         return total, dyaw
 
     def send_telemetry(self, t_s: float) -> None:
-        m = self.master.mav
+        m = self.mav
         e = self.est
         tb = int(round(t_s * 1e3)) & 0xFFFFFFFF
         total, dyaw = self._attitude_difference()
@@ -358,12 +385,19 @@ class LiveService:
         def on_signal(signum, frame):
             stop["sig"] = signal.Signals(signum).name
 
-        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        import threading
+
+        old = ({s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+               if threading.current_thread() is threading.main_thread() else {})
+        self.stop_flag = stop
         start = time.monotonic()
         next_hb = start
         next_status = start + c.status_interval_s if c.status_interval_s > 0 else float("inf")
-        self.log(f"mav-ahrs run: waiting for an autopilot heartbeat on {c.master}"
-                 + (f" (system {c.target_system})" if c.target_system else ""))
+        if self.bus is not None:
+            self.log(f"mav-ahrs run: reading {c.can_profile} IMU frames on CAN bus {c.can}")
+        else:
+            self.log(f"mav-ahrs run: waiting for an autopilot heartbeat on {c.master}"
+                     + (f" (system {c.target_system})" if c.target_system else ""))
         try:
             while True:
                 now = time.monotonic()
@@ -380,7 +414,8 @@ class LiveService:
                     next_hb = now + 1.0 / c.heartbeat_rate_hz
                     if self.target_system:
                         self.heartbeat()
-                if self.target_system and now - max(self.last_imu_wall, self.last_request_wall) > c.imu_timeout_s:
+                if (self.master is not None and self.target_system
+                        and now - max(self.last_imu_wall, self.last_request_wall) > c.imu_timeout_s):
                     if self.imu_type is None and self.last_request_wall > start - 1:
                         self._next_candidate(now, f"no {self.candidates[self.cand_idx]} within {c.imu_timeout_s:g} s")
                     self.request_streams(now)
@@ -388,21 +423,74 @@ class LiveService:
                 if now >= next_status:
                     next_status = now + c.status_interval_s
                     self.log(self.status_line())
-                got = 0
-                while got < 2000:
-                    msg = self.master.recv_msg()
-                    if msg is None:
-                        break
-                    got += 1
-                    self.handle(msg, time.monotonic())
-                if not got:
-                    self.master.select(0.005)
+                if self.bus is not None:
+                    self._pump_can()
+                else:
+                    self._pump_mavlink()
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
             self.close()
         self.log(self.summary_line())
         return 0
+
+    def _pump_mavlink(self) -> None:
+        got = 0
+        while got < 2000:
+            msg = self.master.recv_msg()
+            if msg is None:
+                break
+            got += 1
+            self.handle(msg, time.monotonic())
+        if not got:
+            self.master.select(0.005)
+
+    def _pump_can(self) -> None:
+        import can
+
+        for _ in range(2000):
+            try:
+                msg = self.bus.recv(timeout=0.005)
+            except (can.CanError, OSError) as e:
+                self.decoder.stats.bus_errors += 1
+                self.log(f"mav-ahrs run: CAN bus error on {self.cfg.can}: {e}; reopening")
+                self._reopen_bus()
+                return
+            if msg is None:
+                return
+            now = time.monotonic()
+            if msg.is_error_frame:
+                self.decoder.stats.error_frames += 1
+                if self.decoder.stats.error_frames % 100 == 1:
+                    self.log(f"mav-ahrs run: CAN error frame on {self.cfg.can} ({self.decoder.stats.error_frames} "
+                             f"so far)")
+                continue
+            sample = self.decoder.feed(msg)
+            if sample is not None:
+                if self.imu_type is None:
+                    self.imu_type = f"CAN {self.cfg.can_profile}"
+                    self.log(f"mav-ahrs run: using {self.imu_type} IMU frames")
+                self.on_imu(sample, now)
+
+    def _reopen_bus(self) -> None:
+        from ..io.can import open_bus
+
+        try:
+            self.bus.shutdown()
+        except Exception:
+            pass
+        for k in range(20):  # bounded: at once, then 19 x 0.25 s; the loop tries again on the next error
+            if self.stop_flag.get("sig"):
+                return
+            if k:
+                time.sleep(0.25)
+            try:
+                self.bus = open_bus(self.cfg.can)
+                self.decoder.stats.reopened += 1
+                self.log(f"mav-ahrs run: CAN bus {self.cfg.can} reopened")
+                return
+            except MavAhrsError as e:
+                self.log(f"mav-ahrs run: {e}")
 
     def status_line(self) -> str:
         e = self.est.estimate()
@@ -420,7 +508,8 @@ class LiveService:
                 f"{n.bad_packets} bad packets, {n.unsigned_rejected} unsigned rejected, {n.other_system} from other "
                 f"systems; {n.gaps} link gaps (longest {n.longest_gap_s:.1f} s), {st['gaps']} IMU time jumps, "
                 f"{n.reboots} reboots, "
-                f"{n.stream_requests} stream requests, {n.warnings} warnings")
+                f"{n.stream_requests} stream requests, {n.warnings} warnings"
+                + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))
 
 
 def run_service(cfg: RunConfig, params: Params) -> int:

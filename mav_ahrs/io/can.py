@@ -1,0 +1,404 @@
+"""CAN IMU input: DroneCAN (RawIMU 1003, MagneticFieldStrength2 1002 / MagneticFieldStrength 1001) and plain fixed
+frames described in YAML; live from any python-can interface, or from candump/ASC/BLF logs.
+
+DroneCAN frames are reassembled and decoded with the ``dronecan`` package's own transport and DSDL (multi-frame
+transfers, transfer CRC seeded by the data type signature, toggle bit, transfer id, float16); python-can does the
+I/O.  Everything that cannot be trusted is dropped and counted by reason (``CanStats``), never passed on.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LogError, MavAhrsError
+from ..samples import ImuSample
+
+RAW_IMU_DTID = 1003
+MAG2_DTID = 1002
+MAG_DTID = 1001
+TRANSFER_TIMEOUT_S = 1.0  # partial transfers older than this are dropped (missing frames)
+
+
+@dataclass
+class CanStats:
+    frames: int = 0
+    transfers: int = 0
+    imu: int = 0
+    mag: int = 0
+    dropped: dict = field(default_factory=dict)  # reason -> count
+    error_frames: int = 0
+    bus_errors: int = 0
+    reopened: int = 0
+
+    def count_frame(self, msg) -> bool:
+        """Count a received frame; False for an error frame (counted as such, nothing to decode)."""
+        self.frames += 1
+        if getattr(msg, "is_error_frame", False):
+            self.error_frames += 1
+            return False
+        return True
+
+    def drop(self, reason: str, n: int = 1) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + n
+
+    @property
+    def dropped_total(self) -> int:
+        return sum(self.dropped.values())
+
+    def describe(self) -> str:
+        d = ", ".join(f"{v} {k}" for k, v in sorted(self.dropped.items())) or "none"
+        return (f"{self.frames} CAN frames, {self.transfers} transfers, {self.imu} IMU and {self.mag} magnetometer "
+                f"samples; dropped: {d}; {self.error_frames} error frames, {self.bus_errors} bus errors, "
+                f"{self.reopened} reopens")
+
+
+class DroneCanDecoder:
+    """Feed python-can messages, get ``ImuSample``s (magnetometer samples attached to the next IMU sample).
+
+    ``node_id`` picks the source node (0 = the first node that sends RawIMU); other nodes' IMU/mag traffic is
+    dropped as ``other node``.
+    """
+
+    def __init__(self, node_id: int = 0):
+        import dronecan
+
+        self.dronecan = dronecan
+        self.tm = dronecan.transport.TransferManager()
+        self.node_id = node_id
+        self.stats = CanStats()
+        self.pending_mag: dict = {}  # node -> the latest magnetometer sample not yet attached to an IMU sample
+        self.last_tid: dict = {}  # (node, dtid) -> (tid, time)
+        self.partial_started: dict = {}  # transfer key -> first frame time
+
+    def _cleanup(self, now: float) -> None:
+        old = [k for k, t in self.partial_started.items() if now - t > TRANSFER_TIMEOUT_S]
+        for k in old:
+            self.partial_started.pop(k, None)
+            if k in self.tm.active_transfers:
+                del self.tm.active_transfers[k]
+                self.tm.active_transfer_timestamps.pop(k, None)
+                self.stats.drop("incomplete transfer")
+
+    def feed(self, msg) -> ImuSample | None:
+        st = self.stats
+        if not st.count_frame(msg):
+            return None
+        if not msg.is_extended_id or not msg.data:
+            st.drop("unknown id")
+            return None
+        ts = float(msg.timestamp or 0.0)
+        can_id = msg.arbitration_id
+        service = bool(can_id & 0x80)
+        src = can_id & 0x7F
+        dtid = (can_id >> 8) & 0xFFFF
+        if service or src == 0 or dtid not in (RAW_IMU_DTID, MAG2_DTID, MAG_DTID):
+            st.drop("unknown id")
+            return None
+        if self.node_id and src != self.node_id:
+            st.drop("other node")
+            return None
+        frame = self.dronecan.transport.Frame(can_id, bytes(msg.data), ts_monotonic=ts, ts_real=ts)
+        key = frame.transfer_key
+        if frame.start_of_transfer and key in self.tm.active_transfers:
+            st.drop("incomplete transfer")  # restarted before its end: the earlier frames are lost
+        if frame.start_of_transfer and not frame.end_of_transfer:
+            self.partial_started[key] = ts
+        elif not frame.start_of_transfer and key not in self.tm.active_transfers:
+            st.drop("orphan frame")  # a frame whose start we never saw (missing first frame, stale)
+            return None
+        frames = self.tm.receive_frame(frame)
+        self._cleanup(ts)
+        if frames is None:
+            return None
+        self.partial_started.pop(key, None)
+        tr = self.dronecan.transport.Transfer()
+        try:
+            tr.from_frames(frames)
+        except Exception as e:  # TransferError (toggle, CRC, tail flags), DSDL unpack errors
+            text = str(e).lower()
+            reason = ("bad CRC" if "crc" in text else "toggle error" if "toggle" in text
+                      else "bad transfer id" if "transfer id" in text else "malformed transfer")
+            st.drop(reason)
+            return None
+        # transfer id must advance (duplicates / stale retransmissions dropped)
+        k = (src, dtid)
+        last = self.last_tid.get(k)
+        if last is not None and ts - last[1] < TRANSFER_TIMEOUT_S:
+            d = (tr.transfer_id - last[0]) % 32
+            if d == 0 or d > 16:
+                st.drop("stale transfer id")
+                return None
+        self.last_tid[k] = (tr.transfer_id, ts)
+        st.transfers += 1
+        p = tr.payload
+        if dtid in (MAG2_DTID, MAG_DTID):
+            self.pending_mag[src] = tuple(float(v) for v in p.magnetic_field_ga)
+            st.mag += 1
+            return None
+        # RawIMU
+        if not self.node_id:
+            self.node_id = src  # the first IMU node seen
+        dt = float(p.integration_interval)
+        if dt > 0 and math.isfinite(dt):
+            gyr = tuple(float(v) / dt for v in p.rate_gyro_integral)
+            acc = tuple(float(v) / dt for v in p.accelerometer_integral)
+        else:
+            gyr = tuple(float(v) for v in p.rate_gyro_latest)
+            acc = tuple(float(v) for v in p.accelerometer_latest)
+        st.imu += 1
+        mag = self.pending_mag.pop(src, None)
+        return ImuSample(int(p.timestamp.usec) * 1e-6, gyr, acc, mag)
+
+
+# ------------------------------------------------------------------------------------------------------ plain
+
+
+_TYPES = {"int8": "b", "uint8": "B", "int16": "h", "uint16": "H", "int32": "i", "uint32": "I", "int64": "q",
+          "uint64": "Q", "float16": "e", "float32": "f", "float64": "d"}
+
+
+@dataclass
+class PlainField:
+    name: str
+    frame_id: int
+    offset: int
+    fmt: str  # struct format with endianness
+    scale: float
+    bias: float
+
+    def read(self, data: bytes) -> float:
+        return struct.unpack_from(self.fmt, data, self.offset)[0] * self.scale + self.bias
+
+
+@dataclass
+class PlainProfile:
+    """A fixed-frame CAN IMU (see ``params/can_plain_example.yaml``)."""
+
+    path: str
+    fields: dict  # name -> PlainField
+    frames: dict  # frame id -> (extended, [field names])
+    gyro: list
+    accel: list
+    mag: list
+    sample_frame: int  # the frame whose arrival completes one IMU sample
+    time_source: str  # field | receive
+    time_field: str | None
+
+
+def load_plain_profile(path) -> PlainProfile:
+    import yaml
+
+    p = Path(path)
+    if not p.exists():
+        raise MavAhrsError(f"CAN profile {p} not found: give 'dronecan' or a YAML profile file")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise MavAhrsError(f"CAN profile {p} is not valid YAML: {getattr(e, 'problem', e)}") from None
+
+    def need(d, key, where):
+        if not isinstance(d, dict) or key not in d:
+            raise MavAhrsError(f"CAN profile {p}: {where} needs '{key}'")
+        return d[key]
+
+    fields, frames = {}, {}
+    for i, fr in enumerate(need(data, "frames", "the top level") or []):
+        fid = need(fr, "id", f"frames[{i}]")
+        if not isinstance(fid, int):
+            raise MavAhrsError(f"CAN profile {p}: frames[{i}].id must be an integer (e.g. 0x101)")
+        ext = bool(fr.get("extended", fid > 0x7FF))
+        names = []
+        for j, f in enumerate(need(fr, "fields", f"frames[{i}]")):
+            where = f"frames[{i}].fields[{j}]"
+            name = need(f, "name", where)
+            typ = f.get("type", "int16")
+            if typ not in _TYPES:
+                raise MavAhrsError(f"CAN profile {p}: {where}.type must be one of {', '.join(_TYPES)}, got {typ!r}")
+            endian = f.get("endian", "little")
+            if endian not in ("little", "big"):
+                raise MavAhrsError(f"CAN profile {p}: {where}.endian must be little or big, got {endian!r}")
+            fmt = ("<" if endian == "little" else ">") + _TYPES[typ]
+            off = int(need(f, "offset", where))
+            if off < 0 or off + struct.calcsize(fmt) > 64:
+                raise MavAhrsError(f"CAN profile {p}: {where} does not fit in a frame")
+            fields[name] = PlainField(name, fid, off, fmt, float(f.get("scale", 1.0)), float(f.get("offset_value",
+                                                                                               f.get("bias", 0.0))))
+            names.append(name)
+        frames[fid] = (ext, names)
+    groups = {}
+    for g in ("gyro", "accel", "mag"):
+        names = data.get(g)
+        if g != "mag" or names is not None:
+            if not isinstance(names, list) or len(names) != 3 or any(n not in fields for n in names):
+                raise MavAhrsError(f"CAN profile {p}: '{g}' must list 3 field names defined in frames")
+        groups[g] = names or []
+    t = data.get("time", {"source": "receive"})
+    src = t.get("source", "receive")
+    if src not in ("field", "receive"):
+        raise MavAhrsError(f"CAN profile {p}: time.source must be field or receive, got {src!r}")
+    tf = t.get("field")
+    if src == "field" and tf not in fields:
+        raise MavAhrsError(f"CAN profile {p}: time.field must name a field defined in frames")
+    if tf is not None and "scale" in t:
+        fields[tf].scale = float(t["scale"])
+    sample_frame = data.get("sample_frame", fields[groups["gyro"][0]].frame_id)
+    if sample_frame not in frames:
+        raise MavAhrsError(f"CAN profile {p}: sample_frame {sample_frame} is not one of the frames")
+    return PlainProfile(str(p), fields, frames, groups["gyro"], groups["accel"], groups["mag"], sample_frame, src, tf)
+
+
+class PlainDecoder:
+    def __init__(self, profile: PlainProfile):
+        self.p = profile
+        self.stats = CanStats()
+        self.values: dict = {}
+        self.mag_fresh = False
+
+    def feed(self, msg) -> ImuSample | None:
+        st = self.stats
+        if not st.count_frame(msg):
+            return None
+        fr = self.p.frames.get(msg.arbitration_id)
+        if fr is None or fr[0] != bool(msg.is_extended_id):
+            st.drop("unknown id")
+            return None
+        data = bytes(msg.data)
+        try:
+            for name in fr[1]:
+                self.values[name] = self.p.fields[name].read(data)
+        except struct.error:
+            st.drop("short frame")
+            return None
+        st.transfers += 1
+        if self.p.mag and self.p.fields[self.p.mag[0]].frame_id == msg.arbitration_id:
+            self.mag_fresh = True
+            st.mag += 1
+        if msg.arbitration_id != self.p.sample_frame:
+            return None
+        try:
+            gyr = tuple(self.values[n] for n in self.p.gyro)
+            acc = tuple(self.values[n] for n in self.p.accel)
+        except KeyError:
+            st.drop("incomplete sample")
+            return None
+        t = self.values.get(self.p.time_field) if self.p.time_source == "field" else float(msg.timestamp)
+        if t is None:
+            st.drop("incomplete sample")
+            return None
+        mag = None
+        if self.mag_fresh and all(n in self.values for n in self.p.mag):
+            mag = tuple(self.values[n] for n in self.p.mag)
+            self.mag_fresh = False
+        st.imu += 1
+        return ImuSample(float(t), gyr, acc, mag)
+
+
+def make_decoder(profile: str, node_id: int = 0):
+    if profile in (None, "", "dronecan"):
+        return DroneCanDecoder(node_id)
+    return PlainDecoder(load_plain_profile(profile))
+
+
+# ------------------------------------------------------------------------------------------------------ buses
+
+
+def parse_bus_spec(spec: str):
+    """'socketcan:can0', 'slcan:/dev/ttyACM0@1000000', 'pcan:PCAN_USBBUS1', 'virtual:name' -> (interface,
+    channel, kwargs)."""
+    if ":" not in spec:
+        raise MavAhrsError(f"--can {spec}: expected INTERFACE:CHANNEL, e.g. socketcan:can0 or virtual:test")
+    iface, chan = spec.split(":", 1)
+    kw = {}
+    if "@" in chan:
+        chan, br = chan.rsplit("@", 1)
+        try:
+            kw["bitrate"] = int(br)
+        except ValueError:
+            raise MavAhrsError(f"--can {spec}: bitrate after '@' must be an integer") from None
+    return iface, chan, kw
+
+
+def open_bus(spec: str):
+    import can
+
+    iface, chan, kw = parse_bus_spec(spec)
+    try:
+        return can.Bus(interface=iface, channel=chan, **kw)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
+        raise MavAhrsError(f"cannot open CAN bus {spec}: {e}: check the interface name, channel and "
+                           f"permissions (python-can interface '{iface}')") from None
+    except Exception as e:
+        raise MavAhrsError(f"cannot open CAN bus {spec}: {type(e).__name__}: {e}") from None
+
+
+# ------------------------------------------------------------------------------------------------------ logs
+
+
+CAN_LOG_SUFFIXES = (".log", ".asc", ".blf")
+
+
+def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=None):
+    """Decode a candump (.log), Vector ASC or BLF file into a ``SensorLog`` (time_s = the sensor timestamp)."""
+    import can
+
+    from .mavlog import Reference, SensorLog, _merge_mag
+
+    path = Path(path)
+    if not path.exists():
+        raise LogError(f"CAN log {path} not found: check the path")
+    if path.stat().st_size == 0:
+        raise LogError(f"CAN log {path} is empty (0 bytes): nothing to replay")
+    dec = make_decoder(profile, node_id)
+    imu, mag_t, mag = [], [], []
+    bad_lines = 0
+    try:
+        reader = can.LogReader(str(path))
+        it = iter(reader)
+        while True:
+            try:
+                msg = next(it)
+            except StopIteration:
+                break
+            except (ValueError, IndexError, struct.error):
+                bad_lines += 1  # a garbled line of the text formats
+                if bad_lines > 10_000:
+                    break
+                continue
+            s = dec.feed(msg)
+            if s is None:
+                continue
+            if s.mag_gauss is not None:
+                mag_t.append(s.t_s)
+                mag.append(s.mag_gauss)
+            imu.append((s.t_s,) + tuple(s.gyr_rad_s) + tuple(s.acc_m_s2))
+    except LogError:
+        raise
+    except Exception as e:
+        raise LogError(f"CAN log {path} cannot be parsed ({type(e).__name__}: {e}): is it a candump .log, "
+                       f".asc or .blf file?") from None
+    if bad_lines:
+        dec.stats.drop("unreadable log line", bad_lines)
+    imu_a = np.array(imu, dtype=float).reshape(-1, 7)
+    if imu_a.shape[0] == 0:
+        raise LogError(f"CAN log {path} has no IMU samples for profile {profile} ({dec.stats.describe()})")
+    t = imu_a[:, 0]
+    rows, has = _merge_mag(t, np.array(mag_t, dtype=float), np.array(mag, dtype=float).reshape(-1, 3))
+    if not has.any():
+        raise LogError(f"CAN log {path} has no magnetometer samples for profile {profile}: the heading cannot be "
+                       f"observed")
+    truth = None
+    tc = Path(truth_csv) if truth_csv else path.with_suffix(".truth.csv")
+    if tc.exists():
+        a = np.genfromtxt(tc, delimiter=",", names=True)
+        truth = Reference(f"truth CSV {tc.name}", np.asarray(a["time_s"], float),
+                          np.radians(np.column_stack([a["roll_deg"], a["pitch_deg"], a["yaw_deg"]])))
+    log = SensorLog(path=str(path), kind="can", imu_source=f"{profile} IMU" + (
+        f" node {dec.node_id}" if isinstance(dec, DroneCanDecoder) else ""), mag_source=f"{profile} magnetometer",
+        t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=rows, has_mag=has, truth=truth)
+    if dec.stats.dropped_total or dec.stats.error_frames:
+        log.notes.append(f"CAN: {dec.stats.describe()}")
+    return log

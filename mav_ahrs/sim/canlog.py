@@ -1,0 +1,179 @@
+"""The simulator on a CAN bus: DroneCAN RawIMU / MagneticFieldStrength2 frames (built with the ``dronecan``
+package's own encoder) or plain-profile frames, as python-can messages, optionally with broken transfers mixed in;
+written as candump/ASC/BLF logs with the truth beside them (``<stem>.truth.csv``)."""
+from __future__ import annotations
+
+import random
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .logs import BOOT_OFFSET_S
+from .sensors import SimData
+
+IMU_NODE = 10
+IMU_PRIORITY = 20
+
+
+@dataclass
+class CanFaults:
+    """Every N transfers, one broken thing (0 = never)."""
+
+    bad_crc_every: int = 0  # a RawIMU transfer with a flipped payload byte (CRC mismatch)
+    missing_frame_every: int = 0  # a RawIMU transfer with a middle frame lost
+    toggle_every: int = 0  # a RawIMU transfer with a wrong toggle bit
+    stale_every: int = 0  # a retransmission of the previous RawIMU transfer (same transfer id)
+    unknown_every: int = 0  # a frame with an id nobody decodes
+    other_node_every: int = 0  # a RawIMU transfer from node 42 with nonsense values
+    interleave_every: int = 0  # a MagneticFieldStrength2 transfer from node 42 interleaved with the IMU frames
+
+
+def _message(can, arb_id, data, ts):
+    return can.Message(arbitration_id=arb_id, data=bytes(data), is_extended_id=True, timestamp=ts)
+
+
+def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults | None = None, seed: int = 0,
+                      integrate: bool = True):
+    """Yield python-can messages in time order: one RawIMU per IMU sample (timestamp = the sample time on the
+    sensor's clock, integrals over the sample interval when ``integrate``), one MagneticFieldStrength2 per
+    magnetometer sample before the IMU sample it belongs to."""
+    import can
+    import dronecan
+
+    f = faults or CanFaults()
+    rng = random.Random(seed)
+    ahrs = dronecan.uavcan.equipment.ahrs
+    mag_idx = dict(zip(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist(), range(sim.t_mag_s.size)))
+    tid_imu = tid_mag = tid_other = 0
+    t0 = sim.t_imu_s[0]
+    prev_frames = None
+    for i in range(sim.t_imu_s.size):
+        t = sim.t_imu_s[i]
+        ts = 1_700_000_000.0 + (t - t0)  # the bus's wall clock
+        dt = float(sim.t_imu_s[i] - sim.t_imu_s[i - 1]) if i else float(sim.t_imu_s[1] - sim.t_imu_s[0])
+        if i in mag_idx:
+            m = ahrs.MagneticFieldStrength2()
+            m.sensor_id = 0
+            m.magnetic_field_ga = [float(v) for v in sim.mag_gauss[mag_idx[i]]]
+            for fr in dronecan.transport.Transfer(transfer_id=tid_mag, source_node_id=node_id, payload=m,
+                                                  transfer_priority=IMU_PRIORITY).to_frames():
+                yield _message(can, fr.message_id, fr.bytes, ts)
+            tid_mag = (tid_mag + 1) % 32
+        r = ahrs.RawIMU()
+        r.timestamp.usec = int(round((t - t0 + BOOT_OFFSET_S) * 1e6))
+        g, a = sim.gyr_rad_s[i], sim.acc_m_s2[i]
+        r.rate_gyro_latest = [float(v) for v in g]
+        r.accelerometer_latest = [float(v) for v in a]
+        if integrate:
+            r.integration_interval = dt
+            r.rate_gyro_integral = [float(v) * dt for v in g]
+            r.accelerometer_integral = [float(v) * dt for v in a]
+        else:
+            r.integration_interval = 0.0
+        frames = dronecan.transport.Transfer(transfer_id=tid_imu, source_node_id=node_id, payload=r,
+                                             transfer_priority=IMU_PRIORITY).to_frames()
+        tid_imu = (tid_imu + 1) % 32
+        out = [bytearray(fr.bytes) for fr in frames]
+        mid = frames[0].message_id
+        broken = None
+        if f.bad_crc_every and i % f.bad_crc_every == 3:
+            broken = [bytearray(b) for b in out]
+            broken[2][1] ^= 0x5A
+        elif f.missing_frame_every and i % f.missing_frame_every == 5:
+            broken = [bytearray(b) for b in out]
+            del broken[3]
+        elif f.toggle_every and i % f.toggle_every == 7:
+            broken = [bytearray(b) for b in out]
+            broken[2][-1] ^= 0x20
+        if broken is not None:
+            # the broken copy goes out first with its own (skipped) transfer id, then the good one
+            tid_b = (tid_imu - 1) % 32
+            for b in broken:
+                b[-1] = (b[-1] & 0xE0) | ((tid_b + 16) % 32)
+                yield _message(can, mid, b, ts)
+        interleave = None
+        if f.interleave_every and i % f.interleave_every == 9:
+            mm = ahrs.MagneticFieldStrength2()
+            mm.magnetic_field_ga = [9.0, 9.0, 9.0]
+            interleave = dronecan.transport.Transfer(transfer_id=tid_other, source_node_id=42, payload=mm,
+                                                     transfer_priority=IMU_PRIORITY).to_frames()
+            tid_other = (tid_other + 1) % 32
+        for k, b in enumerate(out):
+            yield _message(can, mid, b, ts)
+            if interleave is not None and k == 1:
+                for fr in interleave:
+                    yield _message(can, fr.message_id, fr.bytes, ts)
+        if f.stale_every and prev_frames is not None and i % f.stale_every == 11:
+            for b in prev_frames[1]:
+                yield _message(can, prev_frames[0], b, ts)  # the previous transfer again: a stale transfer id
+        prev_frames = (mid, out)
+        if f.unknown_every and i % f.unknown_every == 13:
+            yield _message(can, (IMU_PRIORITY << 24) | (1030 << 8) | node_id, bytes(rng.getrandbits(8)
+                                                                               for _ in range(8)), ts)
+        if f.other_node_every and i % f.other_node_every == 17:
+            o = ahrs.RawIMU()
+            o.timestamp.usec = 1
+            o.rate_gyro_latest = [5.0, 5.0, 5.0]
+            o.accelerometer_latest = [30.0, 30.0, 30.0]
+            for fr in dronecan.transport.Transfer(transfer_id=tid_other, source_node_id=42, payload=o,
+                                                  transfer_priority=IMU_PRIORITY).to_frames():
+                yield _message(can, fr.message_id, fr.bytes, ts)
+            tid_other = (tid_other + 1) % 32
+
+
+def plain_messages(sim: SimData, faults: CanFaults | None = None, seed: int = 0):
+    """Frames of ``params/can_plain_example.yaml``: 0x100 time_us (u64 LE), 0x101 gyro (i16 LE, 2e-4 rad/s),
+    0x102 accel (i16 BE, 1e-3 m/s²), 0x103 mag (i16 LE, 1e-4 gauss)."""
+    import can
+
+    f = faults or CanFaults()
+    rng = random.Random(seed)
+    mag_idx = dict(zip(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist(), range(sim.t_mag_s.size)))
+    t0 = sim.t_imu_s[0]
+
+    def q16(v, scale):
+        return int(np.clip(round(v / scale), -32768, 32767))
+
+    for i in range(sim.t_imu_s.size):
+        t = sim.t_imu_s[i]
+        ts = 1_700_000_000.0 + (t - t0)
+        std = dict(is_extended_id=False, timestamp=ts)
+        yield can.Message(arbitration_id=0x100, data=struct.pack("<Q", int(round((t - t0 + BOOT_OFFSET_S) * 1e6))),
+                          **std)
+        g, a = sim.gyr_rad_s[i], sim.acc_m_s2[i]
+        yield can.Message(arbitration_id=0x101, data=struct.pack("<hhh", *(q16(v, 2e-4) for v in g)), **std)
+        if i in mag_idx:
+            m = sim.mag_gauss[mag_idx[i]]
+            yield can.Message(arbitration_id=0x103, data=struct.pack("<hhh", *(q16(v, 1e-4) for v in m)), **std)
+        if f.unknown_every and i % f.unknown_every == 13:
+            yield can.Message(arbitration_id=0x2A0, data=bytes(rng.getrandbits(8) for _ in range(8)), **std)
+        yield can.Message(arbitration_id=0x102, data=struct.pack(">hhh", *(q16(v, 1e-3) for v in a)), **std)
+
+
+def write_truth_csv(sim: SimData, path) -> None:
+    t = sim.t_imu_s - sim.t_imu_s[0] + BOOT_OFFSET_S
+    e = np.degrees(sim.euler_true_rad)
+    with open(path, "w") as fh:
+        fh.write("time_s,roll_deg,pitch_deg,yaw_deg,qw,qx,qy,qz\n")
+        for i in range(t.size):
+            q = sim.q_true[i]
+            fh.write(f"{t[i]:.6f},{e[i, 0]:.5f},{e[i, 1]:.5f},{e[i, 2]:.5f},{q[0]:.8f},{q[1]:.8f},{q[2]:.8f},"
+                     f"{q[3]:.8f}\n")
+
+
+def write_can_log(sim: SimData, path, fmt: str = "dronecan", faults: CanFaults | None = None, seed: int = 0) -> int:
+    """Write a candump .log (or .asc/.blf by suffix) and ``<stem>.truth.csv``; returns the frame count."""
+    import can
+
+    path = Path(path)
+    msgs = dronecan_messages(sim, faults=faults, seed=seed) if fmt == "dronecan" else plain_messages(sim, faults, seed)
+    n = 0
+    with can.Logger(str(path)) as logger:
+        for m in msgs:
+            m.channel = "can0"
+            logger.on_message_received(m)
+            n += 1
+    write_truth_csv(sim, path.with_suffix(".truth.csv"))
+    return n

@@ -1,0 +1,242 @@
+"""CAN input: DroneCAN (dronecan's own encoder) and plain frames, live on python-can's virtual bus and from candump
+logs, with broken transfers mixed in; accuracy as on the MAVLink path for the same simulated motion."""
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, run_cli
+from test_live import Listener, free_port, rms_vs_truth
+
+FAULTS = dict(bad_crc_every=23, missing_frame_every=29, toggle_every=31, stale_every=37, unknown_every=41,
+              other_node_every=43, interleave_every=47)
+
+
+def sim(scenario="high-dynamic", duration=60, seed=12):
+    from mav_ahrs.params import load_params
+    from mav_ahrs.sim.sensors import simulate_sensors
+    from mav_ahrs.sim.trajectory import make_trajectory
+
+    p = load_params("xsens_mti")
+    return simulate_sensors(make_trajectory(scenario, duration, seed=seed), p.simulation, seed=seed)
+
+
+@pytest.fixture(scope="module")
+def mavlink_reference(tmp_path_factory):
+    """RMS of the MAVLink (.bin) path on the same motion: the accuracy the CAN paths must reach."""
+    d = tmp_path_factory.mktemp("ref")
+    cp = run_cli("simulate", "--scenario", "high-dynamic", "--duration", 60, "--seed", 12, "--out", d / "r.bin")
+    assert cp.returncode == 0, cp.stderr
+    cp = run_cli("replay", d / "r.bin", "--params", "xsens_mti", "--json", d / "r.json")
+    assert cp.returncode == 0, cp.stderr
+    r = json.load(open(d / "r.json"))["vs_truth"]["rms_deg"]
+    return np.array([r["roll"], r["pitch"], r["yaw"]])
+
+
+def close_to(rms, ref):
+    return (rms <= np.maximum(ref * 1.15, ref + 0.05)).all()
+
+
+def test_decoder_drops_and_counts_every_broken_transfer():
+    from mav_ahrs.io.can import DroneCanDecoder
+    from mav_ahrs.sim.canlog import CanFaults, dronecan_messages
+
+    s = sim(duration=10)
+    clean = DroneCanDecoder()
+    good = [x for m in dronecan_messages(s) if (x := clean.feed(m)) is not None]
+    dec = DroneCanDecoder()
+    got = [x for m in dronecan_messages(s, faults=CanFaults(**FAULTS)) if (x := dec.feed(m)) is not None]
+    st = dec.stats
+    assert len(got) == len(good) == s.t_imu_s.size  # every good transfer still decodes
+    for a, b in zip(got, good):
+        assert a == b
+    for reason in ("bad CRC", "toggle error", "stale transfer id", "unknown id", "other node"):
+        assert st.dropped.get(reason, 0) > 0, (reason, st.dropped)
+    assert st.dropped["bad CRC"] == len([i for i in range(s.t_imu_s.size) if i % 23 == 3])
+    # integrals (float32) are used when integration_interval > 0: closer to the truth than float16 'latest'
+    assert np.abs(np.array(good[100].gyr_rad_s) - s.gyr_rad_s[100]).max() < 1e-6
+
+
+def test_latest_rates_used_without_integration_interval():
+    from mav_ahrs.io.can import DroneCanDecoder
+    from mav_ahrs.sim.canlog import dronecan_messages
+
+    s = sim(duration=3)
+    dec = DroneCanDecoder()
+    got = [x for m in dronecan_messages(s, integrate=False) if (x := dec.feed(m)) is not None]
+    err = np.abs(np.array([g.gyr_rad_s for g in got]) - s.gyr_rad_s).max()
+    assert 0 < err < 2e-3  # float16 precision
+
+
+def test_candump_replay_with_broken_transfers(tmp_path, mavlink_reference):
+    from mav_ahrs.sim.canlog import CanFaults, write_can_log
+
+    s = sim()
+    log = tmp_path / "imu.log"
+    write_can_log(s, log, faults=CanFaults(**FAULTS))
+    assert (tmp_path / "imu.truth.csv").exists()
+    import can
+
+    assert sum(1 for _ in can.LogReader(str(log))) > 48_000  # python-can's own reader accepts the file
+    cp = run_cli("replay", log, "--params", "xsens_mti", "--csv", tmp_path / "o.csv", "--json", tmp_path / "o.json")
+    assert cp.returncode == 0, cp.stderr
+    assert "dropped:" in cp.stdout and "bad CRC" in cp.stdout
+    j = json.load(open(tmp_path / "o.json"))
+    r = j["vs_truth"]["rms_deg"]
+    rms = np.array([r["roll"], r["pitch"], r["yaw"]])
+    assert close_to(rms, mavlink_reference), (rms, mavlink_reference)
+    rows = (tmp_path / "o.csv").read_text().splitlines()
+    assert rows[0].startswith("time_s,qw,qx,qy,qz,roll_deg,pitch_deg,yaw_deg,mode,alpha")
+    assert rows[1].startswith("5.000000,")  # the RawIMU timestamp, in s
+    assert len(rows) == 1 + s.t_imu_s.size
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+def test_other_log_formats(tmp_path, suffix):
+    from mav_ahrs.sim.canlog import write_can_log
+
+    s = sim(duration=8)
+    write_can_log(s, tmp_path / f"imu{suffix}")
+    cp = run_cli("replay", tmp_path / f"imu{suffix}", "--params", "xsens_mti")
+    assert cp.returncode == 0, cp.stderr
+    assert f"{s.t_imu_s.size} IMU samples" in cp.stdout
+
+
+def test_plain_profile_candump_replay(tmp_path, mavlink_reference):
+    from mav_ahrs.sim.canlog import CanFaults, write_can_log
+
+    s = sim()
+    write_can_log(s, tmp_path / "p.log", fmt="plain", faults=CanFaults(unknown_every=41))
+    cp = run_cli("replay", tmp_path / "p.log", "--params", "xsens_mti", "--can-profile",
+                 ROOT / "params" / "can_plain_example.yaml", "--json", tmp_path / "o.json")
+    assert cp.returncode == 0, cp.stderr
+    j = json.load(open(tmp_path / "o.json"))
+    r = j["vs_truth"]["rms_deg"]
+    assert close_to(np.array([r["roll"], r["pitch"], r["yaw"]]), mavlink_reference)
+    assert "unknown id" in " ".join(j["notes"])
+
+
+def test_committed_can_log_and_truth():
+    cp = run_cli("replay", ROOT / "sitl_logs" / "high_dynamic_dronecan.log", "--params", "xsens_mti")
+    assert cp.returncode == 0, cp.stderr
+    assert "vs truth (truth CSV high_dynamic_dronecan.truth.csv)" in cp.stdout
+
+
+def test_bad_can_inputs(tmp_path):
+    cp = run_cli("replay", tmp_path / "none.log")
+    assert cp.returncode == 2 and "not found" in cp.stderr and len(cp.stderr.strip().splitlines()) == 1
+    (tmp_path / "junk.log").write_text("this is not a candump file\n" * 50)
+    cp = run_cli("replay", tmp_path / "junk.log")
+    assert cp.returncode == 2 and "no IMU samples" in cp.stderr and "Traceback" not in cp.stderr
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("frames:\n  - id: 0x100\n    fields:\n      - {name: a, offset: 0, type: int24}\n")
+    (tmp_path / "x.log").write_text("(1.0) can0 100#0011\n")
+    cp = run_cli("replay", tmp_path / "x.log", "--can-profile", bad)
+    assert cp.returncode == 2 and "type must be one of" in cp.stderr and "bad.yaml" in cp.stderr
+    cp = run_cli("run", "--can", "socketcan:nonexistent0", "--duration", 1)
+    assert cp.returncode == 2 and "cannot open CAN bus socketcan:nonexistent0" in cp.stderr
+    assert len(cp.stderr.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------------------------------------ live, virtual bus
+
+def run_live_can(tmp_path, channel, messages, profile="dronecan", duration_s=12.0, pace_s=0.0015, extra=None):
+    """The service in this process on python-can's virtual bus; a sender thread writes the frames; a pymavlink
+    listener on UDP collects the telemetry."""
+    import can
+
+    from mav_ahrs.live.config import RunConfig
+    from mav_ahrs.live.service import LiveService
+    from mav_ahrs.params import load_params
+
+    port = free_port()
+    lis = Listener(port, duration_s + 2)
+    lis.start()
+    cfg = RunConfig(can=f"virtual:{channel}", can_profile=profile, out=[f"udpout:127.0.0.1:{port}"],
+                    duration_s=duration_s, status_interval_s=0, params="xsens_mti", csv=str(tmp_path / "live.csv"))
+    lines = []
+    svc = LiveService(cfg, load_params("xsens_mti"), log=lines.append)
+    svc.open()
+    sender_bus = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+
+    def send():
+        last_ts = None
+        for m in messages:
+            if stop.is_set():
+                break
+            if last_ts is not None and m.timestamp != last_ts:
+                time.sleep(pace_s)  # one IMU epoch
+            last_ts = m.timestamp
+            sender_bus.send(m)
+            if extra is not None:
+                extra(m, sender_bus, svc)
+
+    th = threading.Thread(target=send, daemon=True)
+    th.start()
+    try:
+        svc.run()
+    finally:
+        stop.set()
+        th.join(timeout=10)
+        sender_bus.shutdown()
+    lis.join(timeout=duration_s + 5)
+    return svc, lis, lines
+
+
+def test_live_dronecan_virtual_bus(tmp_path, mavlink_reference):
+    from mav_ahrs.sim.canlog import CanFaults, dronecan_messages
+
+    s = sim()
+    errors = {"n": 0}
+
+    def inject(m, bus, svc):
+        import can
+
+        # an error frame, and once a failing receive (bus-off) that the service must survive (while still)
+        rel = m.timestamp - 1_700_000_000.0
+        if rel in (7.0,) and errors["n"] == 1:
+            errors["n"] = 2
+            bus.send(can.Message(is_error_frame=True, arbitration_id=0x20000080, data=b"\x00" * 8))
+        if m.arbitration_id & 0x7F == 10 and rel in (5.0,):
+            if errors["n"] == 0:
+                errors["n"] = 1
+                real = svc.bus.recv
+
+                def failing(timeout=None):
+                    svc.bus.recv = real
+                    raise can.CanOperationError("bus-off")
+
+                svc.bus.recv = failing
+
+    svc, lis, lines = run_live_can(tmp_path, "dc1", dronecan_messages(s, faults=CanFaults(**FAULTS)),
+                                   duration_s=14.0, extra=inject)
+    att = lis.of("ATTITUDE_QUATERNION")
+    assert len(att) > 2000, len(att)
+    assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 191 for m in att)
+    rms = rms_vs_truth(att, s)
+    assert close_to(rms, mavlink_reference), (rms, mavlink_reference)
+    st = svc.decoder.stats
+    assert st.dropped.get("bad CRC", 0) > 0 and st.dropped.get("other node", 0) > 0
+    assert st.bus_errors == 1 and st.reopened == 1 and st.error_frames >= 1
+    assert any("reopening" in line for line in lines) and any("reopened" in line for line in lines)
+    names = {m.name for m in lis.of("NAMED_VALUE_FLOAT")}
+    assert {"AHRS_MODE", "AHRS_ALPHA", "AHRS_HSTD"} <= names
+    assert lis.of("HEARTBEAT")
+
+
+def test_live_plain_profile_virtual_bus(tmp_path, mavlink_reference):
+    from mav_ahrs.sim.canlog import CanFaults, plain_messages
+
+    s = sim()
+    svc, lis, lines = run_live_can(tmp_path, "pl1", plain_messages(s, CanFaults(unknown_every=41)),
+                                   profile=str(ROOT / "params" / "can_plain_example.yaml"), duration_s=12.0,
+                                   pace_s=0.0015)
+    att = lis.of("ATTITUDE_QUATERNION")
+    assert len(att) > 2000
+    assert close_to(rms_vs_truth(att, s), mavlink_reference)
+    assert svc.decoder.stats.dropped.get("unknown id", 0) > 0
