@@ -256,6 +256,75 @@ def cmd_sim_autopilot(args) -> int:
     return 0
 
 
+def cmd_benchmark(args) -> int:
+    import json
+
+    from .broad import PEERS, find_trials, format_table, results_json, run_benchmark
+
+    if args.dataset != "broad":
+        raise MavAhrsError(f"benchmark: unknown dataset '{args.dataset}' (supported: broad)")
+    peers = [p for p in (args.peers.split(",") if args.peers else []) if p]
+    for p in peers:
+        if p not in PEERS:
+            raise MavAhrsError(f"--peers: unknown peer '{p}' (one of {', '.join(PEERS)})")
+    sets = {}
+    for name in (args.params or ["broad"]):
+        p = load_params(name)
+        if args.strategy:
+            p = p.replace(strategy=args.strategy)
+        label = f"mav-ahrs {Path(name).stem}" + (f" ({p.strategy})" if p.strategy != "liwang2013" else "")
+        sets[label] = p
+    paths = find_trials(args.dir)
+    bar = None
+    if not args.no_progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(paths), desc="trials", unit="trial", leave=False, file=sys.stderr)
+        except ImportError:
+            bar = None
+    results = run_benchmark(paths, sets, peers, args.save_quats, jobs=args.jobs, limit=args.limit,
+                            progress=(lambda r: bar.update(1)) if bar else None)
+    if bar:
+        bar.close()
+    filters = list(sets) + peers
+    print(f"BROAD: {len(results)} trials from {args.dir}; RMSE (deg) over the movement samples")
+    print(format_table(results, filters))
+    if args.json:
+        try:
+            Path(args.json).write_text(json.dumps(results_json(results, filters), indent=2) + "\n")
+        except OSError as e:
+            raise MavAhrsError(f"cannot write {args.json}: {e.strerror}: choose a writable path") from None
+        print(f"wrote {args.json}")
+    bad = [r for r in results if r.error]
+    for r in bad:
+        print(f"mav-ahrs: error: {r.error}", file=sys.stderr)
+    return 2 if bad else 0
+
+
+def cmd_tune(args) -> int:
+    from .tune import OPTION_SPACE, SPACE, params_yaml, search
+
+    base = load_params(args.params)
+    if args.strategy:
+        base = base.replace(strategy=args.strategy)
+    keys = list(SPACE) + (list(OPTION_SPACE) if args.options else [])
+    best, changes, _ = search(args.data, base, budget=args.budget, seed=args.seed, keys=keys, jobs=args.jobs,
+                              imu=args.imu, mag=args.mag)
+    p = base.replace(**changes)
+    header = (f"mav-ahrs tune: best of {args.budget} sets (seed {args.seed}) on {', '.join(map(str, args.data))}\n"
+              f"cost {best:.4f} deg (BROAD: mean total RMSE; logs: mean of max(roll, pitch, yaw/2) RMS)")
+    text = params_yaml(p, header)
+    if args.out:
+        try:
+            Path(args.out).write_text(text)
+        except OSError as e:
+            raise MavAhrsError(f"cannot write {args.out}: {e.strerror}: choose a writable path") from None
+        print(f"wrote {args.out}")
+    print(text)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="mav-ahrs", description="Adaptive Kalman filter AHRS (Li & Wang 2013) for MAVLink logs "
                                                "and companion computers.")
@@ -347,6 +416,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--other-system-every", type=int, default=0)
     p.add_argument("--nan-every", type=int, default=0)
     p.set_defaults(func=cmd_sim_autopilot)
+
+    p = sub.add_parser("benchmark", help="real-data benchmark: BROAD trials, mav-ahrs beside its peers")
+    p.add_argument("dataset", choices=("broad",))
+    p.add_argument("dir", help="a directory of BROAD .hdf5 trials (or one trial)")
+    p.add_argument("--params", action="append", default=None,
+                   help="params set(s) to run, each a column group (repeatable; default broad)")
+    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
+    p.add_argument("--peers", default="", help="comma list: vqf,vqf-offline,madgwick,mahony,ekf,fusion")
+    p.add_argument("--json", default=None)
+    p.add_argument("--save-quats", dest="save_quats", default=None, help="QDIR/<trial>.csv with qw,qx,qy,qz "
+                                                                           "(body -> NED), a row per sample")
+    p.add_argument("--jobs", type=int, default=1, help="trials in parallel processes")
+    p.add_argument("--limit", type=int, default=None, help="only the first N samples of each trial")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_benchmark)
+
+    p = sub.add_parser("tune", help="random search of the adaptive/noise parameters against truth")
+    p.add_argument("data", nargs="+", help="BROAD trials/directories and/or logs with truth")
+    p.add_argument("--params", default="default", help="the base set")
+    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
+    p.add_argument("--budget", type=int, default=200, help="parameter sets to try")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--options", action="store_true", help="also search the options (departures from the paper)")
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--imu", type=int, default=0)
+    p.add_argument("--mag", type=int, default=0)
+    p.add_argument("--out", default=None, help="write the best set as a params YAML")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("compare", help="the paper's table layout: a row per strategy, per log")
     p.add_argument("logs", nargs="+")

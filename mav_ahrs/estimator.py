@@ -107,6 +107,16 @@ class Estimator:
         return float(self.s[L.S_ALPHA])
 
     @property
+    def rest_detected(self) -> bool:
+        """At rest (option rest_bias): the gyro bias is being updated from zero-rate measurements."""
+        return self.s[L.S_REST] != 0.0
+
+    @property
+    def magnetic_disturbance_detected(self) -> bool:
+        """The field's norm or dip is off its reference (option mag_reject): the heading row is skipped."""
+        return self.s[L.S_MAG_DIST] != 0.0
+
+    @property
     def quaternion(self) -> np.ndarray:
         return self.q.copy()
 
@@ -124,6 +134,8 @@ class Estimator:
             "gaps": int(s[L.S_GAPS]),
             "heading_updates": int(s[L.S_N_HEAD_UPD]),
             "gated": int(s[L.S_N_GATED]),
+            "rest_updates": int(s[L.S_N_REST_UPD]),
+            "mag_rejected": int(s[L.S_N_MAG_REJ]),
         }
 
     def estimate(self) -> Estimate:

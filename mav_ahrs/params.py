@@ -58,6 +58,17 @@ class OptionsParams:
     """Named, documented departures from the paper (all off by default = the paper's filter)."""
 
     heading_tilt: str = "accelerometer"  # tilt that levels the field for ψ_c: accelerometer (eq. 2) | filter
+    dynamic_scalar: str = "norm"  # α of §3.3.2: norm (eq. 25, | |f| − g |) | residual (|C f − (0, 0, −g)|)
+    rest_bias: bool = False  # zero-rate updates of the gyro bias while at rest
+    rest_gyro_rad_s: float = 0.03  # rest test: |ω − Ĝ_b| below this
+    rest_acc_m_s2: float = 0.2  # rest test: | |f| − g | below this
+    rest_time_s: float = 1.0  # at rest after this long
+    rest_rate_std_rad_s: float = 0.01  # σ of the zero-rate measurement
+    mag_reject: bool = False  # skip the heading row while the field's norm or dip is disturbed
+    mag_norm_tol: float = 0.1  # relative norm deviation that counts as disturbed
+    mag_dip_tol_deg: float = 10.0  # dip deviation that counts as disturbed
+    mag_new_field_s: float = 20.0  # a steady disturbed field becomes the new reference after this long
+    acc_lowpass_s: float = 0.0  # low-pass C f^b in the navigation frame for the δf rows, s (0 = off, the paper)
 
 
 @dataclass
@@ -141,7 +152,8 @@ SECTIONS = {
     "options": OptionsParams,
     "simulation": SimulationParams,
 }
-CHOICES = {"options.heading_tilt": HEADING_TILT_SOURCES}
+DYNAMIC_SCALARS = ("norm", "residual")
+CHOICES = {"options.heading_tilt": HEADING_TILT_SOURCES, "options.dynamic_scalar": DYNAMIC_SCALARS}
 # keys that may be negative (everything else numeric must be >= 0)
 SIGNED_KEYS = {"declination_deg", "latitude_deg"}
 _YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
@@ -272,5 +284,17 @@ def derive_coefficients(p: Params) -> np.ndarray:
     c[L.C_HEAD_MIN_HORIZ] = 0.05
     c[L.C_ACC_GATE] = a.acc_gate_sigma
     c[L.C_HEAD_GATE] = a.heading_gate_sigma
-    c[L.C_HEAD_TILT] = float(HEADING_TILT_SOURCES.index(p.options.heading_tilt))
+    o = p.options
+    c[L.C_HEAD_TILT] = float(HEADING_TILT_SOURCES.index(o.heading_tilt))
+    c[L.C_ALPHA_MODE] = float(DYNAMIC_SCALARS.index(o.dynamic_scalar))
+    c[L.C_REST_BIAS] = 1.0 if o.rest_bias else 0.0
+    c[L.C_REST_GYR] = o.rest_gyro_rad_s
+    c[L.C_REST_ACC] = o.rest_acc_m_s2
+    c[L.C_REST_TIME] = o.rest_time_s
+    c[L.C_REST_R] = o.rest_rate_std_rad_s ** 2
+    c[L.C_MAG_REJECT] = 1.0 if o.mag_reject else 0.0
+    c[L.C_MAG_NORM_THR] = o.mag_norm_tol
+    c[L.C_MAG_DIP_THR] = o.mag_dip_tol_deg * d2r
+    c[L.C_MAG_NEW_FIELD] = o.mag_new_field_s
+    c[L.C_ACC_LP] = o.acc_lowpass_s
     return c

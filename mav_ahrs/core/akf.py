@@ -20,6 +20,9 @@ import numpy as np
 from ._jit import njit
 from .compass import accel_tilt, tilt_compensated_heading
 from .layout import (
+    C_ALPHA_MODE, C_MAG_DIP_THR, C_MAG_NEW_FIELD, C_MAG_NORM_THR, C_MAG_REJECT, C_REST_ACC, C_REST_BIAS,
+    C_REST_GYR, C_REST_R, C_REST_TIME, S_MAG_DIST, S_MAG_DIST_T0, S_MAG_REF_DIP, S_MAG_REF_NORM, S_N_MAG_REJ,
+    S_N_REST_UPD, S_REST, S_REST_T0, C_ACC_LP, S_ALP, S_ALP_SET, S_DT_LAST,
     C_ACC_GATE, C_ACC_RANGE, C_ALIGN_ACC_STD, C_ALIGN_BIAS, C_ALIGN_GYR_STD, C_ALIGN_WIN, C_ALPHA0, C_ARW2,
     C_DECL, C_G, C_GYR_RANGE, C_HEAD_GATE, C_HEAD_MIN_HORIZ, C_HEAD_TILT, C_K, C_MAG_MAX, C_MAG_MIN, C_MAX_DT, C_P0_BIAS2,
     C_P0_HEAD2, C_P0_SCALE2, C_P0_TILT2, C_RRW2, C_SA2, C_SFS2, C_SPSI2, C_STRATEGY, C_THACC, C_THL, C_WIE,
@@ -79,6 +82,11 @@ def reset_state(q, P, gb, gs, s, coef):
     s[S_MAG_PENDING] = 0.0
     for i in range(S_AL_N, S_AL_ACC2 + 3):
         s[i] = 0.0
+    s[S_REST_T0] = math.nan
+    s[S_REST] = 0.0
+    s[S_MAG_REF_NORM] = 0.0
+    s[S_MAG_DIST] = 0.0
+    s[S_ALP_SET] = 0.0
 
 
 @njit
@@ -290,7 +298,12 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
     fn = C[0, 0] * ax + C[0, 1] * ay + C[0, 2] * az
     fe = C[1, 0] * ax + C[1, 1] * ay + C[1, 2] * az
     fnorm = math.sqrt(ax * ax + ay * ay + az * az)
-    alpha = abs(fnorm - g)  # eq. 25 read as | |f^b| − g |
+    if coef[C_ALPHA_MODE] != 0.0:
+        # option: the specific-force residual |C_b^{nc} f^b − (0, 0, −g)|, which also sees horizontal accelerations
+        fd = C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
+        alpha = math.sqrt(fn * fn + fe * fe + (fd + g) * (fd + g))
+    else:
+        alpha = abs(fnorm - g)  # eq. 25 read as | |f^b| − g |
     # eq. 24: σ_fN², σ_fE² = diag(C Σ_b Cᵀ)[N, E]
     sa0, sa1, sa2 = coef[C_SA2], coef[C_SA2 + 1], coef[C_SA2 + 2]
     rn0 = C[0, 0] * C[0, 0] * sa0 + C[0, 1] * C[0, 1] * sa1 + C[0, 2] * C[0, 2] * sa2
@@ -303,10 +316,28 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
     x = W[W_X]
     for i in range(9):
         x[i] = 0.0
+    if coef[C_REST_BIAS] != 0.0:
+        rest_update(P, gs, s, W, x, alpha if coef[C_ALPHA_MODE] == 0.0 else abs(fnorm - g), coef)
     acc_gate = coef[C_ACC_GATE]
     # δf_N = −g Ψ_E  → h = −g e_1 ;  δf_E = g Ψ_N → h = g e_0   (eq. 17)
     zn = -fn
     ze = -fe
+    tau = coef[C_ACC_LP]
+    if tau > 0.0:
+        # option: low-pass C_b^{nc} f^b in the navigation frame (zero-mean linear accelerations average out, as in
+        # VQF); the δf rows then measure the low-passed residual
+        fd = C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
+        if s[S_ALP_SET] == 0.0:
+            s[S_ALP], s[S_ALP + 1], s[S_ALP + 2] = fn, fe, fd
+            s[S_ALP_SET] = 1.0
+        else:
+            dt = s[S_DT_LAST]
+            a = dt / (tau + dt)
+            s[S_ALP] += a * (fn - s[S_ALP])
+            s[S_ALP + 1] += a * (fe - s[S_ALP + 1])
+            s[S_ALP + 2] += a * (fd - s[S_ALP + 2])
+        zn = -s[S_ALP]
+        ze = -s[S_ALP + 1]
     if acc_gate > 0.0:
         sn = math.sqrt(g * g * P[1, 1] + R[0])
         se = math.sqrt(g * g * P[0, 0] + R[1])
@@ -334,7 +365,10 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
         hx = cp * mx + sr * sp * my + cr * sp * mz
         hy = cr * my - sr * mz
         hnorm = math.sqrt(mx * mx + my * my + mz * mz)
-        if math.sqrt(hx * hx + hy * hy) > coef[C_HEAD_MIN_HORIZ] * hnorm:
+        use_heading = math.sqrt(hx * hx + hy * hy) > coef[C_HEAD_MIN_HORIZ] * hnorm
+        if use_heading and coef[C_MAG_REJECT] != 0.0:
+            use_heading = not magnetic_disturbance(C, s, mx, my, mz, hnorm, coef)
+        if use_heading:
             psi_c = tilt_compensated_heading(pitch, roll, mx, my, mz) + coef[C_DECL]  # eqs. 3–6
             psi_hat = math.atan2(C[1, 0], C[0, 0])
             dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
@@ -349,9 +383,68 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
 
     # closed loop: q ← q{Ψ} ⊗ q, Ĝ_b += X_b, Ĝ_s += X_s, X = 0
     quat_rotate_nav(q, x[0], x[1], x[2])
+    if tau > 0.0:  # the low-passed vector lives in n_c: rotate it with the correction, (I + [Ψ×]) v
+        v0, v1, v2 = s[S_ALP], s[S_ALP + 1], s[S_ALP + 2]
+        s[S_ALP] = v0 + x[1] * v2 - x[2] * v1
+        s[S_ALP + 1] = v1 + x[2] * v0 - x[0] * v2
+        s[S_ALP + 2] = v2 + x[0] * v1 - x[1] * v0
     for i in range(3):
         gb[i] += x[3 + i]
         gs[i] += x[6 + i]
+
+
+@njit
+def rest_update(P, gs, s, W, x, dyn, coef):
+    """Option: zero-rate updates of the gyro bias at rest (the paper's future work).  Rest = |ω − Ĝ_b| and
+    | |f| − g | below their thresholds for ``rest_time``; then z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0]."""
+    t = s[S_T_LAST]
+    wx, wy, wz = s[S_W], s[S_W + 1], s[S_W + 2]
+    still = math.sqrt(wx * wx + wy * wy + wz * wz) < coef[C_REST_GYR] and dyn < coef[C_REST_ACC]
+    if not still:
+        s[S_REST_T0] = math.nan
+        s[S_REST] = 0.0
+        return
+    if math.isnan(s[S_REST_T0]):
+        s[S_REST_T0] = t
+    if t - s[S_REST_T0] < coef[C_REST_TIME]:
+        return
+    s[S_REST] = 1.0
+    r = coef[C_REST_R]
+    for i in range(3):
+        scalar_update(P, x, W, 3 + i, 1.0, s[S_W + i] * (1.0 + gs[i]), r)
+    s[S_N_REST_UPD] += 1.0
+
+
+@njit
+def magnetic_disturbance(C, s, mx, my, mz, hnorm, coef):
+    """Option: is the field disturbed?  Its norm and its dip (from the filter's attitude) against a reference taken
+    from the first samples; a steady new field is accepted after ``mag_new_field_s`` (a magnet moved, a new room)."""
+    hd = C[2, 0] * mx + C[2, 1] * my + C[2, 2] * mz
+    dip = math.asin(max(-1.0, min(1.0, hd / hnorm)))
+    t = s[S_T_LAST]
+    if s[S_MAG_REF_NORM] <= 0.0:
+        s[S_MAG_REF_NORM] = hnorm
+        s[S_MAG_REF_DIP] = dip
+        return False
+    ref = s[S_MAG_REF_NORM]
+    disturbed = (abs(hnorm - ref) > coef[C_MAG_NORM_THR] * ref
+                 or abs(dip - s[S_MAG_REF_DIP]) > coef[C_MAG_DIP_THR])
+    if disturbed:
+        if s[S_MAG_DIST] == 0.0:
+            s[S_MAG_DIST] = 1.0
+            s[S_MAG_DIST_T0] = t
+        elif t - s[S_MAG_DIST_T0] > coef[C_MAG_NEW_FIELD]:
+            s[S_MAG_REF_NORM] = hnorm  # accept the new field
+            s[S_MAG_REF_DIP] = dip
+            s[S_MAG_DIST] = 0.0
+            return False
+        s[S_N_MAG_REJ] += 1.0
+        return True
+    s[S_MAG_DIST] = 0.0
+    # follow slow changes of an undisturbed field
+    s[S_MAG_REF_NORM] += 0.001 * (hnorm - ref)
+    s[S_MAG_REF_DIP] += 0.001 * (dip - s[S_MAG_REF_DIP])
+    return False
 
 
 # ------------------------------------------------------------------------------------------------------ alignment
@@ -480,6 +573,7 @@ def process_imu(q, P, gb, gs, s, W, t, gx, gy, gz, ax, ay, az, coef):
         return st
     dt = t - s[S_T_PREV]
     s[S_T_PREV] = t
+    s[S_DT_LAST] = min(dt, coef[C_MAX_DT])
     if dt > coef[C_MAX_DT]:
         # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap
         s[S_GAPS] += 1.0

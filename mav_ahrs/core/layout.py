@@ -60,7 +60,18 @@ C_HEAD_MIN_HORIZ = 30  # minimum horizontal field fraction for a heading update 
 C_ACC_GATE = 31  # innovation gate on accelerometer rows (sigma, 0 = off)
 C_HEAD_GATE = 32  # innovation gate on the heading row (sigma, 0 = off)
 C_HEAD_TILT = 33  # tilt used for the compass heading: 0 accelerometer (eq. 2, the paper), 1 the filter's attitude
-N_COEF = 40
+C_ALPHA_MODE = 34  # dynamic scalar: 0 | |f| - g | (eq. 25), 1 |C f - (0, 0, -g)| (specific-force residual)
+C_REST_BIAS = 35  # 1: zero-rate updates of the gyro bias while at rest
+C_REST_GYR = 36  # rest test: |ω - Ĝ_b| below this, rad/s
+C_REST_ACC = 37  # rest test: | |f| - g | below this, m/s²
+C_REST_TIME = 38  # rest after this long, s
+C_REST_R = 39  # zero-rate measurement variance, (rad/s)²
+C_MAG_REJECT = 40  # 1: skip the heading row while the field's norm or dip is off its reference
+C_MAG_NORM_THR = 41  # relative norm deviation
+C_MAG_DIP_THR = 42  # dip deviation, rad
+C_MAG_NEW_FIELD = 43  # a steady disturbed field is accepted as the new reference after this long, s
+C_ACC_LP = 44  # option: time constant of a low-pass of C f^b in the navigation frame for the δf rows, s (0 = off)
+N_COEF = 48
 
 # ---- scalar state ----
 S_ALIGNED = 0
@@ -91,7 +102,18 @@ S_AL_ACC2 = 36  # 36..38 sum of f²
 S_R = 39  # 39..41 R diagonal used at the last epoch
 S_T_LAST = 42  # time of the last accepted IMU sample, s
 S_N_GATED = 43
-N_STATE = 48
+S_REST_T0 = 44  # start of the current still period (NaN: moving)
+S_REST = 45  # 1 while at rest
+S_N_REST_UPD = 46
+S_MAG_REF_NORM = 47  # reference field norm (0: not set yet)
+S_MAG_REF_DIP = 48  # reference dip, rad
+S_MAG_DIST = 49  # 1 while the field is disturbed
+S_MAG_DIST_T0 = 50
+S_N_MAG_REJ = 51
+S_ALP = 52  # 52..54 low-passed specific force in n_c (option acc_lowpass_s), m/s²
+S_ALP_SET = 55
+S_DT_LAST = 56  # the last IMU step, s
+N_STATE = 64
 
 # ---- batch output columns ----
 I_STATUS = 0

@@ -1,0 +1,178 @@
+"""``mav-ahrs tune``: random search over the adaptive/noise parameters against truth.
+
+Data: BROAD trials (.hdf5 files or directories: cost = mean total RMSE, deg) and/or logs with a truth (SIM,
+SIMSTATE or a CAN truth CSV: cost = mean over logs of the worst of roll/pitch RMS and yaw RMS / 2, deg).  The
+estimator never sees the truth; only the score does.  Log-uniform sampling around the base set; the best set is
+printed (and written) as a params YAML.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import MavAhrsError
+from .params import Params
+
+# name -> (low, high, log scale); booleans/choices as tuples of values
+SPACE = {
+    "sensor.acc_std_m_s2": (0.01, 5.0, True),
+    "adaptive.k": (0.01, 1e4, True),
+    "adaptive.th_acc_m_s2": (0.02, 30.0, True),
+    "sensor.compass_std_deg": (0.3, 30.0, True),
+    "sensor.gyro_arw_rad_s_sqrt_hz": (1e-4, 0.1, True),
+    "sensor.gyro_rrw_rad_s2_sqrt_hz": (1e-7, 1e-3, True),
+    "sensor.gyro_scale_init": (1e-5, 0.02, True),
+}
+OPTION_SPACE = {
+    "options.heading_tilt": ("accelerometer", "filter"),
+    "options.dynamic_scalar": ("norm", "residual"),
+    "options.rest_bias": (False, True),
+    "options.mag_reject": (False, True),
+    "options.mag_norm_tol": (0.03, 0.3, True),
+    "options.mag_dip_tol_deg": (2.0, 20.0, True),
+    "options.mag_new_field_s": (2.0, 60.0, True),
+    "options.acc_lowpass_s": (0.0, 0.0, 0.3, 1.0, 3.0, 6.0),
+}
+
+
+def _get(p: Params, key):
+    sec, name = key.split(".")
+    return getattr(getattr(p, sec), name)
+
+
+def sample(rng, base: Params, keys) -> dict:
+    out = {}
+    for key in keys:
+        spec = SPACE.get(key) or OPTION_SPACE[key]
+        if len(spec) == 3 and isinstance(spec[2], bool) and not isinstance(spec[0], (bool, str)):
+            lo, hi, log = spec
+            v = float(math.exp(rng.uniform(math.log(lo), math.log(hi)))) if log else float(rng.uniform(lo, hi))
+        else:
+            v = spec[int(rng.integers(len(spec)))]
+        if key == "sensor.acc_std_m_s2":
+            v = [v, v, v]
+        out[key] = v
+    return out
+
+
+@dataclass
+class Dataset:
+    broad: list  # Trial objects
+    logs: list  # SensorLog objects with truth
+
+    def describe(self) -> str:
+        parts = []
+        if self.broad:
+            parts.append(f"{len(self.broad)} BROAD trials")
+        if self.logs:
+            parts.append(f"{len(self.logs)} logs with truth")
+        return " and ".join(parts)
+
+
+def load_dataset(paths, imu_instance=0, mag_instance=0) -> Dataset:
+    from .broad import find_trials, load_trial
+    from .io.mavlog import read_log
+
+    broad, logs = [], []
+    for p in paths:
+        path = Path(p)
+        if path.is_dir() or path.suffix.lower() in (".hdf5", ".h5"):
+            broad.extend(load_trial(f) for f in find_trials(path))
+        else:
+            if path.suffix.lower() in (".log", ".asc", ".blf"):
+                from .io.can import read_can_log
+
+                log = read_can_log(path)
+            else:
+                log = read_log(path, imu_instance, mag_instance)
+            if log.truth is None:
+                raise MavAhrsError(f"tune: {path} has no truth (SIM/SIMSTATE/truth CSV) to score against")
+            logs.append(log)
+    if not broad and not logs:
+        raise MavAhrsError("tune: no data given")
+    return Dataset(broad, logs)
+
+
+def cost(ds: Dataset, params: Params) -> tuple[float, list]:
+    from .broad import broad_rmse, run_mav_ahrs
+    from .pipeline import replay_log
+
+    parts = []
+    for tr in ds.broad:
+        s = broad_rmse(run_mav_ahrs(tr, params), tr)
+        parts.append(s.total_deg if math.isfinite(s.total_deg) else 180.0)
+    for log in ds.logs:
+        r = replay_log(log, params)
+        rms = r.vs_truth.rms_deg if r.vs_truth is not None and r.vs_truth.n else np.full(3, 180.0)
+        parts.append(float(max(rms[0], rms[1], rms[2] / 2.0)))
+    return float(np.mean(parts)), parts
+
+
+_DS = None
+
+
+def _worker_init(paths, imu, mag):
+    global _DS
+    _DS = load_dataset(paths, imu, mag)
+
+
+def _worker_eval(args):
+    base, changes = args
+    return cost(_DS, base.replace(**changes))
+
+
+def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, jobs: int = 1, imu=0, mag=0,
+           log=print):
+    """Random search; the base set is always evaluated first.  Returns (best_cost, best_changes, history)."""
+    keys = list(keys or SPACE)
+    rng = np.random.default_rng(seed)
+    candidates = [{}] + [sample(rng, base, keys) for _ in range(max(budget - 1, 0))]
+    history = []
+    best = (math.inf, {})
+    if jobs > 1:
+        import multiprocessing as mp
+
+        with mp.get_context("fork").Pool(jobs, initializer=_worker_init, initargs=(paths, imu, mag)) as pool:
+            results = pool.imap(_worker_eval, [(base, c) for c in candidates], chunksize=2)
+            for i, (c, (val, parts)) in enumerate(zip(candidates, results)):
+                history.append((val, c))
+                if val < best[0]:
+                    best = (val, c)
+                    log(f"tune: {i + 1}/{len(candidates)} cost {val:.3f}  {_fmt(c)}")
+    else:
+        ds = load_dataset(paths, imu, mag)
+        for i, c in enumerate(candidates):
+            val, parts = cost(ds, base.replace(**c))
+            history.append((val, c))
+            if val < best[0]:
+                best = (val, c)
+                log(f"tune: {i + 1}/{len(candidates)} cost {val:.3f}  {_fmt(c)}")
+    return best[0], best[1], history
+
+
+def _fmt(c: dict) -> str:
+    if not c:
+        return "(the base set)"
+    return ", ".join(f"{k}={(v[0] if isinstance(v, list) else v):.4g}" if not isinstance(v, (str, bool))
+                     and not (isinstance(v, list) and isinstance(v[0], str)) else f"{k}={v}" for k, v in c.items())
+
+
+def params_yaml(p: Params, header: str) -> str:
+    import yaml
+
+    d = p.to_dict()
+
+    def clean(x):
+        if isinstance(x, float):
+            return float(f"{x:.6g}")
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [clean(v) for v in x]
+        return x
+
+    body = yaml.safe_dump(clean(d), sort_keys=False, default_flow_style=None)
+    return "".join(f"# {line}\n" for line in header.splitlines()) + body
