@@ -310,7 +310,8 @@ def cmd_tune(args) -> int:
         base = base.replace(strategy=args.strategy)
     keys = list(SPACE) + (list(OPTION_SPACE) if args.options else [])
     best, changes, _ = search(args.data, base, budget=args.budget, seed=args.seed, keys=keys, jobs=args.jobs,
-                              imu=args.imu, mag=args.mag)
+                              imu=args.imu, mag=args.mag, reference=args.reference, window=(args.start, args.end),
+                              refine=args.refine)
     p = base.replace(**changes)
     header = (f"mav-ahrs tune: best of {args.budget} sets (seed {args.seed}) on {', '.join(map(str, args.data))}\n"
               f"cost {best:.4f} deg (BROAD: mean total RMSE; logs: mean of max(roll, pitch, yaw/2) RMS)")
@@ -442,6 +443,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--imu", type=int, default=0)
     p.add_argument("--mag", type=int, default=0)
+    p.add_argument("--refine", type=int, default=0, help="local-search iterations after the random search")
+    p.add_argument("--reference", choices=("truth", "autopilot"), default="truth",
+                   help="logs: score against the truth (SIM/SIMSTATE) or the autopilot's ATT/ATTITUDE")
+    p.add_argument("--start", type=float, default=None, help="logs: score from this time (s)")
+    p.add_argument("--end", type=float, default=None, help="logs: score up to this time (s)")
     p.add_argument("--out", default=None, help="write the best set as a params YAML")
     p.set_defaults(func=cmd_tune)
 

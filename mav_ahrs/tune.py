@@ -72,7 +72,7 @@ class Dataset:
         return " and ".join(parts)
 
 
-def load_dataset(paths, imu_instance=0, mag_instance=0) -> Dataset:
+def load_dataset(paths, imu_instance=0, mag_instance=0, reference="truth") -> Dataset:
     from .broad import find_trials, load_trial
     from .io.mavlog import read_log
 
@@ -88,15 +88,16 @@ def load_dataset(paths, imu_instance=0, mag_instance=0) -> Dataset:
                 log = read_can_log(path)
             else:
                 log = read_log(path, imu_instance, mag_instance)
-            if log.truth is None:
-                raise MavAhrsError(f"tune: {path} has no truth (SIM/SIMSTATE/truth CSV) to score against")
+            if log.truth is None and not (reference == "autopilot" and log.autopilot is not None):
+                raise MavAhrsError(f"tune: {path} has no truth (SIM/SIMSTATE/truth CSV) to score against; "
+                                   f"--reference autopilot scores against the autopilot's ATT/ATTITUDE")
             logs.append(log)
     if not broad and not logs:
         raise MavAhrsError("tune: no data given")
     return Dataset(broad, logs)
 
 
-def cost(ds: Dataset, params: Params) -> tuple[float, list]:
+def cost(ds: Dataset, params: Params, window=(None, None)) -> tuple[float, list]:
     from .broad import broad_rmse, run_mav_ahrs
     from .pipeline import replay_log
 
@@ -105,27 +106,30 @@ def cost(ds: Dataset, params: Params) -> tuple[float, list]:
         s = broad_rmse(run_mav_ahrs(tr, params), tr)
         parts.append(s.total_deg if math.isfinite(s.total_deg) else 180.0)
     for log in ds.logs:
-        r = replay_log(log, params)
-        rms = r.vs_truth.rms_deg if r.vs_truth is not None and r.vs_truth.n else np.full(3, 180.0)
+        r = replay_log(log, params, window)
+        sc = r.primary
+        rms = sc.rms_deg if sc is not None and sc.n else np.full(3, 180.0)
         parts.append(float(max(rms[0], rms[1], rms[2] / 2.0)))
     return float(np.mean(parts)), parts
 
 
 _DS = None
+_WINDOW = (None, None)
 
 
-def _worker_init(paths, imu, mag):
-    global _DS
-    _DS = load_dataset(paths, imu, mag)
+def _worker_init(paths, imu, mag, reference, window):
+    global _DS, _WINDOW
+    _DS = load_dataset(paths, imu, mag, reference)
+    _WINDOW = window
 
 
 def _worker_eval(args):
     base, changes = args
-    return cost(_DS, base.replace(**changes))
+    return cost(_DS, base.replace(**changes), _WINDOW)
 
 
 def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, jobs: int = 1, imu=0, mag=0,
-           log=print):
+           log=print, reference="truth", window=(None, None), refine: int = 0):
     """Random search; the base set is always evaluated first.  Returns (best_cost, best_changes, history)."""
     keys = list(keys or SPACE)
     rng = np.random.default_rng(seed)
@@ -135,7 +139,8 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
     if jobs > 1:
         import multiprocessing as mp
 
-        with mp.get_context("fork").Pool(jobs, initializer=_worker_init, initargs=(paths, imu, mag)) as pool:
+        with mp.get_context("fork").Pool(jobs, initializer=_worker_init,
+                                         initargs=(paths, imu, mag, reference, window)) as pool:
             results = pool.imap(_worker_eval, [(base, c) for c in candidates], chunksize=2)
             for i, (c, (val, parts)) in enumerate(zip(candidates, results)):
                 history.append((val, c))
@@ -143,14 +148,51 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
                     best = (val, c)
                     log(f"tune: {i + 1}/{len(candidates)} cost {val:.3f}  {_fmt(c)}")
     else:
-        ds = load_dataset(paths, imu, mag)
+        ds = load_dataset(paths, imu, mag, reference)
         for i, c in enumerate(candidates):
-            val, parts = cost(ds, base.replace(**c))
+            val, parts = cost(ds, base.replace(**c), window)
             history.append((val, c))
             if val < best[0]:
                 best = (val, c)
                 log(f"tune: {i + 1}/{len(candidates)} cost {val:.3f}  {_fmt(c)}")
+    if refine:
+        best = _refine(paths, base, best, keys, refine, rng, jobs, imu, mag, reference, window, log, history)
     return best[0], best[1], history
+
+
+def _refine(paths, base, best, keys, iters, rng, jobs, imu, mag, reference, window, log, history):
+    """Local search: multiplicative perturbations of 1-3 continuous keys (log-normal, σ 0.6), flips of choices."""
+    import multiprocessing as mp
+
+    cont = [k for k in keys if len(SPACE.get(k, OPTION_SPACE.get(k))) == 3
+            and not isinstance(SPACE.get(k, OPTION_SPACE.get(k))[0], (bool, str))]
+    choice = [k for k in keys if k not in cont]
+    cur = dict(best[1])
+    for k in cont:
+        cur.setdefault(k, _get(base, k))
+    ctx = mp.get_context("fork")
+    with ctx.Pool(max(jobs, 1), initializer=_worker_init, initargs=(paths, imu, mag, reference, window)) as pool:
+        bval = best[0]
+        for it in range(iters):
+            cands = []
+            for _ in range(max(jobs, 1)):
+                c = dict(cur)
+                for k in rng.choice(cont, size=min(len(cont), int(rng.integers(1, 4))), replace=False):
+                    v = c[k][0] if isinstance(c[k], list) else c[k]
+                    v = float(max(v, 1e-9) * math.exp(rng.normal(0.0, 0.6)))
+                    c[k] = [v, v, v] if k == "sensor.acc_std_m_s2" else v
+                if choice and rng.random() < 0.25:
+                    k = choice[int(rng.integers(len(choice)))]
+                    vals = OPTION_SPACE[k]
+                    c[k] = vals[int(rng.integers(len(vals)))]
+                cands.append(c)
+            vals = pool.map(_worker_eval, [(base, c) for c in cands])
+            for c, (v, _) in zip(cands, vals):
+                history.append((v, c))
+                if v < bval:
+                    bval, cur = v, c
+                    log(f"tune: refine {it + 1}/{iters} cost {v:.3f}  {_fmt(c)}")
+    return bval, cur
 
 
 def _fmt(c: dict) -> str:

@@ -121,3 +121,52 @@ def test_bad_trials_are_one_line_errors_and_others_still_run(tmp_path):
     assert float(row.split()[1]) < 10  # the good trial still ran
     cp = run_cli("benchmark", "broad", tmp_path / "nope", "--no-progress")
     assert cp.returncode == 2 and "not found" in cp.stderr
+
+
+def test_tune_writes_a_loadable_params_file(tmp_path):
+    from conftest import ROOT
+    from mav_ahrs.params import load_params
+
+    out = tmp_path / "tuned.yaml"
+    cp = run_cli("tune", ROOT / "sitl_logs" / "stationary.bin", "--params", "xsens_mti", "--budget", 3, "--refine",
+                 2, "--out", out, "--seed", 1)
+    assert cp.returncode == 0, cp.stderr
+    assert "tune: 1/3 cost" in cp.stdout and "(the base set)" in cp.stdout
+    p = load_params(out)
+    assert p.strategy == "liwang2013" and p.sensor.acc_std_m_s2[0] > 0
+    assert out.read_text().startswith("# mav-ahrs tune: best of 3 sets")
+
+
+def test_tune_needs_a_reference(tmp_path):
+    cp = run_cli("tune", LOGS_NO_TRUTH, "--budget", 2)
+    assert cp.returncode == 2 and "no truth" in cp.stderr and "--reference autopilot" in cp.stderr
+
+
+LOGS_NO_TRUTH = SHARED / "data" / "logs" / "copter33_log171.bin"
+
+
+def test_metric_and_frames_reproduce_the_published_vqf_figures():
+    """Our metric and frame handling applied to VQF 9D give the figures BROAD's authors' code gives (shared/README:
+    trial 02 1.4°, 11 0.9°, 34 3.4°)."""
+    from mav_ahrs.broad import run_peer
+
+    for name, expected in (("02_undisturbed_slow_rotation_B", 1.4), ("11_undisturbed_slow_translation_B", 0.9),
+                           ("34_disturbed_attached_magnet_3cm", 3.4)):
+        tr = load_trial(BROAD / f"{name}.hdf5")
+        assert broad_rmse(run_peer("vqf", tr), tr).total_deg == pytest.approx(expected, abs=0.05)
+
+
+def test_broad_best_beats_vqf_on_the_shared_trials():
+    """The goal of the real-data issue: one parameter set, mean total RMSE below VQF 9D's on the 8 shared trials."""
+    from mav_ahrs.broad import find_trials, run_mav_ahrs, run_peer
+    from mav_ahrs.params import load_params
+
+    best = load_params("broad_best")
+    ours, vqf = [], []
+    for f in find_trials(BROAD):
+        tr = load_trial(f)
+        ours.append(broad_rmse(run_mav_ahrs(tr, best), tr).total_deg)
+        vqf.append(broad_rmse(run_peer("vqf", tr), tr).total_deg)
+    assert len(ours) == 8
+    assert np.mean(vqf) == pytest.approx(2.38, abs=0.01)
+    assert np.mean(ours) < np.mean(vqf) - 0.3, (np.mean(ours), np.mean(vqf))
