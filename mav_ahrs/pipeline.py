@@ -39,7 +39,7 @@ def run_estimator(log: SensorLog, params: Params) -> tuple[BatchResult, float, s
     est = Estimator(params)
     if log.declination_rad is not None and math.isfinite(log.declination_rad):
         est.set_declination(log.declination_rad)
-        src = "log COMPASS_DEC"
+        src = log.declination_source or "log COMPASS_DEC"
     else:
         src = "params environment.declination_deg"
     res = estimate_batch(log.t_s, log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag, estimator=est)

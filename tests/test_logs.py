@@ -156,6 +156,14 @@ def test_copter33_timems_and_imu2_mag2():
     assert "vs the autopilot's estimate (ATT; no truth in this log)" in cp.stdout
 
 
+def test_copter33_autodec_declination_from_the_gps_fix():
+    """COMPASS_DEC is logged as 0 with COMPASS_AUTODEC = 1: the autopilot used the declination at its position
+    (Canberra, ≈ 12.7° E); so does replay, from the World Magnetic Model at the first 3D fix."""
+    a = read_log(shared_log("copter33_log171.bin"))
+    assert a.declination_rad == pytest.approx(np.radians(12.69), abs=np.radians(0.05))
+    assert "WMM" in a.declination_source and "COMPASS_AUTODEC" in a.declination_source
+
+
 def test_plane_tlog_raw_imu_and_scaled_imu2():
     a = read_log(shared_log("sitl_plane_vtol.tlog"))
     b = read_log(shared_log("sitl_plane_vtol.tlog"), imu_instance=1)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import re
 from dataclasses import dataclass, field
@@ -45,6 +46,7 @@ class SensorLog:
     truth: Reference | None = None
     autopilot: Reference | None = None
     declination_rad: float | None = None
+    declination_source: str = ""
     notes: list = field(default_factory=list)
     corrupt_bytes: int = 0
     bad_packets: int = 0
@@ -170,9 +172,11 @@ def _read_dataflash(path: Path, imu_instance: int, mag_instance: int, progress) 
     r = DFReader.DFReader_binary(str(path), zero_time_base=False)
     imu_names = {"IMU"} | ({f"IMU{imu_instance + 1}"} if imu_instance > 0 else set())
     mag_names = {"MAG"} | ({f"MAG{mag_instance + 1}"} if mag_instance > 0 else set())
-    types = sorted(imu_names | mag_names | {"ATT", "SIM", "PARM"})
+    types = sorted(imu_names | mag_names | {"ATT", "SIM", "PARM", "GPS"})
     imu, mag, att, sim = [], [], [], []
     decl = None
+    autodec = False
+    fix = None
     seen_instances = set()
     count = 0
     while True:
@@ -206,11 +210,37 @@ def _read_dataflash(path: Path, imu_instance: int, mag_instance: int, progress) 
             elif kind == "PARM":
                 if str(m.Name) == "COMPASS_DEC":
                     decl = float(m.Value)
+                elif str(m.Name) == "COMPASS_AUTODEC":
+                    autodec = float(m.Value) != 0.0
+            elif kind == "GPS" and fix is None:
+                if getattr(m, "Status", 0) >= 3 and (m.Lat != 0 or m.Lng != 0):
+                    fix = (float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)))
         except AttributeError:
             continue  # a record whose format lacks the fields (corrupt FMT)
     imu_src = "IMU" + (f" instance {imu_instance}" if imu_instance else "")
     mag_src = "MAG" + (f" instance {mag_instance}" if mag_instance else "")
-    return _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, decl, deg=True)
+    log = _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, decl, deg=True)
+    _auto_declination(log, autodec, fix)
+    return log
+
+
+def _auto_declination(log: SensorLog, autodec: bool, fix) -> None:
+    """COMPASS_AUTODEC: the autopilot took the declination from its position, not from COMPASS_DEC (logged as 0
+    before the GPS fix).  Do the same with the World Magnetic Model at the log's first 3D fix."""
+    if log.declination_rad is not None:
+        log.declination_source = "log COMPASS_DEC"
+    if not autodec or fix is None or (log.declination_rad not in (None, 0.0)):
+        return
+    try:
+        from ahrs.utils import WMM
+
+        d = math.radians(WMM(latitude=fix[0], longitude=fix[1], height=fix[2] / 1000.0).D)
+    except Exception as e:  # no ahrs package, or a model error: keep COMPASS_DEC and say so
+        log.notes.append(f"COMPASS_AUTODEC is set but the declination at the GPS fix could not be computed ({e})")
+        return
+    log.declination_rad = d
+    log.declination_source = (f"WMM at the first GPS fix {fix[0]:.4f}, {fix[1]:.4f} (COMPASS_AUTODEC; "
+                              f"COMPASS_DEC is 0)")
 
 
 def _reference(name: str, rows: list, deg: bool) -> Reference | None:
@@ -255,6 +285,8 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
     att, sim = [], []
     decl = None
     bad = 0
+    autodec = False
+    fix = None
     last_boot_ms = 0
     count = 0
     size = max(path.stat().st_size, 1)
@@ -284,12 +316,17 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
             pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="ignore")
             if pid.rstrip("\x00") == "COMPASS_DEC":
                 decl = float(m.param_value)
+            elif pid.rstrip("\x00") == "COMPASS_AUTODEC":
+                autodec = float(m.param_value) != 0.0
+        elif kind == "GPS_RAW_INT" and fix is None and m.fix_type >= 3 and (m.lat or m.lon):
+            fix = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
     chosen = next((k for k in prefer if rows.get(k)), None)
     if chosen is None:
         chosen = next((k for k in IMU_MESSAGES if rows[k]), prefer[0])
     log = _assemble(path, "tlog", chosen, chosen + " (magnetometer fields)", rows[chosen], mags[chosen], att, sim,
                     decl, deg=False)
     log.bad_packets = bad  # RAW_IMU/HIGHRES_IMU time_usec and ATTITUDE time_boot_ms share ArduPilot's boot clock
+    _auto_declination(log, autodec, fix)
     return log
 
 
