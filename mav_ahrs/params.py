@@ -19,7 +19,17 @@ from .conventions import GRAVITY_M_S2
 from .core import layout as L
 from .errors import ParamsError
 
-PARAMS_DIR = Path(__file__).resolve().parent.parent / "params"
+def _params_dir() -> Path:
+    """params/ of a source checkout (editable install), else the copy a wheel installs under share/mav-ahrs."""
+    import sys
+
+    repo = Path(__file__).resolve().parent.parent / "params"
+    if repo.is_dir():
+        return repo
+    return Path(sys.prefix) / "share" / "mav-ahrs" / "params"
+
+
+PARAMS_DIR = _params_dir()
 
 
 @dataclass
