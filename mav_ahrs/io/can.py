@@ -225,8 +225,7 @@ def load_plain_profile(path) -> PlainProfile:
             off = int(need(f, "offset", where))
             if off < 0 or off + struct.calcsize(fmt) > 64:
                 raise MavAhrsError(f"CAN profile {p}: {where} does not fit in a frame")
-            fields[name] = PlainField(name, fid, off, fmt, float(f.get("scale", 1.0)), float(f.get("offset_value",
-                                                                                               f.get("bias", 0.0))))
+            fields[name] = PlainField(name, fid, off, fmt, float(f.get("scale", 1.0)), float(f.get("bias", 0.0)))
             names.append(name)
         frames[fid] = (ext, names)
     groups = {}
