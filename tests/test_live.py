@@ -334,3 +334,28 @@ def test_config_file_and_flag_override(tmp_path):
         blocker.close()
     assert cp.returncode == 0, cp.stderr
     assert f"udpin:127.0.0.1:{port2}" in cp.stdout and "stopped (duration 1 s)" in cp.stdout
+
+
+def test_tcp_link_and_losing_it():
+    """--master tcp:HOST:PORT to an autopilot listening on TCP; when it goes away the service reports it, keeps
+    trying and stops cleanly at the end of its duration."""
+    port, out_port = free_port(), free_port()
+    lis = Listener(out_port, 12)
+    lis.start()
+    ap = spawn("sim-autopilot", "--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16,
+               "--speed", 4)
+    time.sleep(1.0)
+    svc = spawn("run", "--master", f"tcp:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}", "--duration", 9,
+                "--status-interval", 0, "--params", "xsens_mti")
+    try:
+        finish(ap, timeout=40)
+        rc, out, err = finish(svc, timeout=40)
+    finally:
+        for p in (ap, svc):
+            if p.poll() is None:
+                p.kill()
+    lis.join(timeout=15)
+    assert rc == 0, err
+    assert "Traceback" not in err + out
+    assert "lost" in out and "stopped (duration 9 s)" in out
+    assert len(lis.of("ATTITUDE_QUATERNION")) > 100

@@ -88,6 +88,7 @@ class Counters:
     gaps: int = 0
     longest_gap_s: float = 0.0
     reboots: int = 0
+    link_errors: int = 0
     stream_requests: int = 0
     sent: dict = field(default_factory=dict)
     warnings: int = 0
@@ -436,14 +437,39 @@ class LiveService:
 
     def _pump_mavlink(self) -> None:
         got = 0
-        while got < 2000:
-            msg = self.master.recv_msg()
-            if msg is None:
-                break
-            got += 1
-            self.handle(msg, time.monotonic())
-        if not got:
-            self.master.select(0.005)
+        try:
+            while got < 2000:
+                msg = self.master.recv_msg()
+                if msg is None:
+                    break
+                got += 1
+                self.handle(msg, time.monotonic())
+            if not got:
+                self.master.select(0.005)
+        except (OSError, EOFError) as e:  # a TCP autopilot went away, a serial adapter was unplugged, ...
+            self._reopen_master(e)
+
+    def _reopen_master(self, err) -> None:
+        """Report a lost autopilot link and try to open it again (at most twice a second); never raise."""
+        self.n.link_errors += 1
+        if self.n.link_errors == 1 or self.n.link_errors % 20 == 0:
+            self.log(f"mav-ahrs run: autopilot link {self.cfg.master} lost ({err}); reconnecting")
+        time.sleep(0.5)
+        try:
+            self.master.close()
+        except Exception:
+            pass
+        try:
+            m = open_link(self.cfg.master, "--master", self.cfg.component_id, self.key, self.cfg.allow_unsigned)
+        except MavAhrsError:
+            return
+        m.mav.srcSystem = self.links[0].mav.srcSystem
+        m.mav.srcComponent = self.cfg.component_id
+        self.master = self.links[0] = m
+        self.mav = m.mav
+        self.log(f"mav-ahrs run: autopilot link {self.cfg.master} open again")
+        if self.target_system:
+            self.request_streams(time.monotonic())
 
     def _pump_can(self) -> None:
         import can
@@ -506,7 +532,8 @@ class LiveService:
                 f"sent {sent or 'nothing'}; skipped {st['skipped_nonfinite']} non-finite, "
                 f"{st['skipped_saturated']} saturated, {st['skipped_time']} out-of-order samples; "
                 f"{n.bad_packets} bad packets, {n.unsigned_rejected} unsigned rejected, {n.other_system} from other "
-                f"systems; {n.gaps} link gaps (longest {n.longest_gap_s:.1f} s), {st['gaps']} IMU time jumps, "
+                f"systems; {n.gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
+                f"{st['gaps']} IMU time jumps, "
                 f"{n.reboots} reboots, "
                 f"{n.stream_requests} stream requests, {n.warnings} warnings"
                 + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))
