@@ -238,21 +238,11 @@ def resolve_params_path(name: str | Path) -> Path:
 
 def load_params(name: str | Path | None = None) -> Params:
     """Load and validate a params YAML (a path or a shipped name); ``None`` gives ``params/default.yaml``."""
-    import yaml
+    from .yamlfile import read_yaml
 
     path = resolve_params_path(name if name is not None else "default")
-    if not path.exists():
-        raise ParamsError(f"params file {path} not found: give an existing YAML file or one of "
-                          f"{', '.join(sorted(p.stem for p in PARAMS_DIR.glob('*.yaml')))}")
-    try:
-        text = path.read_text()
-        data = yaml.safe_load(text)
-    except (OSError, UnicodeDecodeError) as e:
-        raise ParamsError(f"params file {path} cannot be read: {e}") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ParamsError(f"params file {path} is not valid YAML{at}: {getattr(e, 'problem', e)}") from None
+    shipped = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.yaml")))
+    data = read_yaml(path, "params file", f"give an existing YAML file or one of {shipped}", ParamsError)
     return params_from_dict(data, str(path))
 
 

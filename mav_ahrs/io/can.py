@@ -190,15 +190,10 @@ class PlainProfile:
 
 
 def load_plain_profile(path) -> PlainProfile:
-    import yaml
+    from ..yamlfile import read_yaml
 
     p = Path(path)
-    if not p.exists():
-        raise MavAhrsError(f"CAN profile {p} not found: give 'dronecan' or a YAML profile file")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise MavAhrsError(f"CAN profile {p} is not valid YAML: {getattr(e, 'problem', e)}") from None
+    data = read_yaml(p, "CAN profile", "give 'dronecan' or a YAML profile file")
 
     def need(d, key, where):
         if not isinstance(d, dict) or key not in d:

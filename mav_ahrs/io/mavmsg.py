@@ -13,6 +13,7 @@ from ..conventions import GRAVITY_M_S2
 from ..samples import ImuSample
 
 IMU_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
+IMU_MSG_IDS = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129, "RAW_IMU": 27}
 MG_TO_M_S2 = GRAVITY_M_S2 / 1000.0
 HIGHRES_MAG_BITS = (1 << 6) | (1 << 7) | (1 << 8)
 

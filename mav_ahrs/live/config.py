@@ -46,17 +46,10 @@ def load_run_config(path: str | None) -> RunConfig:
     cfg = RunConfig()
     if not path:
         return cfg
-    import yaml
+    from ..yamlfile import read_yaml
 
     p = Path(path)
-    if not p.exists():
-        raise MavAhrsError(f"config file {p} not found: give an existing YAML file")
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise MavAhrsError(f"config file {p} is not valid YAML{at}: {getattr(e, 'problem', e)}") from None
+    data = read_yaml(p, "config file", "give an existing YAML file") or {}
     if not isinstance(data, dict):
         raise MavAhrsError(f"config file {p}: top level must be a mapping of settings")
     fields = {f.name: f for f in dataclasses.fields(RunConfig)}

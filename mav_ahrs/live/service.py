@@ -23,12 +23,11 @@ from pathlib import Path
 from ..core import layout as L
 from ..errors import MavAhrsError
 from ..estimator import Estimator
-from ..io.mavmsg import IMU_MESSAGES, imu_sample_from_msg
+from ..io.mavmsg import IMU_MESSAGES, IMU_MSG_IDS, imu_sample_from_msg
 from ..params import Params
 from .config import RunConfig
 
 FALLBACK_ORDER = ("HIGHRES_IMU", "SCALED_IMU", "RAW_IMU")
-MSG_IDS = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129, "RAW_IMU": 27}
 REBOOT_BACKSTEP_S = 1.0  # IMU time going back by more than this is an autopilot reboot
 
 
@@ -200,7 +199,7 @@ class LiveService:
         name = self.candidates[self.cand_idx]
         interval_us = int(1e6 / self.cfg.imu_rate_hz)
         m.command_long_send(self.target_system, self.target_component, 511, 0,  # MAV_CMD_SET_MESSAGE_INTERVAL
-                            MSG_IDS[name], interval_us, 0, 0, 0, 0, 0)
+                            IMU_MSG_IDS[name], interval_us, 0, 0, 0, 0, 0)
         if name in ("RAW_IMU", "SCALED_IMU2"):
             m.request_data_stream_send(self.target_system, self.target_component, 1,  # MAV_DATA_STREAM_RAW_SENSORS
                                        int(round(self.cfg.imu_rate_hz)), 1)

@@ -21,7 +21,7 @@ from ..core.quat import quat_to_euler
 from .logs import BOOT_OFFSET_S, autopilot_estimate
 from .sensors import SimData
 
-IMU_IDS = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129, "RAW_IMU": 27}
+from ..io.mavmsg import IMU_MSG_IDS as IMU_IDS
 
 
 @dataclass
