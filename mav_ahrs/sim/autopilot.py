@@ -18,10 +18,9 @@ import numpy as np
 
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_to_euler
+from ..io.mavmsg import IMU_MSG_IDS as IMU_IDS
 from .logs import BOOT_OFFSET_S, autopilot_estimate
 from .sensors import SimData
-
-from ..io.mavmsg import IMU_MSG_IDS as IMU_IDS
 
 
 @dataclass
