@@ -222,7 +222,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_sim_autopilot(args) -> int:
-    from .live.service import open_link
+    from .live.config import RunConfig
+    from .live.service import open_link, signing_key
     from .sim.autopilot import Faults, SimAutopilot
     from .sim.sensors import simulate_sensors
     from .sim.trajectory import make_trajectory
@@ -233,11 +234,7 @@ def cmd_sim_autopilot(args) -> int:
         p.simulation.mag_rate_hz = min(p.simulation.mag_rate_hz, args.rate)
     sim = simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed), p.simulation,
                            seed=args.seed)
-    key = None
-    if args.signing_passphrase:
-        import hashlib
-
-        key = hashlib.sha256(args.signing_passphrase.encode()).digest()
+    key = signing_key(RunConfig(signing_passphrase=args.signing_passphrase or ""))
     conn = open_link(args.out, "--out", 1, key, True)
     faults = Faults(silence_at_s=args.silence_at, silence_for_s=args.silence_for, reboot_at_s=args.reboot_at,
                     garbage_every=args.garbage_every, other_system_every=args.other_system_every,

@@ -75,8 +75,8 @@ class Estimator:
 
     # ------------------------------------------------------------------ per-sensor updates
     def update_mag(self, mag_gauss) -> bool:
-        """Queue a magnetometer sample (body, gauss; any unit works, only the direction is used... within the
-        accepted norm range of the params).  Returns False if it was rejected (non-finite or out of range)."""
+        """Queue a magnetometer sample (body, gauss) for the next IMU epoch.  Returns False if it was rejected:
+        non-finite, or a norm outside ``sensor.mag_norm_min_gauss``..``mag_norm_max_gauss``."""
         return bool(akf.process_mag(self.s, float(mag_gauss[0]), float(mag_gauss[1]), float(mag_gauss[2]),
                                     self.coef))
 

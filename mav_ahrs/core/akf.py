@@ -29,7 +29,7 @@ from .layout import (
     I_ALPHA, I_GB, I_GS, I_HEAD_RES, I_MODE, I_PDIAG, I_STATUS, I_W, MODE_ALIGN, MODE_HIGH_ACC, MODE_LOW_ACC,
     MODE_NON_ACC, N_STATE, S_AL_ACC, S_AL_ACC2, S_AL_GYR, S_AL_GYR2, S_AL_MAG, S_AL_N, S_AL_NMAG, S_AL_T0,
     S_ALIGNED, S_ALPHA, S_GAPS, S_HAVE_T, S_HEAD_RES, S_MAG, S_MAG_PENDING, S_MODE, S_N_GATED, S_N_HEAD_UPD,
-    S_N_IMU, S_N_MAG, S_R, S_SKIP_MAG, S_SKIP_NONFINITE, S_SKIP_SATURATED, S_SKIP_TIME, S_T_LAST, S_T_PREV, S_W,
+    S_N_IMU, S_N_MAG, S_R, S_SKIP_MAG, S_SKIP_NONFINITE, S_SKIP_SATURATED, S_SKIP_TIME, S_T_LAST, S_W,
     ST_ALIGNED, ST_ALIGNING, ST_GAP, ST_OK, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME,
     STRAT_LIWANG2013, STRAT_MUNGUIA2011, STRAT_WANG2004,
 )
@@ -297,10 +297,10 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
     quat_to_dcm_into(q, C)
     fn = C[0, 0] * ax + C[0, 1] * ay + C[0, 2] * az
     fe = C[1, 0] * ax + C[1, 1] * ay + C[1, 2] * az
+    fd = C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
     fnorm = math.sqrt(ax * ax + ay * ay + az * az)
     if coef[C_ALPHA_MODE] != 0.0:
         # option: the specific-force residual |C_b^{nc} f^b − (0, 0, −g)|, which also sees horizontal accelerations
-        fd = C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
         alpha = math.sqrt(fn * fn + fe * fe + (fd + g) * (fd + g))
     else:
         alpha = abs(fnorm - g)  # eq. 25 read as | |f^b| − g |
@@ -317,7 +317,7 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
     for i in range(9):
         x[i] = 0.0
     if coef[C_REST_BIAS] != 0.0:
-        rest_update(P, gs, s, W, x, alpha if coef[C_ALPHA_MODE] == 0.0 else abs(fnorm - g), coef)
+        rest_update(P, gs, s, W, x, abs(fnorm - g), coef)
     acc_gate = coef[C_ACC_GATE]
     # δf_N = −g Ψ_E  → h = −g e_1 ;  δf_E = g Ψ_N → h = g e_0   (eq. 17)
     zn = -fn
@@ -326,7 +326,6 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
     if tau > 0.0:
         # option: low-pass C_b^{nc} f^b in the navigation frame (zero-mean linear accelerations average out, as in
         # VQF); the δf rows then measure the low-passed residual
-        fd = C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
         if s[S_ALP_SET] == 0.0:
             s[S_ALP], s[S_ALP + 1], s[S_ALP + 2] = fn, fe, fd
             s[S_ALP_SET] = 1.0
@@ -338,14 +337,10 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
             s[S_ALP + 2] += a * (fd - s[S_ALP + 2])
         zn = -s[S_ALP]
         ze = -s[S_ALP + 1]
-    if acc_gate > 0.0:
-        sn = math.sqrt(g * g * P[1, 1] + R[0])
-        se = math.sqrt(g * g * P[0, 0] + R[1])
-        if abs(zn) > acc_gate * sn or abs(ze) > acc_gate * se:
-            s[S_N_GATED] += 1.0
-        else:
-            scalar_update(P, x, W, 1, -g, zn, R[0])
-            scalar_update(P, x, W, 0, g, ze, R[1])
+    gated = acc_gate > 0.0 and (abs(zn) > acc_gate * math.sqrt(g * g * P[1, 1] + R[0])
+                                or abs(ze) > acc_gate * math.sqrt(g * g * P[0, 0] + R[1]))
+    if gated:
+        s[S_N_GATED] += 1.0
     else:
         scalar_update(P, x, W, 1, -g, zn, R[0])
         scalar_update(P, x, W, 0, g, ze, R[1])
@@ -566,13 +561,11 @@ def process_imu(q, P, gb, gs, s, W, t, gx, gy, gz, ax, ay, az, coef):
         return ST_SKIP_TIME
     s[S_N_IMU] += 1.0
     s[S_HAVE_T] = 1.0
+    t_prev = s[S_T_LAST]
     s[S_T_LAST] = t
     if s[S_ALIGNED] == 0.0:
-        st = align_step(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef)
-        s[S_T_PREV] = t
-        return st
-    dt = t - s[S_T_PREV]
-    s[S_T_PREV] = t
+        return align_step(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef)
+    dt = t - t_prev
     s[S_DT_LAST] = min(dt, coef[C_MAX_DT])
     if dt > coef[C_MAX_DT]:
         # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap

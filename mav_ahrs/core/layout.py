@@ -76,7 +76,7 @@ N_COEF = 48
 # ---- scalar state ----
 S_ALIGNED = 0
 S_HAVE_T = 1
-S_T_PREV = 2
+# index 2 is free
 S_ALPHA = 3
 S_MODE = 4
 S_HEAD_RES = 5  # last heading residual δψ, rad (eq. 18)
