@@ -240,3 +240,27 @@ def test_live_plain_profile_virtual_bus(tmp_path, mavlink_reference):
     assert len(att) > 2000
     assert close_to(rms_vs_truth(att, s), mavlink_reference)
     assert svc.decoder.stats.dropped.get("unknown id", 0) > 0
+
+
+def test_can_sensor_clock_restart_realigns():
+    """A CAN IMU whose timestamp restarts (power cycle) is treated as a reboot: new alignment, no stream requests
+    (there is no autopilot to ask), and the estimator takes the new samples instead of skipping them as old."""
+    from mav_ahrs.live.config import RunConfig
+    from mav_ahrs.live.service import LiveService
+    from mav_ahrs.params import load_params
+    from mav_ahrs.samples import ImuSample
+
+    svc = LiveService(RunConfig(can="virtual:restart1", params="xsens_mti"), load_params("xsens_mti"),
+                      log=lambda line: None)
+    svc.open()
+    try:
+        mag = (0.25, 0.0, 0.43)
+        for k in range(300):
+            svc.on_imu(ImuSample(20.0 + k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), mag), 0.0)
+        assert svc.est.aligned
+        for k in range(50):
+            svc.on_imu(ImuSample(1.0 + k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), mag), 0.0)
+        assert svc.n.reboots == 1 and svc.n.stream_requests == 0
+        assert svc.est.stats["skipped_time"] == 0 and svc.est.stats["imu"] == 350
+    finally:
+        svc.close()

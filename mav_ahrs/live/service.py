@@ -290,14 +290,16 @@ class LiveService:
         self.flush_pending(now)
 
     def on_reboot(self, now: float, why: str) -> None:
-        """The autopilot's clock restarted: new alignment, streams and COMPASS_DEC asked for again at once."""
+        """The autopilot's (or the CAN sensor's) clock restarted: new alignment; over MAVLink the streams and
+        COMPASS_DEC are asked for again at once."""
         self.n.reboots += 1
         self.log(f"mav-ahrs run: autopilot reboot detected ({why}): new alignment, streams asked for again")
         self.flush_pending(now, force=True)
         self.est.reset()
         self.last_imu_t = None
         self.next_att_t = self.next_nvf_t = -1e18
-        self.request_streams(now)
+        if self.master is not None:  # a CAN sensor has no streams to ask for
+            self.request_streams(now)
 
     def flush_pending(self, now: float, force: bool = False) -> None:
         """Feed the buffered samples once the declination is known (or its wait is over), so that every sample —
@@ -324,8 +326,6 @@ class LiveService:
             self.csv.write(s.t_s, est.q, est.s[L.S_MODE], est.s[L.S_ALPHA], est.gb, est.P[2, 2], st)
         if not est.aligned:
             return
-        if self.master is None and s.t_s < self.next_att_t - 1.0:
-            self.next_att_t = self.next_nvf_t = -1e18  # the sensor restarted its clock
         if s.t_s >= self.next_att_t:
             self.next_att_t = max(self.next_att_t + 1.0 / self.cfg.attitude_rate_hz, s.t_s - 0.5 / self.cfg.attitude_rate_hz)
             self.send_attitude(s.t_s)
