@@ -77,6 +77,7 @@ def _fmt(x):
 
 
 def cmd_simulate(args) -> int:
+    from .io.can import CAN_LOG_SUFFIXES
     from .sim.logs import write_dataflash, write_tlog
     from .sim.sensors import simulate_sensors
     from .sim.trajectory import make_trajectory
@@ -92,9 +93,9 @@ def cmd_simulate(args) -> int:
         raise MavAhrsError(f"--duration must be longer than 2 s, got {args.duration}")
     out = Path(args.out)
     suffix = out.suffix.lower()
-    if suffix not in (".bin", ".tlog", ".log", ".asc", ".blf"):
+    if suffix not in (".bin", ".tlog") + CAN_LOG_SUFFIXES:
         raise MavAhrsError(f"--out {out}: give a .bin (dataflash), .tlog (telemetry) or .log/.asc/.blf (CAN) file")
-    if suffix in (".log", ".asc", ".blf") and args.format not in ("dronecan", "plain"):
+    if suffix in CAN_LOG_SUFFIXES and args.format not in ("dronecan", "plain"):
         raise MavAhrsError(f"--out {out}: a CAN log needs --format dronecan or --format plain")
     traj = make_trajectory(args.scenario, args.duration, seed=args.seed)
     sim = simulate_sensors(traj, sp, seed=args.seed)
@@ -205,10 +206,10 @@ def cmd_run(args) -> int:
     from .live.service import run_service
 
     cfg = load_run_config(args.config)
-    for key in ("master", "can", "can_profile", "can_node", "system_id", "params", "target_system", "component_id", "imu_message", "imu_rate_hz",
-                "attitude_rate_hz", "telemetry_rate_hz", "warn_threshold_deg", "warn_interval_s", "duration_s",
-                "heartbeat_timeout_s", "signing_key_file", "signing_passphrase", "record", "csv",
-                "status_interval_s", "declination_timeout_s"):
+    for key in ("master", "can", "can_profile", "can_node", "system_id", "params", "target_system", "component_id",
+                "imu_message", "imu_rate_hz", "attitude_rate_hz", "telemetry_rate_hz", "warn_threshold_deg",
+                "warn_interval_s", "duration_s", "heartbeat_timeout_s", "signing_key_file", "signing_passphrase",
+                "record", "csv", "status_interval_s", "declination_timeout_s"):
         v = getattr(args, key, None)
         if v is not None:
             setattr(cfg, key, v)
@@ -222,6 +223,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_sim_autopilot(args) -> int:
+    from .io.mavmsg import IMU_MESSAGES
     from .live.config import RunConfig
     from .live.service import open_link, signing_key
     from .sim.autopilot import Faults, SimAutopilot
@@ -239,8 +241,7 @@ def cmd_sim_autopilot(args) -> int:
     faults = Faults(silence_at_s=args.silence_at, silence_for_s=args.silence_for, reboot_at_s=args.reboot_at,
                     garbage_every=args.garbage_every, other_system_every=args.other_system_every,
                     nan_every=args.nan_every)
-    supported = args.supported.split(",") if args.supported else ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2",
-                                                                  "SCALED_IMU3", "RAW_IMU")
+    supported = args.supported.split(",") if args.supported else IMU_MESSAGES
     ap = SimAutopilot(sim, conn, system_id=args.system_id, speed=args.speed, supported=supported, faults=faults,
                       seed=args.seed)
     print(f"sim-autopilot: {args.scenario}, {sim.t_imu_s.size} IMU samples at {p.simulation.imu_rate_hz:g} Hz, "
