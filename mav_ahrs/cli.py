@@ -312,7 +312,7 @@ def cmd_tune(args) -> int:
                               refine=args.refine)
     p = base.replace(**changes)
     header = (f"mav-ahrs tune: best of {args.budget} sets (seed {args.seed}) on {', '.join(map(str, args.data))}\n"
-              f"cost {best:.4f} deg (BROAD: mean total RMSE; logs: mean of max(roll, pitch, yaw/2) RMS)")
+              f"cost {best:.4f} deg (BROAD: mean total RMSE; logs: mean of (roll + pitch + yaw/2)/3 RMS)")
     text = params_yaml(p, header)
     if args.out:
         try:
@@ -331,7 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common_log(p):
         p.add_argument("--params", default=None, help="params YAML or shipped name (default: params/default.yaml)")
-        p.add_argument("--imu", type=int, default=0, help="IMU instance to use (default 0)")
+        p.add_argument("--imu", default="0", help="IMU instance to use (default 0); a comma list (0,1) averages "
+                                                  "several, sample by sample (dataflash logs)")
         p.add_argument("--mag", type=int, default=0, help="magnetometer instance to use (default 0)")
         p.add_argument("--start", type=float, default=None, help="score from this log time (s)")
         p.add_argument("--end", type=float, default=None, help="score up to this log time (s)")
@@ -439,7 +440,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--options", action="store_true", help="also search the options (departures from the paper)")
     p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--imu", type=int, default=0)
+    p.add_argument("--imu", default="0", help="IMU instance(s), as for compare")
     p.add_argument("--mag", type=int, default=0)
     p.add_argument("--refine", type=int, default=0, help="local-search iterations after the random search")
     p.add_argument("--reference", choices=("truth", "autopilot"), default="truth",

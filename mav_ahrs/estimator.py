@@ -19,7 +19,7 @@ import numpy as np
 
 from .core import akf
 from .core import layout as L
-from .core.quat import quat_to_euler
+from .core.quat import quat_conj, quat_from_euler, quat_mul, quat_to_euler
 from .params import Params, derive_coefficients
 
 
@@ -59,11 +59,25 @@ class Estimator:
         akf.reset_state(self.q, self.P, self.gb, self.gs, self.s, self.coef)
         self.last_status = L.ST_ALIGNING
         self.time_s = float("nan")
+        d2r = math.pi / 180.0
+        self.set_trim(self.params.sensor.trim_roll_deg * d2r, self.params.sensor.trim_pitch_deg * d2r)
 
     # ------------------------------------------------------------------ configuration
     def set_declination(self, declination_rad: float) -> None:
         """Use this magnetic declination (east positive) from now on, e.g. the autopilot's COMPASS_DEC."""
         self.coef[L.C_DECL] = float(declination_rad)
+
+    def set_trim(self, roll_rad: float, pitch_rad: float) -> None:
+        """Board → vehicle trim (ArduPilot AHRS_TRIM_X/Y, rad).  The filter runs in the IMU board's frame; every
+        output (``estimate``, batch ``q_nb``) is the vehicle body's attitude q_board ⊗ q_trim⁻¹, like ArduPilot's
+        ATT."""
+        self.trim_rad = (float(roll_rad), float(pitch_rad))
+        self._q_trim_inv = quat_conj(quat_from_euler(roll_rad, pitch_rad, 0.0))
+        self._trimmed = roll_rad != 0.0 or pitch_rad != 0.0
+
+    def vehicle_quaternion(self, q_board: np.ndarray) -> np.ndarray:
+        """The vehicle body's attitude from the board's (arrays (..., 4) too)."""
+        return quat_mul(q_board, self._q_trim_inv) if self._trimmed else np.array(q_board, float, copy=True)
 
     @property
     def declination_rad(self) -> float:
@@ -79,6 +93,12 @@ class Estimator:
         non-finite, or a norm outside ``sensor.mag_norm_min_gauss``..``mag_norm_max_gauss``."""
         return bool(akf.process_mag(self.s, float(mag_gauss[0]), float(mag_gauss[1]), float(mag_gauss[2]),
                                     self.coef))
+
+    def update_gnss(self, t_s: float, vel_ned_m_s) -> bool:
+        """A GNSS velocity (NED, m/s; v_D may be NaN) that arrived at IMU time ``t_s`` (option gnss_accel; without
+        it the sample is counted and ignored).  Returns False if it was rejected (non-finite, out of order)."""
+        return bool(akf.process_gnss(self.s, float(t_s), float(vel_ned_m_s[0]), float(vel_ned_m_s[1]),
+                                     float(vel_ned_m_s[2]), self.coef))
 
     def update_imu(self, t_s: float, gyr_rad_s, acc_m_s2) -> int:
         """One IMU sample: time (s, the sensor's own clock), body rate (rad/s), specific force (m/s²).
@@ -117,8 +137,15 @@ class Estimator:
         return self.s[L.S_MAG_DIST] != 0.0
 
     @property
+    def gnss_aided(self) -> bool:
+        """The δf rows use the GNSS-velocity acceleration (option gnss_accel and a recent GNSS update)."""
+        return self.coef[L.C_GNSS] != 0.0 and self.s[L.S_T_LAST] - self.s[L.S_GNSS_T_USED] < self.coef[
+            L.C_GNSS_TIMEOUT]
+
+    @property
     def quaternion(self) -> np.ndarray:
-        return self.q.copy()
+        """q_nb of the vehicle body (trim applied)."""
+        return self.vehicle_quaternion(self.q)
 
     @property
     def stats(self) -> dict:
@@ -136,13 +163,17 @@ class Estimator:
             "gated": int(s[L.S_N_GATED]),
             "rest_updates": int(s[L.S_N_REST_UPD]),
             "mag_rejected": int(s[L.S_N_MAG_REJ]),
+            "gnss": int(s[L.S_N_GNSS]),
+            "skipped_gnss": int(s[L.S_SKIP_GNSS]),
+            "gnss_updates": int(s[L.S_N_GNSS_UPD]),
         }
 
     def estimate(self) -> Estimate:
-        w, x, y, z = self.q.tolist()
+        q = self.vehicle_quaternion(self.q)
+        w, x, y, z = q.tolist()
         return Estimate(
             time_s=self.time_s,
-            q_nb=self.q.copy(),
+            q_nb=q,
             roll_rad=math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
             pitch_rad=math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x)))),
             yaw_rad=math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
@@ -193,10 +224,11 @@ class BatchResult:
 
 
 def estimate_batch(t_s, gyr_rad_s, acc_m_s2, mag_gauss=None, has_mag=None, params: Params | None = None,
-                   estimator: Estimator | None = None) -> BatchResult:
+                   estimator: Estimator | None = None, gnss=None, has_gnss=None) -> BatchResult:
     """Run the AKF over arrays: t (N,), gyr (N,3), acc (N,3), mag (N,3) with ``has_mag`` (N,) bool marking the rows
-    where a new magnetometer sample arrived (default: every finite mag row).  Pass ``estimator`` to continue its
-    state (its params are used then)."""
+    where a new magnetometer sample arrived (default: every finite mag row); ``gnss`` (N,4) rows (arrival time s,
+    v_N, v_E, v_D m/s) with ``has_gnss`` likewise.  Pass ``estimator`` to continue its state (its params are used
+    then)."""
     t = np.ascontiguousarray(t_s, dtype=np.float64)
     n = t.shape[0]
     gyr = np.ascontiguousarray(gyr_rad_s, dtype=np.float64).reshape(n, 3)
@@ -208,10 +240,18 @@ def estimate_batch(t_s, gyr_rad_s, acc_m_s2, mag_gauss=None, has_mag=None, param
         mag = np.ascontiguousarray(mag_gauss, dtype=np.float64).reshape(n, 3)
         hm = (np.isfinite(mag).all(axis=1) if has_mag is None
               else np.ascontiguousarray(has_mag, dtype=np.bool_).reshape(n))
+    if gnss is None:
+        gv = np.zeros((n, 4))
+        hg = np.zeros(n, dtype=np.bool_)
+    else:
+        gv = np.ascontiguousarray(gnss, dtype=np.float64).reshape(n, 4)
+        hg = (np.isfinite(gv[:, :3]).all(axis=1) if has_gnss is None
+              else np.ascontiguousarray(has_gnss, dtype=np.bool_).reshape(n))
     est = estimator if estimator is not None else Estimator(params)
     out_q = np.empty((n, 4))
     out_info = np.empty((n, L.N_INFO))
-    akf.run_batch(t, gyr, acc, mag, hm, est.q, est.P, est.gb, est.gs, est.s, est.W, est.coef, out_q, out_info)
+    akf.run_batch(t, gyr, acc, mag, hm, gv, hg, est.q, est.P, est.gb, est.gs, est.s, est.W, est.coef, out_q, out_info)
     if n:
         est.time_s = float(t[-1])
+    out_q = est.vehicle_quaternion(out_q)
     return BatchResult(t_s=t, q_nb=out_q, info=out_info, stats=est.stats)

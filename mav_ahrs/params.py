@@ -47,6 +47,8 @@ class SensorParams:
     acc_range_m_s2: float = 156.9  # |f| at or above this is a saturated sample (16 g)
     mag_norm_min_gauss: float = 0.05  # magnetometer samples outside [min, max] are rejected
     mag_norm_max_gauss: float = 5.0
+    trim_roll_deg: float = 0.0  # IMU board -> vehicle body trim (ArduPilot AHRS_TRIM_X); outputs are the vehicle's
+    trim_pitch_deg: float = 0.0  # ... and AHRS_TRIM_Y; a log's AHRS_TRIM_X/Y override both
 
 
 @dataclass
@@ -79,6 +81,12 @@ class OptionsParams:
     mag_dip_tol_deg: float = 10.0  # dip deviation that counts as disturbed
     mag_new_field_s: float = 20.0  # a steady disturbed field becomes the new reference after this long
     acc_lowpass_s: float = 0.0  # low-pass C f^b in the navigation frame for the δf rows, s (0 = off, the paper)
+    gnss_accel: bool = False  # with GNSS velocity: δf rows against the measured acceleration instead of f = −g
+    gnss_latency_s: float = 0.2  # GNSS velocity latency behind the IMU clock, s
+    gnss_acc_std_m_s2: float = 0.5  # σ of one GNSS-compensated δf row (velocity-difference noise), m/s²
+    gnss_timeout_s: float = 1.0  # without a GNSS update for this long, back to the paper's per-sample δf rows, s
+    gnss_gate_sigma: float = 0.0  # innovation gate on the GNSS-compensated rows, σ (0 = off)
+    gnss_max_pair_s: float = 2.0  # GNSS velocities further apart than this are not differenced, s
 
 
 @dataclass
@@ -125,6 +133,9 @@ class SimulationParams:
     mag_field_gauss: float = 0.5  # earth field strength
     mag_dip_deg: float = 60.0  # inclination
     declination_deg: float = 12.8  # written to the log as COMPASS_DEC
+    gnss_rate_hz: float = 5.0  # GNSS velocity (GPS / GPS_RAW_INT), 0 = none
+    gnss_vel_noise_m_s: float = 0.05  # per-axis σ of the GNSS velocity
+    gnss_latency_s: float = 0.1  # the GNSS velocity reported at t is the true one at t − latency
 
 
 @dataclass
@@ -165,7 +176,7 @@ SECTIONS = {
 DYNAMIC_SCALARS = ("norm", "residual")
 CHOICES = {"options.heading_tilt": HEADING_TILT_SOURCES, "options.dynamic_scalar": DYNAMIC_SCALARS}
 # keys that may be negative (everything else numeric must be >= 0)
-SIGNED_KEYS = {"declination_deg", "latitude_deg"}
+SIGNED_KEYS = {"declination_deg", "latitude_deg", "trim_roll_deg", "trim_pitch_deg"}
 _YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
 
 
@@ -297,4 +308,10 @@ def derive_coefficients(p: Params) -> np.ndarray:
     c[L.C_MAG_DIP_THR] = o.mag_dip_tol_deg * d2r
     c[L.C_MAG_NEW_FIELD] = o.mag_new_field_s
     c[L.C_ACC_LP] = o.acc_lowpass_s
+    c[L.C_GNSS] = 1.0 if o.gnss_accel else 0.0
+    c[L.C_GNSS_LAG] = o.gnss_latency_s
+    c[L.C_GNSS_R] = o.gnss_acc_std_m_s2 ** 2
+    c[L.C_GNSS_TIMEOUT] = o.gnss_timeout_s
+    c[L.C_GNSS_GATE] = o.gnss_gate_sigma
+    c[L.C_GNSS_MAX_DT] = o.gnss_max_pair_s
     return c

@@ -42,7 +42,10 @@ def run_estimator(log: SensorLog, params: Params) -> tuple[BatchResult, float, s
         src = log.declination_source or "log COMPASS_DEC"
     else:
         src = "params environment.declination_deg"
-    res = estimate_batch(log.t_s, log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag, estimator=est)
+    if log.trim_rad is not None:
+        est.set_trim(*log.trim_rad)  # the log's AHRS_TRIM_X/Y: score the vehicle body, as ATT is
+    res = estimate_batch(log.t_s, log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag, estimator=est,
+                         gnss=log.gnss, has_gnss=log.has_gnss)
     return res, est.declination_rad, src
 
 

@@ -1,7 +1,7 @@
 """``mav-ahrs tune``: random search over the adaptive/noise parameters against truth.
 
 Data: BROAD trials (.hdf5 files or directories: cost = mean total RMSE, deg) and/or logs with a truth (SIM,
-SIMSTATE or a CAN truth CSV: cost = mean over logs of the worst of roll/pitch RMS and yaw RMS / 2, deg).  The
+SIMSTATE or a CAN truth CSV: cost = mean over logs of (roll RMS + pitch RMS + yaw RMS / 2) / 3, deg).  The
 estimator never sees the truth; only the score does.  Log-uniform sampling around the base set; the best set is
 printed (and written) as a params YAML.
 """
@@ -35,6 +35,9 @@ OPTION_SPACE = {
     "options.mag_dip_tol_deg": (2.0, 20.0, True),
     "options.mag_new_field_s": (2.0, 60.0, True),
     "options.acc_lowpass_s": (0.0, 0.0, 0.3, 1.0, 3.0, 6.0),
+    "options.gnss_accel": (False, True),
+    "options.gnss_latency_s": (0.0, 0.4, False),
+    "options.gnss_acc_std_m_s2": (0.05, 2.0, True),
 }
 
 
@@ -62,6 +65,7 @@ def sample(rng, base: Params, keys) -> dict:
 class Dataset:
     broad: list  # Trial objects
     logs: list  # SensorLog objects with truth
+    windows: list = None  # per log: (start, end) s from ``LOG@start:end``, or None for the command's --start/--end
 
     def describe(self) -> str:
         parts = []
@@ -76,9 +80,9 @@ def load_dataset(paths, imu_instance=0, mag_instance=0, reference="truth") -> Da
     from .broad import find_trials, load_trial
     from .io.mavlog import read_log
 
-    broad, logs = [], []
+    broad, logs, windows = [], [], []
     for p in paths:
-        path = Path(p)
+        path, win = split_window(p)
         if path.is_dir() or path.suffix.lower() in (".hdf5", ".h5"):
             broad.extend(load_trial(f) for f in find_trials(path))
         else:
@@ -92,9 +96,25 @@ def load_dataset(paths, imu_instance=0, mag_instance=0, reference="truth") -> Da
                 raise MavAhrsError(f"tune: {path} has no truth (SIM/SIMSTATE/truth CSV) to score against; "
                                    f"--reference autopilot scores against the autopilot's ATT/ATTITUDE")
             logs.append(log)
+            windows.append(win)
     if not broad and not logs:
         raise MavAhrsError("tune: no data given")
-    return Dataset(broad, logs)
+    return Dataset(broad, logs, windows)
+
+
+def split_window(arg) -> tuple[Path, tuple | None]:
+    """``LOG@START:END`` (seconds of log time, either side may be empty) -> (path, (start, end)); plain -> None."""
+    text = str(arg)
+    if "@" not in text or Path(text).exists():
+        return Path(text), None
+    name, _, span = text.rpartition("@")
+    lo, sep, hi = span.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return Path(name), (float(lo) if lo.strip() else None, float(hi) if hi.strip() else None)
+    except ValueError:
+        raise MavAhrsError(f"tune: {text}: a log time window is LOG@START:END in seconds, e.g. log.bin@80:200")
 
 
 def cost(ds: Dataset, params: Params, window=(None, None)) -> tuple[float, list]:
@@ -105,11 +125,11 @@ def cost(ds: Dataset, params: Params, window=(None, None)) -> tuple[float, list]
     for tr in ds.broad:
         s = broad_rmse(run_mav_ahrs(tr, params), tr)
         parts.append(s.total_deg if math.isfinite(s.total_deg) else 180.0)
-    for log in ds.logs:
-        r = replay_log(log, params, window)
+    for log, win in zip(ds.logs, ds.windows or [None] * len(ds.logs)):
+        r = replay_log(log, params, win if win is not None else window)
         sc = r.primary
         rms = sc.rms_deg if sc is not None and sc.n else np.full(3, 180.0)
-        parts.append(float(max(rms[0], rms[1], rms[2] / 2.0)))
+        parts.append(float((rms[0] + rms[1] + rms[2] / 2.0) / 3.0))
     return float(np.mean(parts)), parts
 
 

@@ -23,6 +23,9 @@ from .layout import (
     C_ALPHA_MODE, C_MAG_DIP_THR, C_MAG_NEW_FIELD, C_MAG_NORM_THR, C_MAG_REJECT, C_REST_ACC, C_REST_BIAS,
     C_REST_GYR, C_REST_R, C_REST_TIME, S_MAG_DIST, S_MAG_DIST_T0, S_MAG_REF_DIP, S_MAG_REF_NORM, S_N_MAG_REJ,
     S_N_REST_UPD, S_REST, S_REST_T0, C_ACC_LP, S_ALP, S_ALP_SET, S_DT_LAST,
+    C_GNSS, C_GNSS_GATE, C_GNSS_LAG, C_GNSS_MAX_DT, C_GNSS_R, C_GNSS_TIMEOUT, RING_DT_S, RING_N, S_ACC_EXT,
+    S_GNSS_HAVE_PREV, S_GNSS_PEND, S_GNSS_RES, S_GNSS_T, S_GNSS_T_PREV, S_GNSS_T_USED, S_GNSS_V, S_GNSS_V_PREV,
+    S_N_GNSS, S_N_GNSS_UPD, S_RING, S_RING_COUNT, S_RING_HEAD, S_RING_T_LAST, S_SKIP_GNSS, S_TMP0, S_TMP1, S_VCUM,
     C_ACC_GATE, C_ACC_RANGE, C_ALIGN_ACC_STD, C_ALIGN_BIAS, C_ALIGN_GYR_STD, C_ALIGN_WIN, C_ALPHA0, C_ARW2,
     C_DECL, C_G, C_GYR_RANGE, C_HEAD_GATE, C_HEAD_MIN_HORIZ, C_HEAD_TILT, C_K, C_MAG_MAX, C_MAG_MIN, C_MAX_DT, C_P0_BIAS2,
     C_P0_HEAD2, C_P0_SCALE2, C_P0_TILT2, C_RRW2, C_SA2, C_SFS2, C_SPSI2, C_STRATEGY, C_THACC, C_THL, C_WIE,
@@ -87,6 +90,21 @@ def reset_state(q, P, gb, gs, s, coef):
     s[S_MAG_REF_NORM] = 0.0
     s[S_MAG_DIST] = 0.0
     s[S_ALP_SET] = 0.0
+    reset_gnss_history(s)
+    s[S_GNSS_PEND] = 0.0
+    s[S_GNSS_HAVE_PREV] = 0.0
+    s[S_GNSS_T_USED] = -math.inf
+
+
+@njit
+def reset_gnss_history(s):
+    """Forget ∫ C f dt and its ring (after a reset or an IMU gap: the integral no longer spans real time)."""
+    for i in range(3):
+        s[S_VCUM + i] = 0.0
+        s[S_ACC_EXT + i] = 0.0
+    s[S_RING_HEAD] = 0.0
+    s[S_RING_COUNT] = 0.0
+    s[S_RING_T_LAST] = -math.inf
 
 
 @njit
@@ -196,7 +214,13 @@ def add_process_noise(P, dt, coef):
 
 @njit
 def scalar_update(P, x, W, j, c, z, r):
-    """Sequential scalar update with the row h = c·e_j (every row of eq. 20 has a single non-zero).
+    """Sequential scalar update with the row h = c·e_j (every row of eq. 20 has a single non-zero)."""
+    return scalar_update2(P, x, W, j, c, j, 0.0, z, r)
+
+
+@njit
+def scalar_update2(P, x, W, j1, c1, j2, c2, z, r):
+    """Sequential scalar update with the row h = c1·e_j1 + c2·e_j2.
 
     S = h P hᵀ + r, K = P hᵀ / S, x ← x + K (z − h x), and the Joseph form
     P ← (I − K h) P (I − K h)ᵀ + K r Kᵀ, which keeps P symmetric positive definite.  Returns the innovation
@@ -207,18 +231,19 @@ def scalar_update(P, x, W, j, c, z, r):
     K = W[W_K]
     u = W[W_U]
     for i in range(n):
-        b[i] = c * P[i, j]
-    S = c * b[j] + r
+        b[i] = c1 * P[i, j1] + c2 * P[i, j2]
+    S = c1 * b[j1] + c2 * b[j2] + r
     inv = 1.0 / S
     for i in range(n):
         K[i] = b[i] * inv
-    innov = z - c * x[j]
+    innov = z - (c1 * x[j1] + c2 * x[j2])
     for i in range(n):
         x[i] += K[i] * innov
-    # U = P − K bᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c U[:, j]
-    bj = b[j]
+    # U = P − K bᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c1 U[:, j1] + c2 U[:, j2]
+    b1 = b[j1]
+    b2 = b[j2]
     for i in range(n):
-        u[i] = c * (P[i, j] - K[i] * bj)
+        u[i] = c1 * (P[i, j1] - K[i] * b1) + c2 * (P[i, j2] - K[i] * b2)
     for i in range(n):
         ki, ui = K[i], u[i]
         rki = r * ki
@@ -318,6 +343,17 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
         x[i] = 0.0
     if coef[C_REST_BIAS] != 0.0:
         rest_update(P, gs, s, W, x, abs(fnorm - g), coef)
+    aided = False
+    if coef[C_GNSS] != 0.0:
+        # option gnss_accel: integrate C f, and when a GNSS velocity pair spans history we hold, use it
+        dt = s[S_DT_LAST]
+        s[S_VCUM] += fn * dt
+        s[S_VCUM + 1] += fe * dt
+        s[S_VCUM + 2] += fd * dt
+        ring_push(s, s[S_T_LAST])
+        if s[S_GNSS_PEND] != 0.0 and s[S_GNSS_T] <= s[S_T_LAST]:
+            gnss_update(P, x, W, s, coef)
+        aided = s[S_T_LAST] - s[S_GNSS_T_USED] < coef[C_GNSS_TIMEOUT]
     acc_gate = coef[C_ACC_GATE]
     # δf_N = −g Ψ_E  → h = −g e_1 ;  δf_E = g Ψ_N → h = g e_0   (eq. 17)
     zn = -fn
@@ -339,7 +375,9 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
         ze = -s[S_ALP + 1]
     gated = acc_gate > 0.0 and (abs(zn) > acc_gate * math.sqrt(g * g * P[1, 1] + R[0])
                                 or abs(ze) > acc_gate * math.sqrt(g * g * P[0, 0] + R[1]))
-    if gated:
+    if aided:
+        pass  # GNSS-aided: the δf rows come from gnss_update at the GNSS rate, not from f = −g at every sample
+    elif gated:
         s[S_N_GATED] += 1.0
     else:
         scalar_update(P, x, W, 1, -g, zn, R[0])
@@ -386,6 +424,96 @@ def measurement_update(q, P, gb, gs, s, W, ax, ay, az, use_mag, coef):
     for i in range(3):
         gb[i] += x[3 + i]
         gs[i] += x[6 + i]
+
+
+@njit
+def ring_push(s, t):
+    """Record (t, ∫ C f dt) in the ring, at most one entry every RING_DT_S (older entries are overwritten)."""
+    if s[S_RING_COUNT] > 0.0 and t - s[S_RING_T_LAST] < RING_DT_S:
+        return
+    k = int(s[S_RING_HEAD])
+    base = S_RING + 4 * k
+    s[base] = t
+    s[base + 1] = s[S_VCUM]
+    s[base + 2] = s[S_VCUM + 1]
+    s[base + 3] = s[S_VCUM + 2]
+    s[S_RING_HEAD] = float((k + 1) % RING_N)
+    s[S_RING_COUNT] = min(s[S_RING_COUNT] + 1.0, float(RING_N))
+    s[S_RING_T_LAST] = t
+
+
+@njit
+def ring_interp(s, tau, out):
+    """∫ C f dt at time tau (linear between ring entries; the newest point is the current integral at S_T_LAST)
+    into s[out:out+3].  False if tau is outside the history held."""
+    n = int(s[S_RING_COUNT])
+    if n == 0:
+        return False
+    t_new = s[S_T_LAST]
+    if tau > t_new:
+        return False
+    # walk back from the current integral towards older entries
+    t_hi = t_new
+    v_hi0, v_hi1, v_hi2 = s[S_VCUM], s[S_VCUM + 1], s[S_VCUM + 2]
+    head = int(s[S_RING_HEAD])
+    for j in range(n):
+        base = S_RING + 4 * ((head - 1 - j) % RING_N)
+        t_lo = s[base]
+        if t_lo <= tau:
+            w = 0.0 if t_hi <= t_lo else (tau - t_lo) / (t_hi - t_lo)
+            s[out] = s[base + 1] + w * (v_hi0 - s[base + 1])
+            s[out + 1] = s[base + 2] + w * (v_hi1 - s[base + 2])
+            s[out + 2] = s[base + 3] + w * (v_hi2 - s[base + 3])
+            return True
+        t_hi = t_lo
+        v_hi0, v_hi1, v_hi2 = s[base + 1], s[base + 2], s[base + 3]
+    return False
+
+
+@njit
+def gnss_update(P, x, W, s, coef):
+    """Option gnss_accel: the δf rows of eq. 17 with the vehicle's own acceleration taken out.
+
+    The paper's rows assume f^n = (0, 0, −g) (eq. 12), false for a multirotor that tilts to accelerate: its
+    accelerometer reads ≈ (0, 0, −T/m) at any tilt.  With two GNSS velocities v0 @ τ0 and v1 @ τ1 the mean
+    acceleration is a = (v1 − v0)/(τ1 − τ0), and the mean specific force over the same interval is
+    f̄^n = [∫ C_b^{nc} f^b dt]_{τ0}^{τ1} / (τ1 − τ0), so f̄^n − a = (0, 0, −g) + (tilt error) and the residuals
+    z_N = −(f̄_N − a_N), z_E = −(f̄_E − a_E) use eq. 20's h rows unchanged.
+    """
+    s[S_GNSS_PEND] = 0.0
+    tau1 = s[S_GNSS_T]
+    if s[S_GNSS_HAVE_PREV] != 0.0:
+        tau0 = s[S_GNSS_T_PREV]
+        span = tau1 - tau0
+        if span > 1e-3 and span <= coef[C_GNSS_MAX_DT] and ring_interp(s, tau0, S_TMP0) \
+                and ring_interp(s, tau1, S_TMP1):
+            g = coef[C_G]
+            an = (s[S_GNSS_V] - s[S_GNSS_V_PREV]) / span
+            ae = (s[S_GNSS_V + 1] - s[S_GNSS_V_PREV + 1]) / span
+            ad = (s[S_GNSS_V + 2] - s[S_GNSS_V_PREV + 2]) / span
+            fbn = (s[S_TMP1] - s[S_TMP0]) / span
+            fbe = (s[S_TMP1 + 1] - s[S_TMP0 + 1]) / span
+            fbd = (s[S_TMP1 + 2] - s[S_TMP0 + 2]) / span
+            zn = -(fbn - an)
+            ze = -(fbe - ae)
+            s[S_ACC_EXT], s[S_ACC_EXT + 1], s[S_ACC_EXT + 2] = an, ae, ad
+            s[S_GNSS_RES], s[S_GNSS_RES + 1] = zn, ze
+            r = coef[C_GNSS_R]
+            gate = coef[C_GNSS_GATE]
+            if gate > 0.0 and (abs(zn) > gate * math.sqrt(g * g * P[1, 1] + r)
+                               or abs(ze) > gate * math.sqrt(g * g * P[0, 0] + r)):
+                s[S_N_GATED] += 1.0
+            else:
+                # z = −(f^n × Ψ) (from C_b^{nc} = (I − [Ψ×]) C_b^n): h_N = [0, f_D, −f_E], h_E = [−f_D, 0, f_N];
+                # with f = (0, 0, −g) these are eq. 20's rows, and a horizontal acceleration makes Ψ_D observable
+                scalar_update2(P, x, W, 1, fbd, 2, -fbe, zn, r)
+                scalar_update2(P, x, W, 0, -fbd, 2, fbn, ze, r)
+                s[S_N_GNSS_UPD] += 1.0
+            s[S_GNSS_T_USED] = s[S_T_LAST]
+    s[S_GNSS_T_PREV] = tau1
+    for i in range(3):
+        s[S_GNSS_V_PREV + i] = s[S_GNSS_V + i]
+    s[S_GNSS_HAVE_PREV] = 1.0
 
 
 @njit
@@ -521,6 +649,35 @@ def align_step(q, P, gb, gs, s, t, gx, gy, gz, ax, ay, az, coef):
 
 
 @njit
+def process_gnss(s, t, vn, ve, vd, coef):
+    """Queue one GNSS velocity (NED, m/s; ``vd`` may be NaN) that arrived at IMU time ``t`` (s).  It is valid at
+    t − latency and used once the IMU clock passes that time.  Returns 1 if accepted, 0 if rejected."""
+    if not (math.isfinite(t) and math.isfinite(vn) and math.isfinite(ve)):
+        s[S_SKIP_GNSS] += 1.0
+        return 0
+    tau = t - coef[C_GNSS_LAG]
+    if s[S_GNSS_PEND] != 0.0:
+        if tau <= s[S_GNSS_T]:
+            s[S_SKIP_GNSS] += 1.0
+            return 0
+        # the previous one was never used (the IMU clock did not pass it): it becomes the pair's first sample
+        s[S_GNSS_T_PREV] = s[S_GNSS_T]
+        for i in range(3):
+            s[S_GNSS_V_PREV + i] = s[S_GNSS_V + i]
+        s[S_GNSS_HAVE_PREV] = 1.0
+    elif s[S_GNSS_HAVE_PREV] != 0.0 and tau <= s[S_GNSS_T_PREV]:
+        s[S_SKIP_GNSS] += 1.0
+        return 0
+    s[S_GNSS_T] = tau
+    s[S_GNSS_V] = vn
+    s[S_GNSS_V + 1] = ve
+    s[S_GNSS_V + 2] = vd if math.isfinite(vd) else 0.0
+    s[S_GNSS_PEND] = 1.0
+    s[S_N_GNSS] += 1.0
+    return 1
+
+
+@njit
 def process_mag(s, mx, my, mz, coef):
     """Queue one magnetometer sample (gauss, body) for the next IMU epoch.  Returns 1 if accepted, 0 if rejected."""
     if not (math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz)):
@@ -570,6 +727,7 @@ def process_imu(q, P, gb, gs, s, W, t, gx, gy, gz, ax, ay, az, coef):
     if dt > coef[C_MAX_DT]:
         # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap
         s[S_GAPS] += 1.0
+        reset_gnss_history(s)
         add_process_noise(P, dt, coef)
         measurement_update(q, P, gb, gs, s, W, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)
         return ST_GAP
@@ -579,14 +737,17 @@ def process_imu(q, P, gb, gs, s, W, t, gx, gy, gz, ax, ay, az, coef):
 
 
 @njit
-def run_batch(t, gyr, acc, mag, has_mag, q, P, gb, gs, s, W, coef, out_q, out_info):
+def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, q, P, gb, gs, s, W, coef, out_q, out_info):
     """Offline loop over N IMU samples: ``has_mag[i]`` says a magnetometer sample ``mag[i]`` arrived before IMU
-    sample i.  Fills ``out_q`` (N, 4) and ``out_info`` (N, N_INFO) (layout.I_*); the state arrays are advanced, so
-    a batch can continue a live run and vice versa."""
+    sample i, ``has_gnss[i]`` likewise a GNSS velocity ``gnss[i]`` = (arrival time s, v_N, v_E, v_D m/s).  Fills
+    ``out_q`` (N, 4) and ``out_info`` (N, N_INFO) (layout.I_*); the state arrays are advanced, so a batch can
+    continue a live run and vice versa."""
     n = t.shape[0]
     for i in range(n):
         if has_mag[i]:
             process_mag(s, mag[i, 0], mag[i, 1], mag[i, 2], coef)
+        if has_gnss[i]:
+            process_gnss(s, gnss[i, 0], gnss[i, 1], gnss[i, 2], gnss[i, 3], coef)
         st = process_imu(q, P, gb, gs, s, W, t[i], gyr[i, 0], gyr[i, 1], gyr[i, 2], acc[i, 0], acc[i, 1], acc[i, 2],
                          coef)
         out_q[i, 0] = q[0]

@@ -71,7 +71,13 @@ C_MAG_NORM_THR = 41  # relative norm deviation
 C_MAG_DIP_THR = 42  # dip deviation, rad
 C_MAG_NEW_FIELD = 43  # a steady disturbed field is accepted as the new reference after this long, s
 C_ACC_LP = 44  # option: time constant of a low-pass of C f^b in the navigation frame for the δf rows, s (0 = off)
-N_COEF = 48
+C_GNSS = 45  # option gnss_accel: 1 = the δf rows compare C f^b with the GNSS-velocity acceleration minus g
+C_GNSS_LAG = 46  # latency of the GNSS velocity behind the IMU clock, s
+C_GNSS_R = 47  # variance of one GNSS-compensated δf row, (m/s²)²
+C_GNSS_TIMEOUT = 48  # aided while the last GNSS update is younger than this, s
+C_GNSS_GATE = 49  # innovation gate on the GNSS-compensated rows, σ (0 = off)
+C_GNSS_MAX_DT = 50  # GNSS velocity pairs further apart than this are not differenced, s
+N_COEF = 56
 
 # ---- scalar state ----
 S_ALIGNED = 0
@@ -113,7 +119,32 @@ S_N_MAG_REJ = 51
 S_ALP = 52  # 52..54 low-passed specific force in n_c (option acc_lowpass_s), m/s²
 S_ALP_SET = 55
 S_DT_LAST = 56  # the last IMU step, s
-N_STATE = 64
+# option gnss_accel: the running integral of C_b^{nc} f^b (a velocity, m/s, in n_c) and its history, so that a
+# GNSS velocity pair [v0 @ τ0, v1 @ τ1] (τ = arrival time − latency) is compared with ∫_{τ0}^{τ1} C f dt over the
+# very same interval
+S_VCUM = 57  # 57..59 ∫ C_b^{nc} f^b dt, m/s
+S_RING_HEAD = 60  # next ring slot to write
+S_RING_COUNT = 61  # filled ring slots
+S_RING_T_LAST = 62  # time of the newest ring entry, s
+S_N_GNSS = 63  # accepted GNSS velocity samples
+S_GNSS_PEND = 64  # a GNSS velocity waits for the IMU clock to pass its time of validity
+S_GNSS_T = 65  # its time of validity (arrival − latency), s
+S_GNSS_V = 66  # 66..68 its velocity NED, m/s
+S_GNSS_HAVE_PREV = 69
+S_GNSS_T_PREV = 70
+S_GNSS_V_PREV = 71  # 71..73
+S_GNSS_T_USED = 74  # IMU time of the last GNSS-compensated update, s
+S_N_GNSS_UPD = 75
+S_GNSS_RES = 76  # 76..77 last GNSS-compensated residual N, E, m/s²
+S_SKIP_GNSS = 78  # GNSS samples rejected (non-finite, gap, history too short)
+S_ACC_EXT = 79  # 79..81 the last GNSS acceleration used, NED, m/s²
+S_TMP0 = 82  # 82..84, 85..87: scratch for gnss_update
+S_TMP1 = 85
+N_SCALAR = 96
+RING_N = 512  # ring entries (t, ∫C f dt N, E, D), one at most every RING_DT_S
+RING_DT_S = 0.01
+S_RING = N_SCALAR  # S_RING + 4 * slot + (0 t | 1..3 v)
+N_STATE = N_SCALAR + 4 * RING_N
 
 # ---- batch output columns ----
 I_STATUS = 0

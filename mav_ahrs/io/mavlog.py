@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from .mavmsg import IMU_MESSAGES, imu_sample_from_msg
+from .mavmsg import IMU_MESSAGES, gnss_velocity_from_msg, imu_sample_from_msg
 
 
 @dataclass
@@ -43,10 +43,13 @@ class SensorLog:
     acc_m_s2: np.ndarray
     mag_gauss: np.ndarray
     has_mag: np.ndarray
+    gnss: np.ndarray | None = None  # (N, 4) GNSS velocity merged like the magnetometer: arrival time s, v_N, v_E, v_D m/s
+    has_gnss: np.ndarray | None = None
     truth: Reference | None = None
     autopilot: Reference | None = None
     declination_rad: float | None = None
     declination_source: str = ""
+    trim_rad: tuple | None = None  # AHRS_TRIM_X, AHRS_TRIM_Y from the log's parameters (board -> vehicle)
     notes: list = field(default_factory=list)
     corrupt_bytes: int = 0
     bad_packets: int = 0
@@ -59,11 +62,15 @@ class SensorLog:
     def n_mag(self) -> int:
         return int(self.has_mag.sum())
 
+    @property
+    def n_gnss(self) -> int:
+        return 0 if self.has_gnss is None else int(self.has_gnss.sum())
+
 
 def _merge_mag(t_imu: np.ndarray, t_mag: np.ndarray, mag: np.ndarray):
-    """Attach each magnetometer sample to the first IMU sample at or after it (the latest one wins)."""
+    """Attach each magnetometer (or GNSS) sample to the first IMU sample at or after it (the latest one wins)."""
     n = t_imu.size
-    out = np.full((n, 3), np.nan)
+    out = np.full((n, mag.shape[1]), np.nan)
     has = np.zeros(n, dtype=bool)
     if t_mag.size and n:
         idx = np.searchsorted(t_imu, t_mag, side="left")
@@ -126,17 +133,38 @@ def _count_corrupt(text: str) -> int:
     return n
 
 
-def read_log(path: str | os.PathLike, imu_instance: int = 0, mag_instance: int = 0, progress=None) -> SensorLog:
+def imu_instances(imu_instance) -> tuple:
+    """An instance number, a sequence of them, or a text like ``"0,1"`` -> a tuple of distinct instances."""
+    if isinstance(imu_instance, str):
+        try:
+            vals = [int(v) for v in imu_instance.split(",") if v.strip()]
+        except ValueError:
+            vals = []
+        if not vals or min(vals) < 0:
+            raise LogError(f"IMU instance {imu_instance!r}: give an instance number or a comma list like 0,1")
+        imu_instance = vals
+    if isinstance(imu_instance, int):
+        return (imu_instance,)
+    return tuple(dict.fromkeys(int(v) for v in imu_instance))
+
+
+def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, progress=None) -> SensorLog:
     """Read a .bin or .tlog file; ``imu_instance`` / ``mag_instance`` pick the sensor where several are logged
-    (instance field I, or IMU2/MAG2 for instance 1 in old logs, SCALED_IMU2 for 1 in tlogs)."""
+    (instance field I, or IMU2/MAG2 for instance 1 in old logs, SCALED_IMU2 for 1 in tlogs).  Several IMU
+    instances (``(0, 1)`` or ``"0,1"``, dataflash only) are averaged sample by sample at their common timestamps:
+    independent sensors' noise and vibration partly cancel (ArduPilot's EKF1 blends its IMUs the same way)."""
     path = Path(path)
     _check_file(path)
+    instances = imu_instances(imu_instance)
+    if len(instances) > 1 and path.suffix.lower() != ".bin":
+        raise LogError(f"log {path}: averaging IMU instances {instances} needs a dataflash log (.bin); a telemetry "
+                       f"log's IMU messages do not share timestamps: give one --imu instance")
     try:
         with _captured_output() as captured:
             if path.suffix.lower() == ".bin":
-                log = _read_dataflash(path, imu_instance, mag_instance, progress)
+                log = _read_dataflash(path, instances, mag_instance, progress)
             else:
-                log = _read_tlog(path, imu_instance, progress)
+                log = _read_tlog(path, instances[0], progress)
     except LogError:
         raise
     except Exception as e:  # pymavlink raises assorted errors on garbage
@@ -166,18 +194,32 @@ def _time_s(m) -> float:
     return m.TimeMS * 1e-3
 
 
-def _read_dataflash(path: Path, imu_instance: int, mag_instance: int, progress) -> SensorLog:
+def _average_imus(rows: dict, instances: tuple) -> list:
+    """Rows (t, gyr, acc) of several instances -> their mean at the timestamps all of them have."""
+    common = set.intersection(*(set(r[0] for r in rows[i]) for i in instances))
+    out = {}
+    for i in instances:
+        for r in rows[i]:
+            if r[0] in common:
+                acc = out.setdefault(r[0], [0.0] * 6)
+                for k in range(6):
+                    acc[k] += r[1 + k] / len(instances)
+    return [(t,) + tuple(v) for t, v in sorted(out.items())]
+
+
+def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -> SensorLog:
     from pymavlink import DFReader
 
     r = DFReader.DFReader_binary(str(path), zero_time_base=False)
-    imu_names = {"IMU"} | ({f"IMU{imu_instance + 1}"} if imu_instance > 0 else set())
+    imu_names = {"IMU"} | {f"IMU{i + 1}" for i in instances if i > 0}
     mag_names = {"MAG"} | ({f"MAG{mag_instance + 1}"} if mag_instance > 0 else set())
     types = sorted(imu_names | mag_names | {"ATT", "SIM", "PARM", "GPS"})
-    imu, mag, att, sim = [], [], [], []
+    imu_rows = {i: [] for i in instances}
+    mag, att, sim, gnss = [], [], [], []
+    trim = {}
     decl = None
     autodec = False
     fix = None
-    seen_instances = set()
     count = 0
     while True:
         m = r.recv_match(type=types)
@@ -189,13 +231,10 @@ def _read_dataflash(path: Path, imu_instance: int, mag_instance: int, progress) 
         kind = m.get_type()
         try:
             if kind in imu_names:
-                inst = getattr(m, "I", 0 if kind == "IMU" else imu_instance)
-                seen_instances.add(("IMU", inst, kind))
-                if imu_instance > 0 and kind == "IMU" and not hasattr(m, "I"):
-                    continue  # old log: instance 1 is IMU2
-                if inst != imu_instance:
-                    continue
-                imu.append((_time_s(m), m.GyrX, m.GyrY, m.GyrZ, m.AccX, m.AccY, m.AccZ))
+                # instance field I, or the name in old logs (IMU2 is instance 1)
+                inst = getattr(m, "I", 0 if kind == "IMU" else int(kind[3:]) - 1)
+                if inst in imu_rows:
+                    imu_rows[inst].append((_time_s(m), m.GyrX, m.GyrY, m.GyrZ, m.AccX, m.AccY, m.AccZ))
             elif kind in mag_names:
                 inst = getattr(m, "I", 0 if kind == "MAG" else mag_instance)
                 if mag_instance > 0 and kind == "MAG" and not hasattr(m, "I"):
@@ -212,14 +251,31 @@ def _read_dataflash(path: Path, imu_instance: int, mag_instance: int, progress) 
                     decl = float(m.Value)
                 elif str(m.Name) == "COMPASS_AUTODEC":
                     autodec = float(m.Value) != 0.0
-            elif kind == "GPS" and fix is None:
-                if getattr(m, "Status", 0) >= 3 and (m.Lat != 0 or m.Lng != 0):
+                elif str(m.Name) in ("AHRS_TRIM_X", "AHRS_TRIM_Y"):
+                    trim[str(m.Name)] = float(m.Value)
+            elif kind == "GPS" and getattr(m, "I", 0) == 0 and getattr(m, "Status", 0) >= 3:
+                if fix is None and (m.Lat != 0 or m.Lng != 0):
                     fix = (float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)))
+                # boot time: TimeUS, or T (ms) in old logs, where TimeMS is the GPS week time
+                t_gps = m.TimeUS * 1e-6 if hasattr(m, "TimeUS") else getattr(m, "T", None)
+                if t_gps is not None and not hasattr(m, "TimeUS"):
+                    t_gps *= 1e-3
+                if t_gps is not None:
+                    cog = math.radians(m.GCrs)
+                    gnss.append((t_gps, t_gps, m.Spd * math.cos(cog), m.Spd * math.sin(cog), m.VZ))
         except AttributeError:
             continue  # a record whose format lacks the fields (corrupt FMT)
-    imu_src = "IMU" + (f" instance {imu_instance}" if imu_instance else "")
+    if len(instances) == 1:
+        imu = imu_rows[instances[0]]
+        imu_src = "IMU" + (f" instance {instances[0]}" if instances[0] else "")
+    else:
+        missing = [i for i in instances if not imu_rows[i]]
+        imu = [] if missing else _average_imus(imu_rows, instances)
+        imu_src = f"IMU instances {', '.join(map(str, instances))} averaged" + (
+            f" (instance {', '.join(map(str, missing))} not in the log)" if missing else "")
     mag_src = "MAG" + (f" instance {mag_instance}" if mag_instance else "")
-    log = _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, decl, deg=True)
+    log = _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, decl, deg=True, gnss=gnss)
+    _set_trim(log, trim)
     _auto_declination(log, autodec, fix)
     return log
 
@@ -243,6 +299,13 @@ def _auto_declination(log: SensorLog, autodec: bool, fix) -> None:
                               f"COMPASS_DEC is 0)")
 
 
+def _set_trim(log: SensorLog, trim: dict) -> None:
+    if trim:
+        x, y = trim.get("AHRS_TRIM_X", 0.0), trim.get("AHRS_TRIM_Y", 0.0)
+        if math.isfinite(x) and math.isfinite(y):
+            log.trim_rad = (x, y)
+
+
 def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     if not rows:
         return None
@@ -257,14 +320,18 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     return Reference(name, a[:, 0], e)
 
 
-def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, decl, deg) -> SensorLog:
+def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, decl, deg, gnss=()) -> SensorLog:
+    """``gnss`` rows: (time to merge on, arrival time, v_N, v_E, v_D)."""
     imu_a = np.array(imu, dtype=float).reshape(-1, 7)
     mag_a = np.array(mag, dtype=float).reshape(-1, 4)
+    gnss_a = np.array(gnss, dtype=float).reshape(-1, 5)
     t = imu_a[:, 0]
     mag_rows, has = _merge_mag(t, mag_a[:, 0], mag_a[:, 1:4])
+    gnss_rows, has_gnss = _merge_mag(t, gnss_a[:, 0], gnss_a[:, 1:5])
     return SensorLog(
         path=str(path), kind=kind, imu_source=imu_src, mag_source=mag_src, t_s=t,
         gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
+        gnss=gnss_rows, has_gnss=has_gnss,
         truth=_reference("SIM" if kind == "dataflash" else "SIMSTATE", sim, deg),
         autopilot=_reference("ATT" if kind == "dataflash" else "ATTITUDE", att, deg),
         declination_rad=decl,
@@ -288,6 +355,9 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
     autodec = False
     fix = None
     last_boot_ms = 0
+    trim = {}
+    gnss_raw = []
+    last_imu_t = {}  # IMU message -> its latest sample time
     count = 0
     size = max(path.stat().st_size, 1)
     while True:
@@ -304,6 +374,7 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
         if kind in rows:
             s = imu_sample_from_msg(m)
             rows[kind].append((s.t_s,) + s.gyr_rad_s + s.acc_m_s2)
+            last_imu_t[kind] = s.t_s
             if s.mag_gauss is not None:
                 mags[kind].append((s.t_s,) + s.mag_gauss)
         elif kind == "ATTITUDE":
@@ -318,13 +389,24 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
                 decl = float(m.param_value)
             elif pid.rstrip("\x00") == "COMPASS_AUTODEC":
                 autodec = float(m.param_value) != 0.0
-        elif kind == "GPS_RAW_INT" and fix is None and m.fix_type >= 3 and (m.lat or m.lon):
-            fix = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
+            elif pid.rstrip("\x00") in ("AHRS_TRIM_X", "AHRS_TRIM_Y"):
+                trim[pid.rstrip("\x00")] = float(m.param_value)
+        elif kind == "GPS_RAW_INT" and m.fix_type >= 3:
+            if fix is None and (m.lat or m.lon):
+                fix = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
+            v = gnss_velocity_from_msg(m)
+            if v is not None and last_imu_t:
+                # time_usec may be GNSS (UTC) time: stamp it with the IMU clock at arrival instead, as the live
+                # service does (the IMU message is chosen at the end, so keep the time of each)
+                gnss_raw.append((dict(last_imu_t), v))
     chosen = next((k for k in prefer if rows.get(k)), None)
     if chosen is None:
         chosen = next((k for k in IMU_MESSAGES if rows[k]), prefer[0])
+    # a GNSS velocity that arrived after IMU sample k is used before sample k + 1 (merge just after t_k)
+    gnss = [(t + 1e-9, t) + v for t, v in ((d[chosen], v) for d, v in gnss_raw if chosen in d)]
     log = _assemble(path, "tlog", chosen, chosen + " (magnetometer fields)", rows[chosen], mags[chosen], att, sim,
-                    decl, deg=False)
+                    decl, deg=False, gnss=gnss)
+    _set_trim(log, trim)
     log.bad_packets = bad  # RAW_IMU/HIGHRES_IMU time_usec and ATTITUDE time_boot_ms share ArduPilot's boot clock
     _auto_declination(log, autodec, fix)
     return log

@@ -38,6 +38,17 @@ def imu_sample_from_msg(msg) -> ImuSample | None:
     return None
 
 
+def gnss_velocity_from_msg(msg):
+    """(v_N, v_E, v_D) m/s from GPS_RAW_INT / GPS2_RAW with a 3D fix (v_D NaN: not in the message), or None."""
+    if msg.get_type() not in ("GPS_RAW_INT", "GPS2_RAW") or msg.fix_type < 3:
+        return None
+    if msg.vel == 65535 or msg.cog == 65535:
+        return None  # unknown
+    v = msg.vel * 0.01
+    cog = math.radians(msg.cog * 0.01)
+    return v * math.cos(cog), v * math.sin(cog), math.nan
+
+
 def attitude_from_msg(msg):
     """(time_s, roll, pitch, yaw) rad from ATTITUDE, or None."""
     if msg.get_type() != "ATTITUDE":

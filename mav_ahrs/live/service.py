@@ -9,6 +9,7 @@ Telemetry names (NAMED_VALUE_FLOAT, at ``telemetry_rate_hz``), see README:
   AHRS_GBX/Y/Z gyro bias estimate, rad/s                                       AHRS_HSTD  heading 1σ, deg
   AHRS_DATT  attitude difference to the autopilot's ATTITUDE, deg (total)    AHRS_DYAW  its yaw part, deg
   AHRS_SKIP  samples skipped so far (non-finite, saturated, time order)       AHRS_GAPS  link gaps so far
+  AHRS_GNSS  1 while the δf rows are GNSS-aided (option gnss_accel), else 0
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from pathlib import Path
 from ..core import layout as L
 from ..errors import MavAhrsError
 from ..estimator import Estimator
-from ..io.mavmsg import IMU_MESSAGES, IMU_MSG_IDS, imu_sample_from_msg
+from ..io.mavmsg import IMU_MESSAGES, IMU_MSG_IDS, gnss_velocity_from_msg, imu_sample_from_msg
 from ..params import Params
 from .config import RunConfig
 
@@ -91,6 +92,7 @@ class Counters:
     stream_requests: int = 0
     sent: dict = field(default_factory=dict)
     warnings: int = 0
+    gnss: int = 0  # GPS_RAW_INT velocities passed to the estimator
 
 
 class LiveService:
@@ -203,7 +205,11 @@ class LiveService:
         if name in ("RAW_IMU", "SCALED_IMU2"):
             m.request_data_stream_send(self.target_system, self.target_component, 1,  # MAV_DATA_STREAM_RAW_SENSORS
                                        int(round(self.cfg.imu_rate_hz)), 1)
+        if self.params.options.gnss_accel:  # GPS_RAW_INT (id 24) at 5 Hz for the GNSS-compensated δf rows
+            m.command_long_send(self.target_system, self.target_component, 511, 0, 24, 200_000, 0, 0, 0, 0, 0)
         m.param_request_read_send(self.target_system, self.target_component, b"COMPASS_DEC", -1)
+        for name in (b"AHRS_TRIM_X", b"AHRS_TRIM_Y"):
+            m.param_request_read_send(self.target_system, self.target_component, name, -1)
         self.last_request_wall = now
         self.n.stream_requests += 1
 
@@ -253,6 +259,16 @@ class LiveService:
                     self.log(f"mav-ahrs run: declination {math.degrees(msg.param_value):.2f}° from COMPASS_DEC")
                 self.est.set_declination(float(msg.param_value))
                 self.declination_known = True
+            elif pid.rstrip("\x00") in ("AHRS_TRIM_X", "AHRS_TRIM_Y") and math.isfinite(msg.param_value):
+                roll, pitch = self.est.trim_rad
+                if pid.rstrip("\x00") == "AHRS_TRIM_X":
+                    roll = float(msg.param_value)
+                else:
+                    pitch = float(msg.param_value)
+                if (roll, pitch) != self.est.trim_rad:
+                    self.log(f"mav-ahrs run: vehicle trim roll {math.degrees(roll):.2f}°, pitch "
+                             f"{math.degrees(pitch):.2f}° from AHRS_TRIM_X/Y")
+                    self.est.set_trim(roll, pitch)
         elif kind == "COMMAND_ACK":
             if msg.command == 511 and msg.result not in (0,) and self.imu_type is None:
                 self._next_candidate(now, f"SET_MESSAGE_INTERVAL refused (result {msg.result})")
@@ -261,6 +277,13 @@ class LiveService:
             if self.ap_att is not None and tb < self.ap_att[0] - REBOOT_BACKSTEP_S:
                 self.on_reboot(now, f"ATTITUDE time {self.ap_att[0]:.3f} -> {tb:.3f} s")
             self.ap_att = (tb, msg.roll, msg.pitch, msg.yaw)
+        elif kind == "GPS_RAW_INT":
+            v = gnss_velocity_from_msg(msg)
+            if v is not None and self.last_imu_t is not None:
+                self.n.gnss += 1
+                # stamped with the IMU clock at arrival, queued behind the IMU samples already buffered
+                self.pending.append(("gnss", self.last_imu_t, v))
+                self.flush_pending(now)
         elif kind in IMU_MESSAGES:
             if self.imu_type is None:
                 if kind not in self.candidates:
@@ -316,6 +339,9 @@ class LiveService:
 
     def feed(self, s) -> None:
         est = self.est
+        if isinstance(s, tuple):  # ("gnss", IMU time of arrival, (v_N, v_E, v_D))
+            est.update_gnss(s[1], s[2])
+            return
         if s.mag_gauss is not None:
             est.update_mag(s.mag_gauss)
         st = est.update_imu(s.t_s, s.gyr_rad_s, s.acc_m_s2)
@@ -323,7 +349,7 @@ class LiveService:
             self.n.skipped += 1
             return
         if self.csv is not None:
-            self.csv.write(s.t_s, est.q, est.s[L.S_MODE], est.s[L.S_ALPHA], est.gb, est.P[2, 2], st)
+            self.csv.write(s.t_s, est.quaternion, est.s[L.S_MODE], est.s[L.S_ALPHA], est.gb, est.P[2, 2], st)
         if not est.aligned:
             return
         if s.t_s >= self.next_att_t:
@@ -366,7 +392,8 @@ class LiveService:
                   ("AHRS_GBX", float(e.gb[0])), ("AHRS_GBY", float(e.gb[1])), ("AHRS_GBZ", float(e.gb[2])),
                   ("AHRS_HSTD", math.degrees(math.sqrt(max(float(e.P[2, 2]), 0.0)))),
                   ("AHRS_DATT", total), ("AHRS_DYAW", dyaw),
-                  ("AHRS_SKIP", float(self.n.skipped)), ("AHRS_GAPS", float(self.n.gaps))]
+                  ("AHRS_SKIP", float(self.n.skipped)), ("AHRS_GAPS", float(self.n.gaps)),
+                  ("AHRS_GNSS", 1.0 if e.gnss_aided else 0.0)]
         for name, v in values:
             self.send(m.named_value_float_encode(tb, name.encode(), float(v)))
         now = time.monotonic()
@@ -533,7 +560,7 @@ class LiveService:
                 f"{n.bad_packets} bad packets, {n.unsigned_rejected} unsigned rejected, {n.other_system} from other "
                 f"systems; {n.gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
                 f"{st['gaps']} IMU time jumps, "
-                f"{n.reboots} reboots, "
+                f"{n.reboots} reboots, {n.gnss} GNSS velocities ({st['gnss_updates']} used), "
                 f"{n.stream_requests} stream requests, {n.warnings} warnings"
                 + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))
 

@@ -19,7 +19,7 @@ import numpy as np
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_to_euler
 from ..io.mavmsg import IMU_MSG_IDS as IMU_IDS
-from .logs import BOOT_OFFSET_S, autopilot_estimate
+from .logs import BOOT_OFFSET_S, autopilot_estimate, gnss_rows, gps_raw_int
 from .sensors import SimData
 
 
@@ -67,6 +67,7 @@ class SimAutopilot:
         self.mag_idx = set(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist())
         self.last_mag = sim.mag_gauss[0]
         self._mag_iter = iter(sim.mag_gauss)
+        self.gnss = gnss_rows(sim)  # IMU index -> GNSS report, sent as GPS_RAW_INT (5 Hz, as ArduPilot streams it)
 
     # ------------------------------------------------------------------ helpers
     def _count(self, name):
@@ -221,6 +222,8 @@ class SimAutopilot:
                     self.last_sent[mid] = tb
                     nan = name == "HIGHRES_IMU" and f.nan_every and i % f.nan_every == 0
                     self._send(self._imu_msg(name, i, t, nan=nan))
+            if i in self.gnss:
+                self._send(gps_raw_int(self.ml, tb, self.gnss[i]))
             self._inject_faults(i)
         return self.stats
 

@@ -94,6 +94,21 @@ def _mag_rows(sim: SimData):
     return rows, has
 
 
+def gnss_rows(sim: SimData) -> dict:
+    """IMU index -> (lat 1e-7 deg, lng 1e-7 deg, alt m, ground speed m/s, course deg, v_D m/s) of each GNSS report."""
+    out = {}
+    if sim.t_gnss_s is None:
+        return out
+    for t, v in zip(sim.t_gnss_s, sim.vel_gnss_n_m_s):
+        i = int(np.searchsorted(sim.t_imu_s, t))
+        p = sim.pos_n_m[min(i, sim.t_imu_s.size - 1)]
+        lat = int(round(-35.3632621e7 + p[0] / 111_320.0 * 1e7))
+        lng = int(round(149.1652374e7 + p[1] / 90_800.0 * 1e7))
+        out[i] = (lat, lng, float(584.0 - p[2]), float(math.hypot(v[0], v[1])),
+                  float(math.degrees(math.atan2(v[1], v[0])) % 360.0), float(v[2]))
+    return out
+
+
 def autopilot_estimate(sim: SimData) -> np.ndarray:
     rows, has = _mag_rows(sim)
     return mahony(sim.t_imu_s, sim.gyr_rad_s, sim.acc_m_s2, rows, has, sim.declination_rad, q0=tuple(sim.q_true[0]))
@@ -115,11 +130,16 @@ def write_dataflash(sim: SimData, path: str | Path, att_rate_hz: float = 10.0) -
         w.add_format("MAG", "QBhhhhhh", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ")
         w.add_format("ATT", "Qffffff", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw")
         w.add_format("SIM", "QfffLLLffff", "TimeUS,Roll,Pitch,Yaw,Alt,Lat,Lng,Q1,Q2,Q3,Q4")
+        w.add_format("GPS", "QBBLLffff", "TimeUS,I,Status,Lat,Lng,Alt,Spd,GCrs,VZ")
         w.write("PARM", int(t_us[0]), "COMPASS_DEC", float(sim.declination_rad))
         w.write("PARM", int(t_us[0]), "INS_GYRO_RATE", float(round((sim.t_imu_s.size - 1) /
                                                                    (sim.t_imu_s[-1] - sim.t_imu_s[0]))))
+        gnss = gnss_rows(sim)
         for i in range(sim.t_imu_s.size):
             tu = int(t_us[i])
+            if i in gnss:
+                lat, lng, alt, spd, cog_deg, vd = gnss[i]
+                w.write("GPS", tu, 0, 3, lat, lng, alt, spd, cog_deg, vd)
             if i in mag_idx:
                 m = np.clip(np.round(next(mag_iter) * 1000.0), -32768, 32767).astype(int)  # gauss -> milligauss
                 w.write("MAG", tu, 0, int(m[0]), int(m[1]), int(m[2]), 0, 0, 0)
@@ -150,6 +170,7 @@ def write_tlog(sim: SimData, path: str | Path, imu_message: str = "HIGHRES_IMU",
         w.write(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3), wall0)
         w.write(m.MAVLink_param_value_message(b"COMPASS_DEC", float(sim.declination_rad), m.MAV_PARAM_TYPE_REAL32,
                                               1, 0), wall0)
+        gnss = gnss_rows(sim)
         for i in range(sim.t_imu_s.size):
             tb = float(t_boot[i])
             wall = wall0 + tb
@@ -171,6 +192,8 @@ def write_tlog(sim: SimData, path: str | Path, imu_message: str = "HIGHRES_IMU",
                            "SCALED_IMU3": m.MAVLink_scaled_imu3_message}[imu_message]
                     msg = cls(int(round(tb * 1e3)), *acc_mg, *gyr_mrad, *mag_mg)
             w.write(msg, wall)
+            if i in gnss:
+                w.write(gps_raw_int(m, tb, gnss[i]), wall)
             if i % att_every == 0:
                 w.write(m.MAVLink_attitude_message(int(round(tb * 1e3)), *(float(v) for v in e_ap[i]), *g), wall)
                 e = sim.euler_true_rad[i]
@@ -178,3 +201,10 @@ def write_tlog(sim: SimData, path: str | Path, imu_message: str = "HIGHRES_IMU",
             if i % int(max(round(1.0 / max(sim.t_imu_s[1] - sim.t_imu_s[0], 1e-6)), 1)) == 0:
                 w.write(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3),
                         wall)
+
+
+def gps_raw_int(m, t_boot_s: float, row):
+    """GPS_RAW_INT for one GNSS report ``row`` of ``gnss_rows`` (3D fix; vel cm/s, cog cdeg; time_usec from boot)."""
+    lat, lng, alt, spd, cog_deg, _ = row
+    return m.MAVLink_gps_raw_int_message(int(round(t_boot_s * 1e6)), 3, lat, lng, int(round(alt * 1000.0)), 100, 100,
+                                         int(round(spd * 100.0)), int(round(cog_deg * 100.0)) % 36000, 12)

@@ -26,6 +26,8 @@ class SimData:
     declination_rad: float
     vel_n_m_s: np.ndarray  # (N, 3)
     pos_n_m: np.ndarray  # (N, 3)
+    t_gnss_s: np.ndarray = None  # (K,) GNSS report times (on IMU sample instants)
+    vel_gnss_n_m_s: np.ndarray = None  # (K, 3) reported velocity NED: the truth latency earlier, plus noise
 
 
 def _quantise(x: np.ndarray, step: float) -> np.ndarray:
@@ -72,7 +74,22 @@ def simulate_sensors(traj: Trajectory, sp: SimulationParams, seed: int = 0) -> S
     h_n = earth_field_ned(sp)
     mag = np.einsum("nji,j->ni", Cbn[midx], h_n) + rng.normal(0.0, sp.mag_noise_gauss, (midx.size, 3))
     mag = _quantise(mag, sp.mag_quant_gauss)
+    t_gnss, vel_gnss = simulate_gnss(traj, t, sp, seed)
     return SimData(t_imu_s=t, gyr_rad_s=gyr, acc_m_s2=acc, t_mag_s=t[midx], mag_gauss=mag, q_true=q,
                    euler_true_rad=traj.euler_rad[idx], gyro_bias_rad_s=bias,
                    declination_rad=float(np.radians(sp.declination_deg)), vel_n_m_s=traj.vel_n_m_s[idx],
-                   pos_n_m=traj.pos_n_m[idx])
+                   pos_n_m=traj.pos_n_m[idx], t_gnss_s=t_gnss, vel_gnss_n_m_s=vel_gnss)
+
+
+def simulate_gnss(traj: Trajectory, t_imu: np.ndarray, sp: SimulationParams, seed: int = 0):
+    """GNSS velocity reports at ``gnss_rate_hz`` on IMU instants: the true velocity ``gnss_latency_s`` earlier plus
+    white noise (its own random stream, so the IMU/magnetometer samples do not depend on these settings)."""
+    if sp.gnss_rate_hz <= 0 or t_imu.size < 2:
+        return np.zeros(0), np.zeros((0, 3))
+    rate = (t_imu.size - 1) / (t_imu[-1] - t_imu[0])
+    step = max(int(round(rate / sp.gnss_rate_hz)), 1)
+    t_rep = t_imu[::step]
+    t_valid = np.maximum(t_rep - sp.gnss_latency_s, traj.t_s[0])
+    v = np.column_stack([np.interp(t_valid, traj.t_s, traj.vel_n_m_s[:, k]) for k in range(3)])
+    rng = np.random.default_rng([seed, 0x6E55])
+    return t_rep, v + rng.normal(0.0, sp.gnss_vel_noise_m_s, v.shape)
