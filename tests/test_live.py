@@ -157,6 +157,33 @@ def test_live_attitude_matches_truth_and_replay(tmp_path):
     assert 1 <= len(warn) <= 60 / 5 / 10 + 2  # rate-limited (10 s wall interval)
 
 
+def test_live_gnss_aided_matches_replay(tmp_path):
+    """GPS_RAW_INT from the autopilot feeds the GNSS-compensated δf rows live (AHRS_GNSS = 1), and the recorded
+    tlog replays to the same rows: a GNSS sample is used between the same two IMU samples in both."""
+    from conftest import run_cli
+    from mav_ahrs.params import load_params
+    from mav_ahrs.tune import params_yaml
+
+    pf = tmp_path / "gnss.yaml"
+    pf.write_text(params_yaml(load_params("xsens_mti").replace(**{"options.gnss_accel": True,
+                                                                   "options.gnss_latency_s": 0.1}), "gnss test"))
+    rc, out, err, lis = run_pair(tmp_path, scenario="high-dynamic", duration=30, speed=5.0, seed=6,
+                                 run_args=("--params", pf))
+    assert rc == 0, err
+    used = int(out.split(" GNSS velocities (")[1].split(" used")[0])
+    assert used > 100, out
+    gnss = [m.value for m in lis.of("NAMED_VALUE_FLOAT") if m.name == "AHRS_GNSS"]
+    assert gnss and gnss[-1] == 1.0
+    cp = run_cli("replay", tmp_path / "rec.tlog", "--params", pf, "--csv", tmp_path / "replay.csv")
+    assert cp.returncode == 0, cp.stderr
+    live_rows = list(csv.DictReader(open(tmp_path / "live.csv")))
+    replay_rows = list(csv.DictReader(open(tmp_path / "replay.csv")))
+    assert len(live_rows) == len(replay_rows) > 2500
+    assert all(a == b for a, b in zip(live_rows, replay_rows))
+    rms_live = rms_vs_truth(lis.of("ATTITUDE_QUATERNION"), truth("high-dynamic", 30, 6))
+    assert (rms_live < 1.0).all(), rms_live
+
+
 def test_faults_silence_garbage_other_systems_nan(tmp_path):
     rc, out, err, lis = run_pair(tmp_path, scenario="low-dynamic", duration=40, speed=4.0, seed=6,
                                  run_s=10 + 5 + 4,

@@ -172,3 +172,52 @@ def test_plane_tlog_raw_imu_and_scaled_imu2():
     cp = run_cli("compare", shared_log("sitl_plane_vtol.tlog"), "--params", "ardupilot_sitl")
     assert cp.returncode == 0, cp.stderr
     assert "liwang2013 (AKF_III)" in cp.stdout and "autopilot (ATTITUDE)" in cp.stdout
+
+
+def test_imu_instances_are_averaged_sample_by_sample():
+    a = read_log(shared_log("copter33_log171.bin"), imu_instance=0)
+    b = read_log(shared_log("copter33_log171.bin"), imu_instance=1)
+    ab = read_log(shared_log("copter33_log171.bin"), imu_instance="0,1")
+    assert ab.imu_source == "IMU instances 0, 1 averaged" and ab.n_imu == a.n_imu
+    assert np.allclose(ab.gyr_rad_s, (a.gyr_rad_s + b.gyr_rad_s) / 2) and np.allclose(ab.acc_m_s2,
+                                                                                    (a.acc_m_s2 + b.acc_m_s2) / 2)
+    cp = run_cli("compare", shared_log("sitl_plane_vtol.tlog"), "--imu", "0,1")
+    assert cp.returncode == 2 and "dataflash" in cp.stderr and len(cp.stderr.strip().splitlines()) == 1
+    cp = run_cli("compare", shared_log("copter33_log171.bin"), "--imu", "zero")
+    assert cp.returncode == 2 and "comma list" in cp.stderr
+
+
+def test_copter33_gnss_and_trim_are_read():
+    log = read_log(shared_log("copter33_log171.bin"))
+    assert log.n_gnss > 1000  # GPS at 5 Hz with a 3D fix, stamped with T (boot ms), not TimeMS (GPS week ms)
+    v = log.gnss[log.has_gnss]
+    assert np.all(np.abs(v[:, 0] - log.t_s[log.has_gnss]) < 0.03) and np.abs(v[:, 1:3]).max() < 25.0
+    assert log.trim_rad == pytest.approx((0.020520, 0.005282), abs=1e-5)  # AHRS_TRIM_X/Y
+
+
+def test_copter33_against_arducopters_ekf():
+    """The real Copter 3.3 flight, Loiter 80-200 s (before the flips), default params, IMUs 0 and 1 averaged:
+    roll and pitch within 1° RMS of ArduPilot's EKF (ATT), yaw within 3°."""
+    from mav_ahrs.params import load_params
+    from mav_ahrs.pipeline import replay
+
+    r = replay(shared_log("copter33_log171.bin"), load_params("default"), imu_instance=(0, 1), window=(80, 200))
+    roll, pitch, yaw = r.vs_autopilot.rms_deg
+    assert r.vs_autopilot.n > 1000 and roll <= 1.0 and pitch <= 1.0 and yaw <= 3.0, r.vs_autopilot.rms_deg
+    assert r.batch.stats["gnss_updates"] > 500
+    # without the GNSS acceleration the paper's rows cannot see the tilt of an accelerating multirotor
+    r0 = replay(shared_log("copter33_log171.bin"), load_params("default").replace(**{"options.gnss_accel": False}),
+                imu_instance=(0, 1), window=(80, 200))
+    assert r0.vs_autopilot.rms_deg[0] > 1.5 * roll and r0.vs_autopilot.rms_deg[2] > yaw
+
+
+def test_copter47_against_sim_beside_the_ekf():
+    """Copter 4.7 SITL against SIM, default params: yaw and pitch at least as good as ArduPilot's EKF on the same
+    log.  Roll is not: the 25 Hz logged gyro x carries an aliased ±0.5 rad/s oscillation (README)."""
+    from mav_ahrs.params import load_params
+    from mav_ahrs.pipeline import replay
+
+    r = replay(shared_log("sitl_copter47_guided.bin"), load_params("default"), imu_instance=(0, 1))
+    ours, ekf = r.vs_truth.rms_deg, r.autopilot_vs_truth.rms_deg
+    assert ours[1] <= ekf[1] and ours[2] <= ekf[2], (ours, ekf)
+    assert ekf[0] < 0.2 and 0.3 < ours[0] < 0.5, (ours, ekf)  # the known shortfall, measured

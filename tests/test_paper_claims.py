@@ -25,9 +25,10 @@ def test_table4_ordering_in_high_dynamic(mti, seed):
 
 
 def test_compare_on_the_committed_logs():
-    """The README's main command: the paper's table layout for the shipped logs."""
+    """The README's main command: the paper's table layout for the shipped logs (the paper's MTi parameters; the
+    default set is for ArduPilot vehicles)."""
     cp = run_cli("compare", ROOT / "sitl_logs" / "stationary.bin", ROOT / "sitl_logs" / "low_dynamic.bin",
-                 ROOT / "sitl_logs" / "high_dynamic.bin")
+                 ROOT / "sitl_logs" / "high_dynamic.bin", "--params", "xsens_mti")
     assert cp.returncode == 0, cp.stderr
     tables = cp.stdout.split("\n\n")
     assert len([t for t in tables if "Yaw/deg" in t]) == 3
