@@ -2,11 +2,14 @@
 """Leave-one-out check of the BROAD result: for each trial, tune on the other trials only, score on it.
 
     python benchmarks/broad_holdout.py ../shared/data/broad [--budget 300] [--refine 100] [--jobs 2] [--seed 0]
+        [--fix options.mag_reject=true --fix options.mag_new_field_s=120 ...] [--only 34]
 
 The search is `mav-ahrs tune`'s (random search over SPACE + OPTION_SPACE, then the local refinement), from the
 dataclass defaults (declination 0: BROAD is referenced to magnetic north), so no fold has seen its held-out trial,
 not even through a base set.  Prints per trial: the held-out total RMSE of the set tuned without it, that set's
-in-sample cost on the other trials, and VQF 9D at its defaults on the same trial; then the means.
+in-sample cost on the other trials, and VQF 9D at its defaults on the same trial; then the means.  ``--fix KEY=V``
+holds a key at a value chosen beforehand (taken out of the search); ``--only`` runs the folds whose trial name
+contains the text.
 """
 from __future__ import annotations
 
@@ -30,13 +33,24 @@ def main() -> int:
     ap.add_argument("--refine", type=int, default=100)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fix", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--only", default=None)
     a = ap.parse_args()
     files = find_trials(Path(a.data))
-    base = Params()
-    keys = list(SPACE) + [k for k in OPTION_SPACE if not k.startswith("options.gnss")]  # BROAD has no GNSS
+    import yaml
+
+    fixed = {}
+    for item in a.fix:
+        key, _, text = item.partition("=")
+        fixed[key] = yaml.safe_load(text)
+    base = Params().replace(**fixed)
+    keys = [k for k in list(SPACE) + [k for k in OPTION_SPACE if not k.startswith("options.gnss")]  # no GNSS
+            if k not in fixed]
     rows = []
     print(f"{'held-out trial':36s} {'held-out':>9s} {'train':>7s} {'vqf':>7s}")
     for f in files:
+        if a.only and a.only not in f.stem:
+            continue
         train = [str(g) for g in files if g != f]
         best, changes, _ = search(train, base, budget=a.budget, seed=a.seed, keys=keys, jobs=a.jobs,
                                   refine=a.refine, log=lambda s: None)

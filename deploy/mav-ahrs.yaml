@@ -2,7 +2,7 @@
 master: udpin:127.0.0.1:14551        # the autopilot link as mavlink-router hands it to us
 out:                                  # the telemetry also goes here (a ground station)
   - udpout:127.0.0.1:14550
-params: ardupilot_sitl                # params YAML or shipped name
+params: ardupilot                     # params YAML or shipped name (ardupilot = default: GNSS-aided)
 target_system: 0                      # 0 = follow the first autopilot heard
 component_id: 191                     # MAV_COMP_ID_ONBOARD_COMPUTER
 imu_message: auto                     # auto | HIGHRES_IMU | SCALED_IMU | SCALED_IMU2 | SCALED_IMU3 | RAW_IMU
