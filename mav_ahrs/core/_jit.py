@@ -23,3 +23,10 @@ def njit(func):
     if JIT_ENABLED:
         return _numba.njit(cache=True, nogil=True, fastmath=False)(func)
     return func
+
+
+def njit_inline(func):
+    """As ``njit``, inlined into its callers at numba's IR level (small helpers on the hot path)."""
+    if JIT_ENABLED:
+        return _numba.njit(cache=True, nogil=True, fastmath=False, inline="always")(func)
+    return func

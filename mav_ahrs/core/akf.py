@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ._jit import njit
+from ._jit import njit, njit_inline
 from .compass import accel_tilt, tilt_compensated_heading
 from .layout import (
     C_ALPHA_MODE, C_MAG_DIP_THR, C_MAG_NEW_FIELD, C_MAG_NORM_THR, C_MAG_REJECT, C_REST_ACC, C_REST_BIAS,
@@ -214,18 +214,48 @@ def add_process_noise(P, dt, coef):
 
 @njit
 def scalar_update(P, x, W, j, c, z, r):
-    """Sequential scalar update with the row h = c·e_j (every row of eq. 20 has a single non-zero)."""
-    return scalar_update2(P, x, W, j, c, j, 0.0, z, r)
+    """Sequential scalar update with the row h = c·e_j (every row of eq. 20 has a single non-zero).
+
+    S = h P hᵀ + r, K = P hᵀ / S, x ← x + K (z − h x), and the Joseph form
+    P ← (I − K h) P (I − K h)ᵀ + K r Kᵀ, which keeps P symmetric positive definite.  Returns the innovation
+    normalised by √S.  The one non-zero keeps this hot path short; ``scalar_update2`` takes two.
+    """
+    n = 9
+    b = W[W_B]
+    K = W[W_K]
+    u = W[W_U]
+    for i in range(n):
+        b[i] = c * P[i, j]
+    S = c * b[j] + r
+    inv = 1.0 / S
+    for i in range(n):
+        K[i] = b[i] * inv
+    innov = z - c * x[j]
+    for i in range(n):
+        x[i] += K[i] * innov
+    # U = P − K bᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c U[:, j]
+    bj = b[j]
+    for i in range(n):
+        u[i] = c * (P[i, j] - K[i] * bj)
+    joseph(P, b, K, u, r)
+    return innov / math.sqrt(S)
+
+
+@njit_inline
+def joseph(P, b, K, u, r):
+    """P ← P − K bᵀ − u Kᵀ + r K Kᵀ (the Joseph form with b = P hᵀ, u = (I − K h) P hᵀ), kept symmetric."""
+    for i in range(9):
+        ki, ui = K[i], u[i]
+        rki = r * ki
+        for l in range(i, 9):
+            v = P[i, l] - ki * b[l] - ui * K[l] + rki * K[l]
+            P[i, l] = v
+            P[l, i] = v
 
 
 @njit
 def scalar_update2(P, x, W, j1, c1, j2, c2, z, r):
-    """Sequential scalar update with the row h = c1·e_j1 + c2·e_j2.
-
-    S = h P hᵀ + r, K = P hᵀ / S, x ← x + K (z − h x), and the Joseph form
-    P ← (I − K h) P (I − K h)ᵀ + K r Kᵀ, which keeps P symmetric positive definite.  Returns the innovation
-    normalised by √S.
-    """
+    """``scalar_update`` with the row h = c1·e_j1 + c2·e_j2 (the GNSS-compensated δf rows)."""
     n = 9
     b = W[W_B]
     K = W[W_K]
@@ -244,13 +274,7 @@ def scalar_update2(P, x, W, j1, c1, j2, c2, z, r):
     b2 = b[j2]
     for i in range(n):
         u[i] = c1 * (P[i, j1] - K[i] * b1) + c2 * (P[i, j2] - K[i] * b2)
-    for i in range(n):
-        ki, ui = K[i], u[i]
-        rki = r * ki
-        for l in range(i, n):
-            v = P[i, l] - ki * b[l] - ui * K[l] + rki * K[l]
-            P[i, l] = v
-            P[l, i] = v
+    joseph(P, b, K, u, r)
     return innov / math.sqrt(S)
 
 
