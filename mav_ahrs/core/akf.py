@@ -501,8 +501,10 @@ def gnss_update(P, x, W, s, coef):
     The paper's rows assume f^n = (0, 0, −g) (eq. 12), false for a multirotor that tilts to accelerate: its
     accelerometer reads ≈ (0, 0, −T/m) at any tilt.  With two GNSS velocities v0 @ τ0 and v1 @ τ1 the mean
     acceleration is a = (v1 − v0)/(τ1 − τ0), and the mean specific force over the same interval is
-    f̄^n = [∫ C_b^{nc} f^b dt]_{τ0}^{τ1} / (τ1 − τ0), so f̄^n − a = (0, 0, −g) + (tilt error) and the residuals
-    z_N = −(f̄_N − a_N), z_E = −(f̄_E − a_E) use eq. 20's h rows unchanged.
+    f̄^n = [∫ C_b^{nc} f^b dt]_{τ0}^{τ1} / (τ1 − τ0) (from the ring), so f̄^n − a = (0, 0, −g) + (attitude error) and
+    the residuals are z_N = −(f̄_N − a_N), z_E = −(f̄_E − a_E), with eq. 20's rows extended by the Ψ_D terms below.
+    A pair further apart than ``gnss_max_pair_s``, or older than the ring, is not used (the second sample then
+    starts the next pair).
     """
     s[S_GNSS_PEND] = 0.0
     tau1 = s[S_GNSS_T]

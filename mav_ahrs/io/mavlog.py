@@ -257,9 +257,7 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
                 if fix is None and (m.Lat != 0 or m.Lng != 0):
                     fix = (float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)))
                 # boot time: TimeUS, or T (ms) in old logs, where TimeMS is the GPS week time
-                t_gps = m.TimeUS * 1e-6 if hasattr(m, "TimeUS") else getattr(m, "T", None)
-                if t_gps is not None and not hasattr(m, "TimeUS"):
-                    t_gps *= 1e-3
+                t_gps = m.TimeUS * 1e-6 if hasattr(m, "TimeUS") else (m.T * 1e-3 if hasattr(m, "T") else None)
                 if t_gps is not None:
                     cog = math.radians(m.GCrs)
                     gnss.append((t_gps, t_gps, m.Spd * math.cos(cog), m.Spd * math.sin(cog), m.VZ))
