@@ -177,6 +177,8 @@ DYNAMIC_SCALARS = ("norm", "residual")
 CHOICES = {"options.heading_tilt": HEADING_TILT_SOURCES, "options.dynamic_scalar": DYNAMIC_SCALARS}
 # keys that may be negative (everything else numeric must be >= 0)
 SIGNED_KEYS = {"declination_deg", "latitude_deg", "trim_roll_deg", "trim_pitch_deg"}
+# measurement σ's: an R of zero would divide by zero once P has converged
+POSITIVE_KEYS = {"acc_std_m_s2", "compass_std_deg", "gnss_acc_std_m_s2", "rest_rate_std_rad_s"}
 _YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
 
 
@@ -196,6 +198,8 @@ def _check_value(path: str, key: str, default: Any, value: Any) -> Any:
             raise ParamsError(f"{where} must be finite, got {value!r}")
         if value < 0 and key.split(".")[-1] not in SIGNED_KEYS:
             raise ParamsError(f"{where} must not be negative, got {value!r}")
+        if value == 0 and key.split(".")[-1] in POSITIVE_KEYS:
+            raise ParamsError(f"{where} must be positive (a measurement σ), got {value!r}")
         return value
     if isinstance(default, list):
         if isinstance(value, (int, float)) and not isinstance(value, bool):

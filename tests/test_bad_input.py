@@ -118,6 +118,8 @@ def test_nan_and_inf_samples_in_a_log_are_skipped_and_counted(tmp_path):
     ("init:\n  align_gyro_bias: 3\n", ["init.align_gyro_bias", "true or false"]),
     ("strategy: kalman\n", ["strategy must be one of"]),
     ("options:\n  heading_tilt: gps\n", ["options.heading_tilt", "accelerometer, filter"]),
+    ("options:\n  gnss_acc_std_m_s2: 0\n", ["options.gnss_acc_std_m_s2", "must be positive"]),
+    ("options:\n  gnss_accel: yes please\n", ["options.gnss_accel", "true or false"]),
     ("- 1\n- 2\n", ["top level must be a mapping"]),
 ])
 def test_bad_params_file(tmp_path, text, needles):
