@@ -74,7 +74,7 @@ def replay_log(log: SensorLog, params: Params, window=(None, None)) -> ReplayRes
     return r
 
 
-def replay(path, params: Params, imu_instance: int = 0, mag_instance: int = 0, window=(None, None),
+def replay(path, params: Params, imu_instance=0, mag_instance: int = 0, window=(None, None),
            progress=None) -> ReplayResult:
     log = read_log(path, imu_instance=imu_instance, mag_instance=mag_instance, progress=progress)
     return replay_log(log, params, window)

@@ -23,8 +23,8 @@ from .layout import (
     C_ALPHA_MODE, C_MAG_DIP_THR, C_MAG_NEW_FIELD, C_MAG_NORM_THR, C_MAG_REJECT, C_REST_ACC, C_REST_BIAS,
     C_REST_GYR, C_REST_R, C_REST_TIME, S_MAG_DIST, S_MAG_DIST_T0, S_MAG_REF_DIP, S_MAG_REF_NORM, S_N_MAG_REJ,
     S_N_REST_UPD, S_REST, S_REST_T0, C_ACC_LP, S_ALP, S_ALP_SET, S_DT_LAST,
-    C_GNSS, C_GNSS_GATE, C_GNSS_LAG, C_GNSS_MAX_DT, C_GNSS_R, C_GNSS_TIMEOUT, RING_DT_S, RING_N, S_ACC_EXT,
-    S_GNSS_HAVE_PREV, S_GNSS_PEND, S_GNSS_RES, S_GNSS_T, S_GNSS_T_PREV, S_GNSS_T_USED, S_GNSS_V, S_GNSS_V_PREV,
+    C_GNSS, C_GNSS_GATE, C_GNSS_LAG, C_GNSS_MAX_DT, C_GNSS_R, C_GNSS_TIMEOUT, RING_DT_S, RING_N,
+    S_GNSS_HAVE_PREV, S_GNSS_PEND, S_GNSS_T, S_GNSS_T_PREV, S_GNSS_T_USED, S_GNSS_V, S_GNSS_V_PREV,
     S_N_GNSS, S_N_GNSS_UPD, S_RING, S_RING_COUNT, S_RING_HEAD, S_RING_T_LAST, S_SKIP_GNSS, S_TMP0, S_TMP1, S_VCUM,
     C_ACC_GATE, C_ACC_RANGE, C_ALIGN_ACC_STD, C_ALIGN_BIAS, C_ALIGN_GYR_STD, C_ALIGN_WIN, C_ALPHA0, C_ARW2,
     C_DECL, C_G, C_GYR_RANGE, C_HEAD_GATE, C_HEAD_MIN_HORIZ, C_HEAD_TILT, C_K, C_MAG_MAX, C_MAG_MIN, C_MAX_DT, C_P0_BIAS2,
@@ -101,7 +101,6 @@ def reset_gnss_history(s):
     """Forget ∫ C f dt and its ring (after a reset or an IMU gap: the integral no longer spans real time)."""
     for i in range(3):
         s[S_VCUM + i] = 0.0
-        s[S_ACC_EXT + i] = 0.0
     s[S_RING_HEAD] = 0.0
     s[S_RING_COUNT] = 0.0
     s[S_RING_T_LAST] = -math.inf
@@ -516,14 +515,11 @@ def gnss_update(P, x, W, s, coef):
             g = coef[C_G]
             an = (s[S_GNSS_V] - s[S_GNSS_V_PREV]) / span
             ae = (s[S_GNSS_V + 1] - s[S_GNSS_V_PREV + 1]) / span
-            ad = (s[S_GNSS_V + 2] - s[S_GNSS_V_PREV + 2]) / span
             fbn = (s[S_TMP1] - s[S_TMP0]) / span
             fbe = (s[S_TMP1 + 1] - s[S_TMP0 + 1]) / span
             fbd = (s[S_TMP1 + 2] - s[S_TMP0 + 2]) / span
             zn = -(fbn - an)
             ze = -(fbe - ae)
-            s[S_ACC_EXT], s[S_ACC_EXT + 1], s[S_ACC_EXT + 2] = an, ae, ad
-            s[S_GNSS_RES], s[S_GNSS_RES + 1] = zn, ze
             r = coef[C_GNSS_R]
             gate = coef[C_GNSS_GATE]
             if gate > 0.0 and (abs(zn) > gate * math.sqrt(g * g * P[1, 1] + r)
@@ -536,7 +532,13 @@ def gnss_update(P, x, W, s, coef):
                 scalar_update2(P, x, W, 0, -fbd, 2, fbn, ze, r)
                 s[S_N_GNSS_UPD] += 1.0
             s[S_GNSS_T_USED] = s[S_T_LAST]
-    s[S_GNSS_T_PREV] = tau1
+    gnss_shift(s)
+
+
+@njit
+def gnss_shift(s):
+    """The pending GNSS sample becomes the first of the next pair."""
+    s[S_GNSS_T_PREV] = s[S_GNSS_T]
     for i in range(3):
         s[S_GNSS_V_PREV + i] = s[S_GNSS_V + i]
     s[S_GNSS_HAVE_PREV] = 1.0
@@ -687,10 +689,7 @@ def process_gnss(s, t, vn, ve, vd, coef):
             s[S_SKIP_GNSS] += 1.0
             return 0
         # the previous one was never used (the IMU clock did not pass it): it becomes the pair's first sample
-        s[S_GNSS_T_PREV] = s[S_GNSS_T]
-        for i in range(3):
-            s[S_GNSS_V_PREV + i] = s[S_GNSS_V + i]
-        s[S_GNSS_HAVE_PREV] = 1.0
+        gnss_shift(s)
     elif s[S_GNSS_HAVE_PREV] != 0.0 and tau <= s[S_GNSS_T_PREV]:
         s[S_SKIP_GNSS] += 1.0
         return 0

@@ -135,9 +135,9 @@ S_GNSS_T_PREV = 70
 S_GNSS_V_PREV = 71  # 71..73
 S_GNSS_T_USED = 74  # IMU time of the last GNSS-compensated update, s
 S_N_GNSS_UPD = 75
-S_GNSS_RES = 76  # 76..77 last GNSS-compensated residual N, E, m/s²
-S_SKIP_GNSS = 78  # GNSS samples rejected (non-finite, gap, history too short)
-S_ACC_EXT = 79  # 79..81 the last GNSS acceleration used, NED, m/s²
+# 76, 77 free
+S_SKIP_GNSS = 78  # GNSS samples rejected (non-finite, out of order)
+# 79..81 free
 S_TMP0 = 82  # 82..84, 85..87: scratch for gnss_update
 S_TMP1 = 85
 N_SCALAR = 96

@@ -339,7 +339,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     """Decode a candump (.log), Vector ASC or BLF file into a ``SensorLog`` (time_s = the sensor timestamp)."""
     import can
 
-    from .mavlog import Reference, SensorLog, _merge_mag
+    from .mavlog import Reference, SensorLog, _merge_onto_imu
 
     path = Path(path)
     if not path.exists():
@@ -380,7 +380,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     if imu_a.shape[0] == 0:
         raise LogError(f"CAN log {path} has no IMU samples for profile {profile} ({dec.stats.describe()})")
     t = imu_a[:, 0]
-    rows, has = _merge_mag(t, np.array(mag_t, dtype=float), np.array(mag, dtype=float).reshape(-1, 3))
+    rows, has = _merge_onto_imu(t, np.array(mag_t, dtype=float), np.array(mag, dtype=float).reshape(-1, 3))
     if not has.any():
         raise LogError(f"CAN log {path} has no magnetometer samples for profile {profile}: the heading cannot be "
                        f"observed")

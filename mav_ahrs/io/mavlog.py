@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from .mavmsg import IMU_MESSAGES, gnss_velocity_from_msg, imu_sample_from_msg
+from .mavmsg import IMU_MESSAGES, gnss_velocity_from_msg, imu_sample_from_msg, param_name
 
 
 @dataclass
@@ -43,7 +43,7 @@ class SensorLog:
     acc_m_s2: np.ndarray
     mag_gauss: np.ndarray
     has_mag: np.ndarray
-    gnss: np.ndarray | None = None  # (N, 4) GNSS velocity merged like the magnetometer: arrival time s, v_N, v_E, v_D m/s
+    gnss: np.ndarray | None = None  # (N, 4) GNSS velocity merged like MAG: arrival time s, v_N, v_E, v_D m/s
     has_gnss: np.ndarray | None = None
     truth: Reference | None = None
     autopilot: Reference | None = None
@@ -67,7 +67,7 @@ class SensorLog:
         return 0 if self.has_gnss is None else int(self.has_gnss.sum())
 
 
-def _merge_mag(t_imu: np.ndarray, t_mag: np.ndarray, mag: np.ndarray):
+def _merge_onto_imu(t_imu: np.ndarray, t_mag: np.ndarray, mag: np.ndarray):
     """Attach each magnetometer (or GNSS) sample to the first IMU sample at or after it (the latest one wins)."""
     n = t_imu.size
     out = np.full((n, mag.shape[1]), np.nan)
@@ -324,8 +324,8 @@ def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, decl, deg, gnss=
     mag_a = np.array(mag, dtype=float).reshape(-1, 4)
     gnss_a = np.array(gnss, dtype=float).reshape(-1, 5)
     t = imu_a[:, 0]
-    mag_rows, has = _merge_mag(t, mag_a[:, 0], mag_a[:, 1:4])
-    gnss_rows, has_gnss = _merge_mag(t, gnss_a[:, 0], gnss_a[:, 1:5])
+    mag_rows, has = _merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
+    gnss_rows, has_gnss = _merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:5])
     return SensorLog(
         path=str(path), kind=kind, imu_source=imu_src, mag_source=mag_src, t_s=t,
         gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
@@ -382,13 +382,13 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
             # SIMSTATE has no time field: stamp it with the latest autopilot boot time seen
             sim.append((last_boot_ms * 1e-3, m.roll, m.pitch, m.yaw))
         elif kind == "PARAM_VALUE":
-            pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="ignore")
-            if pid.rstrip("\x00") == "COMPASS_DEC":
+            pid = param_name(m)
+            if pid == "COMPASS_DEC":
                 decl = float(m.param_value)
-            elif pid.rstrip("\x00") == "COMPASS_AUTODEC":
+            elif pid == "COMPASS_AUTODEC":
                 autodec = float(m.param_value) != 0.0
-            elif pid.rstrip("\x00") in ("AHRS_TRIM_X", "AHRS_TRIM_Y"):
-                trim[pid.rstrip("\x00")] = float(m.param_value)
+            elif pid in ("AHRS_TRIM_X", "AHRS_TRIM_Y"):
+                trim[pid] = float(m.param_value)
         elif kind == "GPS_RAW_INT" and m.fix_type >= 3:
             if fix is None and (m.lat or m.lon):
                 fix = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)

@@ -38,6 +38,12 @@ def imu_sample_from_msg(msg) -> ImuSample | None:
     return None
 
 
+def param_name(msg) -> str:
+    """PARAM_VALUE's param_id as text (pymavlink gives str or bytes, NUL-padded)."""
+    pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="ignore")
+    return pid.rstrip("\x00")
+
+
 def gnss_velocity_from_msg(msg):
     """(v_N, v_E, v_D) m/s from GPS_RAW_INT / GPS2_RAW with a 3D fix (v_D NaN: not in the message), or None."""
     if msg.get_type() not in ("GPS_RAW_INT", "GPS2_RAW") or msg.fix_type < 3:

@@ -24,7 +24,7 @@ from pathlib import Path
 from ..core import layout as L
 from ..errors import MavAhrsError
 from ..estimator import Estimator
-from ..io.mavmsg import IMU_MESSAGES, IMU_MSG_IDS, gnss_velocity_from_msg, imu_sample_from_msg
+from ..io.mavmsg import IMU_MESSAGES, IMU_MSG_IDS, gnss_velocity_from_msg, imu_sample_from_msg, param_name
 from ..params import Params
 from .config import RunConfig
 
@@ -253,15 +253,15 @@ class LiveService:
             if self.decl_deadline == 0.0:
                 self.decl_deadline = now + self.cfg.declination_timeout_s
         elif kind == "PARAM_VALUE":
-            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="ignore")
-            if pid.rstrip("\x00") == "COMPASS_DEC" and math.isfinite(msg.param_value):
+            pid = param_name(msg)
+            if pid == "COMPASS_DEC" and math.isfinite(msg.param_value):
                 if not self.declination_known:
                     self.log(f"mav-ahrs run: declination {math.degrees(msg.param_value):.2f}° from COMPASS_DEC")
                 self.est.set_declination(float(msg.param_value))
                 self.declination_known = True
-            elif pid.rstrip("\x00") in ("AHRS_TRIM_X", "AHRS_TRIM_Y") and math.isfinite(msg.param_value):
+            elif pid in ("AHRS_TRIM_X", "AHRS_TRIM_Y") and math.isfinite(msg.param_value):
                 roll, pitch = self.est.trim_rad
-                if pid.rstrip("\x00") == "AHRS_TRIM_X":
+                if pid == "AHRS_TRIM_X":
                     roll = float(msg.param_value)
                 else:
                     pitch = float(msg.param_value)

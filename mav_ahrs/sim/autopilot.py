@@ -19,6 +19,7 @@ import numpy as np
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_to_euler
 from ..io.mavmsg import IMU_MSG_IDS as IMU_IDS
+from ..io.mavmsg import param_name
 from .logs import BOOT_OFFSET_S, autopilot_estimate, gnss_rows, gps_raw_int
 from .sensors import SimData
 
@@ -108,8 +109,7 @@ class SimAutopilot:
                             self.intervals.pop(IMU_IDS[name], None)
             self.stats.requests.append(("REQUEST_DATA_STREAM", msg.req_stream_id, msg.req_message_rate, True))
         elif kind == "PARAM_REQUEST_READ":
-            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="ignore")
-            if pid.rstrip("\x00") == "COMPASS_DEC" or msg.param_index == 0:
+            if param_name(msg) == "COMPASS_DEC" or msg.param_index == 0:
                 self._send(m.param_value_encode(b"COMPASS_DEC", float(self.sim.declination_rad),
                                                 self.ml.MAV_PARAM_TYPE_REAL32, 1, 0))
 

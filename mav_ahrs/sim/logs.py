@@ -94,6 +94,13 @@ def _mag_rows(sim: SimData):
     return rows, has
 
 
+def _geodetic(p_ned_m) -> tuple:
+    """(lat 1e-7 deg, lng 1e-7 deg, alt m) of a NED position around CMAC (flat earth: enough for a simulated log)."""
+    lat = int(round(-35.3632621e7 + p_ned_m[0] / 111_320.0 * 1e7))
+    lng = int(round(149.1652374e7 + p_ned_m[1] / 90_800.0 * 1e7))
+    return lat, lng, float(584.0 - p_ned_m[2])
+
+
 def gnss_rows(sim: SimData) -> dict:
     """IMU index -> (lat 1e-7 deg, lng 1e-7 deg, alt m, ground speed m/s, course deg, v_D m/s) of each GNSS report."""
     out = {}
@@ -101,11 +108,8 @@ def gnss_rows(sim: SimData) -> dict:
         return out
     for t, v in zip(sim.t_gnss_s, sim.vel_gnss_n_m_s):
         i = int(np.searchsorted(sim.t_imu_s, t))
-        p = sim.pos_n_m[min(i, sim.t_imu_s.size - 1)]
-        lat = int(round(-35.3632621e7 + p[0] / 111_320.0 * 1e7))
-        lng = int(round(149.1652374e7 + p[1] / 90_800.0 * 1e7))
-        out[i] = (lat, lng, float(584.0 - p[2]), float(math.hypot(v[0], v[1])),
-                  float(math.degrees(math.atan2(v[1], v[0])) % 360.0), float(v[2]))
+        out[i] = _geodetic(sim.pos_n_m[min(i, sim.t_imu_s.size - 1)]) + (
+            float(math.hypot(v[0], v[1])), float(math.degrees(math.atan2(v[1], v[0])) % 360.0), float(v[2]))
     return out
 
 
@@ -146,10 +150,9 @@ def write_dataflash(sim: SimData, path: str | Path, att_rate_hz: float = 10.0) -
             g, a = sim.gyr_rad_s[i], sim.acc_m_s2[i]
             w.write("IMU", tu, 0, *(float(v) for v in g), *(float(v) for v in a))
             q = sim.q_true[i]
-            lat = int(round(-35.3632621e7 + sim.pos_n_m[i, 0] / 111_320.0 * 1e7))
-            lng = int(round(149.1652374e7 + sim.pos_n_m[i, 1] / 90_800.0 * 1e7))
+            lat, lng, alt = _geodetic(sim.pos_n_m[i])
             w.write("SIM", tu, float(e_tr[i, 0]), float(e_tr[i, 1]), float(e_tr[i, 2] % 360.0),
-                    int(round(584.0 - sim.pos_n_m[i, 2])), lat, lng, *(float(v) for v in q))
+                    int(round(alt)), lat, lng, *(float(v) for v in q))
             if i % att_every == 0:
                 w.write("ATT", tu, 0.0, float(e_ap[i, 0]), 0.0, float(e_ap[i, 1]), 0.0, float(e_ap[i, 2] % 360.0))
 
