@@ -127,6 +127,11 @@ def main() -> int:
 
     print("3. copter47 roll RMS, deg (logged gyro at 25 Hz)")
     fs = 25.0
+    hover = (L47.t_s > 62.0) & (L47.t_s < 82.0)
+    gx = L47.gyr_rad_s[hover]
+    spec = np.abs(np.fft.rfft(gx[:, 0] - gx[:, 0].mean()))
+    print(f"  hover 62-82 s: gyro std x/y/z {np.array2string(gx.std(axis=0), precision=4)} rad/s, gyro x peak at "
+          f"{np.fft.rfftfreq(gx.shape[0], 1.0 / fs)[spec.argmax()]:.2f} Hz")
     for label, coef in [("gyro low-pass 5 Hz", lowpass_coef(5.0, fs)), ("gyro low-pass 3 Hz", lowpass_coef(3.0, fs)),
                         ("gyro x notch 7.4 Hz, Q 2", notch_coef(7.4, 2.0, fs))]:
         L = copy.copy(L47)
