@@ -113,7 +113,7 @@ def main() -> int:
 
     print("2. the default set with one change (copter33 vs ATT | copter47 vs SIM)")
     no_trim = copy.copy(L33)
-    no_trim.trim_rad = None
+    no_trim.controls = [(r, ev) for r, ev in L33.controls if getattr(ev, "name", "") not in ("AHRS_TRIM_X", "AHRS_TRIM_Y")]
     rows = [("default", {}), ("gnss_accel: false", {"options.gnss_accel": False}), ("AHRS_TRIM ignored", None),
             ("dynamic_scalar: norm", {"options.dynamic_scalar": "norm"}),
             ("rest_bias: false", {"options.rest_bias": False}), ("heading_tilt: filter", {"options.heading_tilt": "filter"})]

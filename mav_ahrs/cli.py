@@ -224,8 +224,7 @@ def cmd_run(args) -> int:
 
 def cmd_sim_autopilot(args) -> int:
     from .io.mavmsg import IMU_MESSAGES
-    from .live.config import RunConfig
-    from .live.service import open_link, signing_key
+    from .live.links import open_link, signing_key
     from .sim.autopilot import Faults, SimAutopilot
     from .sim.sensors import simulate_sensors
     from .sim.trajectory import make_trajectory
@@ -236,14 +235,14 @@ def cmd_sim_autopilot(args) -> int:
         p.simulation.mag_rate_hz = min(p.simulation.mag_rate_hz, args.rate)
     sim = simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed), p.simulation,
                            seed=args.seed)
-    key = signing_key(RunConfig(signing_passphrase=args.signing_passphrase or ""))
+    key = signing_key(passphrase=args.signing_passphrase or "")
     conn = open_link(args.out, "--out", 1, key, True)
     faults = Faults(silence_at_s=args.silence_at, silence_for_s=args.silence_for, reboot_at_s=args.reboot_at,
                     garbage_every=args.garbage_every, other_system_every=args.other_system_every,
                     nan_every=args.nan_every)
     supported = args.supported.split(",") if args.supported else IMU_MESSAGES
     ap = SimAutopilot(sim, conn, system_id=args.system_id, speed=args.speed, supported=supported, faults=faults,
-                      seed=args.seed)
+                      seed=args.seed, trim_deg=(args.trim_roll, args.trim_pitch), autodec=args.autodec)
     print(f"sim-autopilot: {args.scenario}, {sim.t_imu_s.size} IMU samples at {p.simulation.imu_rate_hz:g} Hz, "
           f"{args.speed:g}x real time, to {args.out}", flush=True)
     stats = ap.run()
@@ -415,6 +414,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--garbage-every", type=int, default=0)
     p.add_argument("--other-system-every", type=int, default=0)
     p.add_argument("--nan-every", type=int, default=0)
+    p.add_argument("--trim-roll", type=float, default=0.0, help="AHRS_TRIM_X it reports, deg (board -> vehicle)")
+    p.add_argument("--trim-pitch", type=float, default=0.0, help="AHRS_TRIM_Y it reports, deg")
+    p.add_argument("--autodec", action="store_true",
+                   help="report COMPASS_AUTODEC 1 and COMPASS_DEC 0 (the declination comes from the GPS fix)")
     p.set_defaults(func=cmd_sim_autopilot)
 
     p = sub.add_parser("benchmark", help="real-data benchmark: BROAD trials, mav-ahrs beside its peers")

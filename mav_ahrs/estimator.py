@@ -8,7 +8,9 @@
     out = estimate_batch(t_s, gyr, acc, mag, has_mag, params)   # offline arrays, same kernel
 
 Both paths call the same compiled kernel (``core.akf.process_imu``), so a live run and a replay of its log agree
-sample for sample.
+sample for sample.  The filter runs in the IMU board's frame; everything public (``estimate()``, ``quaternion``,
+batch ``q_nb``) is the vehicle's attitude, board ⊗ trim⁻¹.  Sources, the vehicle gate and reboots are the
+``session``'s business, not this class's.
 """
 from __future__ import annotations
 
@@ -39,6 +41,9 @@ class Estimate:
     rate_rad_s: np.ndarray  # (3,) bias/scale-corrected body rate
     p_diag: np.ndarray  # (9,) diag(P)
     aligned: bool
+    rest: bool = False  # rest detected (option rest_bias)
+    mag_disturbed: bool = False  # magnetic disturbance detected (option mag_reject)
+    gnss_aided: bool = False  # the δf rows are GNSS-aided (option gnss_accel)
 
     @property
     def euler_deg(self) -> tuple[float, float, float]:
@@ -50,14 +55,15 @@ class Estimate:
 
 
 class Estimator:
-    """Live, sample-by-sample AKF (Li & Wang 2013).  All mutable state lives in ``self.state`` arrays."""
+    """Live, sample-by-sample AKF (Li & Wang 2013).  The mutable filter state is the kernel's arrays ``q`` (board
+    attitude), ``P``, ``gb``, ``gs``, ``s`` (scalar state, ``core.layout``) and the work space ``W``; ``coef`` holds
+    the coefficients derived from the params."""
 
     def __init__(self, params: Params | None = None):
         self.params = params if params is not None else Params()
         self.coef = derive_coefficients(self.params)
         self.q, self.P, self.gb, self.gs, self.s, self.W = akf.new_state_arrays()
         akf.reset_state(self.q, self.P, self.gb, self.gs, self.s, self.coef)
-        self.last_status = L.ST_ALIGNING
         self.time_s = float("nan")
         d2r = math.pi / 180.0
         self.set_trim(self.params.sensor.trim_roll_deg * d2r, self.params.sensor.trim_pitch_deg * d2r)
@@ -108,7 +114,6 @@ class Estimator:
         st = akf.process_imu(self.q, self.P, self.gb, self.gs, self.s, self.W, float(t_s),
                              float(gyr_rad_s[0]), float(gyr_rad_s[1]), float(gyr_rad_s[2]),
                              float(acc_m_s2[0]), float(acc_m_s2[1]), float(acc_m_s2[2]), self.coef)
-        self.last_status = st
         if st >= 0:
             self.time_s = float(t_s)
         return st
@@ -158,7 +163,7 @@ class Estimator:
             "skipped_saturated": int(s[L.S_SKIP_SATURATED]),
             "skipped_time": int(s[L.S_SKIP_TIME]),
             "skipped_mag": int(s[L.S_SKIP_MAG]),
-            "gaps": int(s[L.S_GAPS]),
+            "imu_gaps": int(s[L.S_IMU_GAPS]),  # IMU steps longer than timing.max_dt_s (not link gaps)
             "heading_updates": int(s[L.S_N_HEAD_UPD]),
             "gated": int(s[L.S_N_GATED]),
             "rest_updates": int(s[L.S_N_REST_UPD]),
@@ -169,14 +174,15 @@ class Estimator:
         }
 
     def estimate(self) -> Estimate:
+        """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics."""
         q = self.vehicle_quaternion(self.q)
-        w, x, y, z = q.tolist()
+        roll, pitch, yaw = (float(v) for v in quat_to_euler(q))
         return Estimate(
             time_s=self.time_s,
             q_nb=q,
-            roll_rad=math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
-            pitch_rad=math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x)))),
-            yaw_rad=math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
+            roll_rad=roll,
+            pitch_rad=pitch,
+            yaw_rad=yaw,
             mode=self.mode,
             alpha_m_s2=self.alpha_m_s2,
             gyro_bias_rad_s=self.gb.copy(),
@@ -184,7 +190,21 @@ class Estimator:
             rate_rad_s=self.s[L.S_W:L.S_W + 3].copy(),
             p_diag=self.P.diagonal().copy(),
             aligned=self.aligned,
+            rest=self.rest_detected,
+            mag_disturbed=self.magnetic_disturbance_detected,
+            gnss_aided=self.gnss_aided,
         )
+
+    def run_rows(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info) -> None:
+        """Batch over rows lo..hi of contiguous arrays into ``out_q`` / ``out_info`` (the vehicle attitude, trim of
+        now); the state carries on."""
+        if hi <= lo:
+            return
+        akf.run_batch(t[lo:hi], gyr[lo:hi], acc[lo:hi], mag[lo:hi], has_mag[lo:hi], gnss[lo:hi], has_gnss[lo:hi],
+                      self.q, self.P, self.gb, self.gs, self.s, self.W, self.coef, out_q[lo:hi], out_info[lo:hi])
+        self.time_s = float(t[hi - 1])
+        if self._trimmed:
+            out_q[lo:hi] = self.vehicle_quaternion(out_q[lo:hi])
 
 
 @dataclass

@@ -1,20 +1,21 @@
-"""One pipeline for offline work: source (log) -> samples (SI, timestamped) -> estimator -> sinks / scores.
+"""Offline work: a log (``SensorLog``) -> the one ``Session`` (its batch fast path) -> scores and sinks.
 
-The live service (``mav-ahrs run``) feeds the same ``Estimator`` sample by sample; ``replay`` feeds it a whole log
-through ``estimate_batch`` — the same compiled kernel, so both give the same numbers.
+The live service drives the same ``Session`` event by event; both call the same compiled kernel, so a live run
+and a replay of its recording give the same numbers.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core import layout as L
-from .estimator import BatchResult, Estimator, estimate_batch
+from .estimator import BatchResult
 from .evaluate import Score, score, score_reference_against
-from .io.mavlog import SensorLog, read_log
+from .io.mavlog import read_log
 from .params import Params
+from .samples import Reference, SensorLog
+from .session import Session
+from .vehicle import ARDUPILOT_PARAMS
 
 
 @dataclass
@@ -28,6 +29,7 @@ class ReplayResult:
     vs_autopilot: Score | None = None
     autopilot_vs_truth: Score | None = None
     notes: list = field(default_factory=list)
+    segment: np.ndarray | None = None  # boot segment of each IMU row
 
     @property
     def primary(self) -> Score | None:
@@ -35,31 +37,43 @@ class ReplayResult:
         return self.vs_truth if self.vs_truth is not None else self.vs_autopilot
 
 
-def run_estimator(log: SensorLog, params: Params) -> tuple[BatchResult, float, str]:
-    est = Estimator(params)
-    if log.declination_rad is not None and math.isfinite(log.declination_rad):
-        est.set_declination(log.declination_rad)
-        src = log.declination_source or "log COMPASS_DEC"
-    else:
-        src = "params environment.declination_deg"
-    if log.trim_rad is not None:
-        est.set_trim(*log.trim_rad)  # the log's AHRS_TRIM_X/Y: score the vehicle body, as ATT is
-    res = estimate_batch(log.t_s, log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag, estimator=est,
-                         gnss=log.gnss, has_gnss=log.has_gnss)
-    return res, est.declination_rad, src
+def run_session(log: SensorLog, params: Params) -> tuple[BatchResult, np.ndarray, Session]:
+    """The log through the one session (the batch fast path): (batch, segment of each row, the session)."""
+    ses = Session(params, expect=ARDUPILOT_PARAMS if log.autopilot_params else ())
+    batch, seg = ses.run_log(log)
+    return batch, seg, ses
+
+
+def score_segments(batch: BatchResult, seg: np.ndarray, ref: Reference, window=(None, None)) -> Score:
+    """Score the estimate against a reference boot segment by boot segment (a reboot restarts both clocks)."""
+    valid = batch.valid
+    ref_seg = ref.segment if ref.segment is not None else np.zeros(ref.t_s.size, dtype=np.int64)
+    if not seg.any() and not ref_seg.any():
+        return score(batch.t_s, batch.q_nb, valid, ref.name, ref.t_s, ref.euler_rad, window)
+    parts = []
+    for k in np.unique(seg):
+        rows, rr = seg == k, ref_seg == k
+        if rr.any():
+            parts.append(score(batch.t_s[rows], batch.q_nb[rows], valid[rows], ref.name, ref.t_s[rr],
+                               ref.euler_rad[rr], window))
+    parts = [p for p in parts if p.n]
+    if not parts:
+        return score(batch.t_s[:0], batch.q_nb[:0], valid[:0], ref.name, ref.t_s, ref.euler_rad, window)
+    err = np.concatenate([p.err_deg for p in parts])
+    return Score(ref.name, int(err.shape[0]), np.sqrt(np.mean(err ** 2, axis=0)), np.max(np.abs(err), axis=0),
+                 np.concatenate([p.t_s for p in parts]), err)
 
 
 def replay_log(log: SensorLog, params: Params, window=(None, None)) -> ReplayResult:
-    batch, decl, src = run_estimator(log, params)
-    r = ReplayResult(log=log, params=params, batch=batch, declination_rad=decl, declination_source=src,
-                     notes=list(log.notes))
+    batch, seg, ses = run_session(log, params)
+    r = ReplayResult(log=log, params=params, batch=batch, declination_rad=ses.est.declination_rad,
+                     declination_source=ses.declination_source, notes=list(log.notes), segment=seg)
     valid = batch.valid
     if log.truth is not None:
-        r.vs_truth = score(batch.t_s, batch.q_nb, valid, log.truth.name, log.truth.t_s, log.truth.euler_rad, window)
+        r.vs_truth = score_segments(batch, seg, log.truth, window)
     if log.autopilot is not None:
-        r.vs_autopilot = score(batch.t_s, batch.q_nb, valid, log.autopilot.name, log.autopilot.t_s,
-                               log.autopilot.euler_rad, window)
-    if log.truth is not None and log.autopilot is not None:
+        r.vs_autopilot = score_segments(batch, seg, log.autopilot, window)
+    if log.truth is not None and log.autopilot is not None and not seg.any():
         lo = max(batch.t_s[valid][0] if valid.any() else -np.inf, window[0] if window[0] is not None else -np.inf)
         hi = window[1]
         r.autopilot_vs_truth = score_reference_against(log.autopilot.t_s, log.autopilot.euler_rad, log.truth.name,
@@ -69,8 +83,10 @@ def replay_log(log: SensorLog, params: Params, window=(None, None)) -> ReplayRes
     if skipped or st["skipped_mag"]:
         r.notes.append(f"skipped samples: {st['skipped_nonfinite']} non-finite, {st['skipped_saturated']} saturated,"
                        f" {st['skipped_time']} out of time order, {st['skipped_mag']} magnetometer")
-    if st["gaps"]:
-        r.notes.append(f"{st['gaps']} IMU gaps longer than {params.timing.max_dt_s} s")
+    if st["imu_gaps"]:
+        r.notes.append(f"{st['imu_gaps']} IMU gaps longer than {params.timing.max_dt_s} s")
+    if ses.n.reboots:
+        r.notes.append(f"{ses.n.reboots} reboot(s): the estimator re-aligned, scores are per boot segment")
     return r
 
 
@@ -78,7 +94,3 @@ def replay(path, params: Params, imu_instance=0, mag_instance: int = 0, window=(
            progress=None) -> ReplayResult:
     log = read_log(path, imu_instance=imu_instance, mag_instance=mag_instance, progress=progress)
     return replay_log(log, params, window)
-
-
-def mode_names(modes: np.ndarray) -> list[str]:
-    return [L.MODE_NAMES.get(int(m), "?") for m in modes]

@@ -1,7 +1,28 @@
-"""The samples every source produces and the estimator consumes: SI units, body FRD, the sensor's own clock."""
+"""The one data model every source produces and the session consumes: SI units, body FRD, the sensor's own clock.
+
+Sources (the live MAVLink link, a CAN bus, a dataflash/telemetry/CAN log) emit **events** in arrival order:
+
+* ``ImuSample``        one IMU sample, with the magnetometer sample that came with (or just before) it;
+* ``GnssSample``       a GNSS velocity; ``t_s`` None = stamped by the session with the IMU clock at arrival;
+* ``ParamValue``       an autopilot parameter (COMPASS_DEC, COMPASS_AUTODEC, AHRS_TRIM_X/Y: values as ArduPilot
+                       stores them, rad for the angles, 0/1 for flags);
+* ``GpsFix``           the position of a 3-D fix (for the World Magnetic Model declination of COMPASS_AUTODEC);
+* ``AutopilotAttitude`` the autopilot's own estimate (vehicle frame), on the autopilot's boot clock;
+* ``Reboot``           the source knows its clock restarted.
+
+A log read into memory is a ``SensorLog``: the same events as arrays (IMU rows with the magnetometer and GNSS
+samples merged onto the row they precede, ``merge_onto_imu``) plus the sparse ``controls`` (parameters, fixes)
+at the row before which they arrived.  ``SensorLog.events()`` gives them back one at a time, so a test can feed the
+very same events to the session's per-event path and its batch path.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
+
+REBOOT_BACKSTEP_S = 2.0  # a clock going back by more than this is a reboot of its source (a late packet of a
+# 4 Hz RAW_IMU stream is 1 s behind; a rebooted ArduPilot restarts its boot clock near 0)
 
 
 @dataclass
@@ -13,3 +34,153 @@ class ImuSample:
     gyr_rad_s: tuple
     acc_m_s2: tuple
     mag_gauss: tuple | None = None
+
+
+@dataclass
+class GnssSample:
+    """A GNSS velocity (NED, m/s; v_D may be NaN).  ``t_s``: when it arrived on the IMU clock, or None to let the
+    session stamp it with the latest IMU time (sources whose GNSS time is not the IMU clock: MAVLink links)."""
+
+    vel_ned_m_s: tuple
+    t_s: float | None = None
+
+
+@dataclass
+class ParamValue:
+    """An autopilot parameter as the autopilot stores it."""
+
+    name: str
+    value: float
+
+
+@dataclass
+class GpsFix:
+    """The position of a 3-D fix: latitude, longitude (deg), altitude (m above MSL)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+@dataclass
+class AutopilotAttitude:
+    """The autopilot's attitude (vehicle frame, rad) at its boot time ``t_s`` (s)."""
+
+    t_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass
+class Reboot:
+    """The source's clock restarted (the session also detects it from time going back)."""
+
+    why: str
+
+
+def merge_onto_imu(t_imu: np.ndarray, t_ev: np.ndarray, values: np.ndarray):
+    """Attach each event (magnetometer, GNSS) at time ``t_ev`` to the first IMU row at or after it; the latest one
+    wins.  Returns (rows (N, k) NaN where none, has (N,) bool)."""
+    n = t_imu.size
+    values = np.asarray(values, float)
+    k = values.shape[1] if values.ndim == 2 else 1
+    values = values.reshape(len(t_ev), k)
+    out = np.full((n, k), np.nan)
+    has = np.zeros(n, dtype=bool)
+    if len(t_ev) and n:
+        idx = np.searchsorted(t_imu, t_ev, side="left")
+        ok = idx < n
+        out[idx[ok]] = values[ok]
+        has[idx[ok]] = True
+    return out, has
+
+
+@dataclass
+class Reference:
+    """A reference attitude track: truth (SIM/SIMSTATE) or the autopilot's own estimate (ATT/ATTITUDE)."""
+
+    name: str  # message name it came from
+    t_s: np.ndarray  # (M,) on the same clock as the IMU samples
+    euler_rad: np.ndarray  # (M, 3) roll, pitch, yaw
+    segment: np.ndarray | None = None  # (M,) boot segment (``segments_of``); None: one segment
+
+
+@dataclass
+class SensorLog:
+    """A log in memory: IMU rows with the magnetometer and GNSS samples merged in (``has_mag[i]``: a new
+    magnetometer sample arrived before IMU row i), the autopilot's parameters and fixes as ``controls``
+    ``(row, event)`` (the event arrived before IMU row ``row``), and the reference tracks."""
+
+    path: str
+    kind: str  # dataflash | tlog | can
+    imu_source: str
+    mag_source: str
+    t_s: np.ndarray
+    gyr_rad_s: np.ndarray
+    acc_m_s2: np.ndarray
+    mag_gauss: np.ndarray
+    has_mag: np.ndarray
+    gnss: np.ndarray | None = None  # (N, 4): IMU-clock time s, v_N, v_E, v_D m/s
+    has_gnss: np.ndarray | None = None
+    controls: list = field(default_factory=list)  # [(row, ParamValue | GpsFix)], rows ascending
+    truth: Reference | None = None
+    autopilot: Reference | None = None
+    autopilot_params: bool = True  # the source answers COMPASS_DEC & co (MAVLink); False: CAN, nothing to wait for
+    notes: list = field(default_factory=list)
+    corrupt_bytes: int = 0
+    bad_packets: int = 0
+
+    @property
+    def n_imu(self) -> int:
+        return int(self.t_s.size)
+
+    @property
+    def n_mag(self) -> int:
+        return int(self.has_mag.sum())
+
+    @property
+    def n_gnss(self) -> int:
+        return 0 if self.has_gnss is None else int(self.has_gnss.sum())
+
+    def param(self, name: str) -> float | None:
+        """The last value of an autopilot parameter in the log, or None."""
+        v = None
+        for _, ev in self.controls:
+            if isinstance(ev, ParamValue) and ev.name == name:
+                v = ev.value
+        return v
+
+    def events(self):
+        """The log as the time-ordered events a live source would emit (the session's per-event path)."""
+        ctl = iter(self.controls)
+        nxt = next(ctl, None)
+        gnss_ok = self.has_gnss is not None
+        for i in range(self.n_imu):
+            while nxt is not None and nxt[0] <= i:
+                yield nxt[1]
+                nxt = next(ctl, None)
+            if gnss_ok and self.has_gnss[i]:
+                g = self.gnss[i]
+                yield GnssSample((float(g[1]), float(g[2]), float(g[3])), float(g[0]))
+            mag = tuple(float(v) for v in self.mag_gauss[i]) if self.has_mag[i] else None
+            yield ImuSample(float(self.t_s[i]), tuple(float(v) for v in self.gyr_rad_s[i]),
+                            tuple(float(v) for v in self.acc_m_s2[i]), mag)
+        while nxt is not None:
+            yield nxt[1]
+            nxt = next(ctl, None)
+
+
+def segments_of(t_s: np.ndarray) -> np.ndarray:
+    """Boot segment of each time stamp in arrival order: a new one starts where the time is more than
+    ``REBOOT_BACKSTEP_S`` behind the latest finite time before it (the session's reboot rule)."""
+    t = np.asarray(t_s, float)
+    n = t.size
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    fin = np.isfinite(t)
+    idx = np.where(fin, np.arange(n), -1)
+    np.maximum.accumulate(idx, out=idx)
+    prev_idx = np.concatenate([[-1], idx[:-1]])
+    prev_t = np.where(prev_idx >= 0, t[np.maximum(prev_idx, 0)], np.nan)
+    return np.cumsum(t < prev_t - REBOOT_BACKSTEP_S).astype(np.int64)

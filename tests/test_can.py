@@ -256,11 +256,11 @@ def test_can_sensor_clock_restart_realigns():
     try:
         mag = (0.25, 0.0, 0.43)
         for k in range(300):
-            svc.on_imu(ImuSample(20.0 + k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), mag), 0.0)
+            svc.session.push(ImuSample(20.0 + k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), mag), 0.0)
         assert svc.est.aligned
         for k in range(50):
-            svc.on_imu(ImuSample(1.0 + k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), mag), 0.0)
-        assert svc.n.reboots == 1 and svc.n.stream_requests == 0
+            svc.session.push(ImuSample(1.0 + k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -9.81), mag), 0.0)
+        assert svc.session.n.reboots == 1 and svc.proto.requests == 0
         assert svc.est.stats["skipped_time"] == 0 and svc.est.stats["imu"] == 350
     finally:
         svc.close()

@@ -78,7 +78,7 @@ def test_gap_holds_attitude_and_is_counted(mti):
     d, mag, has = simulate_arrays("stationary", 8, mti, duration_s=20)
     keep = (d.t_imu_s < 8) | (d.t_imu_s > 9)  # a 1 s hole in the IMU stream
     r = estimate_batch(d.t_imu_s[keep], d.gyr_rad_s[keep], d.acc_m_s2[keep], mag[keep], has[keep], mti)
-    assert r.stats["gaps"] == 1
+    assert r.stats["imu_gaps"] == 1
     assert np.isfinite(r.q_nb).all()
 
 

@@ -211,7 +211,7 @@ def test_reboot_rerequests_streams_and_carries_on(tmp_path):
     rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=30, speed=3.0, seed=7,
                                  ap_args=("--reboot-at", 12))
     assert rc == 0, err
-    assert "autopilot reboot detected" in out
+    assert "reboot detected" in out
     summary = out.strip().splitlines()[-1]
     assert " 1 reboots" in summary
     att = lis.of("ATTITUDE_QUATERNION")

@@ -12,6 +12,8 @@ from pymavlink import mavutil
 
 from conftest import ROOT, run_cli, shared_log
 from mav_ahrs.io.mavlog import read_log
+from mav_ahrs.params import load_params
+from mav_ahrs.pipeline import replay_log
 
 
 def mavlogdump():
@@ -77,14 +79,14 @@ def test_units_survive_the_round_trip(sim_logs):
     assert np.allclose(m * 1000, np.round(m * 1000))
     assert 0.45 < np.linalg.norm(m, axis=1).mean() < 0.55
     assert a.truth.name == "SIM" and b.truth.name == "SIMSTATE"
-    assert a.declination_rad == pytest.approx(b.declination_rad, rel=1e-6)
+    assert a.param("COMPASS_DEC") == pytest.approx(b.param("COMPASS_DEC"), rel=1e-6)
 
 
 def test_replay_csv_json_plot(sim_logs, tmp_path):
     csv, js, png = tmp_path / "o.csv", tmp_path / "o.json", tmp_path / "o.png"
     cp = run_cli("replay", sim_logs["hd.bin"], "--params", "xsens_mti", "--csv", csv, "--json", js, "--plot", png)
     assert cp.returncode == 0, cp.stderr
-    assert "vs truth (SIM)" in cp.stdout and "declination 12.80° (log COMPASS_DEC)" in cp.stdout
+    assert "vs truth (SIM)" in cp.stdout and "declination 12.80° (COMPASS_DEC)" in cp.stdout
     import csv as csvmod
     import json
 
@@ -133,7 +135,7 @@ def test_copter47_sitl_against_sim_truth():
     r2 = replay(shared_log("sitl_copter47_guided.bin"),
                 load_params("ardupilot_sitl").replace(**{"options.heading_tilt": "accelerometer"}))
     assert max(r2.vs_truth.rms_deg[:2]) <= 1.0 and r2.vs_truth.rms_deg[2] <= 2.0, r2.vs_truth.rms_deg
-    assert r.declination_source == "log COMPASS_DEC"
+    assert r.declination_source == "COMPASS_DEC"
 
 
 def test_copter47_imu_instance_is_selectable():
@@ -158,10 +160,16 @@ def test_copter33_timems_and_imu2_mag2():
 
 def test_copter33_autodec_declination_from_the_gps_fix():
     """COMPASS_DEC is logged as 0 with COMPASS_AUTODEC = 1: the autopilot used the declination at its position
-    (Canberra, ≈ 12.7° E); so does replay, from the World Magnetic Model at the first 3D fix."""
+    (Canberra, ≈ 12.7° E); so does the session, from the World Magnetic Model at the first 3D fix, from the fix
+    on (as live: the first 34 s of the log, before the fix, run on the params' declination)."""
+    from mav_ahrs.samples import GpsFix
+
     a = read_log(shared_log("copter33_log171.bin"))
-    assert a.declination_rad == pytest.approx(np.radians(12.69), abs=np.radians(0.05))
-    assert "WMM" in a.declination_source and "COMPASS_AUTODEC" in a.declination_source
+    fix_row = next(r for r, ev in a.controls if isinstance(ev, GpsFix))
+    assert a.t_s[fix_row] == pytest.approx(45.1, abs=0.1)
+    r = replay_log(a, load_params("default"))
+    assert r.declination_rad == pytest.approx(np.radians(12.69), abs=np.radians(0.05))
+    assert "WMM" in r.declination_source and "COMPASS_AUTODEC" in r.declination_source
 
 
 def test_plane_tlog_raw_imu_and_scaled_imu2():
@@ -192,7 +200,7 @@ def test_copter33_gnss_and_trim_are_read():
     assert log.n_gnss > 1000  # GPS at 5 Hz with a 3D fix, stamped with T (boot ms), not TimeMS (GPS week ms)
     v = log.gnss[log.has_gnss]
     assert np.all(np.abs(v[:, 0] - log.t_s[log.has_gnss]) < 0.03) and np.abs(v[:, 1:3]).max() < 25.0
-    assert log.trim_rad == pytest.approx((0.020520, 0.005282), abs=1e-5)  # AHRS_TRIM_X/Y
+    assert (log.param("AHRS_TRIM_X"), log.param("AHRS_TRIM_Y")) == pytest.approx((0.020520, 0.005282), abs=1e-5)
 
 
 def test_copter33_against_arducopters_ekf():

@@ -31,7 +31,7 @@ from .layout import (
     C_P0_HEAD2, C_P0_SCALE2, C_P0_TILT2, C_RRW2, C_SA2, C_SFS2, C_SPSI2, C_STRATEGY, C_THACC, C_THL, C_WIE,
     I_ALPHA, I_GB, I_GS, I_HEAD_RES, I_MODE, I_PDIAG, I_STATUS, I_W, MODE_ALIGN, MODE_HIGH_ACC, MODE_LOW_ACC,
     MODE_NON_ACC, N_STATE, S_AL_ACC, S_AL_ACC2, S_AL_GYR, S_AL_GYR2, S_AL_MAG, S_AL_N, S_AL_NMAG, S_AL_T0,
-    S_ALIGNED, S_ALPHA, S_GAPS, S_HAVE_T, S_HEAD_RES, S_MAG, S_MAG_PENDING, S_MODE, S_N_GATED, S_N_HEAD_UPD,
+    S_ALIGNED, S_ALPHA, S_IMU_GAPS, S_HAVE_T, S_HEAD_RES, S_MAG, S_MAG_PENDING, S_MODE, S_N_GATED, S_N_HEAD_UPD,
     S_N_IMU, S_N_MAG, S_R, S_SKIP_MAG, S_SKIP_NONFINITE, S_SKIP_SATURATED, S_SKIP_TIME, S_T_LAST, S_W,
     ST_ALIGNED, ST_ALIGNING, ST_GAP, ST_OK, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME,
     STRAT_LIWANG2013, STRAT_MUNGUIA2011, STRAT_WANG2004,
@@ -751,7 +751,7 @@ def process_imu(q, P, gb, gs, s, W, t, gx, gy, gz, ax, ay, az, coef):
     s[S_DT_LAST] = min(dt, coef[C_MAX_DT])
     if dt > coef[C_MAX_DT]:
         # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap
-        s[S_GAPS] += 1.0
+        s[S_IMU_GAPS] += 1.0
         reset_gnss_history(s)
         add_process_noise(P, dt, coef)
         measurement_update(q, P, gb, gs, s, W, ax, ay, az, s[S_MAG_PENDING] != 0.0, coef)

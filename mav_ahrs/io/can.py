@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError, MavAhrsError
-from ..samples import ImuSample
+from ..samples import ImuSample, Reference, SensorLog
 
 RAW_IMU_DTID = 1003
 MAG2_DTID = 1002
@@ -339,15 +339,13 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     """Decode a candump (.log), Vector ASC or BLF file into a ``SensorLog`` (time_s = the sensor timestamp)."""
     import can
 
-    from .mavlog import Reference, SensorLog, _merge_onto_imu
-
     path = Path(path)
     if not path.exists():
         raise LogError(f"CAN log {path} not found: check the path")
     if path.stat().st_size == 0:
         raise LogError(f"CAN log {path} is empty (0 bytes): nothing to replay")
     dec = make_decoder(profile, node_id)
-    imu, mag_t, mag = [], [], []
+    imu, mag_rows, mag = [], [], []
     bad_lines = 0
     try:
         reader = can.LogReader(str(path))
@@ -366,7 +364,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
             if s is None:
                 continue
             if s.mag_gauss is not None:
-                mag_t.append(s.t_s)
+                mag_rows.append(len(imu))  # the sample the decoder attached it to
                 mag.append(s.mag_gauss)
             imu.append((s.t_s,) + tuple(s.gyr_rad_s) + tuple(s.acc_m_s2))
     except LogError:
@@ -380,7 +378,11 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     if imu_a.shape[0] == 0:
         raise LogError(f"CAN log {path} has no IMU samples for profile {profile} ({dec.stats.describe()})")
     t = imu_a[:, 0]
-    rows, has = _merge_onto_imu(t, np.array(mag_t, dtype=float), np.array(mag, dtype=float).reshape(-1, 3))
+    rows = np.full((t.size, 3), np.nan)
+    has = np.zeros(t.size, dtype=bool)
+    if mag_rows:
+        rows[mag_rows] = np.array(mag, dtype=float).reshape(-1, 3)
+        has[mag_rows] = True
     if not has.any():
         raise LogError(f"CAN log {path} has no magnetometer samples for profile {profile}: the heading cannot be "
                        f"observed")
@@ -392,7 +394,8 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
                           np.radians(np.column_stack([a["roll_deg"], a["pitch_deg"], a["yaw_deg"]])))
     log = SensorLog(path=str(path), kind="can", imu_source=f"{profile} IMU" + (
         f" node {dec.node_id}" if isinstance(dec, DroneCanDecoder) else ""), mag_source=f"{profile} magnetometer",
-        t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=rows, has_mag=has, truth=truth)
+        t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=rows, has_mag=has, truth=truth,
+        autopilot_params=False)
     if dec.stats.dropped_total or dec.stats.error_frames:
         log.notes.append(f"CAN: {dec.stats.describe()}")
     return log

@@ -2,8 +2,10 @@
 
 Dataflash: IMU (rad/s, m/s²) and MAG (milligauss, offsets applied) with ``TimeUS`` (Copter ≥ 3.4) or ``TimeMS``
 (≤ 3.3); several sensors come as an instance field ``I`` (4.x) or as IMU2/IMU3, MAG2/MAG3 messages (3.3).
-Truth: SIM (Roll/Pitch/Yaw deg, ArduPilot SITL); the autopilot's estimate: ATT.  Declination: PARM COMPASS_DEC.
-Telemetry: HIGHRES_IMU / SCALED_IMU* / RAW_IMU (``io.mavmsg``); truth SIMSTATE; estimate ATTITUDE; PARAM_VALUE.
+Truth: SIM (Roll/Pitch/Yaw deg, ArduPilot SITL); the autopilot's estimate: ATT.  PARM records and the first GPS
+fix become the log's ``controls`` (the session resolves COMPASS_DEC / AUTODEC / AHRS_TRIM, ``vehicle``).
+Telemetry: HIGHRES_IMU / SCALED_IMU* / RAW_IMU (``io.mavmsg``); truth SIMSTATE; estimate ATTITUDE; PARAM_VALUE and
+GPS_RAW_INT at the IMU row they arrived before (arrival order, as live).
 """
 from __future__ import annotations
 
@@ -12,72 +14,14 @@ import io
 import math
 import os
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import LogError
-from .mavmsg import IMU_MESSAGES, gnss_velocity_from_msg, imu_sample_from_msg, param_name
-
-
-@dataclass
-class Reference:
-    """A reference attitude track: truth (SIM/SIMSTATE) or the autopilot's own estimate (ATT/ATTITUDE)."""
-
-    name: str  # message name it came from
-    t_s: np.ndarray  # (M,) on the same clock as the IMU samples
-    euler_rad: np.ndarray  # (M, 3) roll, pitch, yaw
-
-
-@dataclass
-class SensorLog:
-    """IMU rows with the magnetometer samples merged in (``has_mag[i]``: a new mag sample before IMU row i)."""
-
-    path: str
-    kind: str  # dataflash | tlog | can
-    imu_source: str
-    mag_source: str
-    t_s: np.ndarray
-    gyr_rad_s: np.ndarray
-    acc_m_s2: np.ndarray
-    mag_gauss: np.ndarray
-    has_mag: np.ndarray
-    gnss: np.ndarray | None = None  # (N, 4) GNSS velocity merged like MAG: arrival time s, v_N, v_E, v_D m/s
-    has_gnss: np.ndarray | None = None
-    truth: Reference | None = None
-    autopilot: Reference | None = None
-    declination_rad: float | None = None
-    declination_source: str = ""
-    trim_rad: tuple | None = None  # AHRS_TRIM_X, AHRS_TRIM_Y from the log's parameters (board -> vehicle)
-    notes: list = field(default_factory=list)
-    corrupt_bytes: int = 0
-    bad_packets: int = 0
-
-    @property
-    def n_imu(self) -> int:
-        return int(self.t_s.size)
-
-    @property
-    def n_mag(self) -> int:
-        return int(self.has_mag.sum())
-
-    @property
-    def n_gnss(self) -> int:
-        return 0 if self.has_gnss is None else int(self.has_gnss.sum())
-
-
-def _merge_onto_imu(t_imu: np.ndarray, t_mag: np.ndarray, mag: np.ndarray):
-    """Attach each magnetometer (or GNSS) sample to the first IMU sample at or after it (the latest one wins)."""
-    n = t_imu.size
-    out = np.full((n, mag.shape[1]), np.nan)
-    has = np.zeros(n, dtype=bool)
-    if t_mag.size and n:
-        idx = np.searchsorted(t_imu, t_mag, side="left")
-        ok = idx < n
-        out[idx[ok]] = mag[ok]
-        has[idx[ok]] = True
-    return out, has
+from ..samples import GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of
+from ..vehicle import ARDUPILOT_PARAMS
+from .mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
 
 
 def _check_file(path: Path) -> None:
@@ -216,9 +160,7 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
     types = sorted(imu_names | mag_names | {"ATT", "SIM", "PARM", "GPS"})
     imu_rows = {i: [] for i in instances}
     mag, att, sim, gnss = [], [], [], []
-    trim = {}
-    decl = None
-    autodec = False
+    controls = []  # (time s, ParamValue | GpsFix): placed on the IMU rows by time
     fix = None
     count = 0
     while True:
@@ -247,17 +189,15 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
             elif kind == "SIM":
                 sim.append((_time_s(m), m.Roll, m.Pitch, m.Yaw))
             elif kind == "PARM":
-                if str(m.Name) == "COMPASS_DEC":
-                    decl = float(m.Value)
-                elif str(m.Name) == "COMPASS_AUTODEC":
-                    autodec = float(m.Value) != 0.0
-                elif str(m.Name) in ("AHRS_TRIM_X", "AHRS_TRIM_Y"):
-                    trim[str(m.Name)] = float(m.Value)
+                if str(m.Name) in ARDUPILOT_PARAMS:
+                    t_parm = _time_s(m) if hasattr(m, "TimeUS") or hasattr(m, "TimeMS") else -math.inf
+                    controls.append((t_parm, ParamValue(str(m.Name), float(m.Value))))
             elif kind == "GPS" and getattr(m, "I", 0) == 0 and getattr(m, "Status", 0) >= 3:
-                if fix is None and (m.Lat != 0 or m.Lng != 0):
-                    fix = (float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)))
                 # boot time: TimeUS, or T (ms) in old logs, where TimeMS is the GPS week time
                 t_gps = m.TimeUS * 1e-6 if hasattr(m, "TimeUS") else (m.T * 1e-3 if hasattr(m, "T") else None)
+                if fix is None and (m.Lat != 0 or m.Lng != 0):
+                    fix = GpsFix(float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)))
+                    controls.append((t_gps if t_gps is not None else -math.inf, fix))
                 if t_gps is not None:
                     cog = math.radians(m.GCrs)
                     gnss.append((t_gps, t_gps, m.Spd * math.cos(cog), m.Spd * math.sin(cog), m.VZ))
@@ -272,67 +212,44 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
         imu_src = f"IMU instances {', '.join(map(str, instances))} averaged" + (
             f" (instance {', '.join(map(str, missing))} not in the log)" if missing else "")
     mag_src = "MAG" + (f" instance {mag_instance}" if mag_instance else "")
-    log = _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, decl, deg=True, gnss=gnss)
-    _set_trim(log, trim)
-    _auto_declination(log, autodec, fix)
+    log = _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, deg=True, gnss=gnss)
+    # a parameter or fix at time t applies from the first IMU row at or after t (the log's own clock)
+    ts = np.array([c[0] for c in controls], dtype=float)
+    rows = np.searchsorted(log.t_s, ts, side="left") if log.n_imu else np.zeros(len(controls), int)
+    log.controls = sorted(((int(r), c[1]) for r, c in zip(rows, controls)), key=lambda rc: rc[0])
     return log
 
 
-def _auto_declination(log: SensorLog, autodec: bool, fix) -> None:
-    """COMPASS_AUTODEC: the autopilot took the declination from its position, not from COMPASS_DEC (logged as 0
-    before the GPS fix).  Do the same with the World Magnetic Model at the log's first 3D fix."""
-    if log.declination_rad is not None:
-        log.declination_source = "log COMPASS_DEC"
-    if not autodec or fix is None or (log.declination_rad not in (None, 0.0)):
-        return
-    try:
-        from ahrs.utils import WMM
-
-        d = math.radians(WMM(latitude=fix[0], longitude=fix[1], height=fix[2] / 1000.0).D)
-    except Exception as e:  # no ahrs package, or a model error: keep COMPASS_DEC and say so
-        log.notes.append(f"COMPASS_AUTODEC is set but the declination at the GPS fix could not be computed ({e})")
-        return
-    log.declination_rad = d
-    log.declination_source = (f"WMM at the first GPS fix {fix[0]:.4f}, {fix[1]:.4f} (COMPASS_AUTODEC; "
-                              f"COMPASS_DEC is 0)")
-
-
-def _set_trim(log: SensorLog, trim: dict) -> None:
-    if trim:
-        x, y = trim.get("AHRS_TRIM_X", 0.0), trim.get("AHRS_TRIM_Y", 0.0)
-        if math.isfinite(x) and math.isfinite(y):
-            log.trim_rad = (x, y)
-
-
 def _reference(name: str, rows: list, deg: bool) -> Reference | None:
+    """Rows (t, roll, pitch, yaw) in arrival order -> a Reference sorted by time within each boot segment."""
     if not rows:
         return None
     a = np.array(rows, dtype=float)
     a = a[np.isfinite(a).all(axis=1)]
     if a.size == 0:
         return None
-    order = np.argsort(a[:, 0], kind="stable")
-    a = a[order]
+    seg = segments_of(a[:, 0])
+    order = np.lexsort((a[:, 0], seg))
+    a, seg = a[order], seg[order]
     e = np.radians(a[:, 1:4]) if deg else a[:, 1:4]
     e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
-    return Reference(name, a[:, 0], e)
+    return Reference(name, a[:, 0], e, seg if seg.any() else None)
 
 
-def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, decl, deg, gnss=()) -> SensorLog:
-    """``gnss`` rows: (time to merge on, arrival time, v_N, v_E, v_D)."""
+def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, deg, gnss=()) -> SensorLog:
+    """``gnss`` rows: (time to merge on, IMU-clock time, v_N, v_E, v_D)."""
     imu_a = np.array(imu, dtype=float).reshape(-1, 7)
     mag_a = np.array(mag, dtype=float).reshape(-1, 4)
     gnss_a = np.array(gnss, dtype=float).reshape(-1, 5)
     t = imu_a[:, 0]
-    mag_rows, has = _merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
-    gnss_rows, has_gnss = _merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:5])
+    mag_rows, has = merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
+    gnss_rows, has_gnss = merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:5])
     return SensorLog(
         path=str(path), kind=kind, imu_source=imu_src, mag_source=mag_src, t_s=t,
         gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
         gnss=gnss_rows, has_gnss=has_gnss,
         truth=_reference("SIM" if kind == "dataflash" else "SIMSTATE", sim, deg),
         autopilot=_reference("ATT" if kind == "dataflash" else "ATTITUDE", att, deg),
-        declination_rad=decl,
     )
 
 
@@ -346,18 +263,14 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
     # which IMU message: HIGHRES_IMU if present, else SCALED_IMU{n}/RAW_IMU by instance
     prefer = ["HIGHRES_IMU"] + (["RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"])
     rows = {k: [] for k in IMU_MESSAGES}
-    mags = {k: [] for k in IMU_MESSAGES}
+    mags = {k: [] for k in IMU_MESSAGES}  # (row, mag) of each IMU message's own magnetometer fields
     att, sim = [], []
-    decl = None
     bad = 0
-    autodec = False
-    fix = None
     last_boot_ms = 0
-    trim = {}
-    gnss_raw = []
-    last_imu_t = {}  # IMU message -> its latest sample time
+    arrivals = []  # (rows seen of each IMU message, event): placed once the IMU message is chosen
     count = 0
     size = max(path.stat().st_size, 1)
+    have_fix = False
     while True:
         m = conn.recv_msg()
         if m is None:
@@ -370,48 +283,67 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
             bad += 1
             continue
         if kind in rows:
-            s = imu_sample_from_msg(m)
-            rows[kind].append((s.t_s,) + s.gyr_rad_s + s.acc_m_s2)
-            last_imu_t[kind] = s.t_s
-            if s.mag_gauss is not None:
-                mags[kind].append((s.t_s,) + s.mag_gauss)
+            smp = imu_sample_from_msg(m)
+            if smp.mag_gauss is not None:
+                mags[kind].append((len(rows[kind]),) + smp.mag_gauss)
+            rows[kind].append((smp.t_s,) + smp.gyr_rad_s + smp.acc_m_s2)
         elif kind == "ATTITUDE":
             last_boot_ms = m.time_boot_ms
             att.append((m.time_boot_ms * 1e-3, m.roll, m.pitch, m.yaw))
         elif kind == "SIMSTATE":
             # SIMSTATE has no time field: stamp it with the latest autopilot boot time seen
             sim.append((last_boot_ms * 1e-3, m.roll, m.pitch, m.yaw))
-        elif kind == "PARAM_VALUE":
-            pid = param_name(m)
-            if pid == "COMPASS_DEC":
-                decl = float(m.param_value)
-            elif pid == "COMPASS_AUTODEC":
-                autodec = float(m.param_value) != 0.0
-            elif pid in ("AHRS_TRIM_X", "AHRS_TRIM_Y"):
-                trim[pid] = float(m.param_value)
-        elif kind == "GPS_RAW_INT" and m.fix_type >= 3:
-            if fix is None and (m.lat or m.lon):
-                fix = (m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3)
-            v = gnss_velocity_from_msg(m)
-            if v is not None and last_imu_t:
-                # time_usec may be GNSS (UTC) time: stamp it with the IMU clock at arrival instead, as the live
-                # service does (the IMU message is chosen at the end, so keep the time of each)
-                gnss_raw.append((dict(last_imu_t), v))
+        elif kind in ("PARAM_VALUE", "GPS_RAW_INT"):
+            seen = {k: len(v) for k, v in rows.items()}
+            for ev in events_from_msg(m):
+                if isinstance(ev, GpsFix):
+                    if have_fix:
+                        continue  # the first fix is the one COMPASS_AUTODEC uses
+                    have_fix = True
+                elif isinstance(ev, ParamValue) and ev.name not in ARDUPILOT_PARAMS:
+                    continue
+                arrivals.append((seen, ev))
     chosen = next((k for k in prefer if rows.get(k)), None)
     if chosen is None:
         chosen = next((k for k in IMU_MESSAGES if rows[k]), prefer[0])
-    # a GNSS velocity that arrived after IMU sample k is used before sample k + 1 (merge just after t_k)
-    gnss = [(t + 1e-9, t) + v for t, v in ((d[chosen], v) for d, v in gnss_raw if chosen in d)]
-    log = _assemble(path, "tlog", chosen, chosen + " (magnetometer fields)", rows[chosen], mags[chosen], att, sim,
-                    decl, deg=False, gnss=gnss)
-    _set_trim(log, trim)
+    imu_a = np.array(rows[chosen], dtype=float).reshape(-1, 7)
+    n = imu_a.shape[0]
+    t = imu_a[:, 0]
+    mag_rows = np.full((n, 3), np.nan)
+    has = np.zeros(n, dtype=bool)
+    for r, *mg in mags[chosen]:
+        mag_rows[r] = mg
+        has[r] = True
+    gnss_rows = np.full((n, 4), np.nan)
+    has_gnss = np.zeros(n, dtype=bool)
+    controls = []
+    for seen, ev in arrivals:
+        r = seen[chosen]
+        if isinstance(ev, GnssSample):  # stamped with the IMU clock at arrival: the row before it (the session's rule)
+            if 0 < r < n:
+                gnss_rows[r] = (t[r - 1],) + ev.vel_ned_m_s
+                has_gnss[r] = True
+        else:
+            controls.append((r, ev))
+    log = SensorLog(path=str(path), kind="tlog", imu_source=chosen, mag_source=chosen + " (magnetometer fields)",
+                    t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
+                    gnss=gnss_rows, has_gnss=has_gnss, controls=controls,
+                    truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
     log.bad_packets = bad  # RAW_IMU/HIGHRES_IMU time_usec and ATTITUDE time_boot_ms share ArduPilot's boot clock
-    _auto_declination(log, autodec, fix)
     return log
 
 
 def describe(log: SensorLog) -> str:
-    dur = log.t_s[-1] - log.t_s[0] if log.n_imu > 1 else 0.0
-    rate = (log.n_imu - 1) / dur if dur > 0 else float("nan")
-    return (f"{log.path}: {log.kind}, {log.n_imu} IMU samples ({log.imu_source}, {rate:.0f} Hz, {dur:.1f} s), "
-            f"{log.n_mag} magnetometer samples ({log.mag_source})")
+    """One line: kind, samples, rate and duration (summed over boot segments), magnetometer samples."""
+    seg = segments_of(log.t_s)
+    dur, steps = 0.0, 0
+    for k in range(int(seg[-1]) + 1 if seg.size else 0):
+        ts = log.t_s[seg == k]
+        ts = ts[np.isfinite(ts)]
+        if ts.size > 1:
+            dur += float(ts.max() - ts.min())
+            steps += ts.size - 1
+    rate = steps / dur if dur > 0 else float("nan")
+    reboots = f", {int(seg[-1])} reboots" if seg.size and seg[-1] else ""
+    return (f"{log.path}: {log.kind}, {log.n_imu} IMU samples ({log.imu_source}, {rate:.0f} Hz, {dur:.1f} s"
+            f"{reboots}), {log.n_mag} magnetometer samples ({log.mag_source})")

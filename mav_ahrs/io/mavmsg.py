@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 from ..conventions import GRAVITY_M_S2
-from ..samples import ImuSample
+from ..samples import AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValue
 
 IMU_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
 IMU_MSG_IDS = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129, "RAW_IMU": 27}
@@ -55,12 +55,25 @@ def gnss_velocity_from_msg(msg):
     return v * math.cos(cog), v * math.sin(cog), math.nan
 
 
-def attitude_from_msg(msg):
-    """(time_s, roll, pitch, yaw) rad from ATTITUDE, or None."""
-    if msg.get_type() != "ATTITUDE":
-        return None
-    return msg.time_boot_ms * 1e-3, float(msg.roll), float(msg.pitch), float(msg.yaw)
-
-
-def finite(*vals) -> bool:
-    return all(math.isfinite(v) for v in vals)
+def events_from_msg(msg) -> list:
+    """The session's events in one non-IMU MAVLink message (PARAM_VALUE, GPS_RAW_INT, ATTITUDE); non-finite
+    values are dropped.  IMU messages go through ``imu_sample_from_msg`` (the caller picks the IMU stream)."""
+    kind = msg.get_type()
+    if kind == "PARAM_VALUE":
+        v = float(msg.param_value)
+        return [ParamValue(param_name(msg), v)] if math.isfinite(v) else []
+    if kind == "GPS_RAW_INT":
+        if msg.fix_type < 3:
+            return []
+        out = []
+        if msg.lat or msg.lon:
+            out.append(GpsFix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3))
+        v = gnss_velocity_from_msg(msg)
+        if v is not None:
+            out.append(GnssSample(v))  # stamped by the session with the IMU clock at arrival
+        return out
+    if kind == "ATTITUDE":
+        vals = (msg.roll, msg.pitch, msg.yaw)
+        if all(math.isfinite(x) for x in vals):
+            return [AutopilotAttitude(msg.time_boot_ms * 1e-3, *map(float, vals))]
+    return []

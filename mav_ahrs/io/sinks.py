@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core import layout as L
+from ..core.quat import quat_to_euler
 from ..errors import MavAhrsError
 
+MODE_IDS = {name: code for code, name in L.MODE_NAMES.items()}
 CSV_COLUMNS = ["time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha",
                "gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s", "heading_std_deg", "status"]
 
@@ -24,7 +26,8 @@ def _open_out(path):
 
 
 class CsvSink:
-    """Streaming CSV of estimates, one row per accepted IMU sample (the columns of CSV_COLUMNS)."""
+    """Streaming CSV of estimates, one row per accepted IMU sample (the columns of CSV_COLUMNS); a session sink
+    (``on_estimate``) live, fed from the batch arrays by ``write_csv`` in replay: the same rows either way."""
 
     def __init__(self, path):
         self.path = path
@@ -33,16 +36,18 @@ class CsvSink:
         self.w.writerow(CSV_COLUMNS)
         self.rows = 0
 
-    def write(self, t_s, q, mode: int, alpha, gb, heading_var, status: int) -> None:
+    def write(self, t_s, q, euler_rad, mode: int, alpha, gb, heading_var, status: int) -> None:
         w_, x, y, z = (float(v) for v in q)
-        roll = math.degrees(math.atan2(2.0 * (w_ * x + y * z), 1.0 - 2.0 * (x * x + y * y)))
-        pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2.0 * (w_ * y - z * x)))))
-        yaw = math.degrees(math.atan2(2.0 * (w_ * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+        roll, pitch, yaw = (math.degrees(float(v)) for v in euler_rad)
         self.w.writerow([f"{t_s:.6f}", f"{w_:.8f}", f"{x:.8f}", f"{y:.8f}", f"{z:.8f}", f"{roll:.4f}",
                          f"{pitch:.4f}", f"{yaw:.4f}", L.MODE_NAMES[int(mode)], f"{alpha:.5f}", f"{gb[0]:.7f}",
                          f"{gb[1]:.7f}", f"{gb[2]:.7f}", f"{math.degrees(math.sqrt(max(heading_var, 0.0))):.4f}",
                          int(status)])
         self.rows += 1
+
+    def on_estimate(self, e, status: int) -> None:
+        self.write(e.time_s, e.q_nb, (e.roll_rad, e.pitch_rad, e.yaw_rad), MODE_IDS[e.mode], e.alpha_m_s2,
+                   e.gyro_bias_rad_s, e.p_diag[2], status)
 
     def close(self) -> None:
         self.f.close()
@@ -51,11 +56,13 @@ class CsvSink:
 def write_csv(result, path) -> int:
     """Rows of accepted IMU samples; ``time_s`` is the log's own sample time.  Returns the row count."""
     b = result.batch
+    rows = np.flatnonzero(b.status >= 0)
+    euler = quat_to_euler(b.q_nb[rows])
     sink = CsvSink(path)
     try:
-        for i in np.flatnonzero(b.status >= 0):
+        for k, i in enumerate(rows):
             inf = b.info[i]
-            sink.write(b.t_s[i], b.q_nb[i], inf[L.I_MODE], inf[L.I_ALPHA], inf[L.I_GB:L.I_GB + 3],
+            sink.write(b.t_s[i], b.q_nb[i], euler[k], inf[L.I_MODE], inf[L.I_ALPHA], inf[L.I_GB:L.I_GB + 3],
                        inf[L.I_PDIAG + 2], inf[L.I_STATUS])
     finally:
         sink.close()
@@ -84,6 +91,7 @@ def summary_dict(result) -> dict:
         "declination_deg": round(math.degrees(result.declination_rad), 4),
         "declination_source": result.declination_source,
         "samples": b.stats,
+        "reboots": int(result.segment[-1]) if result.segment is not None and result.segment.size else 0,
         "mode_counts": counts,
         "vs_truth": _score_dict(result.vs_truth),
         "vs_autopilot": _score_dict(result.vs_autopilot),

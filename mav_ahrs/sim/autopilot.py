@@ -2,7 +2,8 @@
 
 It sends HEARTBEAT (1 Hz), ATTITUDE (its own Mahony estimate, 10 Hz), SIMSTATE (the truth, 10 Hz, as SITL does),
 and the IMU messages it was asked for (MAV_CMD_SET_MESSAGE_INTERVAL, answered with COMMAND_ACK, or
-REQUEST_DATA_STREAM for RAW_SENSORS); PARAM_VALUE for PARAM_REQUEST_READ of COMPASS_DEC.  Units as ArduPilot
+REQUEST_DATA_STREAM for RAW_SENSORS); PARAM_VALUE for PARAM_REQUEST_READ of COMPASS_DEC, COMPASS_AUTODEC and
+AHRS_TRIM_X/Y.  With a trim, ATTITUDE and SIMSTATE are the vehicle's attitude (board ⊗ trim⁻¹), as ArduPilot's.  Units as ArduPilot
 sends them: HIGHRES_IMU in SI and gauss, SCALED_IMU*/RAW_IMU in mG, mrad/s, mgauss.
 
 Faults for tests: a silent link, a reboot (time_boot_ms restarts, streams must be asked for again), garbage bytes,
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..conventions import GRAVITY_M_S2
-from ..core.quat import quat_to_euler
+from ..core.quat import quat_conj, quat_from_euler, quat_mul, quat_to_euler
 from ..io.mavmsg import IMU_MSG_IDS as IMU_IDS
 from ..io.mavmsg import param_name
 from .logs import BOOT_OFFSET_S, autopilot_estimate, gnss_rows, gps_raw_int
@@ -44,7 +45,7 @@ class AutopilotStats:
 class SimAutopilot:
     def __init__(self, sim: SimData, conn, system_id: int = 1, speed: float = 1.0,
                  supported=("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"),
-                 faults: Faults | None = None, seed: int = 0, log=print):
+                 faults: Faults | None = None, seed: int = 0, log=print, trim_deg=(0.0, 0.0), autodec: bool = False):
         self.sim = sim
         self.conn = conn
         self.mav = conn.mav
@@ -63,8 +64,13 @@ class SimAutopilot:
         self.intervals: dict[int, float] = {}  # msg id -> interval s
         self.last_sent: dict[int, float] = {}
         self.boot_t0 = sim.t_imu_s[0] - BOOT_OFFSET_S  # sim time at which the autopilot booted
+        self.trim_rad = tuple(float(np.radians(v)) for v in trim_deg)
+        self.autodec = autodec
+        q_trim_inv = quat_conj(quat_from_euler(self.trim_rad[0], self.trim_rad[1], 0.0))
         q_ap = autopilot_estimate(sim)
-        self.euler_ap = quat_to_euler(q_ap)
+        self.euler_ap = quat_to_euler(quat_mul(q_ap, q_trim_inv))  # the vehicle's attitude, as ArduPilot's ATTITUDE
+        et = sim.euler_true_rad
+        self.euler_true = quat_to_euler(quat_mul(quat_from_euler(et[:, 0], et[:, 1], et[:, 2]), q_trim_inv))
         self.mag_idx = set(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist())
         self.last_mag = sim.mag_gauss[0]
         self._mag_iter = iter(sim.mag_gauss)
@@ -109,9 +115,17 @@ class SimAutopilot:
                             self.intervals.pop(IMU_IDS[name], None)
             self.stats.requests.append(("REQUEST_DATA_STREAM", msg.req_stream_id, msg.req_message_rate, True))
         elif kind == "PARAM_REQUEST_READ":
-            if param_name(msg) == "COMPASS_DEC" or msg.param_index == 0:
-                self._send(m.param_value_encode(b"COMPASS_DEC", float(self.sim.declination_rad),
-                                                self.ml.MAV_PARAM_TYPE_REAL32, 1, 0))
+            name = param_name(msg) if msg.param_index < 0 else ("COMPASS_DEC" if msg.param_index == 0 else "")
+            value = self.params().get(name)
+            if value is not None:
+                self._send(m.param_value_encode(name.encode(), float(value), self.ml.MAV_PARAM_TYPE_REAL32,
+                                                len(self.params()), list(self.params()).index(name)))
+
+    def params(self) -> dict:
+        """The parameters it answers (rad for the angles)."""
+        return {"COMPASS_DEC": 0.0 if self.autodec else float(self.sim.declination_rad),
+                "COMPASS_AUTODEC": 1.0 if self.autodec else 0.0,
+                "AHRS_TRIM_X": self.trim_rad[0], "AHRS_TRIM_Y": self.trim_rad[1]}
 
     def _silent(self, t_sim) -> bool:
         f = self.faults
@@ -209,7 +223,7 @@ class SimAutopilot:
                 g = sim.gyr_rad_s[i]
                 self._send(m.attitude_encode(int(round(tb * 1e3)), float(e[0]), float(e[1]), float(e[2]),
                                              float(g[0]), float(g[1]), float(g[2])))
-                et = sim.euler_true_rad[i]
+                et = self.euler_true[i]
                 a = sim.acc_m_s2[i]
                 self._send(m.simstate_encode(float(et[0]), float(et[1]), float(et[2]), *map(float, a),
                                              *map(float, g), 0, 0))

@@ -1,0 +1,54 @@
+"""MAVLink links of the live service: opening them (one-line errors) and MAVLink 2 signing."""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from ..errors import MavAhrsError
+
+GCS_SYSTEM_ID = 255  # our source system until the autopilot is known (then we take its system id)
+
+
+def signing_key(key_file: str = "", passphrase: str = "") -> bytes | None:
+    """The 32-byte MAVLink 2 key: from a key file (32 raw bytes or 64 hex digits) or SHA-256 of a passphrase."""
+    if key_file:
+        p = Path(key_file)
+        try:
+            raw = p.read_bytes()
+        except OSError as e:
+            raise MavAhrsError(f"signing key file {p}: {e.strerror}: give a readable 32-byte key file") from None
+        text = raw.strip()
+        if len(raw) == 32:
+            return raw
+        try:
+            key = bytes.fromhex(text.decode())
+        except (ValueError, UnicodeDecodeError):
+            key = b""
+        if len(key) != 32:
+            raise MavAhrsError(f"signing key file {p}: expected 32 raw bytes or 64 hex digits, got {len(raw)} bytes")
+        return key
+    if passphrase:
+        return hashlib.sha256(passphrase.encode("utf-8")).digest()
+    return None
+
+
+def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_unsigned: bool):
+    """Open a pymavlink connection; failures become one-line errors (exit 2)."""
+    from ..io.mavconn import mavutil
+
+    try:
+        m = mavutil().mavlink_connection(conn, source_system=GCS_SYSTEM_ID, source_component=component_id,
+                                       robust_parsing=True, autoreconnect=True, retries=2)
+    except ImportError as e:
+        raise MavAhrsError(f"{role} {conn}: {e}: install pyserial for serial links (pip install pyserial)") from None
+    except (OSError, ValueError) as e:
+        reason = getattr(e, "strerror", None) or str(e)
+        hint = ("another program (MAVProxy, mavlink-router, a second mav-ahrs) holds the port: stop it or pick "
+                "another" if "in use" in reason.lower() else "check the connection string, device and permissions")
+        raise MavAhrsError(f"cannot open {role} {conn}: {reason}: {hint}") from None
+    except Exception as e:  # serial.SerialException and friends
+        raise MavAhrsError(f"cannot open {role} {conn}: {e}: check the device and permissions") from None
+    if key is not None:
+        m.setup_signing(key, sign_outgoing=True,
+                        allow_unsigned_callback=(lambda mav, msg_id: True) if allow_unsigned else None)
+    return m

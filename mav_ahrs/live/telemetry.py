@@ -1,0 +1,84 @@
+"""Telemetry built from the public estimate: ATTITUDE_QUATERNION, NAMED_VALUE_FLOAT and a STATUSTEXT warning.
+
+NAMED_VALUE_FLOAT names (at ``telemetry_rate_hz``, see README):
+  AHRS_MODE  adaptive mode (-1 align, 0 non-acc, 1 low-acc, 2 high-acc)     AHRS_ALPHA dynamic scalar α, m/s²
+  AHRS_GBX/Y/Z gyro bias estimate, rad/s                                       AHRS_HSTD  heading 1σ, deg
+  AHRS_DATT  attitude difference to the autopilot's ATTITUDE, deg (total)    AHRS_DYAW  its yaw part, deg
+  AHRS_SKIP  IMU samples the estimator skipped (non-finite, saturated, time order)
+  AHRS_GAPS  link gaps so far (the link silent for longer than silence_report_s)
+  AHRS_GNSS  1 while the δf rows are GNSS-aided (option gnss_accel), else 0
+Both our attitude and the autopilot's are the vehicle's (trim applied), so AHRS_DATT compares like with like.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from ..core.quat import quat_conj, quat_from_euler, quat_mul
+from ..io.sinks import MODE_IDS
+from .protocol import MAV_SEVERITY_WARNING, STATUSTEXT_LEN
+
+
+def attitude_difference_deg(e, ap) -> tuple[float, float]:
+    """(total angle, yaw difference) in deg between an Estimate and an AutopilotAttitude (NaN without one)."""
+    if ap is None:
+        return math.nan, math.nan
+    d = quat_mul(e.q_nb, quat_conj(quat_from_euler(ap.roll_rad, ap.pitch_rad, ap.yaw_rad)))
+    total = math.degrees(2.0 * math.acos(min(1.0, abs(float(d[0])))))
+    return total, math.degrees(math.remainder(e.yaw_rad - ap.yaw_rad, 2 * math.pi))
+
+
+class TelemetrySink:
+    """A session sink: sends to ``send(msg)`` at the configured rates (in sensor time), once aligned."""
+
+    def __init__(self, mav, send, cfg, session, counters):
+        self.mav = mav  # an encoder (pymavlink MAVLink object)
+        self.send = send
+        self.cfg = cfg
+        self.session = session
+        self.counters = counters  # the service's link counters (link_gaps, warnings)
+        self.next_att_t = -1e18
+        self.next_nvf_t = -1e18
+        self.last_warn_wall = -1e9
+        self.att_diff = (math.nan, math.nan)
+
+    def on_reboot(self) -> None:
+        self.next_att_t = self.next_nvf_t = -1e18
+
+    def on_estimate(self, e, status: int) -> None:
+        if not e.aligned:
+            return
+        t = e.time_s
+        if t >= self.next_att_t:
+            r = self.cfg.attitude_rate_hz
+            self.next_att_t = max(self.next_att_t + 1.0 / r, t - 0.5 / r)
+            self.send_attitude(e)
+        if t >= self.next_nvf_t:
+            self.next_nvf_t = max(self.next_nvf_t + 1.0 / self.cfg.telemetry_rate_hz, t)
+            self.send_values(e)
+
+    def send_attitude(self, e) -> None:
+        q, w = e.q_nb, e.rate_rad_s
+        self.send(self.mav.attitude_quaternion_encode(int(round(e.time_s * 1e3)) & 0xFFFFFFFF, *map(float, q),
+                                                      *map(float, w), [0.0, 0.0, 0.0, 0.0]))
+
+    def send_values(self, e) -> None:
+        m = self.mav
+        tb = int(round(e.time_s * 1e3)) & 0xFFFFFFFF
+        total, dyaw = attitude_difference_deg(e, self.session.ap_att)
+        self.att_diff = (total, dyaw)
+        values = [("AHRS_MODE", float(MODE_IDS[e.mode])), ("AHRS_ALPHA", e.alpha_m_s2),
+                  ("AHRS_GBX", float(e.gyro_bias_rad_s[0])), ("AHRS_GBY", float(e.gyro_bias_rad_s[1])),
+                  ("AHRS_GBZ", float(e.gyro_bias_rad_s[2])), ("AHRS_HSTD", math.degrees(e.heading_std_rad)),
+                  ("AHRS_DATT", total), ("AHRS_DYAW", dyaw),
+                  ("AHRS_SKIP", float(self.session.n.rejected)), ("AHRS_GAPS", float(self.counters.link_gaps)),
+                  ("AHRS_GNSS", 1.0 if e.gnss_aided else 0.0)]
+        for name, v in values:
+            self.send(m.named_value_float_encode(tb, name.encode(), float(v)))
+        now = time.monotonic()
+        if (math.isfinite(total) and total > self.cfg.warn_threshold_deg
+                and now - self.last_warn_wall >= self.cfg.warn_interval_s):
+            self.last_warn_wall = now
+            self.counters.warnings += 1
+            text = f"mav-ahrs: attitude differs from autopilot by {total:.1f} deg"
+            self.send(m.statustext_encode(MAV_SEVERITY_WARNING, text.encode()[:STATUSTEXT_LEN]))

@@ -1,0 +1,87 @@
+"""What the autopilot tells us about the vehicle: declination and board→vehicle trim.
+
+One reader of ArduPilot's parameters, shared by the live link, telemetry logs and dataflash logs:
+
+* ``COMPASS_DEC`` (rad, east positive) is the declination;
+* with ``COMPASS_AUTODEC`` set and COMPASS_DEC 0 (ArduPilot logs 0 before its GPS fix), the declination comes from
+  the World Magnetic Model at the first 3-D fix, as the autopilot does;
+* ``AHRS_TRIM_X`` / ``AHRS_TRIM_Y`` (rad) turn the IMU board's attitude into the vehicle's (ArduPilot's ATT).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .samples import GpsFix, ParamValue
+
+DECLINATION = "COMPASS_DEC"
+AUTODEC = "COMPASS_AUTODEC"
+TRIM_X = "AHRS_TRIM_X"
+TRIM_Y = "AHRS_TRIM_Y"
+ARDUPILOT_PARAMS = (DECLINATION, AUTODEC, TRIM_X, TRIM_Y)  # what the session waits for from an ArduPilot
+
+
+def wmm_declination_rad(fix: GpsFix) -> float:
+    """Declination (rad, east positive) of the World Magnetic Model at a fix (the ``ahrs`` package's WMM)."""
+    from ahrs.utils import WMM
+
+    return math.radians(WMM(latitude=fix.lat_deg, longitude=fix.lon_deg, height=fix.alt_m / 1000.0).D)
+
+
+@dataclass
+class VehicleSettings:
+    """The autopilot's parameters seen so far and the first GPS fix; ``declination()`` / ``trim()`` resolve them."""
+
+    values: dict = field(default_factory=dict)  # parameter name -> value
+    fix: GpsFix | None = None
+    wmm_rad: float | None = None
+    notes: list = field(default_factory=list)
+
+    def apply(self, ev) -> bool:
+        """Take a ParamValue or GpsFix; True if it changes the declination or the trim.  Non-finite values are
+        ignored."""
+        before = (self.declination(), self.trim())
+        if isinstance(ev, ParamValue):
+            if ev.name not in ARDUPILOT_PARAMS or not math.isfinite(ev.value):
+                return False
+            self.values[ev.name] = float(ev.value)
+        elif isinstance(ev, GpsFix):
+            if self.fix is not None or not (math.isfinite(ev.lat_deg) and math.isfinite(ev.lon_deg)):
+                return False
+            self.fix = ev
+        else:
+            return False
+        if self._wants_wmm() and self.fix is not None and self.wmm_rad is None:
+            try:
+                self.wmm_rad = wmm_declination_rad(self.fix)
+            except Exception as e:  # no ahrs package, or a model error: keep COMPASS_DEC and say so
+                self.wmm_rad = math.nan
+                self.notes.append(f"COMPASS_AUTODEC is set but the declination at the GPS fix could not be "
+                                  f"computed ({e})")
+        return (self.declination(), self.trim()) != before
+
+    def _wants_wmm(self) -> bool:
+        return self.values.get(AUTODEC, 0.0) != 0.0 and self.values.get(DECLINATION, 0.0) == 0.0
+
+    def autodec_pending(self) -> bool:
+        """True while AUTODEC asks for the WMM declination and no fix has arrived yet."""
+        return self._wants_wmm() and self.fix is None
+
+    def has_all(self, names) -> bool:
+        return all(n in self.values for n in names)
+
+    def declination(self):
+        """(rad, source) or None when the autopilot has not told us."""
+        if self._wants_wmm() and self.wmm_rad is not None and math.isfinite(self.wmm_rad):
+            f = self.fix
+            return self.wmm_rad, (f"WMM at the first GPS fix {f.lat_deg:.4f}, {f.lon_deg:.4f} (COMPASS_AUTODEC; "
+                                  f"COMPASS_DEC is 0)")
+        if DECLINATION in self.values:
+            return self.values[DECLINATION], "COMPASS_DEC"
+        return None
+
+    def trim(self):
+        """(roll, pitch) rad or None."""
+        if TRIM_X in self.values or TRIM_Y in self.values:
+            return self.values.get(TRIM_X, 0.0), self.values.get(TRIM_Y, 0.0)
+        return None
