@@ -1,7 +1,6 @@
 """User-facing errors: each is printed as one line (what, where, what to do) and exits with its code."""
 from __future__ import annotations
 
-EXIT_OK = 0
 EXIT_INPUT = 2  # bad input: params, logs, connection strings, ports
 EXIT_INTERRUPTED = 130
 

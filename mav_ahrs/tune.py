@@ -67,14 +67,6 @@ class Dataset:
     logs: list  # SensorLog objects with truth
     windows: list = None  # per log: (start, end) s from ``LOG@start:end``, or None for the command's --start/--end
 
-    def describe(self) -> str:
-        parts = []
-        if self.broad:
-            parts.append(f"{len(self.broad)} BROAD trials")
-        if self.logs:
-            parts.append(f"{len(self.logs)} logs with truth")
-        return " and ".join(parts)
-
 
 def load_dataset(paths, imu_instance=0, mag_instance=0, reference="truth") -> Dataset:
     from .broad import find_trials, load_trial

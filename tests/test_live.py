@@ -159,7 +159,8 @@ def test_live_attitude_matches_truth_and_replay(tmp_path):
 
 def test_live_gnss_aided_matches_replay(tmp_path):
     """GPS_RAW_INT from the autopilot feeds the GNSS-compensated δf rows live (AHRS_GNSS = 1), and the recorded
-    tlog replays to the same rows: a GNSS sample is used between the same two IMU samples in both."""
+    tlog replays to the same rows: a GNSS sample is used between the same two IMU samples in both.  The autopilot
+    has COMPASS_AUTODEC set: live and replay take the same WMM declination at the same sample."""
     from conftest import run_cli
     from mav_ahrs.params import load_params
     from mav_ahrs.tune import params_yaml
@@ -168,8 +169,10 @@ def test_live_gnss_aided_matches_replay(tmp_path):
     pf.write_text(params_yaml(load_params("xsens_mti").replace(**{"options.gnss_accel": True,
                                                                    "options.gnss_latency_s": 0.1}), "gnss test"))
     rc, out, err, lis = run_pair(tmp_path, scenario="high-dynamic", duration=30, speed=5.0, seed=6,
-                                 run_args=("--params", pf))
+                                 run_args=("--params", pf), ap_args=("--autodec",))
     assert rc == 0, err
+    # COMPASS_AUTODEC with COMPASS_DEC 0: the declination of the World Magnetic Model at the first fix, live too
+    assert "from WMM at the first GPS fix" in out, out
     used = int(out.split(" GNSS velocities (")[1].split(" used")[0])
     assert used > 100, out
     gnss = [m.value for m in lis.of("NAMED_VALUE_FLOAT") if m.name == "AHRS_GNSS"]
@@ -207,11 +210,16 @@ def test_faults_silence_garbage_other_systems_nan(tmp_path):
     assert np.isfinite(q).all()
 
 
-def test_reboot_rerequests_streams_and_carries_on(tmp_path):
+def test_reboot_and_trim_live_equals_replay(tmp_path):
+    """An autopilot with 5° of roll trim (AHRS_TRIM_X) that reboots 12 s in.  Live re-aligns and carries on; the
+    ATTITUDE_QUATERNION, the live CSV and the replay of the recorded tlog agree sample for sample, all in the
+    vehicle frame (a level board reads roll −5°), and AHRS_DATT compares vehicle with vehicle."""
+    from conftest import run_cli
+
     rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=30, speed=3.0, seed=7,
-                                 ap_args=("--reboot-at", 12))
+                                 ap_args=("--reboot-at", 12, "--trim-roll", 5))
     assert rc == 0, err
-    assert "reboot detected" in out
+    assert "reboot detected" in out and "vehicle trim roll 5.00°" in out
     summary = out.strip().splitlines()[-1]
     assert " 1 reboots" in summary
     att = lis.of("ATTITUDE_QUATERNION")
@@ -220,6 +228,28 @@ def test_reboot_rerequests_streams_and_carries_on(tmp_path):
     assert back.size == 1  # time_boot_ms restarted once
     after = tb[back[0] + 1:]
     assert after.size > 200 and after[0] < 3.0  # re-aligned and streaming again on the new time base
+    # the recording replays to the very same rows, across the reboot
+    cp = run_cli("replay", tmp_path / "rec.tlog", "--params", "xsens_mti", "--csv", tmp_path / "replay.csv")
+    assert cp.returncode == 0, cp.stderr
+    assert "1 reboots" in cp.stdout and "scores are per boot segment" in cp.stdout
+    live_rows = list(csv.DictReader(open(tmp_path / "live.csv")))
+    replay_rows = list(csv.DictReader(open(tmp_path / "replay.csv")))
+    assert len(live_rows) == len(replay_rows) > 2000
+    assert all(a == b for a, b in zip(live_rows, replay_rows))
+    # every ATTITUDE_QUATERNION is the CSV row of its sample (float32 on the wire)
+    k = 0
+    for m in att:
+        while round(float(live_rows[k]["time_s"]) * 1e3) != m.time_boot_ms:
+            k += 1
+        q = np.array([float(live_rows[k][c]) for c in ("qw", "qx", "qy", "qz")])
+        assert np.allclose([m.q1, m.q2, m.q3, m.q4], q, atol=2e-7)
+    roll = np.array([float(r["roll_deg"]) for r in live_rows[-500:]])
+    assert np.abs(roll + 5.0).max() < 0.5  # the vehicle's roll, trim applied
+    datt = np.array([m.value for m in lis.of("NAMED_VALUE_FLOAT") if m.name == "AHRS_DATT"])
+    datt = datt[np.isfinite(datt)]
+    assert datt.size > 20 and np.median(datt) < 2.5  # like with like (untrimmed it would sit at ≈ 5°)
+    vs_truth = float(cp.stdout.split("vs truth (SIMSTATE): RMS yaw ")[1].split("°")[0])
+    assert vs_truth < 1.0  # scored per boot segment against the vehicle-frame SIMSTATE
 
 
 def test_auto_falls_back_to_raw_imu(tmp_path):

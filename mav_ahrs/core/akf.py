@@ -29,7 +29,7 @@ from .layout import (
     C_ACC_GATE, C_ACC_RANGE, C_ALIGN_ACC_STD, C_ALIGN_BIAS, C_ALIGN_GYR_STD, C_ALIGN_WIN, C_ALPHA0, C_ARW2,
     C_DECL, C_G, C_GYR_RANGE, C_HEAD_GATE, C_HEAD_MIN_HORIZ, C_HEAD_TILT, C_K, C_MAG_MAX, C_MAG_MIN, C_MAX_DT, C_P0_BIAS2,
     C_P0_HEAD2, C_P0_SCALE2, C_P0_TILT2, C_RRW2, C_SA2, C_SFS2, C_SPSI2, C_STRATEGY, C_THACC, C_THL, C_WIE,
-    I_ALPHA, I_GB, I_GS, I_HEAD_RES, I_MODE, I_PDIAG, I_STATUS, I_W, MODE_ALIGN, MODE_HIGH_ACC, MODE_LOW_ACC,
+    I_ALPHA, I_GB, I_MODE, I_PDIAG, I_STATUS, MODE_ALIGN, MODE_HIGH_ACC, MODE_LOW_ACC,
     MODE_NON_ACC, N_STATE, S_AL_ACC, S_AL_ACC2, S_AL_GYR, S_AL_GYR2, S_AL_MAG, S_AL_N, S_AL_NMAG, S_AL_T0,
     S_ALIGNED, S_ALPHA, S_IMU_GAPS, S_HAVE_T, S_HEAD_RES, S_MAG, S_MAG_PENDING, S_MODE, S_N_GATED, S_N_HEAD_UPD,
     S_N_IMU, S_N_MAG, S_R, S_SKIP_MAG, S_SKIP_NONFINITE, S_SKIP_SATURATED, S_SKIP_TIME, S_T_LAST, S_W,
@@ -784,11 +784,8 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, q, P, gb, gs, s, W, coe
         out_info[i, I_ALPHA] = s[S_ALPHA]
         for k in range(3):
             out_info[i, I_GB + k] = gb[k]
-            out_info[i, I_GS + k] = gs[k]
-            out_info[i, I_W + k] = s[S_W + k]
         for k in range(9):
             out_info[i, I_PDIAG + k] = P[k, k]
-        out_info[i, I_HEAD_RES] = s[S_HEAD_RES]
 
 
 def new_state_arrays():

@@ -39,7 +39,6 @@ class RunConfig:
     allow_unsigned: bool = False  # with signing: still accept unsigned incoming messages
     record: str = ""  # write every accepted message from the autopilot to this .tlog
     csv: str = ""  # write the estimates (replay's CSV columns) to this file
-    forward: list = field(default_factory=list)  # message types to forward from the autopilot to the outs
 
 
 def load_run_config(path: str | None) -> RunConfig:

@@ -190,9 +190,6 @@ class LiveService:
         else:
             for ev in events_from_msg(msg):
                 self.session.push(ev, now)
-        if self.cfg.forward and kind in self.cfg.forward:
-            for link in self.links[1:]:
-                link.write(msg.get_msgbuf())
 
     # ------------------------------------------------------------------ main loop
     def run(self) -> int:

@@ -1,0 +1,111 @@
+"""The one session: its batch fast path (replay) gives exactly what the same events give pushed one at a time
+(live), on logs with trim, AUTODEC, GNSS and a reboot."""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, shared_log
+from mav_ahrs.core import layout as L
+from mav_ahrs.io.mavlog import read_log
+from mav_ahrs.params import load_params
+from mav_ahrs.samples import GnssSample, ImuSample, ParamValue
+from mav_ahrs.session import Session, drive_events
+from mav_ahrs.vehicle import ARDUPILOT_PARAMS
+
+
+class Rows:
+    """A session sink keeping what the live sinks read (the public estimate)."""
+
+    def __init__(self):
+        self.rows = []
+        self.reboots = 0
+
+    def on_estimate(self, e, status):
+        self.rows.append((e.time_s, *e.q_nb, status, e.alpha_m_s2, *e.gyro_bias_rad_s, *e.p_diag))
+
+    def on_reboot(self):
+        self.reboots += 1
+
+
+def both_paths(log, params):
+    expect = ARDUPILOT_PARAMS if log.autopilot_params else ()
+    fast = Session(params, expect=expect)
+    b, seg = fast.run_log(log)
+    sink = Rows()
+    slow = Session(params, expect=expect, sinks=[sink])
+    drive_events(slow, log.events())
+    ok = b.status >= 0
+    a = np.column_stack([b.t_s[ok], b.q_nb[ok], b.status[ok], b.alpha[ok], b.gyro_bias[ok], b.info[ok][:, L.I_PDIAG:L.I_PDIAG + 9]])
+    return a, np.array(sink.rows), fast, slow, seg, sink
+
+
+def reboot_log():
+    """The committed high-dynamic log twice, the second copy on a restarted clock, with a trim change and a
+    parameter in the middle of each part: a reboot, trim, GNSS and declination in one log."""
+    a = read_log(ROOT / "sitl_logs" / "high_dynamic.bin")
+    n = 4000
+    t2 = a.t_s[:n] - a.t_s[0] + 0.5  # the clock restarts near 0
+    lg = copy.copy(a)
+    lg.t_s = np.concatenate([a.t_s[:n], t2])
+    lg.gyr_rad_s = np.concatenate([a.gyr_rad_s[:n]] * 2)
+    lg.acc_m_s2 = np.concatenate([a.acc_m_s2[:n]] * 2)
+    lg.mag_gauss = np.concatenate([a.mag_gauss[:n]] * 2)
+    lg.has_mag = np.concatenate([a.has_mag[:n]] * 2)
+    g2 = a.gnss[:n].copy()
+    g2[:, 0] = g2[:, 0] - a.t_s[0] + 0.5
+    lg.gnss = np.concatenate([a.gnss[:n], g2])
+    lg.has_gnss = np.concatenate([a.has_gnss[:n]] * 2)
+    lg.has_gnss[n] = True  # a GNSS velocity arriving just before the sample that shows the reboot
+    lg.gnss[n] = (a.t_s[n - 1], 1.0, 0.0, 0.0)
+    lg.controls = list(a.controls) + [(1500, ParamValue("AHRS_TRIM_X", 0.05)), (n + 700, ParamValue("AHRS_TRIM_Y",
+                                                                                                    -0.03))]
+    return lg
+
+
+@pytest.mark.parametrize("name", ["high_dynamic.bin", "high_dynamic.tlog", "reboot", "copter33"])
+def test_batch_equals_events_one_at_a_time(name):
+    if name == "reboot":
+        log, p = reboot_log(), load_params("xsens_mti").replace(**{"options.gnss_accel": True})
+    elif name == "copter33":  # trim, COMPASS_AUTODEC (the fix 34 s in), GNSS, an IMU gap, a saturated sample
+        log, p = read_log(shared_log("copter33_log171.bin"), imu_instance=(0, 1)), load_params("default")
+    else:
+        log, p = read_log(ROOT / "sitl_logs" / name), load_params("default")
+    a, b, fast, slow, seg, sink = both_paths(log, p)
+    assert a.shape == b.shape and a.shape[0] > 1000
+    assert np.array_equal(a, b)
+    assert fast.est.stats == slow.est.stats and fast.n == slow.n
+    assert fast.declination_source == slow.declination_source and fast.est.trim_rad == slow.est.trim_rad
+    if name == "reboot":
+        assert fast.n.reboots == 1 and sink.reboots == 1 and seg[-1] == 1 and seg[3999] == 0
+        assert fast.est.trim_rad == (0.05, -0.03)
+    if name == "copter33":
+        assert "WMM" in fast.declination_source and fast.est.trim_rad != (0.0, 0.0)
+
+
+def test_gate_holds_samples_until_the_vehicle_is_known():
+    """Samples wait for COMPASS_DEC / AUTODEC / AHRS_TRIM; the first one fed already sees them.  Without answers
+    the gate opens after its timeout on the source clock; a GNSS velocity with no IMU time yet is dropped."""
+    p = load_params("xsens_mti")
+    sink = Rows()
+    s = Session(p, sinks=[sink], gate_timeout_s=3.0)
+    s.push(GnssSample((1.0, 0.0, 0.0)))
+    assert s.n.gnss_unstamped == 1
+    mag = (0.25, 0.0, 0.43)
+    for k in range(100):
+        s.push(ImuSample(10.0 + 0.01 * k, (0.0, 0.0, 0.0), (0.0, 0.0, -9.80665), mag), 10.0 + 0.01 * k)
+    assert not sink.rows and len(s.pending) == 100
+    for name, v in (("COMPASS_DEC", 0.2), ("COMPASS_AUTODEC", 0.0), ("AHRS_TRIM_X", np.radians(5.0))):
+        s.push(ParamValue(name, v))
+    assert not sink.rows
+    s.push(ParamValue("AHRS_TRIM_Y", 0.0))
+    assert len(sink.rows) == 100 and s.est.declination_rad == 0.2
+    roll = np.degrees(s.est.estimate().roll_rad)
+    assert roll == pytest.approx(-5.0, abs=0.05)  # a level board, 5° of roll trim: the vehicle rolls -5°
+    # no answers at all: the gate opens 3 s (source clock) after the first sample
+    t = Session(p, sinks=[Rows()], gate_timeout_s=3.0)
+    for k in range(400):
+        t.push(ImuSample(10.0 + 0.01 * k, (0.0, 0.0, 0.0), (0.0, 0.0, -9.80665), mag), 10.0 + 0.01 * k)
+    assert t.gate_open and not t.pending and len(t.sinks[0].rows) == 400
