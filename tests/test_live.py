@@ -244,7 +244,8 @@ def test_reboot_and_trim_live_equals_replay(tmp_path):
         q = np.array([float(live_rows[k][c]) for c in ("qw", "qx", "qy", "qz")])
         assert np.allclose([m.q1, m.q2, m.q3, m.q4], q, atol=2e-7)
     roll = np.array([float(r["roll_deg"]) for r in live_rows[-500:]])
-    assert np.abs(roll + 5.0).max() < 0.5  # the vehicle's roll, trim applied
+    board_roll = np.degrees(truth("stationary", 30, 7).euler_true_rad[:, 0]).mean()  # the board is not level
+    assert np.abs(roll - (board_roll - 5.0)).max() < 0.5  # the vehicle's roll, trim applied
     datt = np.array([m.value for m in lis.of("NAMED_VALUE_FLOAT") if m.name == "AHRS_DATT"])
     datt = datt[np.isfinite(datt)]
     assert datt.size > 20 and np.median(datt) < 2.5  # like with like (untrimmed it would sit at ≈ 5°)
