@@ -9,7 +9,7 @@ import math
 import sys
 from pathlib import Path
 
-from .core import layout as L
+from .core import state as L
 from .errors import EXIT_INTERRUPTED, MavAhrsError
 from .params import load_params
 

@@ -20,7 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .core import akf
-from .core import layout as L
+from .core import state as L
+from .core._jit import kernel_view
+from .core.state import COEF_DTYPE, STATE_DTYPE, new_state
 from .core.quat import quat_conj, quat_from_euler, quat_mul, quat_to_euler
 from .params import Params, derive_coefficients
 
@@ -30,10 +32,7 @@ class Estimate:
     """One output of the estimator (SI units; body FRD -> NED, quaternion w, x, y, z)."""
 
     time_s: float
-    q_nb: np.ndarray  # (4,) w, x, y, z
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float  # true heading, (-pi, pi]
+    q_nb: np.ndarray  # (4,) w, x, y, z: the vehicle body -> NED (trim applied)
     mode: str  # align | non-acc | low-acc | high-acc
     alpha_m_s2: float  # dynamic scalar | |f^b| - g | (eq. 25)
     gyro_bias_rad_s: np.ndarray  # (3,) Ĝ_b
@@ -46,6 +45,23 @@ class Estimate:
     gnss_aided: bool = False  # the δf rows are GNSS-aided (option gnss_accel)
 
     @property
+    def euler_rad(self) -> np.ndarray:
+        """(roll, pitch, yaw) rad of ``q_nb`` (ZYX; yaw the true heading in (−π, π])."""
+        return quat_to_euler(self.q_nb)
+
+    @property
+    def roll_rad(self) -> float:
+        return float(self.euler_rad[0])
+
+    @property
+    def pitch_rad(self) -> float:
+        return float(self.euler_rad[1])
+
+    @property
+    def yaw_rad(self) -> float:
+        return float(self.euler_rad[2])
+
+    @property
     def euler_deg(self) -> tuple[float, float, float]:
         return tuple(math.degrees(v) for v in (self.roll_rad, self.pitch_rad, self.yaw_rad))
 
@@ -55,15 +71,18 @@ class Estimate:
 
 
 class Estimator:
-    """Live, sample-by-sample AKF (Li & Wang 2013).  The mutable filter state is the kernel's arrays ``q`` (board
-    attitude), ``P``, ``gb``, ``gs``, ``s`` (scalar state, ``core.layout``) and the work space ``W``; ``coef`` holds
-    the coefficients derived from the params."""
+    """Live, sample-by-sample AKF (Li & Wang 2013).  All mutable filter state is one record, ``state``
+    (``core.state.FilterState``: ``st.q`` the board attitude, ``st.P``, ``st.gb``, ``st.gs``, …); ``coef`` holds
+    the coefficients derived from the params (``core.state.Coefficients``)."""
 
     def __init__(self, params: Params | None = None):
         self.params = params if params is not None else Params()
-        self.coef = derive_coefficients(self.params)
-        self.q, self.P, self.gb, self.gs, self.s, self.W = akf.new_state_arrays()
-        akf.reset_state(self.q, self.P, self.gb, self.gs, self.s, self.coef)
+        self.coef = derive_coefficients(self.params)  # core.state.Coefficients (a 1-element record array)
+        self.state = new_state()  # core.state.FilterState: all mutable filter state
+        self.st = self.state[0]  # its fields by name: est.st.q, .P, .gb, .alpha, ...
+        self._ks, self._kc = kernel_view(self.state, STATE_DTYPE), kernel_view(self.coef, COEF_DTYPE)  # the kernel's
+        self.v = self.state.view(np.ndarray).view(STATE_DTYPE)[0]  # the same fields, v["alpha"]: 6x faster reads
+        akf.reset_state(self._ks, self._kc)
         self.time_s = float("nan")
         d2r = math.pi / 180.0
         self.set_trim(self.params.sensor.trim_roll_deg * d2r, self.params.sensor.trim_pitch_deg * d2r)
@@ -71,7 +90,7 @@ class Estimator:
     # ------------------------------------------------------------------ configuration
     def set_declination(self, declination_rad: float) -> None:
         """Use this magnetic declination (east positive) from now on, e.g. the autopilot's COMPASS_DEC."""
-        self.coef[L.C_DECL] = float(declination_rad)
+        self.coef.decl[0] = float(declination_rad)
 
     def set_trim(self, roll_rad: float, pitch_rad: float) -> None:
         """Board → vehicle trim (ArduPilot AHRS_TRIM_X/Y, rad).  The filter runs in the IMU board's frame; every
@@ -87,33 +106,33 @@ class Estimator:
 
     @property
     def declination_rad(self) -> float:
-        return float(self.coef[L.C_DECL])
+        return float(self.coef.decl[0])
 
     def reset(self) -> None:
         """Start over with a new alignment (e.g. after an autopilot reboot); counters are kept."""
-        akf.reset_state(self.q, self.P, self.gb, self.gs, self.s, self.coef)
+        akf.reset_state(self._ks, self._kc)
 
     # ------------------------------------------------------------------ per-sensor updates
     def update_mag(self, mag_gauss) -> bool:
         """Queue a magnetometer sample (body, gauss) for the next IMU epoch.  Returns False if it was rejected:
         non-finite, or a norm outside ``sensor.mag_norm_min_gauss``..``mag_norm_max_gauss``."""
-        return bool(akf.process_mag(self.s, float(mag_gauss[0]), float(mag_gauss[1]), float(mag_gauss[2]),
-                                    self.coef))
+        return bool(akf.process_mag(self._ks, self._kc, float(mag_gauss[0]), float(mag_gauss[1]),
+                                    float(mag_gauss[2])))
 
     def update_gnss(self, t_s: float, vel_ned_m_s) -> bool:
         """A GNSS velocity (NED, m/s; v_D may be NaN) that arrived at IMU time ``t_s`` (option gnss_accel; without
         it the sample is counted and ignored).  Returns False if it was rejected (non-finite, out of order)."""
-        return bool(akf.process_gnss(self.s, float(t_s), float(vel_ned_m_s[0]), float(vel_ned_m_s[1]),
-                                     float(vel_ned_m_s[2]), self.coef))
+        return bool(akf.process_gnss(self._ks, self._kc, float(t_s), float(vel_ned_m_s[0]),
+                                     float(vel_ned_m_s[1]), float(vel_ned_m_s[2])))
 
     def update_imu(self, t_s: float, gyr_rad_s, acc_m_s2) -> int:
         """One IMU sample: time (s, the sensor's own clock), body rate (rad/s), specific force (m/s²).
 
-        Returns the kernel status (``layout.ST_*``): negative means the sample was skipped (non-finite, saturated,
+        Returns the kernel status (``core.state.ST_*``): negative means the sample was skipped (non-finite, saturated,
         time not increasing) and counted; the state is untouched then."""
-        st = akf.process_imu(self.q, self.P, self.gb, self.gs, self.s, self.W, float(t_s),
+        st = akf.process_imu(self._ks, self._kc, float(t_s),
                              float(gyr_rad_s[0]), float(gyr_rad_s[1]), float(gyr_rad_s[2]),
-                             float(acc_m_s2[0]), float(acc_m_s2[1]), float(acc_m_s2[2]), self.coef)
+                             float(acc_m_s2[0]), float(acc_m_s2[1]), float(acc_m_s2[2]))
         if st >= 0:
             self.time_s = float(t_s)
         return st
@@ -121,74 +140,69 @@ class Estimator:
     # ------------------------------------------------------------------ getters
     @property
     def aligned(self) -> bool:
-        return self.s[L.S_ALIGNED] != 0.0
+        return self.v["aligned"] != 0.0
 
     @property
     def mode(self) -> str:
-        return L.MODE_NAMES[int(self.s[L.S_MODE])]
+        return L.MODE_NAMES[int(self.v["mode"])]
 
     @property
     def alpha_m_s2(self) -> float:
-        return float(self.s[L.S_ALPHA])
+        return float(self.v["alpha"])
 
     @property
     def rest_detected(self) -> bool:
         """At rest (option rest_bias): the gyro bias is being updated from zero-rate measurements."""
-        return self.s[L.S_REST] != 0.0
+        return self.v["rest"] != 0.0
 
     @property
     def magnetic_disturbance_detected(self) -> bool:
         """The field's norm or dip is off its reference (option mag_reject): the heading row is skipped."""
-        return self.s[L.S_MAG_DIST] != 0.0
+        return self.v["mag_dist"] != 0.0
 
     @property
     def gnss_aided(self) -> bool:
         """The δf rows use the GNSS-velocity acceleration (option gnss_accel and a recent GNSS update)."""
-        return self.coef[L.C_GNSS] != 0.0 and self.s[L.S_T_LAST] - self.s[L.S_GNSS_T_USED] < self.coef[
-            L.C_GNSS_TIMEOUT]
+        co = self._kc[0]
+        return co["gnss"] != 0.0 and self.v["t_last"] - self.v["gnss_t_used"] < co["gnss_timeout"]
 
     @property
     def quaternion(self) -> np.ndarray:
         """q_nb of the vehicle body (trim applied)."""
-        return self.vehicle_quaternion(self.q)
+        return self.vehicle_quaternion(self.v["q"])
 
     @property
     def stats(self) -> dict:
         """Counters: accepted and skipped samples by reason, gaps, heading updates, gated innovations."""
-        s = self.s
+        s = self.v
         return {
-            "imu": int(s[L.S_N_IMU]),
-            "mag": int(s[L.S_N_MAG]),
-            "skipped_nonfinite": int(s[L.S_SKIP_NONFINITE]),
-            "skipped_saturated": int(s[L.S_SKIP_SATURATED]),
-            "skipped_time": int(s[L.S_SKIP_TIME]),
-            "skipped_mag": int(s[L.S_SKIP_MAG]),
-            "imu_gaps": int(s[L.S_IMU_GAPS]),  # IMU steps longer than timing.max_dt_s (not link gaps)
-            "heading_updates": int(s[L.S_N_HEAD_UPD]),
-            "gated": int(s[L.S_N_GATED]),
-            "rest_updates": int(s[L.S_N_REST_UPD]),
-            "mag_rejected": int(s[L.S_N_MAG_REJ]),
-            "gnss": int(s[L.S_N_GNSS]),
-            "skipped_gnss": int(s[L.S_SKIP_GNSS]),
-            "gnss_updates": int(s[L.S_N_GNSS_UPD]),
+            "imu": int(s["n_imu"]),
+            "mag": int(s["n_mag"]),
+            "skipped_nonfinite": int(s["skip_nonfinite"]),
+            "skipped_saturated": int(s["skip_saturated"]),
+            "skipped_time": int(s["skip_time"]),
+            "skipped_mag": int(s["skip_mag"]),
+            "imu_gaps": int(s["imu_gaps"]),  # IMU steps longer than timing.max_dt_s (not link gaps)
+            "heading_updates": int(s["n_head_upd"]),
+            "gated": int(s["n_gated"]),
+            "rest_updates": int(s["n_rest_upd"]),
+            "mag_rejected": int(s["n_mag_rej"]),
+            "gnss": int(s["n_gnss"]),
+            "skipped_gnss": int(s["skip_gnss"]),
+            "gnss_updates": int(s["n_gnss_upd"]),
         }
 
     def estimate(self) -> Estimate:
         """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics."""
-        q = self.vehicle_quaternion(self.q)
-        roll, pitch, yaw = (float(v) for v in quat_to_euler(q))
         return Estimate(
             time_s=self.time_s,
-            q_nb=q,
-            roll_rad=roll,
-            pitch_rad=pitch,
-            yaw_rad=yaw,
+            q_nb=self.vehicle_quaternion(self.v["q"]),
             mode=self.mode,
             alpha_m_s2=self.alpha_m_s2,
-            gyro_bias_rad_s=self.gb.copy(),
-            gyro_scale=self.gs.copy(),
-            rate_rad_s=self.s[L.S_W:L.S_W + 3].copy(),
-            p_diag=self.P.diagonal().copy(),
+            gyro_bias_rad_s=self.v["gb"].copy(),
+            gyro_scale=self.v["gs"].copy(),
+            rate_rad_s=self.v["w"].copy(),
+            p_diag=self.v["P"].diagonal().copy(),
             aligned=self.aligned,
             rest=self.rest_detected,
             mag_disturbed=self.magnetic_disturbance_detected,
@@ -201,7 +215,7 @@ class Estimator:
         if hi <= lo:
             return
         akf.run_batch(t[lo:hi], gyr[lo:hi], acc[lo:hi], mag[lo:hi], has_mag[lo:hi], gnss[lo:hi], has_gnss[lo:hi],
-                      self.q, self.P, self.gb, self.gs, self.s, self.W, self.coef, out_q[lo:hi], out_info[lo:hi])
+                      self._ks, self._kc, out_q[lo:hi], out_info[lo:hi])
         self.time_s = float(t[hi - 1])
         if self._trimmed:
             out_q[lo:hi] = self.vehicle_quaternion(out_q[lo:hi])
@@ -213,7 +227,7 @@ class BatchResult:
 
     t_s: np.ndarray  # (N,)
     q_nb: np.ndarray  # (N, 4)
-    info: np.ndarray  # (N, layout.N_INFO)
+    info: np.ndarray  # (N, core.state.N_INFO)
     stats: dict
 
     @property
@@ -270,7 +284,7 @@ def estimate_batch(t_s, gyr_rad_s, acc_m_s2, mag_gauss=None, has_mag=None, param
     est = estimator if estimator is not None else Estimator(params)
     out_q = np.empty((n, 4))
     out_info = np.empty((n, L.N_INFO))
-    akf.run_batch(t, gyr, acc, mag, hm, gv, hg, est.q, est.P, est.gb, est.gs, est.s, est.W, est.coef, out_q, out_info)
+    akf.run_batch(t, gyr, acc, mag, hm, gv, hg, est._ks, est._kc, out_q, out_info)
     if n:
         est.time_s = float(t[-1])
     out_q = est.vehicle_quaternion(out_q)

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from .conventions import GRAVITY_M_S2
-from .core import layout as L
+from .core import state as L
+from .core.state import new_coefficients
 from .errors import ParamsError
 
 def _params_dir() -> Path:
@@ -261,61 +262,63 @@ def load_params(name: str | Path | None = None) -> Params:
     return params_from_dict(data, str(path))
 
 
-def derive_coefficients(p: Params) -> np.ndarray:
-    """The kernel's coefficient array (layout.C_*) from ``Params``: SI units, variances, flags as 0/1."""
-    c = np.zeros(L.N_COEF)
+def derive_coefficients(p: Params) -> np.recarray:
+    """The kernel's coefficients (``core.state.Coefficients``, by name) from ``Params``: SI units, variances, flags
+    as 0/1."""
+    cr = new_coefficients()
+    c = cr[0]
     s, a, e, i = p.sensor, p.adaptive, p.environment, p.init
     d2r = math.pi / 180.0
-    c[L.C_G] = e.gravity_m_s2
-    c[L.C_STRATEGY] = L.STRATEGIES[p.strategy]
-    c[L.C_ARW2] = s.gyro_arw_rad_s_sqrt_hz ** 2
-    c[L.C_RRW2] = s.gyro_rrw_rad_s2_sqrt_hz ** 2
-    c[L.C_SFS2] = s.gyro_scale_stability_per_sqrt_s ** 2
+    c.g = e.gravity_m_s2
+    c.strategy = L.STRATEGIES[p.strategy]
+    c.arw2 = s.gyro_arw_rad_s_sqrt_hz ** 2
+    c.rrw2 = s.gyro_rrw_rad_s2_sqrt_hz ** 2
+    c.sfs2 = s.gyro_scale_stability_per_sqrt_s ** 2
     for k in range(3):
-        c[L.C_SA2 + k] = s.acc_std_m_s2[k] ** 2
-    c[L.C_SPSI2] = (s.compass_std_deg * d2r) ** 2
-    c[L.C_K] = a.k
-    c[L.C_THACC] = a.th_acc_m_s2
-    c[L.C_THL] = a.th_large
-    c[L.C_DECL] = e.declination_deg * d2r
+        c.sa2[k] = s.acc_std_m_s2[k] ** 2
+    c.spsi2 = (s.compass_std_deg * d2r) ** 2
+    c.k = a.k
+    c.th_acc = a.th_acc_m_s2
+    c.th_l = a.th_large
+    c.decl = e.declination_deg * d2r
     if e.earth_rate:
         omega = 7.292115e-5  # rad/s
         lat = e.latitude_deg * d2r
-        c[L.C_WIE], c[L.C_WIE + 1], c[L.C_WIE + 2] = omega * math.cos(lat), 0.0, -omega * math.sin(lat)
-    c[L.C_ALIGN_WIN] = i.align_window_s
-    c[L.C_ALIGN_BIAS] = 1.0 if i.align_gyro_bias else 0.0
-    c[L.C_ALIGN_GYR_STD] = i.still_gyro_std_rad_s
-    c[L.C_ALIGN_ACC_STD] = i.still_acc_std_m_s2
-    c[L.C_P0_TILT2] = (i.tilt_std_deg * d2r) ** 2
-    c[L.C_P0_HEAD2] = (i.heading_std_deg * d2r) ** 2
-    c[L.C_P0_BIAS2] = s.gyro_bias_init_rad_s ** 2
-    c[L.C_P0_SCALE2] = s.gyro_scale_init ** 2
-    c[L.C_GYR_RANGE] = s.gyro_range_rad_s
-    c[L.C_ACC_RANGE] = s.acc_range_m_s2
-    c[L.C_MAG_MIN] = s.mag_norm_min_gauss
-    c[L.C_MAG_MAX] = s.mag_norm_max_gauss
-    c[L.C_MAX_DT] = p.timing.max_dt_s
-    c[L.C_ALPHA0] = math.sqrt(sum(v * v for v in s.acc_std_m_s2))  # §3.3.2 non-acceleration bound
-    c[L.C_HEAD_MIN_HORIZ] = 0.05
-    c[L.C_ACC_GATE] = a.acc_gate_sigma
-    c[L.C_HEAD_GATE] = a.heading_gate_sigma
+        c.wie[0], c.wie[1], c.wie[2] = omega * math.cos(lat), 0.0, -omega * math.sin(lat)
+    c.align_win = i.align_window_s
+    c.align_bias = 1.0 if i.align_gyro_bias else 0.0
+    c.align_gyr_std = i.still_gyro_std_rad_s
+    c.align_acc_std = i.still_acc_std_m_s2
+    c.p0_tilt2 = (i.tilt_std_deg * d2r) ** 2
+    c.p0_head2 = (i.heading_std_deg * d2r) ** 2
+    c.p0_bias2 = s.gyro_bias_init_rad_s ** 2
+    c.p0_scale2 = s.gyro_scale_init ** 2
+    c.gyr_range = s.gyro_range_rad_s
+    c.acc_range = s.acc_range_m_s2
+    c.mag_min = s.mag_norm_min_gauss
+    c.mag_max = s.mag_norm_max_gauss
+    c.max_dt = p.timing.max_dt_s
+    c.alpha0 = math.sqrt(sum(v * v for v in s.acc_std_m_s2))  # §3.3.2 non-acceleration bound
+    c.head_min_horiz = 0.05
+    c.acc_gate = a.acc_gate_sigma
+    c.head_gate = a.heading_gate_sigma
     o = p.options
-    c[L.C_HEAD_TILT] = float(HEADING_TILT_SOURCES.index(o.heading_tilt))
-    c[L.C_ALPHA_MODE] = float(DYNAMIC_SCALARS.index(o.dynamic_scalar))
-    c[L.C_REST_BIAS] = 1.0 if o.rest_bias else 0.0
-    c[L.C_REST_GYR] = o.rest_gyro_rad_s
-    c[L.C_REST_ACC] = o.rest_acc_m_s2
-    c[L.C_REST_TIME] = o.rest_time_s
-    c[L.C_REST_R] = o.rest_rate_std_rad_s ** 2
-    c[L.C_MAG_REJECT] = 1.0 if o.mag_reject else 0.0
-    c[L.C_MAG_NORM_THR] = o.mag_norm_tol
-    c[L.C_MAG_DIP_THR] = o.mag_dip_tol_deg * d2r
-    c[L.C_MAG_NEW_FIELD] = o.mag_new_field_s
-    c[L.C_ACC_LP] = o.acc_lowpass_s
-    c[L.C_GNSS] = 1.0 if o.gnss_accel else 0.0
-    c[L.C_GNSS_LAG] = o.gnss_latency_s
-    c[L.C_GNSS_R] = o.gnss_acc_std_m_s2 ** 2
-    c[L.C_GNSS_TIMEOUT] = o.gnss_timeout_s
-    c[L.C_GNSS_GATE] = o.gnss_gate_sigma
-    c[L.C_GNSS_MAX_DT] = o.gnss_max_pair_s
-    return c
+    c.head_tilt = float(HEADING_TILT_SOURCES.index(o.heading_tilt))
+    c.alpha_mode = float(DYNAMIC_SCALARS.index(o.dynamic_scalar))
+    c.rest_bias = 1.0 if o.rest_bias else 0.0
+    c.rest_gyr = o.rest_gyro_rad_s
+    c.rest_acc = o.rest_acc_m_s2
+    c.rest_time = o.rest_time_s
+    c.rest_r = o.rest_rate_std_rad_s ** 2
+    c.mag_reject = 1.0 if o.mag_reject else 0.0
+    c.mag_norm_thr = o.mag_norm_tol
+    c.mag_dip_thr = o.mag_dip_tol_deg * d2r
+    c.mag_new_field = o.mag_new_field_s
+    c.acc_lp = o.acc_lowpass_s
+    c.gnss = 1.0 if o.gnss_accel else 0.0
+    c.gnss_lag = o.gnss_latency_s
+    c.gnss_r = o.gnss_acc_std_m_s2 ** 2
+    c.gnss_timeout = o.gnss_timeout_s
+    c.gnss_gate = o.gnss_gate_sigma
+    c.gnss_max_dt = o.gnss_max_pair_s
+    return cr

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .core import layout as L
+from .core import state as L
 from .estimator import BatchResult, Estimator
 from .params import Params
 from .samples import (REBOOT_BACKSTEP_S, AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValue, Reboot,

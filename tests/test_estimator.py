@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, simulate_arrays
-from mav_ahrs.core import layout as L
+from mav_ahrs.core import state as L
 from mav_ahrs.estimator import Estimator, estimate_batch
 
 
@@ -34,8 +34,8 @@ def test_output_is_always_a_unit_quaternion_and_P_spd(mti):
     r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, estimator=est)
     assert np.isfinite(r.q_nb).all()
     assert np.allclose(np.linalg.norm(r.q_nb, axis=1), 1.0, atol=1e-12)
-    assert np.allclose(est.P, est.P.T, atol=0.0)
-    assert np.linalg.eigvalsh(est.P).min() > 0
+    assert np.allclose(est.st.P, est.st.P.T, atol=0.0)
+    assert np.linalg.eigvalsh(est.st.P).min() > 0
 
 
 def test_bad_samples_are_skipped_counted_and_never_reach_the_state(mti):
@@ -113,26 +113,41 @@ def test_tilt_is_limited_by_the_accelerometer_bias(mti):
     assert np.allclose(err[:2], expected, atol=math.radians(0.04))  # ...and the filter converges onto it
 
 
-@pytest.mark.parametrize("scenario,seed", [("stationary", 41)])
-def test_pure_python_kernel_matches_numba(mti, scenario, seed):
-    """The kernel runs unchanged without numba (MAV_AHRS_NO_NUMBA=1): same numbers."""
+ALL_OPTIONS = {"options.rest_bias": True, "options.mag_reject": True, "options.acc_lowpass_s": 0.5,
+               "options.gnss_accel": True, "options.heading_tilt": "filter", "options.dynamic_scalar": "residual",
+               "adaptive.acc_gate_sigma": 5.0, "adaptive.heading_gate_sigma": 5.0, "options.gnss_gate_sigma": 5.0,
+               "environment.earth_rate": True, "environment.latitude_deg": -35.0}
+
+
+def test_pure_python_kernel_matches_numba(tmp_path):
+    """The kernel runs unchanged without numba (MAV_AHRS_NO_NUMBA=1): with every option on, a whole simulated log
+    (GNSS included) replays through the session to bit-identical outputs."""
+    from mav_ahrs.params import load_params
+    from mav_ahrs.tune import params_yaml
+
+    log = tmp_path / "hd.bin"
+    cp = subprocess.run([sys.executable, "-m", "mav_ahrs.cli", "simulate", "--scenario", "high-dynamic",
+                         "--duration", "12", "--seed", "4", "--out", str(log)], cwd=ROOT, capture_output=True,
+                        text=True, timeout=120)
+    assert cp.returncode == 0, cp.stderr
+    pf = tmp_path / "all.yaml"
+    pf.write_text(params_yaml(load_params("xsens_mti").replace(**ALL_OPTIONS), "every option"))
     code = (
-        "import sys, numpy as np; sys.path.insert(0, 'tests');"
-        "from conftest import simulate_arrays; from mav_ahrs.params import load_params;"
-        "from mav_ahrs.estimator import estimate_batch; from mav_ahrs.core._jit import JIT_ENABLED;"
-        "p = load_params('xsens_mti');"
-        f"d, m, h = simulate_arrays('{scenario}', {seed}, p, duration_s=3);"
-        "r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, m, h, p);"
-        "np.save(sys.argv[1], r.q_nb); print(JIT_ENABLED)"
+        "import sys, numpy as np; from mav_ahrs.params import load_params; from mav_ahrs.io.mavlog import read_log;"
+        "from mav_ahrs.pipeline import replay_log; from mav_ahrs.core._jit import JIT_ENABLED;"
+        "r = replay_log(read_log(sys.argv[2]), load_params(sys.argv[3]));"
+        "np.save(sys.argv[1], np.column_stack([r.batch.q_nb, r.batch.info])); print(JIT_ENABLED, r.batch.stats)"
     )
-    outs = {}
+    outs, stats = {}, {}
     for flag in ("0", "1"):
-        path = ROOT / f".pytest_cache_q_{flag}.npy"
+        path = tmp_path / f"q_{flag}.npy"
         env = dict(os.environ, MAV_AHRS_NO_NUMBA=flag)
-        cp = subprocess.run([sys.executable, "-c", code, str(path)], cwd=ROOT, env=env, capture_output=True,
-                            text=True, timeout=300)
+        cp = subprocess.run([sys.executable, "-c", code, str(path), str(log), str(pf)], cwd=ROOT, env=env,
+                            capture_output=True, text=True, timeout=300)
         assert cp.returncode == 0, cp.stderr
-        assert cp.stdout.strip() == ("True" if flag == "0" else "False")
+        jit, stats[flag] = cp.stdout.strip().split(" ", 1)
+        assert jit == ("True" if flag == "0" else "False")
         outs[flag] = np.load(path)
-        path.unlink()
-    assert np.allclose(outs["0"], outs["1"], atol=1e-12)
+    assert outs["0"].shape[0] == 1201 and np.array_equal(outs["0"], outs["1"])
+    assert stats["0"] == stats["1"] and "'gnss_updates': 0" not in stats["0"] and "'rest_updates': 0" not in \
+        stats["0"]

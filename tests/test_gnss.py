@@ -26,17 +26,36 @@ def gnss_residual(q_true, psi, a_n):
 @pytest.mark.parametrize("a_n", [(0, 0, 0), (3.0, -2.0, 0.5), (-6.0, 4.0, -1.0)])
 @pytest.mark.parametrize("roll,pitch,yaw", [(0, 0, 0), (20, -15, 70), (-35, 30, -140)])
 def test_gnss_rows_include_the_heading_coupling(a_n, roll, pitch, yaw):
-    """h_N = [0, f_D, −f_E], h_E = [−f_D, 0, f_N] (gnss_update): with f = (0, 0, −g) eq. 20's rows; with a horizontal
-    acceleration Ψ_D enters, which is what makes heading observable from GNSS."""
+    """The kernel's GNSS rows (``gnss._pair_update``) are the Jacobian of the residual model: h_N = [0, f_D, −f_E],
+    h_E = [−f_D, 0, f_N]; with f = (0, 0, −g) eq. 20's rows, with a horizontal acceleration Ψ_D enters, which is
+    what makes heading observable from GNSS.  The rows are read back from the kernel's own update: from x = 0 with
+    P = p I and a large r, one residual z_N (z_E = 0) moves the attitude error by ≈ p h_Nᵀ z_N / r."""
+    from mav_ahrs.core.gnss import _pair_update
+    from mav_ahrs.core.state import new_coefficients, new_state
+
     q = quat_from_euler(*np.radians([roll, pitch, yaw]))
     f = np.asarray(a_n, float) - [0, 0, G]
-    H = np.array([[0.0, f[2], -f[1]], [-f[2], 0.0, f[0]]])
     J = np.zeros((2, 3))
     for k in range(3):
         d = np.zeros(3)
         d[k] = 1e-6
         J[:, k] = (gnss_residual(q, d, a_n) - gnss_residual(q, -d, a_n)) / 2e-6
-    assert np.allclose(J, H, atol=1e-4), (J, H)
+    H_kernel = np.zeros((2, 3))
+    p, r, z, span = 1e-4, 1e4, 0.3, 0.2
+    for row in range(2):
+        state, coef = new_state(), new_coefficients()
+        st, co = state[0], coef[0]
+        co.g, co.gnss_r = G, r
+        for i in range(9):
+            st.P[i, i] = p
+        st.gnss_v_prev[:] = 0.0
+        st.gnss_v[:2] = (f[:2] + (z if row == 0 else 0.0, z if row == 1 else 0.0)) * span  # a = f̄ + z on one row
+        x = np.zeros(9)
+        _pair_update.py_func(st, co, x, span, *(f * span))  # f̄ = f over the pair
+        H_kernel[row] = x[:3] / (p * z / r)
+        assert st.n_gnss_upd == 1.0
+    assert np.allclose(H_kernel, J, atol=1e-3 * max(1.0, np.abs(J).max())), (H_kernel, J)
+    assert np.allclose(J, [[0.0, f[2], -f[1]], [-f[2], 0.0, f[0]]], atol=1e-4)
 
 
 H_N = 0.5 * np.array([math.cos(math.radians(60)), 0.0, math.sin(math.radians(60))])
@@ -141,7 +160,7 @@ def test_gnss_accel_helps_in_the_simulated_high_dynamic_log():
 def test_trim_turns_the_board_attitude_into_the_vehicle_attitude():
     est = Estimator(load_params("xsens_mti"))
     est.set_trim(math.radians(1.2), math.radians(-0.5))
-    est.q[:] = quat_from_euler(0.0, 0.0, 0.3)  # the board is level
+    est.st.q[:] = quat_from_euler(0.0, 0.0, 0.3)  # the board is level
     roll, pitch, yaw = est.estimate().euler_deg
     assert roll == pytest.approx(-1.2, abs=1e-3) and pitch == pytest.approx(0.5, abs=1e-2)
     assert np.linalg.norm(est.quaternion) == pytest.approx(1.0)

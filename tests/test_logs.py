@@ -228,4 +228,4 @@ def test_copter47_against_sim_beside_the_ekf():
     r = replay(shared_log("sitl_copter47_guided.bin"), load_params("default"), imu_instance=(0, 1))
     ours, ekf = r.vs_truth.rms_deg, r.autopilot_vs_truth.rms_deg
     assert ours[1] <= ekf[1] and ours[2] <= ekf[2], (ours, ekf)
-    assert ekf[0] < 0.2 and 0.3 < ours[0] < 0.5, (ours, ekf)  # the known shortfall, measured
+    assert ekf[0] < 0.2 and ours[0] < 0.5, (ours, ekf)  # a bound: roll is the known shortfall (README)

@@ -64,21 +64,23 @@ def test_kernel_residual_signs_match_H():
     """The kernel's own update moves the attitude towards the truth: a tilted, yawed computed frame corrected by
     one measurement update with a small R recovers the truth (closed loop q ← q{Ψ} ⊗ q)."""
     from mav_ahrs.core import akf
-    from mav_ahrs.core.layout import N_COEF
+    from mav_ahrs.core.align import init_covariance
+    from mav_ahrs.core.state import new_state
     from mav_ahrs.params import Params, derive_coefficients
 
     p = Params().replace(**{"sensor.acc_std_m_s2": [1e-4] * 3, "sensor.compass_std_deg": 1e-4})
     coef = derive_coefficients(p)
-    assert coef.size == N_COEF
     q_true = quat_from_euler(0.2, -0.3, 1.0)
     psi = np.radians([0.5, -0.4, 0.8])
-    q, P, gb, gs, s, W = akf.new_state_arrays()
-    akf.init_covariance(P, coef)
-    q[:] = quat_mul(quat_from_rotvec(-psi), q_true)
+    state = new_state()
+    st = state[0]
+    init_covariance(st.P, coef[0])
+    st.q[:] = quat_mul(quat_from_rotvec(-psi), q_true)
     C = quat_to_dcm(q_true)
     f_b = C.T @ [0, 0, -G]
-    akf.process_mag(s, *(C.T @ H_N), coef)
-    akf.measurement_update(q, P, gb, gs, s, W, *f_b, True, coef)
+    akf.process_mag(state, coef, *(C.T @ H_N))
+    akf.measurement_update(st, coef[0], *f_b, True)
+    q = st.q
     def angle_deg(qa):
         d = quat_mul(qa, q_true * [1, -1, -1, -1])
         return 2 * math.degrees(math.acos(min(1.0, abs(d[0]))))

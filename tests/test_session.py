@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, shared_log
-from mav_ahrs.core import layout as L
+from mav_ahrs.core import state as L
 from mav_ahrs.io.mavlog import read_log
 from mav_ahrs.params import load_params
 from mav_ahrs.samples import GnssSample, ImuSample, ParamValue

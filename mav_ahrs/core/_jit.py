@@ -30,3 +30,14 @@ def njit_inline(func):
     if JIT_ENABLED:
         return _numba.njit(cache=True, nogil=True, fastmath=False, inline="always")(func)
     return func
+
+
+def kernel_view(records, dtype):
+    """What the kernel is handed for a record array of ``dtype`` (``core.state``): a plain structured ndarray of
+    that dtype under numba (its dispatcher types a recarray, or an ndarray of ``np.record`` dtype, 5-20x slower per
+    call), the recarray itself in plain Python (attribute access by name).  Both share the record's memory."""
+    if JIT_ENABLED:
+        import numpy as np
+
+        return records.view(np.ndarray).view(dtype)
+    return records

@@ -26,15 +26,19 @@ def accel_tilt(ax, ay, az):
 
 
 @njit
-def tilt_compensated_heading(pitch, roll, mx, my, mz):
-    """Magnetic heading ψ_c (rad) of the body field H^b given pitch θ and roll γ (eqs. 3, 5, 6).
-
-    H^n = C_{b,pr}^n H^b with C_{b,pr}^n = R_y(θ) R_x(γ) (eq. 5); ψ_c = atan2(−H^n_y, H^n_x) (eq. 6, quadrant kept).
-    """
+def level_field(pitch, roll, mx, my, mz):
+    """Horizontal components (H^n_x, H^n_y) of the body field H^b levelled by pitch θ and roll γ (eqs. 3, 5):
+    H^n = C_{b,pr}^n H^b with C_{b,pr}^n = R_y(θ) R_x(γ)."""
     cp, sp = math.cos(pitch), math.sin(pitch)
     cr, sr = math.cos(roll), math.sin(roll)
-    hx = cp * mx + sr * sp * my + cr * sp * mz
-    hy = cr * my - sr * mz
+    return cp * mx + sr * sp * my + cr * sp * mz, cr * my - sr * mz
+
+
+@njit
+def tilt_compensated_heading(pitch, roll, mx, my, mz):
+    """Magnetic heading ψ_c (rad) of the body field H^b given pitch θ and roll γ (eqs. 3, 5, 6):
+    ψ_c = atan2(−H^n_y, H^n_x) (eq. 6, quadrant kept)."""
+    hx, hy = level_field(pitch, roll, mx, my, mz)
     return math.atan2(-hy, hx)
 
 

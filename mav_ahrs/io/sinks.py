@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import layout as L
+from ..core import state as L
 from ..core.quat import quat_to_euler
 from ..errors import MavAhrsError
 
@@ -46,7 +46,7 @@ class CsvSink:
         self.rows += 1
 
     def on_estimate(self, e, status: int) -> None:
-        self.write(e.time_s, e.q_nb, (e.roll_rad, e.pitch_rad, e.yaw_rad), MODE_IDS[e.mode], e.alpha_m_s2,
+        self.write(e.time_s, e.q_nb, e.euler_rad, MODE_IDS[e.mode], e.alpha_m_s2,
                    e.gyro_bias_rad_s, e.p_diag[2], status)
 
     def close(self) -> None:

@@ -1,0 +1,67 @@
+"""Adaptive R (§3.3.2): the dynamic scalar α, the modes and R of eqs. 23–27, and the three strategies."""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+from .state import MODE_HIGH_ACC, MODE_LOW_ACC, MODE_NON_ACC, STRAT_LIWANG2013, STRAT_MUNGUIA2011, STRAT_WANG2004
+
+
+@njit
+def dynamic_scalar(co, fn, fe, fd, fnorm):
+    """α (m/s²): | |f^b| − g | (eq. 25), or with ``dynamic_scalar: residual`` |C_b^{nc} f^b − (0, 0, −g)|, which
+    also sees horizontal accelerations."""
+    g = co.g
+    if co.alpha_mode != 0.0:
+        return math.sqrt(fn * fn + fe * fe + (fd + g) * (fd + g))
+    return abs(fnorm - g)  # eq. 25 read as | |f^b| − g |
+
+
+@njit
+def accel_variance_nav(C, co):
+    """σ_fN², σ_fE² = diag(C Σ_b Cᵀ)[N, E] (eq. 24) for per-axis body variances Σ_b."""
+    sa0, sa1, sa2 = co.sa2[0], co.sa2[1], co.sa2[2]
+    rn0 = C[0, 0] * C[0, 0] * sa0 + C[0, 1] * C[0, 1] * sa1 + C[0, 2] * C[0, 2] * sa2
+    re0 = C[1, 0] * C[1, 0] * sa0 + C[1, 1] * C[1, 1] * sa1 + C[1, 2] * C[1, 2] * sa2
+    return rn0, re0
+
+
+@njit
+def adaptive_r(alpha, rn0, re0, rpsi0, co, out):
+    """R diagonal (δf_N, δf_E, δψ) into ``out`` and the mode for the dynamic scalar α (§3.3.2).  Returns the mode.
+
+    liwang2013 (AKF_III): α ≤ √(σx²+σy²+σz²): R of eqs. 23–24; ≤ Th_acc: eq. 26 (+kα², +kα², +k(α/g)²);
+      above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS).
+    wang2004 (AKF_I): the accelerometer rows switched off above Th_acc (R = Th_L), else eqs. 23–24; the heading row
+      keeps the static compass variance whatever the dynamics ("heading not considered").
+    munguia2011 (AKF_II): additive kα² on the accelerometer rows only, no cut-off; heading row static.
+    fixed: eqs. 23–24 always.
+    """
+    strat = int(co.strategy)
+    k = co.k
+    th = co.th_acc
+    thl = co.th_l
+    g = co.g
+    out[0], out[1], out[2] = rn0, re0, rpsi0
+    mode = MODE_NON_ACC
+    if strat == STRAT_LIWANG2013:
+        if alpha > th:
+            mode = MODE_HIGH_ACC
+            out[0], out[1], out[2] = thl, thl, thl  # eq. 27
+        elif alpha > co.alpha0:
+            mode = MODE_LOW_ACC
+            a2 = k * alpha * alpha  # eq. 26
+            out[0] = rn0 + a2
+            out[1] = re0 + a2
+            out[2] = rpsi0 + k * (alpha / g) * (alpha / g)
+    elif strat == STRAT_WANG2004:
+        if alpha > th:
+            mode = MODE_HIGH_ACC
+            out[0], out[1] = thl, thl
+    elif strat == STRAT_MUNGUIA2011:
+        if alpha > co.alpha0:
+            mode = MODE_LOW_ACC
+            a2 = k * alpha * alpha
+            out[0] = rn0 + a2
+            out[1] = re0 + a2
+    return mode

@@ -1,0 +1,106 @@
+"""Initial alignment: the electronic compass (eqs. 2 and 6 + declination) averaged over a window, and the
+initial gyro bias when the window was still."""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+from .compass import accel_tilt, tilt_compensated_heading
+from .quat import euler_to_quat_into
+from .state import MODE_NON_ACC, ST_ALIGNED, ST_ALIGNING
+
+
+@njit
+def init_covariance(P, co):
+    """P0 = diag(tilt², tilt², heading², bias² ×3, scale² ×3)."""
+    for i in range(9):
+        for j in range(9):
+            P[i, j] = 0.0
+    P[0, 0] = co.p0_tilt2
+    P[1, 1] = co.p0_tilt2
+    P[2, 2] = co.p0_head2
+    for i in range(3, 6):
+        P[i, i] = co.p0_bias2
+    for i in range(6, 9):
+        P[i, i] = co.p0_scale2
+
+
+@njit
+def clear_alignment(st):
+    st.al_n = 0.0
+    st.al_t0 = 0.0
+    st.al_nmag = 0.0
+    for i in range(3):
+        st.al_acc[i] = 0.0
+        st.al_mag[i] = 0.0
+        st.al_gyr[i] = 0.0
+        st.al_gyr2[i] = 0.0
+        st.al_acc2[i] = 0.0
+
+
+@njit
+def alignment_attitude(st, co):
+    """Attitude of the electronic compass from the window's mean f^b and H^b (eqs. 2 and 6 + declination)."""
+    n = st.al_n
+    ax, ay, az = st.al_acc[0] / n, st.al_acc[1] / n, st.al_acc[2] / n
+    pitch, roll = accel_tilt(ax, ay, az)
+    yaw = 0.0
+    if st.al_nmag > 0:
+        nm = st.al_nmag
+        yaw = tilt_compensated_heading(pitch, roll, st.al_mag[0] / nm, st.al_mag[1] / nm,
+                                       st.al_mag[2] / nm) + co.decl
+    euler_to_quat_into(roll, pitch, yaw, st.q)
+
+
+@njit
+def align_step(st, co, t, gx, gy, gz, ax, ay, az):
+    """Accumulate one sample of the initial alignment; finish when the window is full and a compass sample exists."""
+    if st.al_n == 0.0:
+        st.al_t0 = t
+    st.al_n += 1.0
+    f = (ax, ay, az)
+    w = (gx, gy, gz)
+    for i in range(3):
+        st.al_acc[i] += f[i]
+        st.al_acc2[i] += f[i] * f[i]
+        st.al_gyr[i] += w[i]
+        st.al_gyr2[i] += w[i] * w[i]
+    if st.mag_pending != 0.0:
+        st.al_mag[0] += st.mag[0]
+        st.al_mag[1] += st.mag[1]
+        st.al_mag[2] += st.mag[2]
+        st.al_nmag += 1.0
+        st.mag_pending = 0.0
+    alignment_attitude(st, co)  # provisional attitude, refined as the window fills
+    st.w[0] = gx
+    st.w[1] = gy
+    st.w[2] = gz
+    if t - st.al_t0 + 1e-9 < co.align_win or st.al_nmag < 1.0:
+        return ST_ALIGNING
+    n = st.al_n
+    bias_set = False
+    if co.align_bias != 0.0 and n >= 2.0:
+        still = True
+        for i in range(3):
+            m = st.al_gyr[i] / n
+            var = max(st.al_gyr2[i] / n - m * m, 0.0)
+            if math.sqrt(var) > co.align_gyr_std:
+                still = False
+            ma = st.al_acc[i] / n
+            vara = max(st.al_acc2[i] / n - ma * ma, 0.0)
+            if math.sqrt(vara) > co.align_acc_std:
+                still = False
+        if still:
+            bias_set = True
+            for i in range(3):
+                st.gb[i] = st.al_gyr[i] / n
+                st.w[i] = st.w[i] - st.gb[i]
+    P = st.P
+    init_covariance(P, co)
+    if bias_set:
+        # the mean over the window leaves an uncertainty of σ_gyro/√n; keep P honest but not over-confident
+        for i in range(3, 6):
+            P[i, i] = min(co.p0_bias2, max(co.arw2 / max(t - st.al_t0, 1e-3), 1e-10) * 4.0)
+    st.aligned = 1.0
+    st.mode = MODE_NON_ACC
+    return ST_ALIGNED

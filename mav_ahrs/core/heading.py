@@ -1,0 +1,54 @@
+"""The compass heading row δψ (eqs. 2–6, 18, 20)."""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+from .compass import accel_tilt, level_field
+from .kalman import scalar_update
+from .magrej import magnetic_disturbance
+
+
+@njit
+def wrap_angle(a):
+    """Wrap to (−π, π]."""
+    two_pi = 2.0 * math.pi
+    w = a - two_pi * math.floor((a + math.pi) / two_pi)
+    if w <= -math.pi:
+        w += two_pi
+    elif w > math.pi:
+        w -= two_pi
+    return w
+
+
+@njit
+def heading_row(st, co, x, C, ax, ay, az):
+    """δψ = ψ̂ − ψ_c (eq. 18): ψ̂ from C_b^{nc}, ψ_c the tilt-compensated compass heading of the pending
+    magnetometer sample plus declination, wrapped to (−π, π]; h = −e_2 (eq. 20: δψ = −Ψ_D).
+
+    The field is levelled with the accelerometer's tilt (eq. 2, the paper) or, with ``heading_tilt: filter``, the
+    filter's own.  Skipped when too little of the field is horizontal (near a magnetic pole, or pitch ±90° with the
+    field along the body's x axis, eq. 6 is meaningless), while ``mag_reject`` sees a disturbance, or beyond
+    ``heading_gate_sigma``."""
+    mx, my, mz = st.mag[0], st.mag[1], st.mag[2]
+    if co.head_tilt != 0.0:
+        pitch = math.asin(max(-1.0, min(1.0, -C[2, 0])))
+        roll = math.atan2(C[2, 1], C[2, 2])
+    else:
+        pitch, roll = accel_tilt(ax, ay, az)  # eq. 2
+    hx, hy = level_field(pitch, roll, mx, my, mz)  # eqs. 3, 5
+    hnorm = math.sqrt(mx * mx + my * my + mz * mz)
+    if not math.sqrt(hx * hx + hy * hy) > co.head_min_horiz * hnorm:
+        return
+    if co.mag_reject != 0.0 and magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
+        return
+    psi_c = math.atan2(-hy, hx) + co.decl  # eq. 6 + declination
+    psi_hat = math.atan2(C[1, 0], C[0, 0])
+    dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
+    st.head_res = dpsi
+    gate = co.head_gate
+    if gate > 0.0 and abs(dpsi) > gate * math.sqrt(st.P[2, 2] + st.R[2]):
+        st.n_gated += 1.0
+        return
+    scalar_update(st.P, x, st.work, 2, -1.0, dpsi, st.R[2])
+    st.n_head_upd += 1.0

@@ -1,0 +1,29 @@
+"""Option ``rest_bias``: zero-rate updates of the gyro bias at rest (the paper's future work)."""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+from .kalman import scalar_update
+
+
+@njit
+def rest_update(st, co, x, dyn):
+    """Rest = |ω − Ĝ_b| and | |f| − g | (``dyn``) below their thresholds for ``rest_time`` s; then
+    z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis."""
+    t = st.t_last
+    wx, wy, wz = st.w[0], st.w[1], st.w[2]
+    still = math.sqrt(wx * wx + wy * wy + wz * wz) < co.rest_gyr and dyn < co.rest_acc
+    if not still:
+        st.rest_t0 = math.nan
+        st.rest = 0.0
+        return
+    if math.isnan(st.rest_t0):
+        st.rest_t0 = t
+    if t - st.rest_t0 < co.rest_time:
+        return
+    st.rest = 1.0
+    r = co.rest_r
+    for i in range(3):
+        scalar_update(st.P, x, st.work, 3 + i, 1.0, st.w[i] * (1.0 + st.gs[i]), r)
+    st.n_rest_upd += 1.0

@@ -1,0 +1,132 @@
+"""The kernel's data by name: the filter state, the coefficients and the batch output columns.
+
+numba compiles record (structured) types, so the hot path reads ``st.P``, ``st.alpha`` or ``co.th_acc`` instead
+of hand-numbered indices.  ``FilterState`` holds *all* mutable filter state (vqf's state object) and the work
+space; ``Coefficients`` the values derived once from ``Params`` (``params.derive_coefficients``).  Each concept
+lists its own fields next to its code's name; a new option adds its fields here and nowhere else.
+Counters are float64 like everything else (the record is one flat block of doubles).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# ---- strategies (paper Tables 3/4) ----
+STRAT_LIWANG2013 = 0  # AKF_III, the paper's filter
+STRAT_WANG2004 = 1  # AKF_I
+STRAT_MUNGUIA2011 = 2  # AKF_II
+STRAT_FIXED = 3  # no adaptation
+STRATEGIES = {"liwang2013": STRAT_LIWANG2013, "wang2004": STRAT_WANG2004, "munguia2011": STRAT_MUNGUIA2011,
+              "fixed": STRAT_FIXED}
+
+# ---- adaptive modes (§3.3.2) ----
+MODE_ALIGN = -1  # initial alignment, no filter yet
+MODE_NON_ACC = 0
+MODE_LOW_ACC = 1
+MODE_HIGH_ACC = 2
+MODE_NAMES = {MODE_ALIGN: "align", MODE_NON_ACC: "non-acc", MODE_LOW_ACC: "low-acc", MODE_HIGH_ACC: "high-acc"}
+
+# ---- status codes returned by process_imu ----
+ST_OK = 0
+ST_ALIGNING = 1
+ST_ALIGNED = 2
+ST_GAP = 3  # accepted, but the time step was too long to integrate: attitude held, covariance grown
+ST_SKIP_NONFINITE = -1
+ST_SKIP_SATURATED = -2
+ST_SKIP_TIME = -3
+
+RING_N = 512  # option gnss_accel: ring entries (t, ∫C f dt N, E, D), one at most every RING_DT_S
+RING_DT_S = 0.01
+N_WORK = 13  # rows of the work space (see akf.W_*)
+
+_F = "f8"
+STATE_FIELDS = [
+    # attitude and the error-state filter (eq. 9): q_nb of the IMU board, P, Ĝ_b (rad/s), Ĝ_s
+    ("q", _F, 4), ("P", _F, (9, 9)), ("gb", _F, 3), ("gs", _F, 3),
+    ("work", _F, (N_WORK, 9)),  # scratch of the hot path (no allocation): not state, reset needs nothing
+    # time and the epoch's outputs
+    ("aligned", _F), ("have_t", _F), ("t_last", _F),  # time of the last accepted IMU sample, s
+    ("dt_last", _F),  # the last IMU step (capped at max_dt_s), s
+    ("alpha", _F), ("mode", _F),  # dynamic scalar α (m/s²) and adaptive mode of the epoch
+    ("R", _F, 3),  # R diagonal (δf_N, δf_E, δψ) used at the last epoch
+    ("head_res", _F),  # last heading residual δψ, rad (eq. 18)
+    ("w", _F, 3),  # last corrected body rate, rad/s
+    # the magnetometer sample waiting for the next IMU epoch (gauss)
+    ("mag_pending", _F), ("mag", _F, 3),
+    # counters
+    ("n_imu", _F), ("n_mag", _F), ("skip_nonfinite", _F), ("skip_saturated", _F), ("skip_time", _F),
+    ("skip_mag", _F), ("imu_gaps", _F), ("n_head_upd", _F), ("n_gated", _F),
+    # alignment accumulators (align.py)
+    ("al_n", _F), ("al_t0", _F), ("al_acc", _F, 3), ("al_mag", _F, 3), ("al_nmag", _F), ("al_gyr", _F, 3),
+    ("al_gyr2", _F, 3), ("al_acc2", _F, 3),
+    # option rest_bias (rest.py)
+    ("rest_t0", _F), ("rest", _F), ("n_rest_upd", _F),
+    # option mag_reject (magrej.py)
+    ("mag_ref_norm", _F), ("mag_ref_dip", _F), ("mag_dist", _F), ("mag_dist_t0", _F), ("n_mag_rej", _F),
+    # option acc_lowpass_s (lowpass.py): low-passed C f^b in n_c, m/s²
+    ("alp", _F, 3), ("alp_set", _F),
+    # option gnss_accel (gnss.py): ∫ C_b^{nc} f^b dt (m/s, in n_c), its ring, the pending and previous GNSS velocity
+    ("vcum", _F, 3), ("ring_head", _F), ("ring_count", _F), ("ring_t_last", _F), ("ring", _F, (RING_N, 4)),
+    ("n_gnss", _F), ("skip_gnss", _F), ("n_gnss_upd", _F), ("gnss_pend", _F), ("gnss_t", _F), ("gnss_v", _F, 3),
+    ("gnss_have_prev", _F), ("gnss_t_prev", _F), ("gnss_v_prev", _F, 3),
+    ("gnss_t_used", _F),  # IMU time of the last GNSS-compensated update, s
+]
+STATE_DTYPE = np.dtype(STATE_FIELDS, align=True)
+
+COEF_FIELDS = [
+    ("g", _F),  # gravity, m/s² (eqs. 1, 17, 25)
+    ("strategy", _F),  # STRAT_*
+    # process noise Q (eq. 22)
+    ("arw2", _F),  # gyro angle random walk², rad²/s
+    ("rrw2", _F),  # gyro rate random walk², rad²/s³
+    ("sfs2", _F),  # scale-factor stability², 1/s
+    # measurement noise R (eqs. 23–24) and its adaptation (eqs. 25–27)
+    ("sa2", _F, 3),  # accelerometer variance per body axis, (m/s²)²
+    ("spsi2", _F),  # compass heading variance, rad²
+    ("alpha0", _F),  # non-acceleration bound √(σx²+σy²+σz²), m/s² (§3.3.2)
+    ("k", _F),  # additive-noise scale k (eq. 26)
+    ("th_acc", _F),  # Th_acc, m/s² (eqs. 26/27)
+    ("th_l", _F),  # Th_L, R in high-acceleration mode (eq. 27)
+    ("alpha_mode", _F),  # α: 0 | |f| − g | (eq. 25), 1 |C f − (0, 0, −g)|
+    ("decl", _F),  # magnetic declination, rad (east positive)
+    ("wie", _F, 3),  # earth rate in NED, rad/s (zero when disabled)
+    # initial alignment and P0
+    ("align_win", _F), ("align_bias", _F), ("align_gyr_std", _F), ("align_acc_std", _F),  # s, 0/1, rad/s, m/s²
+    ("p0_tilt2", _F), ("p0_head2", _F), ("p0_bias2", _F), ("p0_scale2", _F),  # rad², rad², (rad/s)², 1
+    # sample checks
+    ("gyr_range", _F), ("acc_range", _F),  # rad/s, m/s²: at or above is saturated
+    ("mag_min", _F), ("mag_max", _F),  # gauss: accepted magnetometer norm range
+    ("max_dt", _F),  # s: longer IMU steps are gaps
+    # heading row
+    ("head_min_horiz", _F),  # minimum horizontal field fraction |H_h|/|H| for a heading update
+    ("head_tilt", _F),  # tilt that levels the field: 0 accelerometer (eq. 2), 1 the filter's attitude
+    # innovation gates, σ (0 = off)
+    ("acc_gate", _F), ("head_gate", _F), ("gnss_gate", _F),
+    # option rest_bias
+    ("rest_bias", _F), ("rest_gyr", _F), ("rest_acc", _F), ("rest_time", _F), ("rest_r", _F),  # 0/1, rad/s,
+    #                                                           m/s², s, (rad/s)²
+    # option mag_reject
+    ("mag_reject", _F), ("mag_norm_thr", _F), ("mag_dip_thr", _F), ("mag_new_field", _F),  # 0/1, 1, rad, s
+    # option acc_lowpass_s
+    ("acc_lp", _F),  # time constant, s (0 = off)
+    # option gnss_accel
+    ("gnss", _F), ("gnss_lag", _F), ("gnss_r", _F), ("gnss_timeout", _F), ("gnss_max_dt", _F),  # 0/1, s,
+    #                                                                              (m/s²)², s, s
+]
+COEF_DTYPE = np.dtype(COEF_FIELDS, align=True)
+
+# ---- batch output columns (one row per IMU sample) ----
+I_STATUS = 0
+I_MODE = 1
+I_ALPHA = 2
+I_GB = 3  # 3..5 gyro bias estimate, rad/s
+I_PDIAG = 6  # 6..14 diag(P)
+N_INFO = 15
+
+
+def new_state() -> np.recarray:
+    """A zeroed FilterState (a 1-element record array; the kernel works on ``state[0]``)."""
+    return np.zeros(1, dtype=STATE_DTYPE).view(np.recarray)
+
+
+def new_coefficients() -> np.recarray:
+    return np.zeros(1, dtype=COEF_DTYPE).view(np.recarray)

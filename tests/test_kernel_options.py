@@ -1,0 +1,146 @@
+"""Each option of the kernel on synthetic input, through the public Estimator (one concept per test)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mav_ahrs.core.adaptive import adaptive_r
+from mav_ahrs.core.state import MODE_HIGH_ACC, MODE_LOW_ACC, MODE_NON_ACC, STRATEGIES
+from mav_ahrs.estimator import Estimator
+from mav_ahrs.params import Params, derive_coefficients
+
+G = 9.80665
+LEVEL_F = (0.0, 0.0, -G)
+FIELD = (0.25, 0.0, 0.43)  # gauss, north and down (dip 60°), a level board heading north
+
+
+def params(**changes):
+    return Params().replace(**changes)
+
+
+def feed(est, t0, seconds, rate=100.0, gyr=(0.0, 0.0, 0.0), acc=LEVEL_F, mag=FIELD, mag_every=1):
+    n = int(round(seconds * rate))
+    for k in range(n):
+        if mag is not None and k % mag_every == 0:
+            est.update_mag(mag)
+        est.update_imu(t0 + k / rate, gyr, acc)
+    return t0 + n / rate
+
+
+@pytest.mark.parametrize("strategy", list(STRATEGIES))
+def test_adaptive_r_at_the_mode_boundaries(strategy):
+    """α ≤ √Σσ² is non-acceleration, (√Σσ², Th_acc] low (eq. 26), above Th_acc high (eq. 27), per strategy."""
+    p = params(strategy=strategy, **{"sensor.acc_std_m_s2": [0.02] * 3, "adaptive.th_acc_m_s2": 1.5,
+                                     "adaptive.k": 2.0})
+    co = derive_coefficients(p)[0]
+    a0 = math.sqrt(3 * 0.02 ** 2)
+    out = np.zeros(3)
+    rn, re, rpsi = 1e-3, 2e-3, 3e-4
+    expect_low = strategy in ("liwang2013", "munguia2011")
+    expect_high = strategy in ("liwang2013", "wang2004")
+    assert adaptive_r(a0, rn, re, rpsi, co, out) == MODE_NON_ACC and tuple(out) == (rn, re, rpsi)
+    a = a0 * 1.0001
+    mode = adaptive_r(a, rn, re, rpsi, co, out)
+    if expect_low:
+        assert mode == MODE_LOW_ACC and out[0] == pytest.approx(rn + 2.0 * a * a)
+        assert out[2] == (pytest.approx(rpsi + 2.0 * (a / G) ** 2) if strategy == "liwang2013" else rpsi)
+    else:
+        assert mode == MODE_NON_ACC and tuple(out) == (rn, re, rpsi)
+    mode = adaptive_r(1.5, rn, re, rpsi, co, out)  # = Th_acc: still low (or non)
+    assert mode == (MODE_LOW_ACC if expect_low else MODE_NON_ACC)
+    mode = adaptive_r(1.5001, rn, re, rpsi, co, out)
+    if expect_high:
+        assert mode == MODE_HIGH_ACC and out[0] == out[1] == p.adaptive.th_large
+        assert out[2] == (p.adaptive.th_large if strategy == "liwang2013" else rpsi)
+    elif strategy == "munguia2011":
+        assert mode == MODE_LOW_ACC and out[2] == rpsi  # no cut-off, heading row static
+    else:
+        assert mode == MODE_NON_ACC and tuple(out) == (rn, re, rpsi)
+
+
+def test_rest_detection_timing():
+    """rest_bias: at rest after rest_time_s of stillness, not before; motion ends it at once."""
+    est = Estimator(params(**{"options.rest_bias": True, "options.rest_time_s": 2.0}))
+    t = feed(est, 0.0, 1.01)  # the alignment window (1 s)
+    assert est.aligned and not est.rest_detected
+    t = feed(est, t, 1.5)
+    assert not est.rest_detected  # still for ~1.5 s of filtering
+    t = feed(est, t, 1.0)
+    assert est.rest_detected and est.stats["rest_updates"] > 0
+    feed(est, t, 0.05, gyr=(0.5, 0.0, 0.0))
+    assert not est.rest_detected
+
+
+def test_magnetic_rejection_accepts_a_new_field():
+    """mag_reject: a field of another norm is rejected (heading row skipped) until it has been steady for
+    mag_new_field_s, then it becomes the reference and heading updates resume."""
+    est = Estimator(params(**{"options.mag_reject": True, "options.mag_new_field_s": 5.0}))
+    t = feed(est, 0.0, 3.0)
+    assert not est.magnetic_disturbance_detected
+    n0 = est.stats["heading_updates"]
+    strong = tuple(1.5 * v for v in FIELD)  # a magnet: +50 % norm
+    t = feed(est, t, 4.0, mag=strong)
+    assert est.magnetic_disturbance_detected and est.stats["heading_updates"] == n0
+    assert est.stats["mag_rejected"] >= 390
+    t = feed(est, t, 2.0, mag=strong)  # past 5 s: accepted as the new field
+    assert not est.magnetic_disturbance_detected and est.stats["heading_updates"] > n0
+
+
+def test_innovation_gates():
+    """acc_gate_sigma / heading_gate_sigma: a residual beyond the gate is counted and leaves the state alone."""
+    est = Estimator(params(**{"adaptive.acc_gate_sigma": 3.0, "adaptive.heading_gate_sigma": 3.0,
+                              "sensor.acc_std_m_s2": [0.5] * 3, "adaptive.th_acc_m_s2": 50.0}))
+    t = feed(est, 0.0, 5.0)
+    g0 = est.stats["gated"]
+    q0 = est.st.q.copy()
+    tilted = (G * math.sin(0.3), 0.0, -G * math.cos(0.3))  # 17° off with |f| = g: α = 0, a pure tilt residual
+    est.update_imu(t, (0.0, 0.0, 0.0), tilted)
+    assert est.stats["gated"] == g0 + 1
+    assert np.abs(est.st.q - q0).max() < 1e-6
+    east = (0.0, 0.25, 0.43)  # the field turned by 90°: a heading residual far beyond 3σ
+    est.update_mag(east)
+    est.update_imu(t + 0.01, (0.0, 0.0, 0.0), LEVEL_F)
+    assert est.stats["gated"] == g0 + 2 and abs(math.degrees(est.estimate().yaw_rad)) < 1.0
+
+
+def test_earth_rate():
+    """earth_rate: a still gyro measures the earth's rotation; with the option the attitude stays put, without it
+    the heading drifts by ω_ie,D t (no compass updates after the alignment)."""
+    lat = 45.0
+    w_ie = 7.292115e-5
+    w_nav = np.array([w_ie * math.cos(math.radians(lat)), 0.0, -w_ie * math.sin(math.radians(lat))])
+    drift = {}
+    for on in (False, True):
+        est = Estimator(params(**{"environment.earth_rate": on, "environment.latitude_deg": lat,
+                                  "init.align_gyro_bias": False, "sensor.gyro_arw_rad_s_sqrt_hz": 1e-6,
+                                  "sensor.gyro_rrw_rad_s2_sqrt_hz": 1e-9}))
+        t = feed(est, 0.0, 1.0, gyr=tuple(w_nav))  # level, heading north: body = NED
+        feed(est, t, 600.0, rate=20.0, gyr=tuple(w_nav), mag=None)
+        drift[on] = math.degrees(est.estimate().yaw_rad)
+    expected = math.degrees(w_nav[2] * 600.0)  # ≈ −1.8°
+    assert abs(drift[False] - expected) < 0.15 * abs(expected)
+    assert abs(drift[True]) < 0.05 * abs(expected)
+
+
+def test_gnss_pairs_older_than_the_ring_and_the_timeout():
+    """gnss_accel: a pair whose first sample is older than the ring (5.12-10.24 s) is not differenced; GNSS-aided
+    while updates come, back to the paper's per-sample rows gnss_timeout_s after the last one."""
+    est = Estimator(params(**{"options.gnss_accel": True, "options.gnss_latency_s": 0.0,
+                              "options.gnss_max_pair_s": 20.0, "options.gnss_timeout_s": 1.0}))
+    t = feed(est, 0.0, 2.0)
+    est.update_gnss(t, (0.0, 0.0, 0.0))
+    t = feed(est, t, 12.0)  # 12 s later: the first sample has left the ring (512 entries, ≥ 10 ms apart)
+    est.update_gnss(t, (0.0, 0.0, 0.0))
+    t = feed(est, t, 0.05)
+    assert est.stats["gnss"] == 2 and est.stats["gnss_updates"] == 0 and not est.gnss_aided
+    for _ in range(10):  # 5 Hz: pairs inside the ring are used
+        t = feed(est, t, 0.2)
+        est.update_gnss(t, (0.0, 0.0, 0.0))
+    t = feed(est, t, 0.05)
+    assert est.stats["gnss_updates"] >= 9 and est.gnss_aided
+    p00 = est.st.P[0, 0]
+    t = feed(est, t, 1.2)  # no GNSS for longer than the timeout
+    assert not est.gnss_aided
+    assert est.st.P[0, 0] < p00  # the per-sample δf rows observe the tilt again
