@@ -1,0 +1,200 @@
+"""Live sources: the autopilot's MAVLink link and a CAN bus, each turning what arrives into the session's events.
+
+``pump()`` handles what is waiting (bounded, ``MAX_MESSAGES_PER_PUMP``) and returns; ``tick(now)`` does the
+source's timers.  A lost link or bus is reported and reopened, never raised.
+"""
+from __future__ import annotations
+
+import struct
+import time
+
+from ..errors import MavAhrsError
+from ..io.mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
+from .links import open_link
+from .protocol import is_autopilot_heartbeat
+
+MAX_MESSAGES_PER_PUMP = 2000  # messages handled before the loop looks at its timers again
+SELECT_TIMEOUT_S = 0.005
+REOPEN_DELAY_S = 0.5  # a lost autopilot link is reopened at most this often
+BUS_REOPEN_TRIES = 20  # a lost CAN bus: at once, then every 0.25 s, this many times per error
+BUS_REOPEN_DELAY_S = 0.25
+
+
+class MavlinkSource:
+    """The autopilot link: picks the autopilot, records its messages, reports silences, follows the protocol
+    (``AutopilotProtocol``) and pushes IMU samples, parameters, fixes, GNSS velocities and ATTITUDE to the session."""
+
+    def __init__(self, svc):
+        self.svc = svc  # the service: config, links, session, protocol, counters, log
+        self.last_imu_wall = 0.0
+        self.last_msg_wall = None
+
+    @property
+    def link(self):
+        return self.svc.links[0]
+
+    def describe(self) -> str:
+        c = self.svc.cfg
+        return (f"waiting for an autopilot heartbeat on {c.master}"
+                + (f" (system {c.target_system})" if c.target_system else ""))
+
+    def tick(self, now: float, start: float) -> None:
+        """Ask again for the streams when the IMU stops (``auto``: fall back to the next message)."""
+        svc, c, p = self.svc, self.svc.cfg, self.svc.proto
+        if p.target_system and now - max(self.last_imu_wall, p.last_request_wall) > c.imu_timeout_s:
+            if p.imu_type is None and p.last_request_wall > start - 1:
+                p.next_candidate(f"no {p.candidates[p.cand_idx]} within {c.imu_timeout_s:g} s")
+            svc.request_streams(now)
+
+    def pump(self) -> None:
+        got = 0
+        try:
+            while got < MAX_MESSAGES_PER_PUMP:
+                msg = self.link.recv_msg()
+                if msg is None:
+                    break
+                got += 1
+                self.handle(msg, time.monotonic())
+            if not got:
+                self.link.select(SELECT_TIMEOUT_S)
+        except (OSError, EOFError) as e:  # a TCP autopilot went away, a serial adapter was unplugged, ...
+            self.reopen(e)
+
+    def handle(self, msg, now: float) -> None:
+        svc, n, p, session = self.svc, self.svc.n, self.svc.proto, self.svc.session
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            if "signature" in str(getattr(msg, "reason", "")).lower():
+                n.unsigned_rejected += 1
+            else:
+                n.bad_packets += 1
+            return
+        src = msg.get_srcSystem()
+        if p.target_system == 0:
+            if kind == "HEARTBEAT" and is_autopilot_heartbeat(msg):
+                p.target_system = src
+                p.target_component = msg.get_srcComponent()
+                svc.set_identity(src)
+                svc.log(f"following autopilot system {src} component {p.target_component}")
+                session.start_clock(now)
+                svc.request_streams(now)
+            return
+        if src != p.target_system:
+            n.other_system += 1
+            return
+        if svc.record_f is not None:
+            svc.record_f.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
+        if self.last_msg_wall is not None:
+            silent = now - self.last_msg_wall
+            if silent > svc.cfg.silence_report_s:
+                n.link_gaps += 1
+                n.longest_gap_s = max(n.longest_gap_s, silent)
+                svc.log(f"link silent for {silent:.1f} s, data again")
+        self.last_msg_wall = now
+        if kind == "HEARTBEAT":
+            session.start_clock(now)
+        elif kind == "COMMAND_ACK":
+            if p.on_ack(msg):
+                svc.request_streams(now)
+        elif kind in IMU_MESSAGES:
+            if p.accepts_imu(kind):
+                self.last_imu_wall = now
+                session.push(imu_sample_from_msg(msg), now)
+        else:
+            for ev in events_from_msg(msg):
+                session.push(ev, now)
+
+    def reopen(self, err) -> None:
+        """Report a lost autopilot link and try to open it again (at most twice a second); never raise."""
+        svc, c = self.svc, self.svc.cfg
+        svc.n.link_errors += 1
+        if svc.n.link_errors == 1 or svc.n.link_errors % 20 == 0:
+            svc.log(f"autopilot link {c.master} lost ({err}); reconnecting")
+        time.sleep(REOPEN_DELAY_S)
+        try:
+            self.link.close()
+        except Exception:
+            pass
+        try:
+            m = open_link(c.master, "--master", c.component_id, svc.key, c.allow_unsigned)
+        except MavAhrsError:
+            return
+        m.mav.srcSystem = self.link.mav.srcSystem
+        m.mav.srcComponent = c.component_id
+        svc.links[0] = m
+        svc.set_encoder(m.mav)
+        svc.log(f"autopilot link {c.master} open again")
+        if svc.proto.target_system:
+            svc.request_streams(time.monotonic())
+
+
+class CanSource:
+    """A CAN bus (python-can): frames → the decoder (``io.can``) → IMU samples for the session."""
+
+    def __init__(self, svc):
+        from ..io.can import make_decoder, open_bus
+
+        self.svc = svc
+        c = svc.cfg
+        self.decoder = make_decoder(c.can_profile, c.can_node)
+        self.bus = open_bus(c.can)
+
+    def describe(self) -> str:
+        return f"reading {self.svc.cfg.can_profile} IMU frames on CAN bus {self.svc.cfg.can}"
+
+    def tick(self, now: float, start: float) -> None:
+        pass
+
+    def pump(self) -> None:
+        import can
+
+        svc, st = self.svc, self.decoder.stats
+        for _ in range(MAX_MESSAGES_PER_PUMP):
+            try:
+                msg = self.bus.recv(timeout=SELECT_TIMEOUT_S)
+            except (can.CanError, OSError) as e:
+                st.bus_errors += 1
+                svc.log(f"CAN bus error on {svc.cfg.can}: {e}; reopening")
+                self.reopen()
+                return
+            if msg is None:
+                return
+            now = time.monotonic()
+            if msg.is_error_frame:
+                st.error_frames += 1
+                if st.error_frames % 100 == 1:
+                    svc.log(f"CAN error frame on {svc.cfg.can} ({st.error_frames} so far)")
+                continue
+            sample = self.decoder.feed(msg)
+            if sample is not None:
+                if svc.proto.imu_type is None:
+                    svc.proto.imu_type = f"CAN {svc.cfg.can_profile}"
+                    svc.log(f"using {svc.proto.imu_type} IMU frames")
+                svc.session.push(sample, now)
+
+    def reopen(self) -> None:
+        from ..io.can import open_bus
+
+        svc = self.svc
+        try:
+            self.bus.shutdown()
+        except Exception:
+            pass
+        for k in range(BUS_REOPEN_TRIES):  # bounded; the loop tries again on the next error
+            if svc.stop_flag.get("sig"):
+                return
+            if k:
+                time.sleep(BUS_REOPEN_DELAY_S)
+            try:
+                self.bus = open_bus(svc.cfg.can)
+                self.decoder.stats.reopened += 1
+                svc.log(f"CAN bus {svc.cfg.can} reopened")
+                return
+            except MavAhrsError as e:
+                svc.log(str(e))
+
+    def close(self) -> None:
+        try:
+            self.bus.shutdown()
+        except Exception:
+            pass
