@@ -81,7 +81,10 @@ class Estimator:
         self.state = new_state()  # core.state.FilterState: all mutable filter state
         self.st = self.state[0]  # its fields by name: est.st.q, .P, .gb, .alpha, ...
         self._ks, self._kc = kernel_view(self.state, STATE_DTYPE), kernel_view(self.coef, COEF_DTYPE)  # the kernel's
-        self.v = self.state.view(np.ndarray).view(STATE_DTYPE)[0]  # the same fields, v["alpha"]: 6x faster reads
+        # the same fields as views, for fast reads on the live path: v["alpha"][0], v["q"][0] (a record's attribute
+        # costs ≈ 1.7 µs, a view's item 0.06 µs)
+        plain = self.state.view(np.ndarray).view(STATE_DTYPE)
+        self.v = {name: plain[name] for name in STATE_DTYPE.names}
         akf.reset_state(self._ks, self._kc)
         self.time_s = float("nan")
         d2r = math.pi / 180.0
@@ -140,69 +143,69 @@ class Estimator:
     # ------------------------------------------------------------------ getters
     @property
     def aligned(self) -> bool:
-        return self.v["aligned"] != 0.0
+        return bool(self.v["aligned"][0] != 0.0)
 
     @property
     def mode(self) -> str:
-        return L.MODE_NAMES[int(self.v["mode"])]
+        return L.MODE_NAMES[int(self.v["mode"][0])]
 
     @property
     def alpha_m_s2(self) -> float:
-        return float(self.v["alpha"])
+        return float(self.v["alpha"][0])
 
     @property
     def rest_detected(self) -> bool:
         """At rest (option rest_bias): the gyro bias is being updated from zero-rate measurements."""
-        return self.v["rest"] != 0.0
+        return bool(self.v["rest"][0] != 0.0)
 
     @property
     def magnetic_disturbance_detected(self) -> bool:
         """The field's norm or dip is off its reference (option mag_reject): the heading row is skipped."""
-        return self.v["mag_dist"] != 0.0
+        return bool(self.v["mag_dist"][0] != 0.0)
 
     @property
     def gnss_aided(self) -> bool:
         """The δf rows use the GNSS-velocity acceleration (option gnss_accel and a recent GNSS update)."""
         co = self._kc[0]
-        return co["gnss"] != 0.0 and self.v["t_last"] - self.v["gnss_t_used"] < co["gnss_timeout"]
+        return bool(co["gnss"] != 0.0 and self.v["t_last"][0] - self.v["gnss_t_used"][0] < co["gnss_timeout"])
 
     @property
     def quaternion(self) -> np.ndarray:
         """q_nb of the vehicle body (trim applied)."""
-        return self.vehicle_quaternion(self.v["q"])
+        return self.vehicle_quaternion(self.v["q"][0])
 
     @property
     def stats(self) -> dict:
         """Counters: accepted and skipped samples by reason, gaps, heading updates, gated innovations."""
         s = self.v
         return {
-            "imu": int(s["n_imu"]),
-            "mag": int(s["n_mag"]),
-            "skipped_nonfinite": int(s["skip_nonfinite"]),
-            "skipped_saturated": int(s["skip_saturated"]),
-            "skipped_time": int(s["skip_time"]),
-            "skipped_mag": int(s["skip_mag"]),
-            "imu_gaps": int(s["imu_gaps"]),  # IMU steps longer than timing.max_dt_s (not link gaps)
-            "heading_updates": int(s["n_head_upd"]),
-            "gated": int(s["n_gated"]),
-            "rest_updates": int(s["n_rest_upd"]),
-            "mag_rejected": int(s["n_mag_rej"]),
-            "gnss": int(s["n_gnss"]),
-            "skipped_gnss": int(s["skip_gnss"]),
-            "gnss_updates": int(s["n_gnss_upd"]),
+            "imu": int(s["n_imu"][0]),
+            "mag": int(s["n_mag"][0]),
+            "skipped_nonfinite": int(s["skip_nonfinite"][0]),
+            "skipped_saturated": int(s["skip_saturated"][0]),
+            "skipped_time": int(s["skip_time"][0]),
+            "skipped_mag": int(s["skip_mag"][0]),
+            "imu_gaps": int(s["imu_gaps"][0]),  # IMU steps longer than timing.max_dt_s (not link gaps)
+            "heading_updates": int(s["n_head_upd"][0]),
+            "gated": int(s["n_gated"][0]),
+            "rest_updates": int(s["n_rest_upd"][0]),
+            "mag_rejected": int(s["n_mag_rej"][0]),
+            "gnss": int(s["n_gnss"][0]),
+            "skipped_gnss": int(s["skip_gnss"][0]),
+            "gnss_updates": int(s["n_gnss_upd"][0]),
         }
 
     def estimate(self) -> Estimate:
         """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics."""
         return Estimate(
             time_s=self.time_s,
-            q_nb=self.vehicle_quaternion(self.v["q"]),
+            q_nb=self.vehicle_quaternion(self.v["q"][0]),
             mode=self.mode,
             alpha_m_s2=self.alpha_m_s2,
-            gyro_bias_rad_s=self.v["gb"].copy(),
-            gyro_scale=self.v["gs"].copy(),
-            rate_rad_s=self.v["w"].copy(),
-            p_diag=self.v["P"].diagonal().copy(),
+            gyro_bias_rad_s=self.v["gb"][0].copy(),
+            gyro_scale=self.v["gs"][0].copy(),
+            rate_rad_s=self.v["w"][0].copy(),
+            p_diag=self.v["P"][0].diagonal().copy(),
             aligned=self.aligned,
             rest=self.rest_detected,
             mag_disturbed=self.magnetic_disturbance_detected,
