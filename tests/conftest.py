@@ -34,13 +34,10 @@ def simulate_arrays(scenario: str, seed: int, params, duration_s=None):
     from mav_ahrs.sim.sensors import simulate_sensors
     from mav_ahrs.sim.trajectory import make_trajectory
 
+    from mav_ahrs.samples import merge_onto_imu
+
     d = simulate_sensors(make_trajectory(scenario, duration_s, seed=seed), params.simulation, seed=seed)
-    n = d.t_imu_s.size
-    mag = np.full((n, 3), np.nan)
-    has = np.zeros(n, dtype=bool)
-    idx = np.searchsorted(d.t_imu_s, d.t_mag_s)
-    mag[idx] = d.mag_gauss
-    has[idx] = True
+    mag, has = merge_onto_imu(d.t_imu_s, d.t_mag_s, d.mag_gauss)
     return d, mag, has
 
 

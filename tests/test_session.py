@@ -11,7 +11,7 @@ from conftest import ROOT, shared_log
 from mav_ahrs.core import state as L
 from mav_ahrs.io.mavlog import read_log
 from mav_ahrs.params import load_params
-from mav_ahrs.samples import GnssSample, ImuSample, ParamValue
+from mav_ahrs.samples import GnssSample, ImuSample, ParamValue, Reboot
 from mav_ahrs.session import Session, drive_events
 from mav_ahrs.vehicle import ARDUPILOT_PARAMS
 
@@ -65,12 +65,18 @@ def reboot_log():
     return lg
 
 
-@pytest.mark.parametrize("name", ["high_dynamic.bin", "high_dynamic.tlog", "reboot", "copter33"])
+@pytest.mark.parametrize("name", ["high_dynamic.bin", "high_dynamic.tlog", "high_dynamic_dronecan.log", "reboot",
+                                  "copter33"])
 def test_batch_equals_events_one_at_a_time(name):
     if name == "reboot":
         log, p = reboot_log(), load_params("xsens_mti").replace(**{"options.gnss_accel": True})
     elif name == "copter33":  # trim, COMPASS_AUTODEC (the fix 34 s in), GNSS, an IMU gap, a saturated sample
         log, p = read_log(shared_log("copter33_log171.bin"), imu_instance=(0, 1)), load_params("default")
+    elif name.endswith(".log"):  # CAN: no autopilot to wait for
+        from mav_ahrs.io.can import read_can_log
+
+        log, p = read_can_log(ROOT / "sitl_logs" / name), load_params("default")
+        assert not log.autopilot_params
     else:
         log, p = read_log(ROOT / "sitl_logs" / name), load_params("default")
     a, b, fast, slow, seg, sink = both_paths(log, p)
@@ -109,3 +115,6 @@ def test_gate_holds_samples_until_the_vehicle_is_known():
     for k in range(400):
         t.push(ImuSample(10.0 + 0.01 * k, (0.0, 0.0, 0.0), (0.0, 0.0, -9.80665), mag), 10.0 + 0.01 * k)
     assert t.gate_open and not t.pending and len(t.sinks[0].rows) == 400
+    # a source that knows it restarted says so: the same reboot policy
+    t.push(Reboot("sensor power cycle"))
+    assert t.n.reboots == 1 and t.segment == 1 and not t.est.aligned

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_to_euler
+from ..samples import merge_onto_imu
 from ..io.writers import DataflashWriter, TlogWriter
 from .sensors import SimData
 
@@ -85,13 +86,7 @@ def mahony(t, gyr, acc, mag_rows, has_mag, decl_rad, kp=0.5, ki=0.02, q0=None):
 
 
 def _mag_rows(sim: SimData):
-    n = sim.t_imu_s.size
-    idx = np.searchsorted(sim.t_imu_s, sim.t_mag_s)
-    rows = np.zeros((n, 3))
-    has = np.zeros(n, dtype=bool)
-    rows[idx] = sim.mag_gauss
-    has[idx] = True
-    return rows, has
+    return merge_onto_imu(sim.t_imu_s, sim.t_mag_s, sim.mag_gauss)
 
 
 def _geodetic(p_ned_m) -> tuple:
