@@ -1,0 +1,188 @@
+#!/usr/bin/env python3
+"""The honest protocol (issue 10) in one command: one parameter set on every shared source, beside its anchor.
+
+    python benchmarks/generalization.py [--params default] [--shared ../shared] [--no-holdout] [--jobs 2]
+
+Prints (RMS, deg; nothing here is tuned unless it says so):
+
+1. BROAD, the 8 shared trials (total / heading / inclination RMSE, BROAD's metric), beside VQF at its defaults.
+   The set is not tuned on BROAD, so every figure is held out.
+2. One BROAD trial re-sent through the project's inputs: as DroneCAN frames (candump) and as an autopilot's
+   HIGHRES_IMU telemetry log, each replayed through the session; the anchor is VQF on the very samples the
+   session received (DroneCAN's float16 included).
+3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM), with
+   the set as given (**in-sample** when it is ``default``: tuned on these two logs) and, unless ``--no-holdout``,
+   held out: the default's tune command (params/ardupilot.yaml's header) run on the *other* log only.
+4. The simulator's committed logs against their truth (held out: no set was tuned on seeds 1001-1003).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from mav_ahrs.broad import broad_rmse, find_trials, load_trial, ned_to_enu, run_mav_ahrs  # noqa: E402
+from mav_ahrs.params import load_params  # noqa: E402
+from mav_ahrs.pipeline import replay_log  # noqa: E402
+
+STREAM_TRIAL = "07_undisturbed_fast_rotation_B"
+C33_WINDOW = (80.0, 200.0)
+
+
+def vqf_quat(t_s, gyr, acc, mag_ut, rate_hz):
+    """VQF (its defaults) on samples: (N, 4) body -> ENU; magnetometer rows that are NaN are left out."""
+    import vqf
+
+    v = vqf.VQF(1.0 / rate_hz)
+    gyr, acc = np.ascontiguousarray(gyr, float), np.ascontiguousarray(acc, float)
+    mag = np.ascontiguousarray(np.nan_to_num(mag_ut, nan=0.0), float)
+    return v.updateBatch(gyr, acc, mag)["quat9D"]
+
+
+def fmt3(s) -> str:
+    return f"{s.total_deg:6.2f} {s.heading_deg:6.2f} {s.inclination_deg:6.2f}"
+
+
+def section_broad(trials, params):
+    print("1. BROAD, 8 trials: total / heading / inclination RMSE, deg (held out: nothing tuned on BROAD)")
+    print(f"   {'trial':38s} {'mav-ahrs':>20s} {'VQF':>20s}")
+    ours, peer = [], []
+    for tr in trials:
+        a = broad_rmse(run_mav_ahrs(tr, params), tr)
+        n = tr.gyr_rad_s.shape[0]
+        b = broad_rmse(vqf_quat(np.arange(n) / tr.rate_hz, tr.gyr_rad_s, tr.acc_m_s2, tr.mag_ut, tr.rate_hz), tr)
+        ours.append(a.total_deg)
+        peer.append(b.total_deg)
+        print(f"   {tr.name:38s} {fmt3(a):>20s} {fmt3(b):>20s}")
+    print(f"   {'mean total':38s} {np.mean(ours):6.2f}{'':14s} {np.mean(peer):6.2f}")
+
+
+def trial_as_sim(tr):
+    """A BROAD trial as the simulator's SimData (sensor frame = body, truth ENU -> NED), for the log writers."""
+    from mav_ahrs.broad import enu_to_ned
+    from mav_ahrs.core.quat import quat_to_euler
+    from mav_ahrs.sim.sensors import SimData
+
+    n = tr.gyr_rad_s.shape[0]
+    t = np.arange(n) / tr.rate_hz
+    q = enu_to_ned(tr.opt_quat_enu)
+    q = np.where(np.isfinite(q).all(axis=1, keepdims=True), q, [1.0, 0.0, 0.0, 0.0])
+    mag = tr.mag_ut * 0.01
+    ok = np.isfinite(mag).all(axis=1)
+    z = np.zeros((n, 3))
+    return SimData(t_imu_s=t, gyr_rad_s=tr.gyr_rad_s, acc_m_s2=tr.acc_m_s2, t_mag_s=t[ok], mag_gauss=mag[ok],
+                   q_true=q, euler_true_rad=quat_to_euler(q), gyro_bias_rad_s=z, declination_rad=0.0,
+                   vel_n_m_s=z, pos_n_m=z)
+
+
+def section_streams(trials, params):
+    from mav_ahrs.io.can import read_can_log
+    from mav_ahrs.io.mavlog import read_log
+    from mav_ahrs.sim.canlog import write_can_log
+    from mav_ahrs.sim.logs import write_tlog
+
+    tr = next((t for t in trials if t.name == STREAM_TRIAL), trials[0])
+    print(f"2. {tr.name} through the inputs: total / heading / inclination RMSE, deg (anchor: VQF on the same "
+          f"received samples)")
+    sim = trial_as_sim(tr)
+    with tempfile.TemporaryDirectory() as d:
+        can_path, tlog_path = Path(d) / "trial.log", Path(d) / "trial.tlog"
+        write_can_log(sim, can_path, fmt="dronecan")
+        write_tlog(sim, tlog_path, imu_message="HIGHRES_IMU")
+        for label, log in (("DroneCAN RawIMU + MagneticFieldStrength2", read_can_log(can_path)),
+                           ("HIGHRES_IMU telemetry log", read_log(tlog_path))):
+            if log.n_imu != tr.gyr_rad_s.shape[0]:
+                print(f"   {label}: {log.n_imu} of {tr.gyr_rad_s.shape[0]} samples came through; skipped")
+                continue
+            r = replay_log(log, params)
+            ours = broad_rmse(ned_to_enu(r.batch.q_nb), tr)
+            mag_ut = np.where(log.has_mag[:, None], log.mag_gauss * 100.0, np.nan)
+            mag_ut = _hold(mag_ut)
+            peer = broad_rmse(vqf_quat(log.t_s, log.gyr_rad_s, log.acc_m_s2, mag_ut, tr.rate_hz), tr)
+            print(f"   {label:40s} mav-ahrs {fmt3(ours)}   VQF {fmt3(peer)}")
+
+
+def _hold(mag):
+    """Hold the last magnetometer sample (VQF wants one per IMU sample)."""
+    out = mag.copy()
+    for i in range(1, out.shape[0]):
+        if not np.isfinite(out[i]).all():
+            out[i] = out[i - 1]
+    return out
+
+
+def section_ardupilot(shared, params, name, holdout, jobs):
+    from mav_ahrs.io.mavlog import read_log
+
+    logs = shared / "data" / "logs"
+    c33, c47 = logs / "copter33_log171.bin", logs / "sitl_copter47_guided.bin"
+    if not (c33.exists() and c47.exists()):
+        print("3. ArduPilot logs: not found under", logs)
+        return
+    L33, L47 = read_log(c33, (0, 1)), read_log(c47, (0, 1))
+    tag = "in-sample: tuned on both logs" if name == "default" else "as given"
+    print("3. ArduPilot logs, IMUs 0,1: yaw / pitch / roll RMS, deg")
+    a = replay_log(L33, params, C33_WINDOW).vs_autopilot.rms_deg
+    b = replay_log(L47, params).vs_truth
+    ekf = replay_log(L47, params).autopilot_vs_truth.rms_deg
+    print(f"   {name} ({tag}):  copter33 vs ATT {a[2]:.2f} / {a[1]:.2f} / {a[0]:.2f}   "
+          f"copter47 vs SIM {b.rms_deg[2]:.3f} / {b.rms_deg[1]:.3f} / {b.rms_deg[0]:.3f}   "
+          f"(ArduPilot EKF vs SIM {ekf[2]:.3f} / {ekf[1]:.3f} / {ekf[0]:.3f})")
+    if not holdout:
+        return
+    from mav_ahrs.tune import OPTION_SPACE, SPACE, search
+
+    base = load_params("ardupilot_sitl")
+    for train, win, other in ((c47, "", "copter33"), (c33, "@80:200", "copter47")):
+        _, changes, _ = search([f"{train}{win}"], base, budget=1000, seed=3, keys=list(SPACE) + list(OPTION_SPACE),
+                               jobs=jobs, imu=(0, 1), log=lambda s: None, reference="autopilot", refine=200)
+        q = base.replace(**changes)
+        s = (replay_log(L33, q, C33_WINDOW).vs_autopilot if other == "copter33" else replay_log(L47, q).vs_truth)
+        r = s.rms_deg
+        print(f"   held out: the default's tune command on {train.name} only -> {other} "
+              f"{r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+
+
+def section_sim(params, name):
+    from mav_ahrs.io.mavlog import read_log
+
+    print("4. the simulator's committed logs vs truth: yaw / pitch / roll RMS, deg (held out: seeds 1001-1003)")
+    for stem in ("stationary", "low_dynamic", "high_dynamic"):
+        log = read_log(ROOT / "sitl_logs" / f"{stem}.bin")
+        row = []
+        for label, p in ((name, params), ("xsens_mti", load_params("xsens_mti"))):
+            r = replay_log(log, p).vs_truth.rms_deg
+            row.append(f"{label} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+        print(f"   {stem:14s} " + "   ".join(row))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--params", default="default")
+    ap.add_argument("--shared", default=str(ROOT.parent / "shared"))
+    ap.add_argument("--no-holdout", action="store_true", help="skip the two tune runs of section 3 (≈ 20 s)")
+    ap.add_argument("--jobs", type=int, default=2)
+    a = ap.parse_args(argv)
+    params = load_params(a.params)
+    shared = Path(a.shared)
+    paths = find_trials(shared / "data" / "broad") if (shared / "data" / "broad").is_dir() else []
+    trials = [load_trial(p) for p in paths]
+    print(f"# params {a.params}; shared data {shared}")
+    if trials:
+        section_broad(trials, params)
+        section_streams(trials, params)
+    else:
+        print("1-2. BROAD: no trials under", shared / "data" / "broad")
+    section_ardupilot(shared, params, a.params, not a.no_holdout, a.jobs)
+    section_sim(params, a.params)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
