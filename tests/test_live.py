@@ -216,7 +216,7 @@ def test_reboot_and_trim_live_equals_replay(tmp_path):
     vehicle frame (a level board reads roll −5°), and AHRS_DATT compares vehicle with vehicle."""
     from conftest import run_cli
 
-    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=30, speed=3.0, seed=7,
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=30, speed=5.0, seed=7,
                                  ap_args=("--reboot-at", 12, "--trim-roll", 5))
     assert rc == 0, err
     assert "reboot detected" in out and "vehicle trim roll 5.00°" in out
