@@ -88,6 +88,9 @@ class OptionsParams:
     gnss_timeout_s: float = 1.0  # without a GNSS update for this long, back to the paper's per-sample δf rows, s
     gnss_gate_sigma: float = 0.0  # innovation gate on the GNSS-compensated rows, σ (0 = off)
     gnss_max_pair_s: float = 2.0  # GNSS velocities further apart than this are not differenced, s
+    noise_from_rest: bool = False  # measure gyro ARW and accelerometer σ in a still alignment window (core/noise.py)
+    noise_arw_bounds_rad_s_sqrt_hz: list = field(default_factory=lambda: [3e-5, 0.05])  # [floor, ceiling] of the ARW
+    noise_acc_std_bounds_m_s2: list = field(default_factory=lambda: [0.005, 0.5])  # [floor, ceiling] of the acc σ
 
 
 @dataclass
@@ -241,6 +244,10 @@ def params_from_dict(data: Any, path: str = "<params>") -> Params:
             if name not in names:
                 raise ParamsError(f"{path}: unknown key '{key}.{name}' (known in {key}: {', '.join(sorted(names))})")
             setattr(section, name, _check_value(path, f"{key}.{name}", getattr(section, name), v))
+    for key in ("noise_arw_bounds_rad_s_sqrt_hz", "noise_acc_std_bounds_m_s2"):
+        lo, hi = getattr(p.options, key)
+        if lo > hi:
+            raise ParamsError(f"{path}: options.{key} must be [floor, ceiling] with floor <= ceiling, got {[lo, hi]}")
     return p
 
 
@@ -321,4 +328,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.gnss_timeout = o.gnss_timeout_s
     c.gnss_gate = o.gnss_gate_sigma
     c.gnss_max_dt = o.gnss_max_pair_s
+    c.noise_from_rest = 1.0 if o.noise_from_rest else 0.0
+    c.arw_min, c.arw_max = o.noise_arw_bounds_rad_s_sqrt_hz
+    c.acc_std_min, c.acc_std_max = o.noise_acc_std_bounds_m_s2
     return cr

@@ -40,17 +40,17 @@ def test_adaptive_r_at_the_mode_boundaries(strategy):
     rn, re, rpsi = 1e-3, 2e-3, 3e-4
     expect_low = strategy in ("liwang2013", "munguia2011")
     expect_high = strategy in ("liwang2013", "wang2004")
-    assert adaptive_r(a0, rn, re, rpsi, co, out) == MODE_NON_ACC and tuple(out) == (rn, re, rpsi)
+    assert adaptive_r(a0, rn, re, rpsi, co.alpha0, co, out) == MODE_NON_ACC and tuple(out) == (rn, re, rpsi)
     a = a0 * 1.0001
-    mode = adaptive_r(a, rn, re, rpsi, co, out)
+    mode = adaptive_r(a, rn, re, rpsi, co.alpha0, co, out)
     if expect_low:
         assert mode == MODE_LOW_ACC and out[0] == pytest.approx(rn + 2.0 * a * a)
         assert out[2] == (pytest.approx(rpsi + 2.0 * (a / G) ** 2) if strategy == "liwang2013" else rpsi)
     else:
         assert mode == MODE_NON_ACC and tuple(out) == (rn, re, rpsi)
-    mode = adaptive_r(1.5, rn, re, rpsi, co, out)  # = Th_acc: still low (or non)
+    mode = adaptive_r(1.5, rn, re, rpsi, co.alpha0, co, out)  # = Th_acc: still low (or non)
     assert mode == (MODE_LOW_ACC if expect_low else MODE_NON_ACC)
-    mode = adaptive_r(1.5001, rn, re, rpsi, co, out)
+    mode = adaptive_r(1.5001, rn, re, rpsi, co.alpha0, co, out)
     if expect_high:
         assert mode == MODE_HIGH_ACC and out[0] == out[1] == p.adaptive.th_large
         assert out[2] == (p.adaptive.th_large if strategy == "liwang2013" else rpsi)
@@ -144,3 +144,49 @@ def test_gnss_pairs_older_than_the_ring_and_the_timeout():
     t = feed(est, t, 1.2)  # no GNSS for longer than the timeout
     assert not est.gnss_aided
     assert est.st.P[0, 0] < p00  # the per-sample δf rows observe the tilt again
+
+
+@pytest.mark.parametrize("rate", [50.0, 400.0])
+def test_rest_noise_estimate_matches_the_simulator(rate):
+    """noise_from_rest: a still alignment window measures the simulator's gyro ARW density and accelerometer σ
+    within 20 %, at any rate (N² = σ² Δt); the bounds hold; without the option the params' values stay."""
+    from mav_ahrs.sim.sensors import simulate_sensors
+    from mav_ahrs.sim.trajectory import make_trajectory
+
+    p = params(**{"options.noise_from_rest": True, "init.align_window_s": 2.0})
+    sp = p.simulation
+    sp.imu_rate_hz = sp.mag_rate_hz = rate
+    sp.gyro_arw_rad_s_sqrt_hz, sp.acc_noise_m_s2_sqrt_hz = 1e-3, 4e-3  # 0.02 rad/s per sample at 400 Hz: still
+    d = simulate_sensors(make_trajectory("stationary", 10.0, seed=3), sp, seed=3)
+    from mav_ahrs.estimator import estimate_batch
+    from mav_ahrs.samples import merge_onto_imu
+
+    mag, has = merge_onto_imu(d.t_imu_s, d.t_mag_s, d.mag_gauss)
+    for on in (True, False):
+        est = Estimator(p.replace(**{"options.noise_from_rest": on}))
+        estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, estimator=est)
+        arw = math.sqrt(est.st.arw2)
+        acc_std = np.sqrt(est.st.sa2)
+        if on:
+            assert est.st.noise_measured == 1.0
+            assert arw == pytest.approx(1e-3, rel=0.2)
+            assert np.allclose(acc_std, 4e-3 * math.sqrt(rate), rtol=0.2)
+            assert est.st.alpha0 == pytest.approx(float(np.sqrt(np.sum(est.st.sa2))))
+        else:
+            assert est.st.noise_measured == 0.0 and arw == pytest.approx(p.sensor.gyro_arw_rad_s_sqrt_hz)
+    # a noiseless (quantised-flat) window cannot size the filter below the floor
+    est = Estimator(p)
+    t = feed(est, 0.0, 2.05)
+    assert est.st.noise_measured == 1.0
+    assert math.sqrt(est.st.arw2) == pytest.approx(p.options.noise_arw_bounds_rad_s_sqrt_hz[0])
+    assert np.allclose(np.sqrt(est.st.sa2), p.options.noise_acc_std_bounds_m_s2[0])
+
+
+def test_noise_bounds_must_be_ordered(tmp_path):
+    from mav_ahrs.errors import ParamsError
+    from mav_ahrs.params import load_params
+
+    f = tmp_path / "p.yaml"
+    f.write_text("options:\n  noise_acc_std_bounds_m_s2: [0.5, 0.01]\n")
+    with pytest.raises(ParamsError, match="floor <= ceiling"):
+        load_params(f)

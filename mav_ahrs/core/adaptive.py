@@ -18,17 +18,18 @@ def dynamic_scalar(co, fn, fe, fd, fnorm):
 
 
 @njit
-def accel_variance_nav(C, co):
-    """σ_fN², σ_fE² = diag(C Σ_b Cᵀ)[N, E] (eq. 24) for per-axis body variances Σ_b."""
-    sa0, sa1, sa2 = co.sa2[0], co.sa2[1], co.sa2[2]
+def accel_variance_nav(C, sa2):
+    """σ_fN², σ_fE² = diag(C Σ_b Cᵀ)[N, E] (eq. 24) for per-axis body variances Σ_b = diag(sa2)."""
+    sa0, sa1, sa2 = sa2[0], sa2[1], sa2[2]
     rn0 = C[0, 0] * C[0, 0] * sa0 + C[0, 1] * C[0, 1] * sa1 + C[0, 2] * C[0, 2] * sa2
     re0 = C[1, 0] * C[1, 0] * sa0 + C[1, 1] * C[1, 1] * sa1 + C[1, 2] * C[1, 2] * sa2
     return rn0, re0
 
 
 @njit
-def adaptive_r(alpha, rn0, re0, rpsi0, co, out):
-    """R diagonal (δf_N, δf_E, δψ) into ``out`` and the mode for the dynamic scalar α (§3.3.2).  Returns the mode.
+def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
+    """R diagonal (δf_N, δf_E, δψ) into ``out`` and the mode for the dynamic scalar α (§3.3.2), with ``alpha0`` the
+    non-acceleration bound √(σx²+σy²+σz²).  Returns the mode.
 
     liwang2013 (AKF_III): α ≤ √(σx²+σy²+σz²): R of eqs. 23–24; ≤ Th_acc: eq. 26 (+kα², +kα², +k(α/g)²);
       above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS).
@@ -48,7 +49,7 @@ def adaptive_r(alpha, rn0, re0, rpsi0, co, out):
         if alpha > th:
             mode = MODE_HIGH_ACC
             out[0], out[1], out[2] = thl, thl, thl  # eq. 27
-        elif alpha > co.alpha0:
+        elif alpha > alpha0:
             mode = MODE_LOW_ACC
             a2 = k * alpha * alpha  # eq. 26
             out[0] = rn0 + a2
@@ -59,7 +60,7 @@ def adaptive_r(alpha, rn0, re0, rpsi0, co, out):
             mode = MODE_HIGH_ACC
             out[0], out[1] = thl, thl
     elif strat == STRAT_MUNGUIA2011:
-        if alpha > co.alpha0:
+        if alpha > alpha0:
             mode = MODE_LOW_ACC
             a2 = k * alpha * alpha
             out[0] = rn0 + a2

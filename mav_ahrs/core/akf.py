@@ -29,6 +29,7 @@ from .gnss import gnss_rows, process_gnss as _process_gnss, reset_gnss_history
 from .heading import heading_row
 from .kalman import W_C, W_X
 from .lowpass import lowpass_residual, lowpass_rotate
+from .noise import use_params_noise
 from .predict import add_process_noise, predict, quat_rotate_nav
 from .quat import quat_to_dcm_into
 from .rest import rest_update
@@ -46,6 +47,7 @@ def reset_state(state, coef):
         st.gb[i] = 0.0
         st.gs[i] = 0.0
     init_covariance(st.P, co)
+    use_params_noise(st, co)
     st.aligned = 0.0
     st.have_t = 0.0
     st.mode = MODE_ALIGN
@@ -80,8 +82,8 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     fd = C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
     fnorm = math.sqrt(ax * ax + ay * ay + az * az)
     alpha = dynamic_scalar(co, fn, fe, fd, fnorm)  # eq. 25
-    rn0, re0 = accel_variance_nav(C, co)  # eq. 24
-    st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, co, st.R)  # eqs. 23, 26, 27
+    rn0, re0 = accel_variance_nav(C, st.sa2)  # eq. 24
+    st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, st.alpha0, co, st.R)  # eqs. 23, 26, 27
     st.alpha = alpha
 
     x = st.work[W_X]
@@ -176,7 +178,7 @@ def _process_imu(st, co, t, gx, gy, gz, ax, ay, az):
         # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap
         st.imu_gaps += 1.0
         reset_gnss_history(st)
-        add_process_noise(st.P, dt, co)
+        add_process_noise(st, dt, co)
         measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
         return ST_GAP
     predict(st, co, gx, gy, gz, dt)

@@ -6,6 +6,7 @@ import math
 
 from ._jit import njit
 from .compass import accel_tilt, tilt_compensated_heading
+from .noise import measure_rest_noise
 from .quat import euler_to_quat_into
 from .state import MODE_NON_ACC, ST_ALIGNED, ST_ALIGNING
 
@@ -91,6 +92,8 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
             if math.sqrt(vara) > co.align_acc_std:
                 still = False
         if still:
+            if co.noise_from_rest != 0.0:
+                measure_rest_noise(st, co, n, t - st.al_t0)
             bias_set = True
             for i in range(3):
                 st.gb[i] = st.al_gyr[i] / n
@@ -100,7 +103,7 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
     if bias_set:
         # the mean over the window leaves an uncertainty of σ_gyro/√n; keep P honest but not over-confident
         for i in range(3, 6):
-            P[i, i] = min(co.p0_bias2, max(co.arw2 / max(t - st.al_t0, 1e-3), 1e-10) * 4.0)
+            P[i, i] = min(co.p0_bias2, max(st.arw2 / max(t - st.al_t0, 1e-3), 1e-10) * 4.0)
     st.aligned = 1.0
     st.mode = MODE_NON_ACC
     return ST_ALIGNED

@@ -92,13 +92,14 @@ def predict(st, co, gx, gy, gz, dt):
             m = 0.5 * (P[i, j] + P[j, i])
             P[i, j] = m
             P[j, i] = m
-    add_process_noise(P, dt, co)
+    add_process_noise(st, dt, co)
 
 
 @njit
-def add_process_noise(P, dt, co):
-    """P += Q dt (eq. 22)."""
-    qa = co.arw2 * dt
+def add_process_noise(st, dt, co):
+    """P += Q dt (eq. 22); Q_a from the noise in use (``noise.py``)."""
+    P = st.P
+    qa = st.arw2 * dt
     qb = co.rrw2 * dt
     qs = co.sfs2 * dt
     for i in range(3):

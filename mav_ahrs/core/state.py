@@ -48,6 +48,11 @@ STATE_FIELDS = [
     ("dt_last", _F),  # the last IMU step (capped at max_dt_s), s
     ("alpha", _F), ("mode", _F),  # dynamic scalar α (m/s²) and adaptive mode of the epoch
     ("R", _F, 3),  # R diagonal (δf_N, δf_E, δψ) used at the last epoch
+    # the sensor noise in use (noise.py): the params' values, or measured at rest (option noise_from_rest)
+    ("arw2", _F),  # gyro angle random walk², rad²/s (Q_a, eq. 22)
+    ("sa2", _F, 3),  # accelerometer variance per body axis, (m/s²)² (eq. 24)
+    ("alpha0", _F),  # non-acceleration bound √(σx²+σy²+σz²), m/s² (§3.3.2)
+    ("noise_measured", _F),  # 1 once measured
     ("head_res", _F),  # last heading residual δψ, rad (eq. 18)
     ("w", _F, 3),  # last corrected body rate, rad/s
     # the magnetometer sample waiting for the next IMU epoch (gauss)
@@ -108,6 +113,9 @@ COEF_FIELDS = [
     ("mag_reject", _F), ("mag_norm_thr", _F), ("mag_dip_thr", _F), ("mag_new_field", _F),  # 0/1, 1, rad, s
     # option acc_lowpass_s
     ("acc_lp", _F),  # time constant, s (0 = off)
+    # option noise_from_rest: bounds of the measured noise
+    ("noise_from_rest", _F), ("arw_min", _F), ("arw_max", _F), ("acc_std_min", _F), ("acc_std_max", _F),  # 0/1,
+    #                                                                    rad/s/√Hz, rad/s/√Hz, m/s², m/s²
     # option gnss_accel
     ("gnss", _F), ("gnss_lag", _F), ("gnss_r", _F), ("gnss_timeout", _F), ("gnss_max_dt", _F),  # 0/1, s,
     #                                                                              (m/s²)², s, s
