@@ -91,6 +91,9 @@ class OptionsParams:
     noise_from_rest: bool = False  # measure gyro ARW and accelerometer σ in a still alignment window (core/noise.py)
     noise_arw_bounds_rad_s_sqrt_hz: list = field(default_factory=lambda: [3e-5, 0.05])  # [floor, ceiling] of the ARW
     noise_acc_std_bounds_m_s2: list = field(default_factory=lambda: [0.005, 0.5])  # [floor, ceiling] of the acc σ
+    r_from_innovations: bool = False  # base R of the δf rows by covariance matching of their innovations (accel.py)
+    r_innovation_window_s: float = 10.0  # time constant of the innovation window, s
+    r_innovation_max_m_s2: float = 3.0  # ceiling of that R's σ, m/s²
 
 
 @dataclass
@@ -331,4 +334,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.noise_from_rest = 1.0 if o.noise_from_rest else 0.0
     c.arw_min, c.arw_max = o.noise_arw_bounds_rad_s_sqrt_hz
     c.acc_std_min, c.acc_std_max = o.noise_acc_std_bounds_m_s2
+    c.r_innov = 1.0 if o.r_from_innovations else 0.0
+    c.r_innov_tau = o.r_innovation_window_s
+    c.r_innov_max = o.r_innovation_max_m_s2 ** 2
     return cr

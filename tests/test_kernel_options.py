@@ -190,3 +190,26 @@ def test_noise_bounds_must_be_ordered(tmp_path):
     f.write_text("options:\n  noise_acc_std_bounds_m_s2: [0.5, 0.01]\n")
     with pytest.raises(ParamsError, match="floor <= ceiling"):
         load_params(f)
+
+
+def test_r_from_innovations_matches_the_residual_and_is_bounded():
+    """r_from_innovations: with accelerometer noise of 0.3 m/s² against a params σ of 0.02, the base R of the δf rows
+    follows the innovations to ≈ 0.3² (covariance matching); it never leaves [R_sensor, r_innovation_max²]."""
+    from mav_ahrs.core.accel import innovation_r
+
+    rng = np.random.default_rng(5)
+
+    def run(sigma, **extra):
+        est = Estimator(params(**{"options.r_from_innovations": True, "options.r_innovation_window_s": 5.0,
+                                  "adaptive.th_acc_m_s2": 100.0, "adaptive.k": 0.0, **extra}))
+        for k in range(6000):
+            est.update_mag(FIELD)
+            est.update_imu(k * 0.01, (0.0, 0.0, 0.0), tuple(np.array(LEVEL_F) + rng.normal(0.0, sigma, 3)))
+        return est, innovation_r.py_func(est.st, est.coef[0], 4e-4, 4e-4)
+
+    est, (rn, re) = run(0.3)
+    assert rn == pytest.approx(0.09, rel=0.3) and re == pytest.approx(0.09, rel=0.3)
+    _, (rn, re) = run(0.3, **{"options.r_innovation_max_m_s2": 0.1})
+    assert rn == re == pytest.approx(0.01)  # the ceiling
+    _, (rn, re) = run(1e-4)
+    assert rn == re == 4e-4  # never below the sensor's own R

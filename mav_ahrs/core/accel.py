@@ -1,4 +1,10 @@
-"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20) and their innovation gate."""
+"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20), their innovation gate, and option ``r_from_innovations``.
+
+``r_from_innovations`` (not in the paper) is covariance matching (Mehra 1970, "On the identification of variances
+and adaptive Kalman filtering", IEEE TAC 15(2); in INS form Mohamed & Schwarz 1999, J. Geodesy 73): the base R of
+each δf row is the windowed mean of its squared innovation minus h P⁻ hᵀ, bounded below by the sensor noise of
+eq. 24 and above by ``r_innov_max``; the paper's α modes (eqs. 26, 27) then act on top of it.
+"""
 from __future__ import annotations
 
 import math
@@ -8,12 +14,41 @@ from .kalman import scalar_update
 
 
 @njit
+def innovation_r(st, co, rn0, re0):
+    """Base R of the two δf rows from the windowed innovations (covariance matching), inside [R_sensor, max]."""
+    if st.nu2_set == 0.0:
+        return rn0, re0
+    g2 = co.g * co.g
+    rn = min(max(st.nu2[0] - g2 * st.P[1, 1], rn0), co.r_innov_max)
+    re = min(max(st.nu2[1] - g2 * st.P[0, 0], re0), co.r_innov_max)
+    return rn, re
+
+
+@njit
+def track_innovations(st, co, x, zn, ze):
+    """Update the windowed mean of the squared innovations ν = z − h x (time constant ``r_innov_tau`` s)."""
+    g = co.g
+    nu_n = zn + g * x[1]
+    nu_e = ze - g * x[0]
+    if st.nu2_set == 0.0:
+        st.nu2[0], st.nu2[1] = nu_n * nu_n, nu_e * nu_e
+        st.nu2_set = 1.0
+        return
+    dt = st.dt_last
+    a = dt / (co.r_innov_tau + dt)
+    st.nu2[0] += a * (nu_n * nu_n - st.nu2[0])
+    st.nu2[1] += a * (nu_e * nu_e - st.nu2[1])
+
+
+@njit
 def accel_rows(st, co, x, zn, ze):
     """z_N, z_E = −(C_b^{nc} f^b)_{N,E} (f^n = (0, 0, −g) at rest, eq. 12 with paper-notes' sign);
     δf_N = −g Ψ_E → h = −g e_1, δf_E = g Ψ_N → h = g e_0 (eq. 17/20).  Skipped and counted when either residual
     is beyond ``acc_gate_sigma``."""
     g = co.g
     P, R = st.P, st.R
+    if co.r_innov != 0.0:
+        track_innovations(st, co, x, zn, ze)
     gate = co.acc_gate
     if gate > 0.0 and (abs(zn) > gate * math.sqrt(g * g * P[1, 1] + R[0])
                        or abs(ze) > gate * math.sqrt(g * g * P[0, 0] + R[1])):

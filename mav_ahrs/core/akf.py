@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .accel import accel_rows
+from .accel import accel_rows, innovation_r
 from .adaptive import accel_variance_nav, adaptive_r, dynamic_scalar
 from .align import align_step, clear_alignment, init_covariance
 from .gnss import gnss_rows, process_gnss as _process_gnss, reset_gnss_history
@@ -48,6 +48,7 @@ def reset_state(state, coef):
         st.gs[i] = 0.0
     init_covariance(st.P, co)
     use_params_noise(st, co)
+    st.nu2_set = 0.0
     st.aligned = 0.0
     st.have_t = 0.0
     st.mode = MODE_ALIGN
@@ -83,6 +84,8 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     fnorm = math.sqrt(ax * ax + ay * ay + az * az)
     alpha = dynamic_scalar(co, fn, fe, fd, fnorm)  # eq. 25
     rn0, re0 = accel_variance_nav(C, st.sa2)  # eq. 24
+    if co.r_innov != 0.0:
+        rn0, re0 = innovation_r(st, co, rn0, re0)
     st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, st.alpha0, co, st.R)  # eqs. 23, 26, 27
     st.alpha = alpha
 

@@ -53,6 +53,8 @@ STATE_FIELDS = [
     ("sa2", _F, 3),  # accelerometer variance per body axis, (m/s²)² (eq. 24)
     ("alpha0", _F),  # non-acceleration bound √(σx²+σy²+σz²), m/s² (§3.3.2)
     ("noise_measured", _F),  # 1 once measured
+    # option r_from_innovations (accel.py): exponentially windowed mean of the δf innovations², (m/s²)²
+    ("nu2", _F, 2), ("nu2_set", _F),
     ("head_res", _F),  # last heading residual δψ, rad (eq. 18)
     ("w", _F, 3),  # last corrected body rate, rad/s
     # the magnetometer sample waiting for the next IMU epoch (gauss)
@@ -116,6 +118,8 @@ COEF_FIELDS = [
     # option noise_from_rest: bounds of the measured noise
     ("noise_from_rest", _F), ("arw_min", _F), ("arw_max", _F), ("acc_std_min", _F), ("acc_std_max", _F),  # 0/1,
     #                                                                    rad/s/√Hz, rad/s/√Hz, m/s², m/s²
+    # option r_from_innovations
+    ("r_innov", _F), ("r_innov_tau", _F), ("r_innov_max", _F),  # 0/1, window time constant s, ceiling (m/s²)²
     # option gnss_accel
     ("gnss", _F), ("gnss_lag", _F), ("gnss_r", _F), ("gnss_timeout", _F), ("gnss_max_dt", _F),  # 0/1, s,
     #                                                                              (m/s²)², s, s
