@@ -27,6 +27,16 @@ from .core.quat import quat_conj, quat_from_euler, quat_mul, quat_to_euler
 from .params import Params, derive_coefficients
 
 
+# the counters ``Estimator.stats`` reports -> their FilterState fields
+STATS_FIELDS = {
+    "imu": "n_imu", "mag": "n_mag", "skipped_nonfinite": "skip_nonfinite", "skipped_saturated": "skip_saturated",
+    "skipped_time": "skip_time", "skipped_mag": "skip_mag",
+    "imu_gaps": "imu_gaps",  # IMU steps longer than timing.max_dt_s (not link gaps)
+    "heading_updates": "n_head_upd", "gated": "n_gated", "rest_updates": "n_rest_upd", "mag_rejected": "n_mag_rej",
+    "gnss": "n_gnss", "skipped_gnss": "skip_gnss", "gnss_updates": "n_gnss_upd",
+}
+
+
 @dataclass
 class Estimate:
     """One output of the estimator (SI units; body FRD -> NED, quaternion w, x, y, z)."""
@@ -177,23 +187,7 @@ class Estimator:
     @property
     def stats(self) -> dict:
         """Counters: accepted and skipped samples by reason, gaps, heading updates, gated innovations."""
-        s = self.v
-        return {
-            "imu": int(s["n_imu"][0]),
-            "mag": int(s["n_mag"][0]),
-            "skipped_nonfinite": int(s["skip_nonfinite"][0]),
-            "skipped_saturated": int(s["skip_saturated"][0]),
-            "skipped_time": int(s["skip_time"][0]),
-            "skipped_mag": int(s["skip_mag"][0]),
-            "imu_gaps": int(s["imu_gaps"][0]),  # IMU steps longer than timing.max_dt_s (not link gaps)
-            "heading_updates": int(s["n_head_upd"][0]),
-            "gated": int(s["n_gated"][0]),
-            "rest_updates": int(s["n_rest_upd"][0]),
-            "mag_rejected": int(s["n_mag_rej"][0]),
-            "gnss": int(s["n_gnss"][0]),
-            "skipped_gnss": int(s["skip_gnss"][0]),
-            "gnss_updates": int(s["n_gnss_upd"][0]),
-        }
+        return {name: int(self.v[field][0]) for name, field in STATS_FIELDS.items()}
 
     def estimate(self) -> Estimate:
         """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics."""
@@ -287,8 +281,5 @@ def estimate_batch(t_s, gyr_rad_s, acc_m_s2, mag_gauss=None, has_mag=None, param
     est = estimator if estimator is not None else Estimator(params)
     out_q = np.empty((n, 4))
     out_info = np.empty((n, L.N_INFO))
-    akf.run_batch(t, gyr, acc, mag, hm, gv, hg, est._ks, est._kc, out_q, out_info)
-    if n:
-        est.time_s = float(t[-1])
-    out_q = est.vehicle_quaternion(out_q)
+    est.run_rows(t, gyr, acc, mag, hm, gv, hg, 0, n, out_q, out_info)
     return BatchResult(t_s=t, q_nb=out_q, info=out_info, stats=est.stats)

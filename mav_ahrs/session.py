@@ -227,10 +227,7 @@ class Session:
                     g = self._gnss[r]
                     self.est.update_gnss(g[0], g[1:4])
                     has_g[r] = False
-                self.n.reboots += 1
-                self.log(f"reboot detected (IMU time back to {t[r]:.3f} s): new alignment")
-                self.est.reset()
-                self.segment += 1
+                self.reboot(f"IMU time back to {t[r]:.3f} s")
             i = r
         if not self.gate_open:
             self._open_rows(n, timed_out=False)
