@@ -65,7 +65,10 @@ class SimAutopilot:
         self.last_sent: dict[int, float] = {}
         self.boot_t0 = sim.t_imu_s[0] - BOOT_OFFSET_S  # sim time at which the autopilot booted
         self.trim_rad = tuple(float(np.radians(v)) for v in trim_deg)
-        self.autodec = autodec
+        # the parameters it answers (rad for the angles), in index order
+        self.params = {"COMPASS_DEC": 0.0 if autodec else float(sim.declination_rad),
+                       "COMPASS_AUTODEC": 1.0 if autodec else 0.0,
+                       "AHRS_TRIM_X": self.trim_rad[0], "AHRS_TRIM_Y": self.trim_rad[1]}
         q_trim_inv = quat_conj(quat_from_euler(self.trim_rad[0], self.trim_rad[1], 0.0))
         q_ap = autopilot_estimate(sim)
         self.euler_ap = quat_to_euler(quat_mul(q_ap, q_trim_inv))  # the vehicle's attitude, as ArduPilot's ATTITUDE
@@ -116,16 +119,9 @@ class SimAutopilot:
             self.stats.requests.append(("REQUEST_DATA_STREAM", msg.req_stream_id, msg.req_message_rate, True))
         elif kind == "PARAM_REQUEST_READ":
             name = param_name(msg) if msg.param_index < 0 else ("COMPASS_DEC" if msg.param_index == 0 else "")
-            value = self.params().get(name)
-            if value is not None:
-                self._send(m.param_value_encode(name.encode(), float(value), self.ml.MAV_PARAM_TYPE_REAL32,
-                                                len(self.params()), list(self.params()).index(name)))
-
-    def params(self) -> dict:
-        """The parameters it answers (rad for the angles)."""
-        return {"COMPASS_DEC": 0.0 if self.autodec else float(self.sim.declination_rad),
-                "COMPASS_AUTODEC": 1.0 if self.autodec else 0.0,
-                "AHRS_TRIM_X": self.trim_rad[0], "AHRS_TRIM_Y": self.trim_rad[1]}
+            if name in self.params:
+                self._send(m.param_value_encode(name.encode(), self.params[name], self.ml.MAV_PARAM_TYPE_REAL32,
+                                                len(self.params), list(self.params).index(name)))
 
     def _silent(self, t_sim) -> bool:
         f = self.faults
