@@ -63,6 +63,57 @@ def section_broad(trials, params):
     print(f"   {'mean total':38s} {np.mean(ours):6.2f}{'':14s} {np.mean(peer):6.2f}")
 
 
+# the default's grid (params/default.yaml's header): its point with the lowest BROAD mean is the default
+DEFAULT_GRID = {
+    "options.acc_lowpass_s": [1.0, 2.0, 3.0],
+    "sensor.acc_std_m_s2": [0.2, 0.35, 0.59],
+    "sensor.compass_std_deg": [10.3, 16.0, 25.0],
+}
+
+
+def grid_points(grid):
+    import itertools
+
+    keys = list(grid)
+    for values in itertools.product(*(grid[k] for k in keys)):
+        yield {k: ([v] * 3 if k == "sensor.acc_std_m_s2" else v) for k, v in zip(keys, values)}
+
+
+def _grid_job(args):
+    path, base, change = args
+    tr = load_trial(path)
+    return broad_rmse(run_mav_ahrs(tr, base.replace(**change)), tr).total_deg
+
+
+def section_loo(paths, params, jobs):
+    """BROAD leave-one-out over the default's grid: each fold picks the grid point best on the other 7 trials."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    points = list(grid_points(DEFAULT_GRID))
+    work = [(p, params, c) for c in points for p in paths]
+    with ProcessPoolExecutor(jobs) as ex:
+        flat = list(ex.map(_grid_job, work, chunksize=4))
+    E = np.array(flat).reshape(len(points), len(paths))
+    full = int(np.argmin(E.mean(axis=1)))
+    print(f"1b. BROAD leave-one-out over the default's {len(points)}-point grid "
+          f"({', '.join(DEFAULT_GRID)}): total RMSE, deg")
+    loo = []
+    for i, p in enumerate(paths):
+        others = np.delete(E, i, axis=1).mean(axis=1)
+        k = int(np.argmin(others))
+        loo.append(E[k, i])
+        pick = ", ".join(f"{v[0] if isinstance(v, list) else v:g}" for v in points[k].values())
+        print(f"   {p.stem:38s} {E[k, i]:6.2f}   (fold's pick: {pick})")
+    pick = {k: (v[0] if isinstance(v, list) else v) for k, v in points[full].items()}
+    print(f"   mean total, held out                     {np.mean(loo):6.2f}   (VQF 2.38; in-sample best "
+          f"{E[full].mean():.2f} at {pick})")
+    given = {k: (getattr(getattr(params, k.split('.')[0]), k.split('.')[1])) for k in DEFAULT_GRID}
+    given = {k: (v[0] if isinstance(v, list) else v) for k, v in given.items()}
+    if given != pick:
+        print(f"   note: the set's own values {given} are not the grid's pick")
+    return float(np.mean(loo))
+
+
 def trial_as_sim(tr):
     """A BROAD trial as the simulator's SimData (sensor frame = body, truth ENU -> NED), for the log writers."""
     from mav_ahrs.broad import enu_to_ned
@@ -176,6 +227,8 @@ def main(argv=None) -> int:
     print(f"# params {a.params}; shared data {shared}")
     if trials:
         section_broad(trials, params)
+        if not a.no_holdout:
+            section_loo(paths, params, a.jobs)
         section_streams(trials, params)
     else:
         print("1-2. BROAD: no trials under", shared / "data" / "broad")

@@ -33,6 +33,7 @@ STATS_FIELDS = {
     "skipped_time": "skip_time", "skipped_mag": "skip_mag",
     "imu_gaps": "imu_gaps",  # IMU steps longer than timing.max_dt_s (not link gaps)
     "heading_updates": "n_head_upd", "gated": "n_gated", "rest_updates": "n_rest_upd", "mag_rejected": "n_mag_rej",
+    "recoveries": "n_recover", "bounded": "n_bounded",
     "gnss": "n_gnss", "skipped_gnss": "skip_gnss", "gnss_updates": "n_gnss_upd",
 }
 
@@ -53,6 +54,7 @@ class Estimate:
     rest: bool = False  # rest detected (option rest_bias)
     mag_disturbed: bool = False  # magnetic disturbance detected (option mag_reject)
     gnss_aided: bool = False  # the δf rows are GNSS-aided (option gnss_accel)
+    recoveries: int = 0  # re-initialisations from the sensors so far (guard.py, adaptive.recovery_s)
 
     @property
     def euler_rad(self) -> np.ndarray:
@@ -204,6 +206,7 @@ class Estimator:
             rest=self.rest_detected,
             mag_disturbed=self.magnetic_disturbance_detected,
             gnss_aided=self.gnss_aided,
+            recoveries=int(self.v["n_recover"][0]),
         )
 
     def run_rows(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info) -> None:

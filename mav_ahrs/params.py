@@ -48,6 +48,8 @@ class SensorParams:
     acc_range_m_s2: float = 156.9  # |f| at or above this is a saturated sample (16 g)
     mag_norm_min_gauss: float = 0.05  # magnetometer samples outside [min, max] are rejected
     mag_norm_max_gauss: float = 5.0
+    gyro_bias_max_rad_s: float = 0.0  # |Ĝ_b| per axis is kept below this, rad/s (0 = unbounded, the paper)
+    gyro_scale_max: float = 0.0  # |Ĝ_s| per axis is kept below this (0 = unbounded, the paper)
     trim_roll_deg: float = 0.0  # IMU board -> vehicle body trim (ArduPilot AHRS_TRIM_X); outputs are the vehicle's
     trim_pitch_deg: float = 0.0  # ... and AHRS_TRIM_Y; a log's AHRS_TRIM_X/Y override both
 
@@ -59,8 +61,9 @@ class AdaptiveParams:
     k: float = 1.0  # scale of the additive noise kα² / k(α/g)² (eq. 26), dimensionless
     th_acc_m_s2: float = 1.5  # Th_acc: low/high acceleration boundary on α, m/s²
     th_large: float = 1.0e6  # Th_L: R diagonal in high-acceleration mode (eq. 27), (m/s²)² and rad²
-    acc_gate_sigma: float = 0.0  # innovation gate on the accelerometer rows, σ (0 = off; not in the paper)
-    heading_gate_sigma: float = 0.0  # innovation gate on the heading row, σ (0 = off; not in the paper)
+    acc_gate_sigma: float = 0.0  # χ² gate of the δf pair, as a Mahalanobis distance √χ²₂ (0 = off; not in the paper)
+    heading_gate_sigma: float = 0.0  # χ² gate of the heading row, √χ²₁ (0 = off; not in the paper)
+    recovery_s: float = 0.0  # re-initialise tilt / yaw from the sensors after this long rejected, s (0 = off)
 
 
 HEADING_TILT_SOURCES = ("accelerometer", "filter")
@@ -82,6 +85,8 @@ class OptionsParams:
     mag_dip_tol_deg: float = 10.0  # dip deviation that counts as disturbed
     mag_new_field_s: float = 20.0  # a steady disturbed field becomes the new reference after this long
     acc_lowpass_s: float = 0.0  # low-pass C f^b in the navigation frame for the δf rows, s (0 = off, the paper)
+    alpha_lowpass: bool = False  # with acc_lowpass_s: α (eq. 25) of the low-passed force the δf rows use
+    heading_in_high_acc: bool = False  # with heading_tilt filter: the heading row keeps R_ψ in high-acc mode (eq. 27)
     gnss_accel: bool = False  # with GNSS velocity: δf rows against the measured acceleration instead of f = −g
     gnss_latency_s: float = 0.2  # GNSS velocity latency behind the IMU clock, s
     gnss_acc_std_m_s2: float = 0.5  # σ of one GNSS-compensated δf row (velocity-difference noise), m/s²
@@ -94,6 +99,7 @@ class OptionsParams:
     r_from_innovations: bool = False  # base R of the δf rows by covariance matching of their innovations (accel.py)
     r_innovation_window_s: float = 10.0  # time constant of the innovation window, s
     r_innovation_max_m_s2: float = 3.0  # ceiling of that R's σ, m/s²
+    r_reference_rate_hz: float = 0.0  # the σ's of R are per sample at this rate; R scales with rate (0 = off)
 
 
 @dataclass
@@ -312,6 +318,9 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.head_min_horiz = 0.05
     c.acc_gate = a.acc_gate_sigma
     c.head_gate = a.heading_gate_sigma
+    c.recovery_s = a.recovery_s
+    c.gb_max = s.gyro_bias_max_rad_s
+    c.gs_max = s.gyro_scale_max
     o = p.options
     c.head_tilt = float(HEADING_TILT_SOURCES.index(o.heading_tilt))
     c.alpha_mode = float(DYNAMIC_SCALARS.index(o.dynamic_scalar))
@@ -325,6 +334,8 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.mag_dip_thr = o.mag_dip_tol_deg * d2r
     c.mag_new_field = o.mag_new_field_s
     c.acc_lp = o.acc_lowpass_s
+    c.alpha_lp = 1.0 if o.alpha_lowpass else 0.0
+    c.head_hi = 1.0 if o.heading_in_high_acc else 0.0
     c.gnss = 1.0 if o.gnss_accel else 0.0
     c.gnss_lag = o.gnss_latency_s
     c.gnss_r = o.gnss_acc_std_m_s2 ** 2
@@ -337,4 +348,5 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.r_innov = 1.0 if o.r_from_innovations else 0.0
     c.r_innov_tau = o.r_innovation_window_s
     c.r_innov_max = o.r_innovation_max_m_s2 ** 2
+    c.r_ref_dt = 1.0 / o.r_reference_rate_hz if o.r_reference_rate_hz > 0.0 else 0.0
     return cr

@@ -1,21 +1,28 @@
-# mav-ahrs parameters for ArduPilot vehicles (IMU logged/streamed at 25-50 Hz, MAG 10 Hz, GNSS velocity 5 Hz).
-# Set by `mav-ahrs tune` (README "Tuning"), one command:
-#   mav-ahrs tune ../shared/data/logs/sitl_copter47_guided.bin ../shared/data/logs/copter33_log171.bin@80:200 \
-#     --reference autopilot --imu 0,1 --params ardupilot_sitl --options --budget 1000 --refine 200 --jobs 2 --seed 3
-# i.e. on two logs only: the Copter 4.7 SITL flight against its SIM truth and the real Copter 3.3 flight
-# (Loiter, 80-200 s) against ArduPilot's own EKF (ATT); cost 0.463 deg. Values rounded to 3-4 digits.
-# params/default.yaml (this file) is params/ardupilot.yaml: the default is for ArduPilot vehicles. The paper's
-# MTi setting (simulated logs in sitl_logs/) is params/xsens_mti.yaml. Every key carries its unit in its name.
+# mav-ahrs default parameters: one set for every source (ArduPilot logs and links at 4-400 Hz, DroneCAN, lab IMUs
+# at 100-300 Hz, the simulator). `replay`, `compare`, `run`, `benchmark` and `fleet` use it without --params.
+#
+# How the values were set (README "The default"): not by a search over any one dataset.
+# - R is rate-aware (options.r_reference_rate_hz): the sigmas below are per-sample values at 100 Hz, the paper's
+#   MTi rate; at other rates R scales so that the correction time constants stay the same in seconds.
+# - With the ARW below, acc_std 0.59 m/s^2 gives a tilt time constant of g*acc_std*... = 3 s and compass_std 10.3 deg
+#   a heading time constant of 9 s at rest (VQF's published tau_acc / tau_mag); acc_lowpass_s and the two sigmas
+#   are then picked from a 27-point grid around these values on BROAD, and that pick is checked by leave-one-out
+#   (benchmarks/generalization.py, section 1).
+# - Noise is measured from the data when the start is still (noise_from_rest), within documented floors/ceilings.
+# - Magnetic disturbance rejection, chi-square gating, recovery and bounded bias/scale are on.
+# Every key carries its unit in its name (see mav_ahrs/params.py for each key's meaning).
 strategy: liwang2013
 
 sensor:
-  gyro_arw_rad_s_sqrt_hz: 1.09e-2         # large: 25-50 Hz point samples of a vibrating 1 kHz gyro alias
-  gyro_rrw_rad_s2_sqrt_hz: 5.44e-4
-  gyro_scale_stability_per_sqrt_s: 1.0e-5
-  gyro_bias_init_rad_s: 0.005             # ArduPilot's IMU data are already bias-calibrated
-  gyro_scale_init: 2.6e-6
-  acc_std_m_s2: [0.255, 0.255, 0.255]
-  compass_std_deg: 7.1                    # motors and wiring disturb a multirotor's compass
+  gyro_arw_rad_s_sqrt_hz: 2.0e-3          # Q_a: a flying MEMS gyro (vibration, coning, scale errors), not its datasheet
+  gyro_rrw_rad_s2_sqrt_hz: 3.0e-5         # Q_b
+  gyro_scale_stability_per_sqrt_s: 1.0e-5 # Q_s
+  gyro_bias_init_rad_s: 0.01745           # 1 deg/s (1 sigma) -> P0
+  gyro_scale_init: 1.0e-4                 # ArduPilot / lab IMUs are scale-calibrated -> P0
+  gyro_bias_max_rad_s: 0.15               # |bias| bound, 8.6 deg/s: beyond any MEMS datasheet's turn-on bias
+  gyro_scale_max: 0.05                    # |scale error| bound, 5 %
+  acc_std_m_s2: [0.59, 0.59, 0.59]        # sigma of eq. 24 at 100 Hz (tilt time constant 3 s)
+  compass_std_deg: 16.0                   # sigma of eq. 23 per magnetometer sample (the grid's pick)
   gyro_range_rad_s: 34.9                  # 2000 deg/s
   acc_range_m_s2: 156.9                   # 16 g
   mag_norm_min_gauss: 0.05
@@ -23,12 +30,13 @@ sensor:
   trim_roll_deg: 0.0                      # a log's / the autopilot's AHRS_TRIM_X/Y replace these
   trim_pitch_deg: 0.0
 
-adaptive:
-  k: 9.07
-  th_acc_m_s2: 0.863
-  th_large: 1.0e+6
-  acc_gate_sigma: 0.0
-  heading_gate_sigma: 0.0
+adaptive:                                 # §3.3.2 on the low-passed specific force (options.alpha_lowpass)
+  k: 1.0                                  # eq. 26
+  th_acc_m_s2: 2.0                        # Th_acc: a sustained 0.2 g (turns, braking) switches the δf rows off
+  th_large: 1.0e+6                        # Th_L of eq. 27
+  acc_gate_sigma: 3.7                     # chi-square gate of the δf pair: chi2(2) = 13.8, p = 0.001
+  heading_gate_sigma: 3.3                 # chi-square gate of the heading row: chi2(1) = 10.8, p = 0.001
+  recovery_s: 5.0                         # rejected this long -> re-initialise from the sensors (Fusion: 5 s)
 
 environment:
   gravity_m_s2: 9.80665
@@ -48,23 +56,31 @@ timing:
   max_dt_s: 0.5                           # telemetry logs stream IMU at only ~4 Hz
 
 options:
-  heading_tilt: accelerometer
+  heading_tilt: filter                    # level the compass with the filter's tilt, not the raw accelerometer
   dynamic_scalar: residual                # α = |C f − (0, 0, −g)|
-  rest_bias: true                         # zero-rate updates of the gyro bias on the ground
+  acc_lowpass_s: 2.0                      # δf rows on C f low-passed in the navigation frame (as VQF; grid)
+  alpha_lowpass: true                     # α of that low-passed force: rotation-induced accelerations average out
+  r_reference_rate_hz: 100.0              # rate-aware R (see above)
+  noise_from_rest: true                   # gyro ARW and accelerometer sigma measured in a still start
+  noise_arw_bounds_rad_s_sqrt_hz: [3.0e-5, 0.05]  # a measurement only raises the ARW above, up to 0.05
+  noise_acc_std_bounds_m_s2: [0.005, 3.0]          # ... and the sigma above, up to 3 m/s^2
+  rest_bias: true                         # zero-rate updates of the gyro bias at rest
   rest_gyro_rad_s: 0.03
   rest_acc_m_s2: 0.2
-  rest_time_s: 1.0
+  rest_time_s: 1.5
   rest_rate_std_rad_s: 0.01
-  mag_reject: false
-  acc_lowpass_s: 0.0
+  mag_reject: true                        # heading row off while the field's norm or dip is disturbed
+  mag_norm_tol: 0.1
+  mag_dip_tol_deg: 10.0
+  mag_new_field_s: 20.0                   # a steady new field is accepted after 20 s
   gnss_accel: true                        # δf rows against the GNSS-velocity acceleration (GPS / GPS_RAW_INT)
-  gnss_latency_s: 0.283
-  gnss_acc_std_m_s2: 1.25
+  gnss_latency_s: 0.2
+  gnss_acc_std_m_s2: 0.5
   gnss_timeout_s: 1.0
   gnss_gate_sigma: 0.0
   gnss_max_pair_s: 2.0
 
-simulation:                               # an ArduPilot-SITL-like sensor for `simulate --params ardupilot`
+simulation:                               # an ArduPilot-SITL-like sensor for `simulate` with this set
   imu_rate_hz: 50.0
   mag_rate_hz: 10.0
   gyro_bias_deg_s: 0.1

@@ -165,21 +165,25 @@ def test_rest_noise_estimate_matches_the_simulator(rate):
     for on in (True, False):
         est = Estimator(p.replace(**{"options.noise_from_rest": on}))
         estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, estimator=est)
-        arw = math.sqrt(est.st.arw2)
-        acc_std = np.sqrt(est.st.sa2)
         if on:
             assert est.st.noise_measured == 1.0
-            assert arw == pytest.approx(1e-3, rel=0.2)
-            assert np.allclose(acc_std, 4e-3 * math.sqrt(rate), rtol=0.2)
+            assert est.st.arw_meas == pytest.approx(1e-3, rel=0.2)
+            assert np.allclose(est.st.acc_std_meas, 4e-3 * math.sqrt(rate), rtol=0.2)
+            # a measurement raises the set's noise, never lowers it
+            assert est.st.arw2 == pytest.approx(max(est.st.arw_meas, p.sensor.gyro_arw_rad_s_sqrt_hz) ** 2)
+            want = np.maximum(est.st.acc_std_meas, p.sensor.acc_std_m_s2) ** 2
+            assert np.allclose(est.st.sa2, want)
             assert est.st.alpha0 == pytest.approx(float(np.sqrt(np.sum(est.st.sa2))))
         else:
-            assert est.st.noise_measured == 0.0 and arw == pytest.approx(p.sensor.gyro_arw_rad_s_sqrt_hz)
-    # a noiseless (quantised-flat) window cannot size the filter below the floor
+            assert est.st.noise_measured == 0.0
+            assert math.sqrt(est.st.arw2) == pytest.approx(p.sensor.gyro_arw_rad_s_sqrt_hz)
+    # a noiseless (quantised-flat) window measures the floor, and the set's values stay
     est = Estimator(p)
     t = feed(est, 0.0, 2.05)
     assert est.st.noise_measured == 1.0
-    assert math.sqrt(est.st.arw2) == pytest.approx(p.options.noise_arw_bounds_rad_s_sqrt_hz[0])
-    assert np.allclose(np.sqrt(est.st.sa2), p.options.noise_acc_std_bounds_m_s2[0])
+    assert est.st.arw_meas == pytest.approx(p.options.noise_arw_bounds_rad_s_sqrt_hz[0])
+    assert np.allclose(est.st.acc_std_meas, p.options.noise_acc_std_bounds_m_s2[0])
+    assert math.sqrt(est.st.arw2) == pytest.approx(p.sensor.gyro_arw_rad_s_sqrt_hz)
 
 
 def test_noise_bounds_must_be_ordered(tmp_path):

@@ -1,4 +1,4 @@
-"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20), their innovation gate, and option ``r_from_innovations``.
+"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20), their χ² gate (guard.py), and option ``r_from_innovations``.
 
 ``r_from_innovations`` (not in the paper) is covariance matching (Mehra 1970, "On the identification of variances
 and adaptive Kalman filtering", IEEE TAC 15(2); in INS form Mohamed & Schwarz 1999, J. Geodesy 73): the base R of
@@ -10,7 +10,9 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
+from .guard import accel_mahalanobis2, accel_rejected
 from .kalman import scalar_update
+from .state import MODE_HIGH_ACC
 
 
 @njit
@@ -41,18 +43,27 @@ def track_innovations(st, co, x, zn, ze):
 
 
 @njit
-def accel_rows(st, co, x, zn, ze):
+def accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm):
     """z_N, z_E = −(C_b^{nc} f^b)_{N,E} (f^n = (0, 0, −g) at rest, eq. 12 with paper-notes' sign);
-    δf_N = −g Ψ_E → h = −g e_1, δf_E = g Ψ_N → h = g e_0 (eq. 17/20).  Skipped and counted when either residual
-    is beyond ``acc_gate_sigma``."""
+    δf_N = −g Ψ_E → h = −g e_1, δf_E = g Ψ_N → h = g e_0 (eq. 17/20).  The pair is skipped and counted when its
+    Mahalanobis distance is beyond ``acc_gate_sigma`` (a χ² test, guard.py); time without an accepted pair leads to
+    the tilt recovery of guard.py."""
     g = co.g
     P, R = st.P, st.R
     if co.r_innov != 0.0:
         track_innovations(st, co, x, zn, ze)
+    if st.mode == MODE_HIGH_ACC:
+        if abs(fnorm - g) < co.th_acc:
+            accel_rejected(st, co, ax, ay, az)  # |f| ≈ g, yet the tilt disagrees beyond Th_acc
+        else:
+            st.acc_rej_t = 0.0
     gate = co.acc_gate
-    if gate > 0.0 and (abs(zn) > gate * math.sqrt(g * g * P[1, 1] + R[0])
-                       or abs(ze) > gate * math.sqrt(g * g * P[0, 0] + R[1])):
+    if gate > 0.0 and accel_mahalanobis2(st, co, x, zn, ze) > gate * gate:
         st.n_gated += 1.0
+        if st.mode != MODE_HIGH_ACC:
+            accel_rejected(st, co, ax, ay, az)
         return
+    if st.mode != MODE_HIGH_ACC:
+        st.acc_rej_t = 0.0
     scalar_update(P, x, st.work, 1, -g, zn, R[0])
     scalar_update(P, x, st.work, 0, g, ze, R[1])

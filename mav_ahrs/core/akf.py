@@ -32,8 +32,10 @@ from .lowpass import lowpass_residual, lowpass_rotate
 from .noise import use_params_noise
 from .predict import add_process_noise, predict, quat_rotate_nav
 from .quat import quat_to_dcm_into
+from .guard import bound_states
+from .ratescale import mag_interval, scale_accel_r
 from .rest import rest_update
-from .state import (I_ALPHA, I_GB, I_MODE, I_PDIAG, I_STATUS, MODE_ALIGN, ST_GAP, ST_OK, ST_SKIP_NONFINITE,
+from .state import (I_ALPHA, I_GB, I_MODE, I_PDIAG, I_RECOV, I_STATUS, MODE_ALIGN, MODE_HIGH_ACC, ST_GAP, ST_OK, ST_SKIP_NONFINITE,
                     ST_SKIP_SATURATED, ST_SKIP_TIME)
 
 
@@ -58,12 +60,16 @@ def reset_state(state, coef):
     st.rest_t0 = math.nan
     st.rest = 0.0
     st.mag_ref_norm = 0.0
+    st.mag_ok_t0 = -math.inf
     st.mag_dist = 0.0
     st.alp_set = 0.0
     reset_gnss_history(st)
     st.gnss_pend = 0.0
     st.gnss_have_prev = 0.0
     st.gnss_t_used = -math.inf
+    st.t_mag_prev = math.nan
+    st.acc_rej_t = 0.0
+    st.head_rej_t = 0.0
 
 
 @njit
@@ -82,12 +88,24 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     fe = C[1, 0] * ax + C[1, 1] * ay + C[1, 2] * az
     fd = C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
     fnorm = math.sqrt(ax * ax + ay * ay + az * az)
-    alpha = dynamic_scalar(co, fn, fe, fd, fnorm)  # eq. 25
+    zn = -fn
+    ze = -fe
+    if co.acc_lp > 0.0:
+        zn, ze = lowpass_residual(st, co, fn, fe, fd)
+    if co.alpha_lp != 0.0 and co.acc_lp > 0.0:  # α of the low-passed force the δf rows use
+        v = st.alp
+        alpha = dynamic_scalar(co, v[0], v[1], v[2], math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]))
+    else:
+        alpha = dynamic_scalar(co, fn, fe, fd, fnorm)  # eq. 25
     rn0, re0 = accel_variance_nav(C, st.sa2)  # eq. 24
     if co.r_innov != 0.0:
         rn0, re0 = innovation_r(st, co, rn0, re0)
     st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, st.alpha0, co, st.R)  # eqs. 23, 26, 27
     st.alpha = alpha
+    if st.mode == MODE_HIGH_ACC and co.head_hi != 0.0 and co.head_tilt != 0.0:
+        st.R[2] = co.spsi2  # the compass is levelled with the filter's tilt: eq. 27's reason does not apply
+    if co.r_ref_dt > 0.0:
+        scale_accel_r(st, co)
 
     x = st.work[W_X]
     for i in range(9):
@@ -97,14 +115,11 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     aided = False
     if co.gnss != 0.0:
         aided = gnss_rows(st, co, x, fn, fe, fd)
-    zn = -fn
-    ze = -fe
-    if co.acc_lp > 0.0:
-        zn, ze = lowpass_residual(st, co, fn, fe, fd)
     if not aided:  # GNSS-aided: the δf rows come from gnss_rows at the GNSS rate, not from f = −g every sample
-        accel_rows(st, co, x, zn, ze)
+        accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm)
     if use_mag:
-        heading_row(st, co, x, C, ax, ay, az)
+        dt_mag = mag_interval(st)
+        heading_row(st, co, x, C, ax, ay, az, dt_mag)
         st.mag_pending = 0.0
     correct(st, co, x)
 
@@ -118,6 +133,7 @@ def correct(st, co, x):
     for i in range(3):
         st.gb[i] += x[3 + i]
         st.gs[i] += x[6 + i]
+    bound_states(st, co)
 
 
 # --------------------------------------------------------------------------------------------- per-sample entry
@@ -224,3 +240,4 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
             out_info[i, I_GB + k] = gb[k]
         for k in range(9):
             out_info[i, I_PDIAG + k] = P[k, k]
+        out_info[i, I_RECOV] = st.n_recover

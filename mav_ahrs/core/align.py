@@ -41,15 +41,14 @@ def clear_alignment(st):
 
 @njit
 def alignment_attitude(st, co):
-    """Attitude of the electronic compass from the window's mean f^b and H^b (eqs. 2 and 6 + declination)."""
+    """Attitude of the electronic compass from the window's mean f^b and its latest H^b (eqs. 2 and 6 +
+    declination)."""
     n = st.al_n
     ax, ay, az = st.al_acc[0] / n, st.al_acc[1] / n, st.al_acc[2] / n
     pitch, roll = accel_tilt(ax, ay, az)
     yaw = 0.0
-    if st.al_nmag > 0:
-        nm = st.al_nmag
-        yaw = tilt_compensated_heading(pitch, roll, st.al_mag[0] / nm, st.al_mag[1] / nm,
-                                       st.al_mag[2] / nm) + co.decl
+    if st.al_nmag > 0:  # the latest magnetometer sample: a mean over a turning window would lag
+        yaw = tilt_compensated_heading(pitch, roll, st.al_mlast[0], st.al_mlast[1], st.al_mlast[2]) + co.decl
     euler_to_quat_into(roll, pitch, yaw, st.q)
 
 
@@ -71,6 +70,8 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
         st.al_mag[1] += st.mag[1]
         st.al_mag[2] += st.mag[2]
         st.al_nmag += 1.0
+        for i in range(3):
+            st.al_mlast[i] = st.mag[i]
         st.mag_pending = 0.0
     alignment_attitude(st, co)  # provisional attitude, refined as the window fills
     st.w[0] = gx
@@ -87,6 +88,8 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
             var = max(st.al_gyr2[i] / n - m * m, 0.0)
             if math.sqrt(var) > co.align_gyr_std:
                 still = False
+            if co.gb_max > 0.0 and abs(m) > co.gb_max:
+                still = False  # a steady rotation, not a bias: no MEMS bias is that large
             ma = st.al_acc[i] / n
             vara = max(st.al_acc2[i] / n - ma * ma, 0.0)
             if math.sqrt(vara) > co.align_acc_std:

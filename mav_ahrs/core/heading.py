@@ -5,6 +5,7 @@ import math
 
 from ._jit import njit
 from .compass import accel_tilt, level_field
+from .guard import heading_gated
 from .kalman import scalar_update
 from .magrej import magnetic_disturbance
 
@@ -22,14 +23,14 @@ def wrap_angle(a):
 
 
 @njit
-def heading_row(st, co, x, C, ax, ay, az):
+def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     """δψ = ψ̂ − ψ_c (eq. 18): ψ̂ from C_b^{nc}, ψ_c the tilt-compensated compass heading of the pending
     magnetometer sample plus declination, wrapped to (−π, π]; h = −e_2 (eq. 20: δψ = −Ψ_D).
 
     The field is levelled with the accelerometer's tilt (eq. 2, the paper) or, with ``heading_tilt: filter``, the
-    filter's own.  Skipped when too little of the field is horizontal (near a magnetic pole, or pitch ±90° with the
+    filter's own.  ``dt_mag`` is the interval since the previous magnetometer sample (s).  Skipped when too little of the field is horizontal (near a magnetic pole, or pitch ±90° with the
     field along the body's x axis, eq. 6 is meaningless), while ``mag_reject`` sees a disturbance, or beyond
-    ``heading_gate_sigma``."""
+    ``heading_gate_sigma`` (a χ² test; sustained, it leads to the yaw recovery of guard.py)."""
     mx, my, mz = st.mag[0], st.mag[1], st.mag[2]
     if co.head_tilt != 0.0:
         pitch = math.asin(max(-1.0, min(1.0, -C[2, 0])))
@@ -47,8 +48,10 @@ def heading_row(st, co, x, C, ax, ay, az):
     dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
     st.head_res = dpsi
     gate = co.head_gate
-    if gate > 0.0 and abs(dpsi) > gate * math.sqrt(st.P[2, 2] + st.R[2]):
+    if gate > 0.0 and dpsi * dpsi > gate * gate * (st.P[2, 2] + st.R[2]):  # χ², 1 degree of freedom
         st.n_gated += 1.0
+        heading_gated(st, co, dpsi, dt_mag)
         return
+    st.head_rej_t = 0.0
     scalar_update(st.P, x, st.work, 2, -1.0, dpsi, st.R[2])
     st.n_head_upd += 1.0

@@ -6,33 +6,54 @@ import math
 
 from ._jit import njit
 
+MAG_SETTLE_S = 1.0  # s within tolerance after a disturbance before the heading row is used again
+
 
 @njit
 def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     """Is the field disturbed?  Its norm and its dip (from the filter's attitude) against a reference taken from the
-    first samples; a steady new field is accepted after ``mag_new_field`` s (a magnet moved, a new room)."""
+    first samples.  After a disturbance the field must be back within tolerance for ``MAG_SETTLE_S`` before the
+    heading row is used again (a body-fixed magnet passes the test by chance at some orientations).  A *steady* new
+    field — one that stays within half the tolerance of its own mean since it appeared for ``mag_new_field`` s (a magnet moved, a new
+    room) — becomes the reference; a field that keeps changing (a magnet on the sensor) never does."""
     hd = C[2, 0] * mx + C[2, 1] * my + C[2, 2] * mz
     dip = math.asin(max(-1.0, min(1.0, hd / hnorm)))
     t = st.t_last
     if st.mag_ref_norm <= 0.0:
         st.mag_ref_norm = hnorm
         st.mag_ref_dip = dip
+        st.mag_ok_t0 = -math.inf
         return False
     ref = st.mag_ref_norm
     disturbed = (abs(hnorm - ref) > co.mag_norm_thr * ref
                  or abs(dip - st.mag_ref_dip) > co.mag_dip_thr)
     if disturbed:
-        if st.mag_dist == 0.0:
-            st.mag_dist = 1.0
+        st.mag_ok_t0 = math.nan
+        if st.mag_dist == 0.0 or (abs(hnorm - st.mag_cand[0]) > 0.5 * co.mag_norm_thr * st.mag_cand[0]
+                                  or abs(dip - st.mag_cand[1]) > 0.5 * co.mag_dip_thr):
+            st.mag_dist = 1.0  # a new candidate field starts here (or restarts: it was not steady)
             st.mag_dist_t0 = t
-        elif t - st.mag_dist_t0 > co.mag_new_field:
-            st.mag_ref_norm = hnorm  # accept the new field
-            st.mag_ref_dip = dip
-            st.mag_dist = 0.0
-            return False
+            st.mag_cand[0] = hnorm
+            st.mag_cand[1] = dip
+            st.mag_cand_n = 1.0
+        else:
+            st.mag_cand_n += 1.0  # the candidate is the mean since it started
+            st.mag_cand[0] += (hnorm - st.mag_cand[0]) / st.mag_cand_n
+            st.mag_cand[1] += (dip - st.mag_cand[1]) / st.mag_cand_n
+            if t - st.mag_dist_t0 > co.mag_new_field:
+                st.mag_ref_norm = st.mag_cand[0]  # accept the steady new field
+                st.mag_ref_dip = st.mag_cand[1]
+                st.mag_dist = 0.0
+                st.mag_ok_t0 = -math.inf
+                return False
         st.n_mag_rej += 1.0
         return True
     st.mag_dist = 0.0
+    if math.isnan(st.mag_ok_t0):
+        st.mag_ok_t0 = t
+    if t - st.mag_ok_t0 < MAG_SETTLE_S:
+        st.n_mag_rej += 1.0
+        return True
     # follow slow changes of an undisturbed field
     st.mag_ref_norm += 0.001 * (hnorm - ref)
     st.mag_ref_dip += 0.001 * (dip - st.mag_ref_dip)

@@ -6,7 +6,9 @@ variances σ² of the gyro and the accelerometer.  A white rate noise of density
 whether the sensor reports point samples filtered to its Nyquist band or Δθ/Δt averages over the interval, so
 N² = mean σ_gyro² · Δt (rate-aware); the accelerometer's σ is used per sample as it is.  Both are kept inside
 documented bounds (``noise_arw_bounds_rad_s_sqrt_hz``, ``noise_acc_std_bounds_m_s2``): a window that was not
-quite still, or a quantised sensor reading exactly constant, cannot size the filter absurdly.
+quite still, or a quantised sensor reading exactly constant, cannot size the filter absurdly.  A measurement raises
+the set's values (a noisier IMU than the set assumes), never lowers them: the set's σ's also cover what a still
+window cannot see (vibration in flight, linear accelerations).
 """
 from __future__ import annotations
 
@@ -37,13 +39,15 @@ def measure_rest_noise(st, co, n, span_s):
         g2 += max(st.al_gyr2[i] / n - m * m, 0.0) * n / (n - 1.0)
     arw = math.sqrt(g2 / 3.0 * dt)
     arw = min(max(arw, co.arw_min), co.arw_max)
-    st.arw2 = arw * arw
+    st.arw_meas = arw
+    st.arw2 = max(arw * arw, co.arw2)  # raise, never lower, the set's value
     s = 0.0
     for i in range(3):
         m = st.al_acc[i] / n
         sd = math.sqrt(max(st.al_acc2[i] / n - m * m, 0.0) * n / (n - 1.0))
         sd = min(max(sd, co.acc_std_min), co.acc_std_max)
-        st.sa2[i] = sd * sd
-        s += sd * sd
+        st.acc_std_meas[i] = sd
+        st.sa2[i] = max(sd * sd, co.sa2[i])  # raise, never lower, the set's value
+        s += st.sa2[i]
     st.alpha0 = math.sqrt(s)
     st.noise_measured = 1.0

@@ -53,22 +53,29 @@ STATE_FIELDS = [
     ("sa2", _F, 3),  # accelerometer variance per body axis, (m/s²)² (eq. 24)
     ("alpha0", _F),  # non-acceleration bound √(σx²+σy²+σz²), m/s² (§3.3.2)
     ("noise_measured", _F),  # 1 once measured
+    ("arw_meas", _F), ("acc_std_meas", _F, 3),  # the measured values (rad/s/√Hz, m/s²), within the bounds
     # option r_from_innovations (accel.py): exponentially windowed mean of the δf innovations², (m/s²)²
     ("nu2", _F, 2), ("nu2_set", _F),
     ("head_res", _F),  # last heading residual δψ, rad (eq. 18)
+    ("t_mag_prev", _F),  # option r_reference_rate_hz: IMU time of the previous heading epoch, s (nan = none yet)
     ("w", _F, 3),  # last corrected body rate, rad/s
     # the magnetometer sample waiting for the next IMU epoch (gauss)
     ("mag_pending", _F), ("mag", _F, 3),
     # counters
     ("n_imu", _F), ("n_mag", _F), ("skip_nonfinite", _F), ("skip_saturated", _F), ("skip_time", _F),
     ("skip_mag", _F), ("imu_gaps", _F), ("n_head_upd", _F), ("n_gated", _F),
+    # guard.py: time without an accepted δf pair / heading row (s), recoveries, epochs with a bounded Ĝ_b or Ĝ_s
+    ("acc_rej_t", _F), ("head_rej_t", _F), ("n_recover", _F), ("n_bounded", _F),
     # alignment accumulators (align.py)
     ("al_n", _F), ("al_t0", _F), ("al_acc", _F, 3), ("al_mag", _F, 3), ("al_nmag", _F), ("al_gyr", _F, 3),
     ("al_gyr2", _F, 3), ("al_acc2", _F, 3),
+    ("al_mlast", _F, 3),  # the window's latest magnetometer sample, gauss
     # option rest_bias (rest.py)
     ("rest_t0", _F), ("rest", _F), ("n_rest_upd", _F),
     # option mag_reject (magrej.py)
     ("mag_ref_norm", _F), ("mag_ref_dip", _F), ("mag_dist", _F), ("mag_dist_t0", _F), ("n_mag_rej", _F),
+    ("mag_cand", _F, 2), ("mag_cand_n", _F),  # candidate new field: mean norm (gauss) and dip (rad), samples
+    ("mag_ok_t0", _F),  # start of the undisturbed stretch after a disturbance, s (nan: disturbed now)
     # option acc_lowpass_s (lowpass.py): low-passed C f^b in n_c, m/s²
     ("alp", _F, 3), ("alp_set", _F),
     # option gnss_accel (gnss.py): ∫ C_b^{nc} f^b dt (m/s, in n_c), its ring, the pending and previous GNSS velocity
@@ -108,6 +115,8 @@ COEF_FIELDS = [
     ("head_tilt", _F),  # tilt that levels the field: 0 accelerometer (eq. 2), 1 the filter's attitude
     # innovation gates, σ (0 = off)
     ("acc_gate", _F), ("head_gate", _F), ("gnss_gate", _F),
+    # guard.py: recovery after this long rejected (s, 0 = off); bounds of Ĝ_b (rad/s) and Ĝ_s (0 = none)
+    ("recovery_s", _F), ("gb_max", _F), ("gs_max", _F),
     # option rest_bias
     ("rest_bias", _F), ("rest_gyr", _F), ("rest_acc", _F), ("rest_time", _F), ("rest_r", _F),  # 0/1, rad/s,
     #                                                           m/s², s, (rad/s)²
@@ -115,11 +124,15 @@ COEF_FIELDS = [
     ("mag_reject", _F), ("mag_norm_thr", _F), ("mag_dip_thr", _F), ("mag_new_field", _F),  # 0/1, 1, rad, s
     # option acc_lowpass_s
     ("acc_lp", _F),  # time constant, s (0 = off)
+    ("alpha_lp", _F),  # 1: α from the low-passed force (option alpha_lowpass)
+    ("head_hi", _F),  # 1: keep the heading row in high-acc mode when levelled by the filter (heading_in_high_acc)
     # option noise_from_rest: bounds of the measured noise
     ("noise_from_rest", _F), ("arw_min", _F), ("arw_max", _F), ("acc_std_min", _F), ("acc_std_max", _F),  # 0/1,
     #                                                                    rad/s/√Hz, rad/s/√Hz, m/s², m/s²
     # option r_from_innovations
     ("r_innov", _F), ("r_innov_tau", _F), ("r_innov_max", _F),  # 0/1, window time constant s, ceiling (m/s²)²
+    # option r_reference_rate_hz (ratescale.py)
+    ("r_ref_dt", _F),  # 1 / reference rate, s (0 = off: R per sample, the paper)
     # option gnss_accel
     ("gnss", _F), ("gnss_lag", _F), ("gnss_r", _F), ("gnss_timeout", _F), ("gnss_max_dt", _F),  # 0/1, s,
     #                                                                              (m/s²)², s, s
@@ -132,7 +145,8 @@ I_MODE = 1
 I_ALPHA = 2
 I_GB = 3  # 3..5 gyro bias estimate, rad/s
 I_PDIAG = 6  # 6..14 diag(P)
-N_INFO = 15
+I_RECOV = 15  # recoveries so far (guard.py)
+N_INFO = 16
 
 
 def new_state() -> np.recarray:

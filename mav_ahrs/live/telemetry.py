@@ -7,6 +7,7 @@ NAMED_VALUE_FLOAT names (at ``telemetry_rate_hz``, see README):
   AHRS_SKIP  IMU samples the estimator skipped (non-finite, saturated, time order)
   AHRS_GAPS  link gaps so far (the link silent for longer than silence_report_s)
   AHRS_GNSS  1 while the δf rows are GNSS-aided (option gnss_accel), else 0
+  AHRS_RECOV re-initialisations from the sensors so far (adaptive.recovery_s)
 Both our attitude and the autopilot's are the vehicle's (trim applied), so AHRS_DATT compares like with like.
 """
 from __future__ import annotations
@@ -72,7 +73,7 @@ class TelemetrySink:
                   ("AHRS_GBZ", float(e.gyro_bias_rad_s[2])), ("AHRS_HSTD", math.degrees(e.heading_std_rad)),
                   ("AHRS_DATT", total), ("AHRS_DYAW", dyaw),
                   ("AHRS_SKIP", float(self.session.n.rejected)), ("AHRS_GAPS", float(self.counters.link_gaps)),
-                  ("AHRS_GNSS", 1.0 if e.gnss_aided else 0.0)]
+                  ("AHRS_GNSS", 1.0 if e.gnss_aided else 0.0), ("AHRS_RECOV", float(e.recoveries))]
         for name, v in values:
             self.send(m.named_value_float_encode(tb, name.encode(), float(v)))
         now = time.monotonic()

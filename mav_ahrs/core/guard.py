@@ -1,0 +1,90 @@
+"""Bounded states and recovery (not in the paper): what keeps the filter from diverging on data it was not tuned on.
+
+* **Innovation gates** (χ² tests): the δf pair is gated on its Mahalanobis distance d² = ν_N²/S_N + ν_E²/S_E
+  (2 degrees of freedom; ``acc_gate_sigma`` = √χ², 3.7 ↔ p = 0.001) and the heading row on ν²/S (1 degree;
+  ``heading_gate_sigma``), with S = h P⁻ hᵀ + R.  A gated row is counted and leaves the state alone.
+* **Recovery** (``recovery_s``, as x-io Fusion's recovery trigger): when the δf rows have been rejected for
+  ``recovery_s`` of IMU time — gated, or held off in high-acc mode although |f| ≈ g (then it is the filter's tilt that
+  disagrees, not an acceleration) — roll and pitch re-initialise from the accelerometer and their covariance from
+  P0; when the heading row has been gated that long, the yaw re-initialises from the compass.  Counted.
+* **Bounds**: Ĝ_b stays within ±``gyro_bias_max`` rad/s and Ĝ_s within ±``gyro_scale_max`` per axis (a MEMS gyro's
+  turn-on bias and scale error are bounded by its datasheet; an estimate outside is divergence).  Counted.
+"""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+from .compass import accel_tilt
+from .predict import quat_rotate_nav
+from .quat import euler_to_quat_into
+
+
+@njit
+def accel_mahalanobis2(st, co, x, zn, ze):
+    """d² of the δf pair's innovation ν = z − h x (eqs. 17/20: h_N = −g e_1, h_E = g e_0)."""
+    g = co.g
+    P, R = st.P, st.R
+    nu_n = zn + g * x[1]
+    nu_e = ze - g * x[0]
+    return nu_n * nu_n / (g * g * P[1, 1] + R[0]) + nu_e * nu_e / (g * g * P[0, 0] + R[1])
+
+
+@njit
+def reset_block(P, i0, i1, var):
+    """Rows/columns i0..i1−1 of P: cross terms zeroed, diagonal ``var``."""
+    for i in range(i0, i1):
+        for j in range(9):
+            P[i, j] = 0.0
+            P[j, i] = 0.0
+        P[i, i] = var
+
+
+@njit
+def recover_tilt(st, co, ax, ay, az):
+    """Roll and pitch from the accelerometer (eq. 2), yaw kept; P's tilt block from P0."""
+    pitch, roll = accel_tilt(ax, ay, az)
+    q = st.q
+    yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+    euler_to_quat_into(roll, pitch, yaw, st.q)
+    reset_block(st.P, 0, 2, co.p0_tilt2)
+    st.alp_set = 0.0
+    st.acc_rej_t = 0.0
+    st.n_recover += 1.0
+
+
+@njit
+def accel_rejected(st, co, ax, ay, az):
+    """One more IMU step without an accepted δf pair; recovers once that has lasted ``recovery_s``."""
+    st.acc_rej_t += st.dt_last
+    if co.recovery_s > 0.0 and st.acc_rej_t > co.recovery_s:
+        recover_tilt(st, co, ax, ay, az)
+
+
+@njit
+def heading_gated(st, co, dpsi, dt_mag):
+    """A gated heading row; after ``recovery_s`` of them, yaw from the compass (ψ̂ − δψ) and P's yaw row from P0."""
+    st.head_rej_t += dt_mag
+    if co.recovery_s > 0.0 and st.head_rej_t > co.recovery_s:
+        quat_rotate_nav(st.q, 0.0, 0.0, -dpsi)
+        reset_block(st.P, 2, 3, co.p0_head2)
+        st.head_rej_t = 0.0
+        st.n_recover += 1.0
+        return True
+    return False
+
+
+@njit
+def bound_states(st, co):
+    """Keep Ĝ_b and Ĝ_s inside their physical limits; count the epochs that needed it."""
+    hit = False
+    bmax, smax = co.gb_max, co.gs_max
+    for i in range(3):
+        if bmax > 0.0 and abs(st.gb[i]) > bmax:
+            st.gb[i] = math.copysign(bmax, st.gb[i])
+            hit = True
+        if smax > 0.0 and abs(st.gs[i]) > smax:
+            st.gs[i] = math.copysign(smax, st.gs[i])
+            hit = True
+    if hit:
+        st.n_bounded += 1.0
