@@ -6,13 +6,15 @@
 Prints (RMS, deg; nothing here is tuned unless it says so):
 
 1. BROAD, the 8 shared trials (total / heading / inclination RMSE, BROAD's metric), beside VQF at its defaults.
-   The set is not tuned on BROAD, so every figure is held out.
+   For ``default`` these are **in-sample** for three values (its grid pick was made on these trials); 1b is the
+   held-out figure.
 2. One BROAD trial re-sent through the project's inputs: as DroneCAN frames (candump) and as an autopilot's
    HIGHRES_IMU telemetry log, each replayed through the session; the anchor is VQF on the very samples the
    session received (DroneCAN's float16 included).
-3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM), with
-   the set as given (**in-sample** when it is ``default``: tuned on these two logs) and, unless ``--no-holdout``,
-   held out: the default's tune command (params/ardupilot.yaml's header) run on the *other* log only.
+1b. Unless ``--no-holdout``: BROAD leave-one-out over the default's grid (params/default.yaml's header): each fold
+   picks the grid point with the lowest mean on the other 7 trials and is scored on the one left out (≈ 10 s).
+3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM): held out
+   for ``default`` (nothing in it was fitted to an ArduPilot log).
 4. The simulator's committed logs against their truth (held out: no set was tuned on seeds 1001-1003).
 """
 from __future__ import annotations
@@ -50,7 +52,8 @@ def fmt3(s) -> str:
 
 
 def section_broad(trials, params):
-    print("1. BROAD, 8 trials: total / heading / inclination RMSE, deg (held out: nothing tuned on BROAD)")
+    print("1. BROAD, 8 trials: total / heading / inclination RMSE, deg (in-sample for the default's 3 grid values; "
+          "held out: 1b)")
     print(f"   {'trial':38s} {'mav-ahrs':>20s} {'VQF':>20s}")
     ours, peer = [], []
     for tr in trials:
@@ -177,27 +180,15 @@ def section_ardupilot(shared, params, name, holdout, jobs):
         print("3. ArduPilot logs: not found under", logs)
         return
     L33, L47 = read_log(c33, (0, 1)), read_log(c47, (0, 1))
-    tag = "in-sample: tuned on both logs" if name == "default" else "as given"
+    tag = "held out: the default is not tuned on any ArduPilot log" if name == "default" else "as given"
     print("3. ArduPilot logs, IMUs 0,1: yaw / pitch / roll RMS, deg")
     a = replay_log(L33, params, C33_WINDOW).vs_autopilot.rms_deg
     b = replay_log(L47, params).vs_truth
     ekf = replay_log(L47, params).autopilot_vs_truth.rms_deg
-    print(f"   {name} ({tag}):  copter33 vs ATT {a[2]:.2f} / {a[1]:.2f} / {a[0]:.2f}   "
+    print(f"   {name} ({tag}):")
+    print(f"   copter33 80-200 s vs ATT {a[2]:.2f} / {a[1]:.2f} / {a[0]:.2f}   "
           f"copter47 vs SIM {b.rms_deg[2]:.3f} / {b.rms_deg[1]:.3f} / {b.rms_deg[0]:.3f}   "
           f"(ArduPilot EKF vs SIM {ekf[2]:.3f} / {ekf[1]:.3f} / {ekf[0]:.3f})")
-    if not holdout:
-        return
-    from mav_ahrs.tune import OPTION_SPACE, SPACE, search
-
-    base = load_params("ardupilot_sitl")
-    for train, win, other in ((c47, "", "copter33"), (c33, "@80:200", "copter47")):
-        _, changes, _ = search([f"{train}{win}"], base, budget=1000, seed=3, keys=list(SPACE) + list(OPTION_SPACE),
-                               jobs=jobs, imu=(0, 1), log=lambda s: None, reference="autopilot", refine=200)
-        q = base.replace(**changes)
-        s = (replay_log(L33, q, C33_WINDOW).vs_autopilot if other == "copter33" else replay_log(L47, q).vs_truth)
-        r = s.rms_deg
-        print(f"   held out: the default's tune command on {train.name} only -> {other} "
-              f"{r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
 
 
 def section_sim(params, name):
@@ -217,7 +208,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--params", default="default")
     ap.add_argument("--shared", default=str(ROOT.parent / "shared"))
-    ap.add_argument("--no-holdout", action="store_true", help="skip the two tune runs of section 3 (≈ 20 s)")
+    ap.add_argument("--no-holdout", action="store_true", help="skip the leave-one-out grid of section 1b (≈ 10 s)")
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
     params = load_params(a.params)

@@ -265,7 +265,7 @@ def cmd_benchmark(args) -> int:
         if p not in PEERS:
             raise MavAhrsError(f"--peers: unknown peer '{p}' (one of {', '.join(PEERS)})")
     sets = {}
-    for name in (args.params or ["broad"]):
+    for name in (args.params or ["default"]):
         p = load_params(name)
         if args.strategy:
             p = p.replace(strategy=args.strategy)
@@ -424,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dataset", choices=("broad",))
     p.add_argument("dir", help="a directory of BROAD .hdf5 trials (or one trial)")
     p.add_argument("--params", action="append", default=None,
-                   help="params set(s) to run, each a column group (repeatable; default broad)")
+                   help="params set(s) to run, each a column group (repeatable; default: params/default.yaml)")
     p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
     p.add_argument("--peers", default="", help="comma list: vqf,vqf-offline,madgwick,mahony,ekf,fusion")
     p.add_argument("--json", default=None)

@@ -102,7 +102,7 @@ def test_nan_and_inf_samples_in_a_log_are_skipped_and_counted(tmp_path):
     assert cp.returncode == 0, cp.stderr
     assert "skipped samples: 4 non-finite" in cp.stdout
     rows = (tmp_path / "o.csv").read_text().splitlines()
-    assert len(rows) == 1 + 396
+    assert len(rows) == 1 + 396 - 100  # from the aligned sample on (the 1 s alignment window at 100 Hz is not written)
     assert "nan" not in (tmp_path / "o.csv").read_text().lower()
 
 

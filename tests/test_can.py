@@ -91,8 +91,8 @@ def test_candump_replay_with_broken_transfers(tmp_path, mavlink_reference):
     assert close_to(rms, mavlink_reference), (rms, mavlink_reference)
     rows = (tmp_path / "o.csv").read_text().splitlines()
     assert rows[0].startswith("time_s,qw,qx,qy,qz,roll_deg,pitch_deg,yaw_deg,mode,alpha")
-    assert rows[1].startswith("5.000000,")  # the RawIMU timestamp, in s
-    assert len(rows) == 1 + s.t_imu_s.size
+    assert rows[1].startswith("6.000000,")  # the RawIMU timestamp, in s: the first aligned sample (5 s + 1 s window)
+    assert len(rows) == 1 + s.t_imu_s.size - int(round(1.0 / np.median(np.diff(s.t_imu_s))))
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf"])

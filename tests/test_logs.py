@@ -91,12 +91,12 @@ def test_replay_csv_json_plot(sim_logs, tmp_path):
     import json
 
     rows = list(csvmod.DictReader(open(csv)))
-    assert len(rows) == 2001
-    for col in ("time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha"):
+    assert len(rows) == 2001 - 100  # from the aligned sample on: the 1 s alignment window is not written
+    for col in ("time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha", "recoveries"):
         assert col in rows[0]
-    assert float(rows[0]["time_s"]) == pytest.approx(5.0)  # the log's TimeUS * 1e-6
+    assert float(rows[0]["time_s"]) == pytest.approx(6.0)  # the log's TimeUS * 1e-6: 5 s + the 1 s window
     assert float(rows[-1]["time_s"]) == pytest.approx(25.0)
-    assert {r["mode"] for r in rows} >= {"align", "non-acc", "high-acc"}
+    assert {r["mode"] for r in rows} >= {"non-acc", "high-acc"} and "align" not in {r["mode"] for r in rows}
     q = np.array([[float(r[c]) for c in ("qw", "qx", "qy", "qz")] for r in rows])
     assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-7)
     j = json.load(open(js))
@@ -109,7 +109,7 @@ def test_tlog_time_is_time_usec(sim_logs, tmp_path):
     cp = run_cli("replay", sim_logs["hd_scaled3.tlog"], "--params", "xsens_mti", "--csv", csv)
     assert cp.returncode == 0, cp.stderr
     lines = csv.read_text().splitlines()
-    assert lines[1].startswith("5.000000,")  # SCALED_IMU3 time_boot_ms * 1e-3
+    assert lines[1].startswith("6.000000,")  # SCALED_IMU3 time_boot_ms * 1e-3 (first aligned sample: 5 s + 1 s)
 
 
 def test_committed_logs_are_reproducible(tmp_path):
