@@ -68,6 +68,7 @@ def reset_state(state, coef):
     st.gnss_have_prev = 0.0
     st.gnss_t_used = -math.inf
     st.t_mag_prev = math.nan
+    st.f_ref = co.g
     st.acc_rej_t = 0.0
     st.head_rej_t = 0.0
 
@@ -111,7 +112,7 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     for i in range(9):
         x[i] = 0.0
     if co.rest_bias != 0.0:
-        rest_update(st, co, x, abs(fnorm - g))
+        rest_update(st, co, x, abs(fnorm - st.f_ref))  # |f| at rest is the sensor's g
     aided = False
     if co.gnss != 0.0:
         aided = gnss_rows(st, co, x, fn, fe, fd)

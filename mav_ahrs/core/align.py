@@ -98,6 +98,8 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
             if co.noise_from_rest != 0.0:
                 measure_rest_noise(st, co, n, t - st.al_t0)
             bias_set = True
+            # the accelerometer's own |g| (its scale and bias included): the rest test's reference
+            st.f_ref = math.sqrt((st.al_acc[0] / n) ** 2 + (st.al_acc[1] / n) ** 2 + (st.al_acc[2] / n) ** 2)
             for i in range(3):
                 st.gb[i] = st.al_gyr[i] / n
                 st.w[i] = st.w[i] - st.gb[i]

@@ -9,7 +9,8 @@ from .kalman import scalar_update
 
 @njit
 def rest_update(st, co, x, dyn):
-    """Rest = |ω − Ĝ_b| and | |f| − g | (``dyn``) below their thresholds for ``rest_time`` s; then
+    """Rest = |ω − Ĝ_b| and | |f| − f_ref | (``dyn``; f_ref the still alignment window's |f|, which carries the
+    accelerometer's scale and bias, else g) below their thresholds for ``rest_time`` s; then
     z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis."""
     t = st.t_last
     wx, wy, wz = st.w[0], st.w[1], st.w[2]

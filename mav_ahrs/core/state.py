@@ -72,6 +72,7 @@ STATE_FIELDS = [
     ("al_mlast", _F, 3),  # the window's latest magnetometer sample, gauss
     # option rest_bias (rest.py)
     ("rest_t0", _F), ("rest", _F), ("n_rest_upd", _F),
+    ("f_ref", _F),  # |f| at rest, m/s²: the still alignment window's, else g
     # option mag_reject (magrej.py)
     ("mag_ref_norm", _F), ("mag_ref_dip", _F), ("mag_dist", _F), ("mag_dist_t0", _F), ("n_mag_rej", _F),
     ("mag_cand", _F, 2), ("mag_cand_n", _F),  # candidate new field: mean norm (gauss) and dip (rad), samples
