@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The honest protocol (issue 10) in one command: one parameter set on every shared source, beside its anchor.
 
-    python benchmarks/generalization.py [--params default] [--shared ../shared] [--no-holdout] [--jobs 2]
+    python benchmarks/generalization.py [--params default] [--shared ../shared] [--no-holdout] [--ablation] [--jobs 2]
 
 Prints (RMS, deg; nothing here is tuned unless it says so):
 
@@ -16,6 +16,8 @@ Prints (RMS, deg; nothing here is tuned unless it says so):
 3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM): held out
    for ``default`` (nothing in it was fitted to an ArduPilot log).
 4. The simulator's committed logs against their truth (held out: no set was tuned on seeds 1001-1003).
+5. With ``--ablation``: each mechanism of the set switched off in turn, on BROAD, the two ArduPilot logs and the
+   simulator; and (6.) BROAD decimated to 57 and 29 Hz with and without the rate-aware R, beside VQF.
 """
 from __future__ import annotations
 
@@ -204,12 +206,84 @@ def section_sim(params, name):
         print(f"   {stem:14s} " + "   ".join(row))
 
 
+ABLATION = [  # (label, changes): each mechanism of the default switched off (or, last, an option switched on)
+    ("default", {}),
+    ("rate-aware R off (R per sample)", {"options.r_reference_rate_hz": 0.0}),
+    ("noise_from_rest off", {"options.noise_from_rest": False}),
+    ("χ² gates and recovery off", {"adaptive.acc_gate_sigma": 0.0, "adaptive.heading_gate_sigma": 0.0,
+                                   "adaptive.recovery_s": 0.0}),
+    ("bias / scale bounds off", {"sensor.gyro_bias_max_rad_s": 0.0, "sensor.gyro_scale_max": 0.0}),
+    ("mag_reject off", {"options.mag_reject": False}),
+    ("heading tilt from the accelerometer", {"options.heading_tilt": "accelerometer"}),
+    ("α of the raw force (alpha_lowpass off)", {"options.alpha_lowpass": False}),
+    ("no low-pass (acc_lowpass_s 0)", {"options.acc_lowpass_s": 0.0, "options.alpha_lowpass": False}),
+    ("rest_bias off", {"options.rest_bias": False}),
+    ("gnss_accel off", {"options.gnss_accel": False}),
+    ("+ r_from_innovations", {"options.r_from_innovations": True}),
+]
+
+
+def _ablation_job(args):
+    kind, path, params = args
+    from mav_ahrs.io.mavlog import read_log
+
+    if kind == "broad":
+        tr = load_trial(path)
+        return broad_rmse(run_mav_ahrs(tr, params), tr).total_deg
+    log = read_log(path, (0, 1)) if kind != "sim" else read_log(path)
+    if kind == "c33":
+        return tuple(replay_log(log, params, C33_WINDOW).vs_autopilot.rms_deg)
+    return tuple(replay_log(log, params).vs_truth.rms_deg)
+
+
+def section_ablation(paths, shared, params, jobs):
+    """Each mechanism of the set switched off in turn, on every source (held out as in sections 1b-4)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    logs = shared / "data" / "logs"
+    others = [("c33", logs / "copter33_log171.bin"), ("c47", logs / "sitl_copter47_guided.bin"),
+              ("sim", ROOT / "sitl_logs" / "low_dynamic.bin"), ("sim", ROOT / "sitl_logs" / "high_dynamic.bin")]
+    print("5. ablation: BROAD mean total (deg; in-sample for the grid's 3 values) | copter33 vs ATT, copter47 vs "
+          "SIM, sim low / high dynamic vs truth: yaw/pitch/roll RMS, deg")
+    for label, changes in ABLATION:
+        p = params.replace(**changes)
+        work = [("broad", x, p) for x in paths] + [(k, x, p) for k, x in others if Path(x).exists()]
+        with ProcessPoolExecutor(jobs) as ex:
+            res = list(ex.map(_ablation_job, work))
+        b = np.mean(res[:len(paths)]) if paths else float("nan")
+        rest = "  ".join(f"{r[2]:.2f}/{r[1]:.2f}/{r[0]:.2f}" for r in res[len(paths):])
+        print(f"   {label:40s} {b:5.2f} | {rest}")
+
+
+def _decimated(tr, k):
+    from mav_ahrs.broad import Trial
+
+    return Trial(tr.name, tr.path, tr.rate_hz / k, tr.gyr_rad_s[::k], tr.acc_m_s2[::k], tr.mag_ut[::k],
+                 tr.opt_quat_enu[::k], tr.movement[::k])
+
+
+def section_rates(trials, params):
+    """BROAD decimated (every k-th sample, no anti-aliasing: point samples as a slow autopilot log has them):
+    the default with its rate-aware R and with R per sample, beside VQF on the same samples."""
+    print("6. BROAD decimated: mean total RMSE, deg (rate-aware R | R per sample | VQF)")
+    off = params.replace(**{"options.r_reference_rate_hz": 0.0})
+    for k in (1, 5, 10):
+        row = []
+        for p in (params, off):
+            row.append(np.mean([broad_rmse(run_mav_ahrs(d, p), d).total_deg
+                                for d in (_decimated(tr, k) for tr in trials)]))
+        v = np.mean([broad_rmse(vqf_quat(None, d.gyr_rad_s, d.acc_m_s2, d.mag_ut, d.rate_hz), d).total_deg
+                     for d in (_decimated(tr, k) for tr in trials)])
+        print(f"   {trials[0].rate_hz / k:6.1f} Hz   {row[0]:5.2f} | {row[1]:5.2f} | {v:5.2f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--params", default="default")
     ap.add_argument("--shared", default=str(ROOT.parent / "shared"))
     ap.add_argument("--no-holdout", action="store_true", help="skip the leave-one-out grid of section 1b (≈ 10 s)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--ablation", action="store_true", help="also section 5: each mechanism off in turn (≈ 40 s)")
     a = ap.parse_args(argv)
     params = load_params(a.params)
     shared = Path(a.shared)
@@ -225,6 +299,10 @@ def main(argv=None) -> int:
         print("1-2. BROAD: no trials under", shared / "data" / "broad")
     section_ardupilot(shared, params, a.params, not a.no_holdout, a.jobs)
     section_sim(params, a.params)
+    if a.ablation:
+        section_ablation(paths, shared, params, a.jobs)
+        if trials:
+            section_rates(trials, params)
     return 0
 
 
