@@ -22,7 +22,7 @@ from mav_ahrs.params import load_params  # noqa: E402
 from mav_ahrs.sim.sensors import simulate_sensors  # noqa: E402
 from mav_ahrs.sim.trajectory import make_trajectory  # noqa: E402
 
-LIMITS = {"stationary": 0.1, "low-dynamic": 0.5, "high-dynamic": 1.0}
+LIMITS = {"stationary": 0.1, "low-dynamic": 0.5, "high-dynamic": 1.0, "high-dynamic-ground": 1.0}
 
 
 def rms(scenario, seed, p):
@@ -47,13 +47,13 @@ def main() -> int:
     seeds = range(a, b + 1)
     base = load_params(args.params)
     print(f"# params {args.params}, seeds {a}-{b}; RMS error (deg) roll / pitch / yaw")
-    print(f"{'scenario':13s} {'strategy':12s} {'mean':>22s} {'worst':>22s}  meets claim")
+    print(f"{'scenario':19s} {'strategy':12s} {'mean':>22s} {'worst':>22s}  meets claim")
     for scen, lim in LIMITS.items():
         for strat in args.strategies.split(","):
             rows = np.array([rms(scen, s, base.replace(strategy=strat)) for s in seeds])
             ok = int((rows.max(axis=1) < lim).sum())
             m, w = rows.mean(axis=0), rows.max(axis=0)
-            print(f"{scen:13s} {strat:12s} {m[0]:6.3f} {m[1]:6.3f} {m[2]:7.3f}   {w[0]:6.3f} {w[1]:6.3f} {w[2]:7.3f}"
+            print(f"{scen:19s} {strat:12s} {m[0]:6.3f} {m[1]:6.3f} {m[2]:7.3f}   {w[0]:6.3f} {w[1]:6.3f} {w[2]:7.3f}"
                   f"  {ok}/{len(rows)} (< {lim}°)")
     return 0
 

@@ -31,7 +31,8 @@ def feed(est, t0, seconds, rate=100.0, gyr=(0.0, 0.0, 0.0), acc=LEVEL_F, mag=FIE
 
 @pytest.mark.parametrize("strategy", list(STRATEGIES))
 def test_adaptive_r_at_the_mode_boundaries(strategy):
-    """α ≤ √Σσ² is non-acceleration, (√Σσ², Th_acc] low (eq. 26), above Th_acc high (eq. 27), per strategy."""
+    """α ≤ √Σσ² is non-acceleration, (√Σσ², Th_acc] low (eq. 26), above Th_acc high (eq. 27), per strategy
+    (AKF_II: the additive kα² at every epoch, no cut-off)."""
     p = params(strategy=strategy, **{"sensor.acc_std_m_s2": [0.02] * 3, "adaptive.th_acc_m_s2": 1.5,
                                      "adaptive.k": 2.0})
     co = derive_coefficients(p)[0]
@@ -40,7 +41,11 @@ def test_adaptive_r_at_the_mode_boundaries(strategy):
     rn, re, rpsi = 1e-3, 2e-3, 3e-4
     expect_low = strategy in ("liwang2013", "munguia2011")
     expect_high = strategy in ("liwang2013", "wang2004")
-    assert adaptive_r(a0, rn, re, rpsi, co.alpha0, co, out) == MODE_NON_ACC and tuple(out) == (rn, re, rpsi)
+    assert adaptive_r(a0, rn, re, rpsi, co.alpha0, co, out) == MODE_NON_ACC
+    if strategy == "munguia2011":  # AKF_II adds kα² at every epoch, below the bound too
+        assert out[0] == pytest.approx(rn + 2.0 * a0 * a0) and out[2] == rpsi
+    else:
+        assert tuple(out) == (rn, re, rpsi)
     a = a0 * 1.0001
     mode = adaptive_r(a, rn, re, rpsi, co.alpha0, co, out)
     if expect_low:

@@ -8,8 +8,32 @@ from __future__ import annotations
 
 import os
 
+def _cache_dir_for_sources() -> None:
+    """numba's on-disk cache notices edits to a function's own file only, not to the kernel modules it calls (an
+    edit of adaptive.py would leave akf.run_batch compiled from the old one).  Key the cache directory by a hash of
+    every kernel source instead, unless NUMBA_CACHE_DIR is set already."""
+    if "NUMBA_CACHE_DIR" in os.environ:
+        return
+    import hashlib
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha1()
+    for f in sorted(here.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mav-ahrs" / "numba"
+    try:
+        d = base / h.hexdigest()[:16]
+        d.mkdir(parents=True, exist_ok=True)
+        os.environ["NUMBA_CACHE_DIR"] = str(d)
+    except OSError:  # pragma: no cover - a read-only home: numba falls back to __pycache__
+        pass
+
+
 JIT_ENABLED = False
 if os.environ.get("MAV_AHRS_NO_NUMBA", "") not in ("1", "true", "yes"):
+    _cache_dir_for_sources()
     try:
         import numba as _numba
 

@@ -35,7 +35,8 @@ def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
       above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS).
     wang2004 (AKF_I): the accelerometer rows switched off above Th_acc (R = Th_L), else eqs. 23–24; the heading row
       keeps the static compass variance whatever the dynamics ("heading not considered").
-    munguia2011 (AKF_II): additive kα² on the accelerometer rows only, no cut-off; heading row static.
+    munguia2011 (AKF_II): additive kα² on the accelerometer rows at every epoch (no bound, no cut-off); heading
+      row static.
     fixed: eqs. 23–24 always.
     """
     strat = int(co.strategy)
@@ -60,9 +61,9 @@ def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
             mode = MODE_HIGH_ACC
             out[0], out[1] = thl, thl
     elif strat == STRAT_MUNGUIA2011:
+        a2 = k * alpha * alpha  # additive at every epoch: no bound, no cut-off
+        out[0] = rn0 + a2
+        out[1] = re0 + a2
         if alpha > alpha0:
             mode = MODE_LOW_ACC
-            a2 = k * alpha * alpha
-            out[0] = rn0 + a2
-            out[1] = re0 + a2
     return mode

@@ -11,6 +11,10 @@ Scenarios (durations are defaults; ``duration_s`` overrides):
   turns at 4 °/s (centripetal ≤ 0.03 m/s²), ±3° terrain pitch/roll.
 * ``high-dynamic`` — 120 s aircraft: 10 s still, then accelerations of ±4 m/s², coordinated banked turns up to
   ≈ 40° at 20 m/s (centripetal ≈ 7 m/s²), S-turns, pull-ups; sustained accelerations of several m/s².
+* ``high-dynamic-ground`` — 120 s car, closer to the paper's high dynamic test (an MTi strapped to a C-MIGITS II,
+  i.e. a land vehicle): 10 s still, bursts of ±3 m/s² (2-3 s), flat turns of 15-25 °/s at up to 8 m/s
+  (centripetal ≤ 3.5 m/s²), ±2° body roll/pitch.  Unlike the aircraft the vehicle does not bank, so the
+  accelerometer's tilt (eq. 2) is off by a/g ≤ 0.35 rad only while an acceleration lasts, not for a whole turn.
 """
 from __future__ import annotations
 
@@ -21,8 +25,8 @@ import numpy as np
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_from_euler
 
-SCENARIOS = ("stationary", "low-dynamic", "high-dynamic")
-DEFAULT_DURATION_S = {"stationary": 60.0, "low-dynamic": 120.0, "high-dynamic": 120.0}
+SCENARIOS = ("stationary", "low-dynamic", "high-dynamic", "high-dynamic-ground")
+DEFAULT_DURATION_S = {"stationary": 60.0, "low-dynamic": 120.0, "high-dynamic": 120.0, "high-dynamic-ground": 120.0}
 FINE_HZ = 1000.0
 
 
@@ -86,6 +90,20 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             vehicle = "ground"
             extra_pitch = 3 * d2r * np.sin(2 * np.pi * t / 23.0 + rng.uniform(0, 6))
             extra_roll = 3 * d2r * np.sin(2 * np.pi * t / 17.0 + rng.uniform(0, 6))
+            climb = np.zeros_like(t)
+        elif scenario == "high-dynamic-ground":
+            v0 = 0.0
+            segs_vdot = [(10, 12.5, 3.0), (20, 22, -2.0), (30, 32, 2.5), (45, 47, -3.0), (52, 54.5, 3.0),
+                         (70, 72, -2.5), (80, 82, 2.0), (95, 97.5, -3.0), (100, 102, 2.5), (112, 114, -2.0)]
+            segs_vdot = [s for s in segs_vdot if s[1] < dur]
+            turns = [(14, 18, 20.0), (24, 27, -25.0), (34, 38, 15.0), (40, 43, -20.0), (57, 61, 22.0),
+                     (63, 66, -18.0), (75, 78, 25.0), (85, 89, -15.0), (104, 108, 20.0)]
+            segs_psidot = [(a, b, v * d2r) for a, b, v in turns if b < dur]
+            vdot = _smooth(_piecewise(t, segs_vdot), 0.3)
+            psidot = _smooth(_piecewise(t, segs_psidot), 0.4)
+            vehicle = "ground"
+            extra_pitch = 2 * d2r * np.sin(2 * np.pi * t / 7.0 + rng.uniform(0, 6))
+            extra_roll = 2 * d2r * np.sin(2 * np.pi * t / 5.0 + rng.uniform(0, 6))
             climb = np.zeros_like(t)
         else:  # high-dynamic
             v0 = 0.0
