@@ -261,7 +261,7 @@ def params_from_dict(data: Any, path: str = "<params>") -> Params:
 
 
 def resolve_params_path(name: str | Path) -> Path:
-    """A path as given, or the name of a shipped set (``default``, ``ardupilot``, ``xsens_mti``, ``ardupilot_sitl``, ``broad``, ``broad_best``)."""
+    """A path as given, or the name of a shipped set (``default``, ``ardupilot``, ``xsens_mti``, ``ardupilot_sitl``)."""
     path = Path(name)
     if path.exists() or path.suffix in (".yaml", ".yml") or "/" in str(name):
         return path

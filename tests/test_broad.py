@@ -67,7 +67,7 @@ def test_frame_conversions():
 
 
 def test_benchmark_on_a_short_slice(tmp_path):
-    cp = run_cli("benchmark", "broad", TRIAL, "--params", "broad", "--params", "broad_best", "--limit", 20000,
+    cp = run_cli("benchmark", "broad", TRIAL, "--params", "default", "--params", "xsens_mti", "--limit", 20000,
                  "--peers", "vqf", "--json", tmp_path / "b.json", "--save-quats", tmp_path / "q", "--no-progress")
     assert cp.returncode == 0, cp.stderr
     assert "02_undisturbed_slow_rotation_B" in cp.stdout and "mean" in cp.stdout
@@ -75,14 +75,14 @@ def test_benchmark_on_a_short_slice(tmp_path):
 
     j = json.load(open(tmp_path / "b.json"))
     row = j["trials"]["02_undisturbed_slow_rotation_B"]
-    assert set(row) == {"mav-ahrs broad", "mav-ahrs broad_best", "vqf"}
-    assert row["vqf"]["total_deg"] < 5 and row["mav-ahrs broad_best"]["total_deg"] < 5
+    assert set(row) == {"mav-ahrs default", "mav-ahrs xsens_mti", "vqf"}
+    assert row["vqf"]["total_deg"] < 5 and row["mav-ahrs default"]["total_deg"] < 5
     q = np.loadtxt(tmp_path / "q" / "02_undisturbed_slow_rotation_B.csv", delimiter=",", skiprows=1)
     assert q.shape == (20000, 4) and np.allclose(np.linalg.norm(q, axis=1), 1, atol=1e-6)
 
 
 def test_save_quats_has_one_row_per_hdf5_sample(tmp_path):
-    cp = run_cli("benchmark", "broad", TRIAL, "--params", "broad_best", "--save-quats", tmp_path, "--no-progress")
+    cp = run_cli("benchmark", "broad", TRIAL, "--params", "default", "--save-quats", tmp_path, "--no-progress")
     assert cp.returncode == 0, cp.stderr
     n = load_trial(TRIAL).gyr_rad_s.shape[0]
     assert (tmp_path / "02_undisturbed_slow_rotation_B.csv").read_text().count("\n") == n + 1
@@ -110,7 +110,7 @@ def test_bad_trials_are_one_line_errors_and_others_still_run(tmp_path):
     (d / "90_garbage.hdf5").write_bytes(b"not hdf5 at all" * 100)
     _h5(d / "91_missing.hdf5", opt_quat=None)
     _h5(d / "92_mismatch.hdf5", imu_mag=np.zeros((50, 3)))
-    cp = run_cli("benchmark", "broad", d, "--params", "broad_best", "--limit", 20000, "--no-progress")
+    cp = run_cli("benchmark", "broad", d, "--params", "default", "--limit", 20000, "--no-progress")
     assert cp.returncode == 2
     err = cp.stderr.strip().splitlines()
     assert len(err) == 3 and "Traceback" not in cp.stderr
