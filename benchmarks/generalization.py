@@ -13,8 +13,9 @@ Prints (RMS, deg; nothing here is tuned unless it says so):
    session received (DroneCAN's float16 included).
 1b. Unless ``--no-holdout``: BROAD leave-one-out over the default's grid (params/default.yaml's header): each fold
    picks the grid point with the lowest mean on the other 7 trials and is scored on the one left out (≈ 10 s).
-3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM): held out
-   for ``default`` (nothing in it was fitted to an ArduPilot log).
+3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM).  The
+   default's gyro ARW was picked from ARW_CHOICES on these two logs: held out, each log scored with the pick made on
+   the other one.
 4. The simulator's committed logs against their truth (held out: no set was tuned on seeds 1001-1003).
 5. With ``--ablation``: each mechanism of the set switched off in turn, on BROAD, the two ArduPilot logs and the
    simulator; and (6.) BROAD decimated to 57 and 29 Hz with and without the rate-aware R, beside VQF.
@@ -68,6 +69,7 @@ def section_broad(trials, params):
     print(f"   {'mean total':38s} {np.mean(ours):6.2f}{'':14s} {np.mean(peer):6.2f}")
 
 
+ARW_CHOICES = (2.0e-3, 5.0e-3)  # the default's gyro ARW, picked on the ArduPilot logs (section 3)
 # the default's grid (params/default.yaml's header): its point with the lowest BROAD mean is the default
 DEFAULT_GRID = {
     "options.acc_lowpass_s": [1.0, 2.0, 3.0],
@@ -182,15 +184,36 @@ def section_ardupilot(shared, params, name, holdout, jobs):
         print("3. ArduPilot logs: not found under", logs)
         return
     L33, L47 = read_log(c33, (0, 1)), read_log(c47, (0, 1))
-    tag = "held out: the default is not tuned on any ArduPilot log" if name == "default" else "as given"
     print("3. ArduPilot logs, IMUs 0,1: yaw / pitch / roll RMS, deg")
     a = replay_log(L33, params, C33_WINDOW).vs_autopilot.rms_deg
     b = replay_log(L47, params).vs_truth
     ekf = replay_log(L47, params).autopilot_vs_truth.rms_deg
-    print(f"   {name} ({tag}):")
-    print(f"   copter33 80-200 s vs ATT {a[2]:.2f} / {a[1]:.2f} / {a[0]:.2f}   "
+    print(f"   {name}: copter33 80-200 s vs ATT {a[2]:.2f} / {a[1]:.2f} / {a[0]:.2f}   "
           f"copter47 vs SIM {b.rms_deg[2]:.3f} / {b.rms_deg[1]:.3f} / {b.rms_deg[0]:.3f}   "
           f"(ArduPilot EKF vs SIM {ekf[2]:.3f} / {ekf[1]:.3f} / {ekf[0]:.3f})")
+    if name != "default":
+        return
+    # the default's ARW was picked from ARW_CHOICES on these two logs: each log scored with the other's pick
+    cost = {}
+    for arw in ARW_CHOICES:
+        q = params.replace(**{"sensor.gyro_arw_rad_s_sqrt_hz": arw})
+        r33 = replay_log(L33, q, C33_WINDOW).vs_autopilot.rms_deg
+        r47 = replay_log(L47, q).vs_truth.rms_deg
+        cost[arw] = {"copter33": (r33, _cost(r33)), "copter47": (r47, _cost(r47))}
+    for train, test in (("copter47", "copter33"), ("copter33", "copter47")):
+        pick = min(ARW_CHOICES, key=lambda v: cost[v][train][1])
+        r = cost[pick][test][0]
+        print(f"   held out: ARW picked on {train} ({pick:g} rad/s/√Hz) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+    given = params.sensor.gyro_arw_rad_s_sqrt_hz
+    both = min(ARW_CHOICES, key=lambda v: cost[v]["copter33"][1] + cost[v]["copter47"][1])
+    if given != both:
+        print(f"   note: the set's ARW {given:g} is not the pick on both logs ({both:g})")
+
+
+def _cost(rms_roll_pitch_yaw):
+    """The tune command's cost for a log: (roll + pitch + yaw/2) / 3, deg."""
+    r = rms_roll_pitch_yaw
+    return (r[0] + r[1] + 0.5 * r[2]) / 3.0
 
 
 def section_sim(params, name):

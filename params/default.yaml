@@ -1,28 +1,30 @@
 # mav-ahrs default parameters: one set for every source (ArduPilot logs and links at 4-400 Hz, DroneCAN, lab IMUs
 # at 100-300 Hz, the simulator). `replay`, `compare`, `run`, `benchmark` and `fleet` use it without --params.
 #
-# How the values were set (README "The default"): not by a search over any one dataset.
-# - R is rate-aware (options.r_reference_rate_hz): the sigmas below are per-sample values at 100 Hz, the paper's
-#   MTi rate; at other rates R scales so that the correction time constants stay the same in seconds.
-# - With the ARW below, acc_std 0.59 m/s^2 gives a tilt time constant of g*acc_std*... = 3 s and compass_std 10.3 deg
-#   a heading time constant of 9 s at rest (VQF's published tau_acc / tau_mag); acc_lowpass_s and the two sigmas
-#   are then picked from a 27-point grid around these values on BROAD, and that pick is checked by leave-one-out
-#   (benchmarks/generalization.py, section 1).
-# - Noise is measured from the data when the start is still (noise_from_rest), within documented floors/ceilings.
+# How the values were set (README "The default"), no search over any one dataset:
+# - R is rate-aware (options.r_reference_rate_hz): the accelerometer sigma is a per-sample value at 100 Hz, the
+#   paper's MTi rate; at other IMU rates R scales so that the tilt time constant stays the same in seconds.
+# - Rules: gates chi-square p = 0.001, recovery 5 s (Fusion's), bias/scale bounds at datasheet level, th_acc 2 m/s^2.
+# - gyro ARW in {2e-3, 5e-3}: picked on the two ArduPilot logs (what a flying gyro needs), each log scored with
+#   the pick made on the other one (both pick 5e-3).
+# - acc_lowpass_s in {1, 2, 3}, acc_std in {0.2, 0.35, 0.59}, compass_std in {10.3, 16, 25} (27 points, at that
+#   ARW): the best point on the 8 BROAD trials,
+#   checked by leave-one-out (benchmarks/generalization.py, sections 1b and 3).
+# - Noise is measured from the data when the start is still (noise_from_rest): it can raise Q and R, not lower them.
 # - Magnetic disturbance rejection, chi-square gating, recovery and bounded bias/scale are on.
 # Every key carries its unit in its name (see mav_ahrs/params.py for each key's meaning).
 strategy: liwang2013
 
 sensor:
-  gyro_arw_rad_s_sqrt_hz: 2.0e-3          # Q_a: a flying MEMS gyro (vibration, coning, scale errors), not its datasheet
+  gyro_arw_rad_s_sqrt_hz: 5.0e-3          # Q_a: a flying MEMS gyro (vibration, aliasing, coning), not its datasheet
   gyro_rrw_rad_s2_sqrt_hz: 3.0e-5         # Q_b
   gyro_scale_stability_per_sqrt_s: 1.0e-5 # Q_s
   gyro_bias_init_rad_s: 0.01745           # 1 deg/s (1 sigma) -> P0
   gyro_scale_init: 1.0e-4                 # ArduPilot / lab IMUs are scale-calibrated -> P0
   gyro_bias_max_rad_s: 0.15               # |bias| bound, 8.6 deg/s: beyond any MEMS datasheet's turn-on bias
   gyro_scale_max: 0.05                    # |scale error| bound, 5 %
-  acc_std_m_s2: [0.59, 0.59, 0.59]        # sigma of eq. 24 at 100 Hz (tilt time constant 3 s)
-  compass_std_deg: 16.0                   # sigma of eq. 23 per magnetometer sample (the grid's pick)
+  acc_std_m_s2: [0.59, 0.59, 0.59]        # sigma of eq. 24 at 100 Hz (the grid's pick)
+  compass_std_deg: 25.0                   # sigma of eq. 23 per magnetometer sample (the grid's pick)
   gyro_range_rad_s: 34.9                  # 2000 deg/s
   acc_range_m_s2: 156.9                   # 16 g
   mag_norm_min_gauss: 0.05
@@ -58,7 +60,7 @@ timing:
 options:
   heading_tilt: filter                    # level the compass with the filter's tilt, not the raw accelerometer
   dynamic_scalar: residual                # α = |C f − (0, 0, −g)|
-  acc_lowpass_s: 2.0                      # δf rows on C f low-passed in the navigation frame (as VQF; grid)
+  acc_lowpass_s: 3.0                      # δf rows on C f low-passed in the navigation frame (as VQF; grid)
   alpha_lowpass: true                     # α of that low-passed force: rotation-induced accelerations average out
   r_reference_rate_hz: 100.0              # rate-aware R (see above)
   noise_from_rest: true                   # gyro ARW and accelerometer sigma measured in a still start
