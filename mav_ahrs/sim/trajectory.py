@@ -59,6 +59,14 @@ def _piecewise(t: np.ndarray, segments: list[tuple[float, float, float]]) -> np.
     return out
 
 
+def _body_motion(t, amp_deg, pitch_period_s, roll_period_s, rng):
+    """A ground vehicle's terrain / suspension pitch and roll (sines of ±amp_deg, random phases) and no climb."""
+    a = np.radians(amp_deg)
+    pitch = a * np.sin(2 * np.pi * t / pitch_period_s + rng.uniform(0, 6))
+    roll = a * np.sin(2 * np.pi * t / roll_period_s + rng.uniform(0, 6))
+    return pitch, roll, np.zeros_like(t)
+
+
 def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 0) -> Trajectory:
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r} (one of {', '.join(SCENARIOS)})")
@@ -88,9 +96,7 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             vdot = _smooth(_piecewise(t, segs_vdot), 1.5)
             psidot = _smooth(_piecewise(t, segs_psidot), 2.0)
             vehicle = "ground"
-            extra_pitch = 3 * d2r * np.sin(2 * np.pi * t / 23.0 + rng.uniform(0, 6))
-            extra_roll = 3 * d2r * np.sin(2 * np.pi * t / 17.0 + rng.uniform(0, 6))
-            climb = np.zeros_like(t)
+            extra_pitch, extra_roll, climb = _body_motion(t, 3.0, 23.0, 17.0, rng)
         elif scenario == "high-dynamic-ground":
             v0 = 0.0
             segs_vdot = [(10, 12.5, 3.0), (20, 22, -2.0), (30, 32, 2.5), (45, 47, -3.0), (52, 54.5, 3.0),
@@ -102,9 +108,7 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             vdot = _smooth(_piecewise(t, segs_vdot), 0.3)
             psidot = _smooth(_piecewise(t, segs_psidot), 0.4)
             vehicle = "ground"
-            extra_pitch = 2 * d2r * np.sin(2 * np.pi * t / 7.0 + rng.uniform(0, 6))
-            extra_roll = 2 * d2r * np.sin(2 * np.pi * t / 5.0 + rng.uniform(0, 6))
-            climb = np.zeros_like(t)
+            extra_pitch, extra_roll, climb = _body_motion(t, 2.0, 7.0, 5.0, rng)
         else:  # high-dynamic
             v0 = 0.0
             segs_vdot = [(10, 15, 4.0), (40, 43, -3.0), (55, 58, 3.0), (75, 78, -4.0), (90, 93, 4.0),
