@@ -87,6 +87,10 @@ def replay_log(log: SensorLog, params: Params, window=(None, None)) -> ReplayRes
         r.notes.append(f"{st['imu_gaps']} IMU gaps longer than {params.timing.max_dt_s} s")
     if ses.n.reboots:
         r.notes.append(f"{ses.n.reboots} reboot(s): the estimator re-aligned, scores are per boot segment")
+    if st["recoveries"] or st["bounded"]:
+        r.notes.append(f"divergence guard: {st['recoveries']} re-initialisation(s) from the sensors after "
+                       f"{params.adaptive.recovery_s:g} s of rejected rows, {st['bounded']} epoch(s) with the gyro "
+                       f"bias or scale at its bound")
     return r
 
 
