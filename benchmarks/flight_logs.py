@@ -57,6 +57,24 @@ def read_reference(path, name):
     return _reference(name, rows, deg=True)
 
 
+def compass_vs_reference(log, params) -> float:
+    """RMS (deg) over C33_WINDOW of the tilt-compensated compass heading (eqs. 3-6 with our filter's tilt, plus the
+    session's declination) against the autopilot's yaw: how close any compass-only heading can get to ATT."""
+    from mav_ahrs.core.quat import quat_to_euler, wrap_pi
+
+    r = replay_log(log, params)
+    e = quat_to_euler(r.batch.q_nb)
+    m = log.mag_gauss
+    cr, sr, cp, sp = np.cos(e[:, 0]), np.sin(e[:, 0]), np.cos(e[:, 1]), np.sin(e[:, 1])
+    hx = m[:, 0] * cp + m[:, 1] * sr * sp + m[:, 2] * cr * sp
+    hy = m[:, 1] * cr - m[:, 2] * sr
+    psi_c = np.arctan2(-hy, hx) + r.declination_rad
+    ref = log.autopilot
+    yaw_ref = np.interp(log.t_s, ref.t_s, np.unwrap(ref.euler_rad[:, 2]))
+    k = log.has_mag & (log.t_s >= C33_WINDOW[0]) & (log.t_s < C33_WINDOW[1])
+    return float(np.degrees(np.sqrt(np.mean(wrap_pi(psi_c[k] - yaw_ref[k]) ** 2))))
+
+
 def biquad(x, b, a):
     y = np.zeros_like(x)
     x1 = x2 = y1 = y2 = 0.0
@@ -102,6 +120,7 @@ def main() -> int:
     print(f"  copter33 vs ATT, 80-200 s, IMUs 0,1     {fmt(r33.rms_deg)}")
     print(f"  copter33 vs ATT, IMU 0                  {fmt(r33_0.rms_deg)}")
     print(f"  copter33 DCM (AHR2) vs ATT              {fmt(ahr2.rms_deg)}")
+    print(f"  copter33 compass heading vs ATT yaw     {compass_vs_reference(L33, p):.2f} RMS (tilt from our filter)")
     r47 = replay_log(L47, p)
     print(f"  copter47 vs SIM, IMUs 0,1               {fmt(r47.vs_truth.rms_deg, 3)}")
     print(f"  copter47 vs SIM, IMU 0                  {fmt(replay_log(read_log(c47, 0), p).vs_truth.rms_deg, 3)}")
