@@ -116,8 +116,8 @@ class InitParams:
 
     align_window_s: float = 1.0  # averaging window, s (needs at least one magnetometer sample)
     align_gyro_bias: bool = True  # when still over the window, start the gyro bias at the mean rate
-    still_gyro_std_rad_s: float = 0.03  # stillness test: per-axis gyro std below this, rad/s
-    still_acc_std_m_s2: float = 0.3  # stillness test: per-axis accelerometer std below this, m/s²
+    still_gyro_std_rad_s: float = 0.03  # stillness test: per-axis gyro std below this, rad/s (per sample at 100 Hz)
+    still_acc_std_m_s2: float = 0.3  # stillness test: per-axis accelerometer std below this, m/s² (at 100 Hz)
     tilt_std_deg: float = 2.0  # 1σ initial roll/pitch uncertainty
     heading_std_deg: float = 5.0  # 1σ initial heading uncertainty
 

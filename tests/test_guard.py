@@ -149,3 +149,20 @@ def test_no_attitude_row_before_the_alignment(tmp_path):
     rows = (tmp_path / "a.csv").read_text().splitlines()[1:]
     assert rows and all(",align," not in r for r in rows)
     assert len(rows) < 300 - 100 + 1  # the 1 s window is not written
+
+
+@pytest.mark.parametrize("rate", [25.0, 100.0, 1000.0])
+def test_the_stillness_test_is_rate_aware(rate):
+    """A still gyro of 2e-3 rad/s/√Hz (0.063 rad/s per sample at 1 kHz, above the 0.05 threshold as a per-sample
+    σ) counts as still at any rate: the initial bias is taken from the window and the noise measured."""
+    p = load_params("default")
+    rng = np.random.default_rng(1)
+    est = Estimator(p)
+    bias = np.array([0.01, -0.02, 0.005])
+    sd = 2e-3 * math.sqrt(rate)
+    for k in range(int(1.5 * rate)):
+        est.update_mag(FIELD_N)
+        est.update_imu(k / rate, bias + rng.normal(0.0, sd, 3), LEVEL_F)
+    assert est.aligned and est.st.noise_measured == 1.0
+    assert np.allclose(est.st.gb, bias, atol=5 * sd / math.sqrt(rate))
+    assert est.st.arw_meas == pytest.approx(2e-3, rel=0.25)

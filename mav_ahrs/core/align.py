@@ -10,6 +10,8 @@ from .noise import measure_rest_noise
 from .quat import euler_to_quat_into
 from .state import MODE_NON_ACC, ST_ALIGNED, ST_ALIGNING
 
+STILL_REF_HZ = 100.0  # init.still_gyro_std_rad_s / still_acc_std_m_s2 are per-sample σ's at this rate
+
 
 @njit
 def init_covariance(P, co):
@@ -83,16 +85,20 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
     bias_set = False
     if co.align_bias != 0.0 and n >= 2.0:
         still = True
+        # rate-aware: the thresholds are per-sample σ's at STILL_REF_HZ; white noise of one density has a
+        # per-sample σ ∝ √rate, so a 1 kHz sensor's σ is scaled by √(Δt / Δt_ref) before the comparison
+        dt = (t - st.al_t0) / (n - 1.0)
+        k = math.sqrt(max(dt, 1e-6) * STILL_REF_HZ)
         for i in range(3):
             m = st.al_gyr[i] / n
             var = max(st.al_gyr2[i] / n - m * m, 0.0)
-            if math.sqrt(var) > co.align_gyr_std:
+            if math.sqrt(var) * k > co.align_gyr_std:
                 still = False
             if co.gb_max > 0.0 and abs(m) > co.gb_max:
                 still = False  # a steady rotation, not a bias: no MEMS bias is that large
             ma = st.al_acc[i] / n
             vara = max(st.al_acc2[i] / n - ma * ma, 0.0)
-            if math.sqrt(vara) > co.align_acc_std:
+            if math.sqrt(vara) * k > co.align_acc_std:
                 still = False
         if still:
             if co.noise_from_rest != 0.0:
