@@ -4,7 +4,8 @@ Without the option the params' values are used (gyro ARW for Q_a of eq. 22, acce
 the non-acceleration bound of §3.3.2).  With it, a still alignment window measures them: per-axis sample
 variances σ² of the gyro and the accelerometer.  A white rate noise of density N gives samples of variance N²/Δt
 whether the sensor reports point samples filtered to its Nyquist band or Δθ/Δt averages over the interval, so
-N² = mean σ_gyro² · Δt (rate-aware); the accelerometer's σ is used per sample as it is.  Both are kept inside
+N² = mean σ_gyro² · Δt (rate-aware); the accelerometer's σ is used per sample as it is, or, with
+``r_reference_rate_hz``, converted to a per-sample σ at the reference rate (σ √(Δt / Δt_ref)) like the set's.  Both are kept inside
 documented bounds (``noise_arw_bounds_rad_s_sqrt_hz``, ``noise_acc_std_bounds_m_s2``): a window that was not
 quite still, or a quantised sensor reading exactly constant, cannot size the filter absurdly.  A measurement raises
 the set's values (a noisier IMU than the set assumes), never lowers them: the set's σ's also cover what a still
@@ -45,6 +46,8 @@ def measure_rest_noise(st, co, n, span_s):
     for i in range(3):
         m = st.al_acc[i] / n
         sd = math.sqrt(max(st.al_acc2[i] / n - m * m, 0.0) * n / (n - 1.0))
+        if co.r_ref_dt > 0.0:
+            sd *= math.sqrt(dt / co.r_ref_dt)  # rate-aware R: the set's σ is per sample at the reference rate
         sd = min(max(sd, co.acc_std_min), co.acc_std_max)
         st.acc_std_meas[i] = sd
         st.sa2[i] = max(sd * sd, co.sa2[i])  # raise, never lower, the set's value
