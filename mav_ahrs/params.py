@@ -86,7 +86,6 @@ class OptionsParams:
     mag_new_field_s: float = 20.0  # a steady disturbed field becomes the new reference after this long
     acc_lowpass_s: float = 0.0  # low-pass C f^b in the navigation frame for the δf rows, s (0 = off, the paper)
     alpha_lowpass: bool = False  # with acc_lowpass_s: α (eq. 25) of the low-passed force the δf rows use
-    heading_in_high_acc: bool = False  # with heading_tilt filter: the heading row keeps R_ψ in high-acc mode (eq. 27)
     gnss_accel: bool = False  # with GNSS velocity: δf rows against the measured acceleration instead of f = −g
     gnss_latency_s: float = 0.2  # GNSS velocity latency behind the IMU clock, s
     gnss_acc_std_m_s2: float = 0.5  # σ of one GNSS-compensated δf row (velocity-difference noise), m/s²
@@ -335,7 +334,6 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.mag_new_field = o.mag_new_field_s
     c.acc_lp = o.acc_lowpass_s
     c.alpha_lp = 1.0 if o.alpha_lowpass else 0.0
-    c.head_hi = 1.0 if o.heading_in_high_acc else 0.0
     c.gnss = 1.0 if o.gnss_accel else 0.0
     c.gnss_lag = o.gnss_latency_s
     c.gnss_r = o.gnss_acc_std_m_s2 ** 2

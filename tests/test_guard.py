@@ -166,3 +166,31 @@ def test_the_stillness_test_is_rate_aware(rate):
     assert est.aligned and est.st.noise_measured == 1.0
     assert np.allclose(est.st.gb, bias, atol=5 * sd / math.sqrt(rate))
     assert est.st.arw_meas == pytest.approx(2e-3, rel=0.25)
+
+
+@pytest.mark.parametrize("lowpassed", [True, False])
+def test_alpha_of_the_lowpassed_force_ignores_a_rotations_centripetal_acceleration(lowpassed):
+    """A board 0.1 m off the axis of a level 8 rad/s turntable: 6.4 m/s² centripetal, constant in the body, turning
+    in the navigation frame.  α of the navigation-frame low-passed force (alpha_lowpass) sees it average out and
+    keeps the δf rows; α of the raw force puts nearly every epoch in high-acc mode (eq. 27)."""
+    p = load_params("default").replace(**{"options.alpha_lowpass": lowpassed})
+    est = Estimator(p)
+    t = run(est, 0.0, 3.0)
+    w, r, rate = 8.0, 0.1, 200.0
+    modes = []
+    for k in range(int(20 * rate)):
+        tk = t + k / rate
+        yaw = w * (tk - t)
+        c, s = math.cos(yaw), math.sin(yaw)
+        m = np.array([c * FIELD_N[0] + s * FIELD_N[1], -s * FIELD_N[0] + c * FIELD_N[1], FIELD_N[2]])
+        est.update_mag(m)
+        est.update_imu(tk, (0.0, 0.0, w), (-w * w * r, 0.0, -G))  # specific force towards the axis (body −x)
+        modes.append(est.mode)
+    late = modes[int(5 * rate):]
+    high = sum(mo == "high-acc" for mo in late) / len(late)
+    if lowpassed:
+        assert high < 0.05
+        roll, pitch, _ = quat_to_euler(est.quaternion)
+        assert abs(math.degrees(roll)) < 2.0 and abs(math.degrees(pitch)) < 2.0
+    else:
+        assert high > 0.9

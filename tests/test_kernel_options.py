@@ -184,7 +184,7 @@ def test_rest_noise_estimate_matches_the_simulator(rate):
             assert math.sqrt(est.st.arw2) == pytest.approx(p.sensor.gyro_arw_rad_s_sqrt_hz)
     # a noiseless (quantised-flat) window measures the floor, and the set's values stay
     est = Estimator(p)
-    t = feed(est, 0.0, 2.05)
+    feed(est, 0.0, 2.05)
     assert est.st.noise_measured == 1.0
     assert est.st.arw_meas == pytest.approx(p.options.noise_arw_bounds_rad_s_sqrt_hz[0])
     assert np.allclose(est.st.acc_std_meas, p.options.noise_acc_std_bounds_m_s2[0])

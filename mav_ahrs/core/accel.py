@@ -7,8 +7,6 @@ eq. 24 and above by ``r_innov_max``; the paper's α modes (eqs. 26, 27) then act
 """
 from __future__ import annotations
 
-import math
-
 from ._jit import njit
 from .guard import accel_mahalanobis2, accel_rejected
 from .kalman import scalar_update

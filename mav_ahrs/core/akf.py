@@ -35,7 +35,7 @@ from .quat import quat_to_dcm_into
 from .guard import bound_states
 from .ratescale import mag_interval, scale_accel_r
 from .rest import rest_update
-from .state import (I_ALPHA, I_GB, I_MODE, I_PDIAG, I_RECOV, I_STATUS, MODE_ALIGN, MODE_HIGH_ACC, ST_GAP, ST_OK, ST_SKIP_NONFINITE,
+from .state import (I_ALPHA, I_GB, I_MODE, I_PDIAG, I_RECOV, I_STATUS, MODE_ALIGN, ST_GAP, ST_OK, ST_SKIP_NONFINITE,
                     ST_SKIP_SATURATED, ST_SKIP_TIME)
 
 
@@ -82,7 +82,6 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     heading row when a new magnetometer sample has arrived (``use_mag``).  After the update Ψ corrects the attitude
     on the navigation side (C_b^n = (I + [Ψ×]) C_b^{nc}, i.e. q ← q{Ψ} ⊗ q), G_b and G_s the gyro, and X resets.
     """
-    g = co.g
     C = st.work[W_C:W_C + 3, 0:3]
     quat_to_dcm_into(st.q, C)
     fn = C[0, 0] * ax + C[0, 1] * ay + C[0, 2] * az  # C_b^{nc} f^b
@@ -103,8 +102,6 @@ def measurement_update(st, co, ax, ay, az, use_mag):
         rn0, re0 = innovation_r(st, co, rn0, re0)
     st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, st.alpha0, co, st.R)  # eqs. 23, 26, 27
     st.alpha = alpha
-    if st.mode == MODE_HIGH_ACC and co.head_hi != 0.0 and co.head_tilt != 0.0:
-        st.R[2] = co.spsi2  # the compass is levelled with the filter's tilt: eq. 27's reason does not apply
     if co.r_ref_dt > 0.0:
         scale_accel_r(st, co)
 

@@ -126,7 +126,6 @@ COEF_FIELDS = [
     # option acc_lowpass_s
     ("acc_lp", _F),  # time constant, s (0 = off)
     ("alpha_lp", _F),  # 1: α from the low-passed force (option alpha_lowpass)
-    ("head_hi", _F),  # 1: keep the heading row in high-acc mode when levelled by the filter (heading_in_high_acc)
     # option noise_from_rest: bounds of the measured noise
     ("noise_from_rest", _F), ("arw_min", _F), ("arw_max", _F), ("acc_std_min", _F), ("acc_std_max", _F),  # 0/1,
     #                                                                    rad/s/√Hz, rad/s/√Hz, m/s², m/s²
