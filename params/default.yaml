@@ -60,7 +60,7 @@ timing:
 options:
   heading_tilt: filter                    # level the compass with the filter's tilt, not the raw accelerometer
   dynamic_scalar: residual                # α = |C f − (0, 0, −g)|
-  acc_lowpass_s: 3.0                      # δf rows on C f low-passed in the navigation frame (as VQF; grid)
+  acc_lowpass_s: 2.0                      # δf rows on C f low-passed in the navigation frame (as VQF; grid)
   alpha_lowpass: true                     # α of that low-passed force: rotation-induced accelerations average out
   r_reference_rate_hz: 100.0              # rate-aware R (see above)
   noise_from_rest: true                   # gyro ARW and accelerometer sigma measured in a still start
