@@ -19,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mav_ahrs.core.quat import quat_to_euler, wrap_pi  # noqa: E402
 from mav_ahrs.estimator import estimate_batch  # noqa: E402
 from mav_ahrs.params import load_params  # noqa: E402
+from mav_ahrs.samples import merge_onto_imu  # noqa: E402
 from mav_ahrs.sim.sensors import simulate_sensors  # noqa: E402
 from mav_ahrs.sim.trajectory import make_trajectory  # noqa: E402
 
@@ -27,11 +28,7 @@ LIMITS = {"stationary": 0.1, "low-dynamic": 0.5, "high-dynamic": 1.0, "high-dyna
 
 def rms(scenario, seed, p):
     d = simulate_sensors(make_trajectory(scenario, seed=seed), p.simulation, seed=seed)
-    n = d.t_imu_s.size
-    mag = np.full((n, 3), np.nan)
-    has = np.zeros(n, bool)
-    idx = np.searchsorted(d.t_imu_s, d.t_mag_s)
-    mag[idx], has[idx] = d.mag_gauss, True
+    mag, has = merge_onto_imu(d.t_imu_s, d.t_mag_s, d.mag_gauss)
     r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, p)
     e = np.degrees(wrap_pi(quat_to_euler(r.q_nb) - d.euler_true_rad))[r.valid]
     return np.sqrt(np.mean(e ** 2, axis=0))

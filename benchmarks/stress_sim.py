@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mav_ahrs.core.quat import quat_to_euler, wrap_pi  # noqa: E402
 from mav_ahrs.estimator import estimate_batch  # noqa: E402
 from mav_ahrs.params import load_params  # noqa: E402
+from mav_ahrs.samples import merge_onto_imu  # noqa: E402
 from mav_ahrs.sim.sensors import simulate_sensors  # noqa: E402
 from mav_ahrs.sim.trajectory import make_trajectory  # noqa: E402
 
@@ -42,15 +43,10 @@ def run(case):
     sp.gnss_rate_hz = 5.0 if gnss else 0.0
     sp.declination_deg = p.environment.declination_deg  # no log here to carry COMPASS_DEC
     d = simulate_sensors(make_trajectory(scen, seed=seed), sp, seed=seed)
-    n = d.t_imu_s.size
-    mag, has = np.full((n, 3), np.nan), np.zeros(n, bool)
-    i = np.clip(np.searchsorted(d.t_imu_s, d.t_mag_s), 0, n - 1)
-    mag[i], has[i] = d.mag_gauss, True
+    mag, has = merge_onto_imu(d.t_imu_s, d.t_mag_s, d.mag_gauss)
     gv = hg = None
     if gnss and d.t_gnss_s is not None and d.t_gnss_s.size:
-        gv, hg = np.full((n, 4), np.nan), np.zeros(n, bool)
-        j = np.clip(np.searchsorted(d.t_imu_s, d.t_gnss_s), 0, n - 1)
-        gv[j, 0], gv[j, 1:], hg[j] = d.t_gnss_s, d.vel_gnss_n_m_s, True
+        gv, hg = merge_onto_imu(d.t_imu_s, d.t_gnss_s, np.column_stack([d.t_gnss_s, d.vel_gnss_n_m_s]))
     r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, p, gnss=gv, has_gnss=hg)
     e = np.degrees(np.abs(wrap_pi(quat_to_euler(r.q_nb) - d.euler_true_rad)))[r.valid]
     return case, np.sqrt(np.mean(e ** 2, axis=0)), e.max(axis=0), r.stats, bool(np.isfinite(r.q_nb).all())

@@ -10,7 +10,14 @@ from .noise import measure_rest_noise
 from .quat import euler_to_quat_into
 from .state import MODE_NON_ACC, ST_ALIGNED, ST_ALIGNING
 
-STILL_REF_HZ = 100.0  # init.still_gyro_std_rad_s / still_acc_std_m_s2 are per-sample σ's at this rate
+STILL_REF_HZ = 100.0  # init.still_* and options.rest_* thresholds are per-sample values at this rate
+
+
+@njit
+def still_scale(dt):
+    """Factor that turns a per-sample σ at step ``dt`` (s) into one at STILL_REF_HZ: white noise of one density has a
+    per-sample σ ∝ √rate, so a 1 kHz sensor's σ is scaled by √(Δt / Δt_ref) before it meets a threshold."""
+    return math.sqrt(max(dt, 1e-6) * STILL_REF_HZ)
 
 
 @njit
@@ -35,7 +42,6 @@ def clear_alignment(st):
     st.al_nmag = 0.0
     for i in range(3):
         st.al_acc[i] = 0.0
-        st.al_mag[i] = 0.0
         st.al_gyr[i] = 0.0
         st.al_gyr2[i] = 0.0
         st.al_acc2[i] = 0.0
@@ -68,9 +74,6 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
         st.al_gyr[i] += w[i]
         st.al_gyr2[i] += w[i] * w[i]
     if st.mag_pending != 0.0:
-        st.al_mag[0] += st.mag[0]
-        st.al_mag[1] += st.mag[1]
-        st.al_mag[2] += st.mag[2]
         st.al_nmag += 1.0
         for i in range(3):
             st.al_mlast[i] = st.mag[i]
@@ -85,10 +88,7 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
     bias_set = False
     if co.align_bias != 0.0 and n >= 2.0:
         still = True
-        # rate-aware: the thresholds are per-sample σ's at STILL_REF_HZ; white noise of one density has a
-        # per-sample σ ∝ √rate, so a 1 kHz sensor's σ is scaled by √(Δt / Δt_ref) before the comparison
-        dt = (t - st.al_t0) / (n - 1.0)
-        k = math.sqrt(max(dt, 1e-6) * STILL_REF_HZ)
+        k = still_scale((t - st.al_t0) / (n - 1.0))  # rate-aware thresholds
         for i in range(3):
             m = st.al_gyr[i] / n
             var = max(st.al_gyr2[i] / n - m * m, 0.0)

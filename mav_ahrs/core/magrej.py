@@ -14,15 +14,15 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     """Is the field disturbed?  Its norm and its dip (from the filter's attitude) against a reference taken from the
     first samples.  After a disturbance the field must be back within tolerance for ``MAG_SETTLE_S`` before the
     heading row is used again (a body-fixed magnet passes the test by chance at some orientations).  A *steady* new
-    field — one that stays within half the tolerance of its own mean since it appeared for ``mag_new_field`` s (a magnet moved, a new
-    room) — becomes the reference; a field that keeps changing (a magnet on the sensor) never does."""
+    field — one that stays within half the tolerance of its own mean since it appeared, for ``mag_new_field`` s (a
+    magnet moved, a new room) — becomes the reference; a field that keeps changing (a magnet on the sensor) never
+    does.  ``mag_ok_t0`` starts at −∞ (reset_state): no settling before the first disturbance."""
     hd = C[2, 0] * mx + C[2, 1] * my + C[2, 2] * mz
     dip = math.asin(max(-1.0, min(1.0, hd / hnorm)))
     t = st.t_last
     if st.mag_ref_norm <= 0.0:
         st.mag_ref_norm = hnorm
         st.mag_ref_dip = dip
-        st.mag_ok_t0 = -math.inf
         return False
     ref = st.mag_ref_norm
     disturbed = (abs(hnorm - ref) > co.mag_norm_thr * ref

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .align import STILL_REF_HZ
+from .align import still_scale
 from .kalman import scalar_update
 
 
@@ -15,9 +15,8 @@ def rest_update(st, co, x, dyn):
     z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis."""
     t = st.t_last
     wx, wy, wz = st.w[0], st.w[1], st.w[2]
-    # rate-aware as the alignment's stillness test: the thresholds are per-sample values at STILL_REF_HZ, and white
-    # noise of one density has a per-sample σ ∝ √rate (a 1 kHz gyro's noise alone would be above 0.03 rad/s)
-    k = math.sqrt(max(st.dt_last, 1e-6) * STILL_REF_HZ)
+    k = still_scale(st.dt_last)  # rate-aware, as the alignment's stillness test (a 1 kHz gyro's noise alone is
+    #                              above 0.03 rad/s per sample)
     still = math.sqrt(wx * wx + wy * wy + wz * wz) * k < co.rest_gyr and dyn * k < co.rest_acc
     if not still:
         st.rest_t0 = math.nan

@@ -67,7 +67,7 @@ STATE_FIELDS = [
     # guard.py: time without an accepted δf pair / heading row (s), recoveries, epochs with a bounded Ĝ_b or Ĝ_s
     ("acc_rej_t", _F), ("head_rej_t", _F), ("n_recover", _F), ("n_bounded", _F),
     # alignment accumulators (align.py)
-    ("al_n", _F), ("al_t0", _F), ("al_acc", _F, 3), ("al_mag", _F, 3), ("al_nmag", _F), ("al_gyr", _F, 3),
+    ("al_n", _F), ("al_t0", _F), ("al_acc", _F, 3), ("al_nmag", _F), ("al_gyr", _F, 3),
     ("al_gyr2", _F, 3), ("al_acc2", _F, 3),
     ("al_mlast", _F, 3),  # the window's latest magnetometer sample, gauss
     # option rest_bias (rest.py)
