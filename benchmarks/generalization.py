@@ -40,7 +40,7 @@ STREAM_TRIAL = "07_undisturbed_fast_rotation_B"
 C33_WINDOW = (80.0, 200.0)
 
 
-def vqf_quat(t_s, gyr, acc, mag_ut, rate_hz):
+def vqf_quat(gyr, acc, mag_ut, rate_hz):
     """VQF (its defaults) on samples: (N, 4) body -> ENU; magnetometer rows that are NaN are left out."""
     import vqf
 
@@ -61,8 +61,7 @@ def section_broad(trials, params):
     ours, peer = [], []
     for tr in trials:
         a = broad_rmse(run_mav_ahrs(tr, params), tr)
-        n = tr.gyr_rad_s.shape[0]
-        b = broad_rmse(vqf_quat(np.arange(n) / tr.rate_hz, tr.gyr_rad_s, tr.acc_m_s2, tr.mag_ut, tr.rate_hz), tr)
+        b = broad_rmse(vqf_quat(tr.gyr_rad_s, tr.acc_m_s2, tr.mag_ut, tr.rate_hz), tr)
         ours.append(a.total_deg)
         peer.append(b.total_deg)
         print(f"   {tr.name:38s} {fmt3(a):>20s} {fmt3(b):>20s}")
@@ -162,7 +161,7 @@ def section_streams(trials, params):
             ours = broad_rmse(ned_to_enu(r.batch.q_nb), tr)
             mag_ut = np.where(log.has_mag[:, None], log.mag_gauss * 100.0, np.nan)
             mag_ut = _hold(mag_ut)
-            peer = broad_rmse(vqf_quat(log.t_s, log.gyr_rad_s, log.acc_m_s2, mag_ut, tr.rate_hz), tr)
+            peer = broad_rmse(vqf_quat(log.gyr_rad_s, log.acc_m_s2, mag_ut, tr.rate_hz), tr)
             print(f"   {label:40s} mav-ahrs {fmt3(ours)}   VQF {fmt3(peer)}")
 
 
@@ -295,7 +294,7 @@ def section_rates(trials, params):
         for p in (params, off):
             row.append(np.mean([broad_rmse(run_mav_ahrs(d, p), d).total_deg
                                 for d in (_decimated(tr, k) for tr in trials)]))
-        v = np.mean([broad_rmse(vqf_quat(None, d.gyr_rad_s, d.acc_m_s2, d.mag_ut, d.rate_hz), d).total_deg
+        v = np.mean([broad_rmse(vqf_quat(d.gyr_rad_s, d.acc_m_s2, d.mag_ut, d.rate_hz), d).total_deg
                      for d in (_decimated(tr, k) for tr in trials)])
         print(f"   {trials[0].rate_hz / k:6.1f} Hz   {row[0]:5.2f} | {row[1]:5.2f} | {v:5.2f}")
 
