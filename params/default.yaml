@@ -1,15 +1,15 @@
 # mav-ahrs default parameters: one set for every source (ArduPilot logs and links at 4-400 Hz, DroneCAN, lab IMUs
-# at 100-300 Hz, the simulator). `replay`, `compare`, `run`, `benchmark` and `fleet` use it without --params.
+# at 100-300 Hz, the simulator). `replay`, `compare`, `run` and `benchmark` use it without --params.
 #
-# How the values were set (README "The default"), no search over any one dataset:
+# How the values were set (README "The default"): rules, and two small picks, each scored held out:
 # - R is rate-aware (options.r_reference_rate_hz): the accelerometer sigma is a per-sample value at 100 Hz, the
 #   paper's MTi rate; at other IMU rates R scales so that the tilt time constant stays the same in seconds.
 # - Rules: gates chi-square p = 0.001, recovery 5 s (Fusion's), bias/scale bounds at datasheet level, th_acc 2 m/s^2.
 # - gyro ARW in {2e-3, 5e-3}: picked on the two ArduPilot logs (what a flying gyro needs), each log scored with
 #   the pick made on the other one (both pick 5e-3).
 # - acc_lowpass_s in {1, 2, 3}, acc_std in {0.2, 0.35, 0.59}, compass_std in {10.3, 16, 25} (27 points, at that
-#   ARW): the best point on the 8 BROAD trials,
-#   checked by leave-one-out (benchmarks/generalization.py, sections 1b and 3).
+#   ARW): the best point on the 8 BROAD trials, checked by leave-one-out (benchmarks/generalization.py, sections
+#   1b and 3). In-sample on BROAD for these three values: 2.24 deg; held out: 2.38 deg.
 # - Noise is measured from the data when the start is still (noise_from_rest): it can raise Q and R, not lower them.
 # - Magnetic disturbance rejection, chi-square gating, recovery and bounded bias/scale are on.
 # Every key carries its unit in its name (see mav_ahrs/params.py for each key's meaning).
