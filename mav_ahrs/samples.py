@@ -128,7 +128,8 @@ class SensorLog:
     autopilot: Reference | None = None
     autopilot_params: bool = True  # the source answers COMPASS_DEC & co (MAVLink); False: CAN, nothing to wait for
     notes: list = field(default_factory=list)
-    corrupt_bytes: int = 0
+    corrupt_bytes: int = 0  # bytes passed over to find the next valid record
+    resyncs: int = 0  # places where the reader lost and found the record stream again
     bad_packets: int = 0
 
     @property

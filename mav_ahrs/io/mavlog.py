@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import LogError
 from ..samples import GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of
 from ..vehicle import ARDUPILOT_PARAMS
-from .mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
+from .mavmsg import HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg
 
 
 def _check_file(path: Path) -> None:
@@ -92,31 +92,48 @@ def imu_instances(imu_instance) -> tuple:
     return tuple(dict.fromkeys(int(v) for v in imu_instance))
 
 
-def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, progress=None) -> SensorLog:
+READERS = ("fast", "pymavlink")
+
+
+def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, progress=None,
+             reader: str = "fast") -> SensorLog:
     """Read a .bin or .tlog file; ``imu_instance`` / ``mag_instance`` pick the sensor where several are logged
     (instance field I, or IMU2/MAG2 for instance 1 in old logs, SCALED_IMU2 for 1 in tlogs).  Several IMU
     instances (``(0, 1)`` or ``"0,1"``, dataflash only) are averaged sample by sample at their common timestamps:
-    independent sensors' noise and vibration partly cancel (ArduPilot's EKF1 blends its IMUs the same way)."""
+    independent sensors' noise and vibration partly cancel (ArduPilot's EKF1 blends its IMUs the same way).
+
+    ``reader``: ``fast`` (the project's compiled readers, ``io.dataflash`` / ``io.tlogfile``: resync on damage)
+    or ``pymavlink`` (DFReader / mavlogfile, the reference); both give the same arrays on an undamaged log."""
     path = Path(path)
     _check_file(path)
+    if reader not in READERS:
+        raise LogError(f"reader {reader!r}: choose one of {', '.join(READERS)}")
     instances = imu_instances(imu_instance)
     if len(instances) > 1 and path.suffix.lower() != ".bin":
         raise LogError(f"log {path}: averaging IMU instances {instances} needs a dataflash log (.bin); a telemetry "
                        f"log's IMU messages do not share timestamps: give one --imu instance")
+    dataflash = path.suffix.lower() == ".bin"
     try:
-        with _captured_output() as captured:
-            if path.suffix.lower() == ".bin":
-                log = _read_dataflash(path, instances, mag_instance, progress)
-            else:
-                log = _read_tlog(path, instances[0], progress)
+        if reader == "fast":
+            log = (_fast_dataflash(path, instances, mag_instance) if dataflash else
+                   _fast_tlog(path, instances[0]))
+            if progress is not None:
+                progress(1.0)
+        else:
+            with _captured_output() as captured:
+                log = (_read_dataflash(path, instances, mag_instance, progress) if dataflash else
+                       _read_tlog(path, instances[0], progress))
+            log.corrupt_bytes += _count_corrupt(captured.text)
     except LogError:
         raise
+    except MemoryError:
+        raise LogError(f"log {path}: out of memory while reading it: replay it on a machine with more memory") from None
     except Exception as e:  # pymavlink raises assorted errors on garbage
         raise LogError(f"log {path} cannot be parsed ({type(e).__name__}: {e}): is it a complete "
-                       f"{'dataflash' if path.suffix.lower() == '.bin' else 'telemetry'} log?") from None
-    log.corrupt_bytes += _count_corrupt(captured.text)
+                       f"{'dataflash' if dataflash else 'telemetry'} log?") from None
     if log.corrupt_bytes:
-        log.notes.append(f"skipped {log.corrupt_bytes} bytes of corrupt data")
+        log.notes.append(f"skipped {log.corrupt_bytes} bytes of corrupt data"
+                         + (f" in {log.resyncs} places" if log.resyncs else ""))
     if log.bad_packets:
         log.notes.append(f"skipped {log.bad_packets} corrupt packets")
     if log.n_imu == 0:
@@ -222,9 +239,9 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
 
 def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     """Rows (t, roll, pitch, yaw) in arrival order -> a Reference sorted by time within each boot segment."""
-    if not rows:
+    if rows is None or len(rows) == 0:
         return None
-    a = np.array(rows, dtype=float)
+    a = np.array(rows, dtype=float).reshape(-1, 4)
     a = a[np.isfinite(a).all(axis=1)]
     if a.size == 0:
         return None
@@ -330,6 +347,205 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
                     gnss=gnss_rows, has_gnss=has_gnss, controls=controls,
                     truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
     log.bad_packets = bad  # RAW_IMU/HIGHRES_IMU time_usec and ATTITUDE time_boot_ms share ArduPilot's boot clock
+    return log
+
+
+# ------------------------------------------------------------------------------------------------------ fast readers
+
+DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS")
+
+
+def _df_time_s(c: dict) -> np.ndarray | None:
+    if "TimeUS" in c:
+        return c["TimeUS"].astype(np.float64) * 1e-6
+    if "TimeMS" in c:
+        return c["TimeMS"].astype(np.float64) * 1e-3
+    return None
+
+
+def _df_rows(c: dict, cols: tuple) -> np.ndarray | None:
+    """(N, 1 + len(cols)) float rows (time first) of one type's columns, or None when a column is missing."""
+    t = _df_time_s(c)
+    if t is None or any(k not in c for k in cols):
+        return None
+    return np.column_stack([t] + [c[k].astype(np.float64) for k in cols])
+
+
+def _average_imu_arrays(rows: dict, instances: tuple) -> np.ndarray:
+    """``_average_imus`` on arrays: the mean of several instances at the timestamps all of them have."""
+    firsts = []
+    for i in instances:
+        _, first = np.unique(rows[i][:, 0], return_index=True)
+        firsts.append(rows[i][np.sort(first)])
+    common = firsts[0][:, 0]
+    for r in firsts[1:]:
+        common = np.intersect1d(common, r[:, 0])
+    out = np.zeros((common.size, 7))
+    out[:, 0] = common
+    for r in firsts:
+        sel = r[np.isin(r[:, 0], common)]
+        sel = sel[np.argsort(sel[:, 0], kind="stable")]
+        out[:, 1:] += sel[:, 1:] / len(instances)
+    return out
+
+
+def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLog:
+    from .dataflash import DataflashLog
+
+    df = DataflashLog(path, DATAFLASH_TYPES)
+    imu_cols = ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ")
+    imu_rows = {i: np.zeros((0, 7)) for i in instances}
+    for name in ("IMU", "IMU2", "IMU3"):
+        c = df.columns(name)
+        r = _df_rows(c, imu_cols) if c else None
+        if r is None:
+            continue
+        inst = c["I"].astype(int) if "I" in c else np.full(len(r), 0 if name == "IMU" else int(name[3:]) - 1)
+        for i in instances:
+            if (inst == i).any():
+                imu_rows[i] = np.concatenate([imu_rows[i], r[inst == i]]) if imu_rows[i].size else r[inst == i]
+    mag = np.zeros((0, 4))
+    for name in ("MAG", "MAG2", "MAG3"):
+        c = df.columns(name)
+        r = _df_rows(c, ("MagX", "MagY", "MagZ")) if c else None
+        if r is None:
+            continue
+        if "I" in c:
+            keep = c["I"].astype(int) == mag_instance
+        elif name == "MAG":
+            keep = np.full(len(r), mag_instance == 0)
+        else:
+            keep = np.full(len(r), name == f"MAG{mag_instance + 1}")
+        r = r[keep]
+        r[:, 1:] *= 1e-3  # milligauss -> gauss
+        mag = np.concatenate([mag, r]) if mag.size else r
+    att = _df_rows(df.columns("ATT"), ("Roll", "Pitch", "Yaw"))
+    sim = _df_rows(df.columns("SIM"), ("Roll", "Pitch", "Yaw"))
+    controls = []
+    c = df.columns("PARM")
+    if c and "Name" in c and "Value" in c:
+        t = _df_time_s(c)
+        for k, (nm, v) in enumerate(zip(c["Name"], c["Value"])):
+            if nm in ARDUPILOT_PARAMS:
+                controls.append((float(t[k]) if t is not None else -math.inf, ParamValue(nm, float(v))))
+    gnss = np.zeros((0, 5))
+    c = df.columns("GPS")
+    if c and all(k in c for k in ("Status", "Lat", "Lng", "Spd", "GCrs", "VZ")):
+        ok = c["Status"] >= 3
+        if "I" in c:
+            ok &= c["I"] == 0
+        t_gps = (c["TimeUS"] * 1e-6 if "TimeUS" in c else c["T"] * 1e-3 if "T" in c else None)
+        idx = np.flatnonzero(ok)
+        has_pos = (c["Lat"][idx] != 0) | (c["Lng"][idx] != 0)
+        if has_pos.any():
+            k = idx[np.argmax(has_pos)]
+            fix = GpsFix(float(c["Lat"][k]), float(c["Lng"][k]), float(c["Alt"][k]) if "Alt" in c else 0.0)
+            controls.append((float(t_gps[k]) if t_gps is not None else -math.inf, fix))
+        if t_gps is not None and idx.size:
+            tg = t_gps[idx].astype(np.float64)
+            cog = [math.radians(x) for x in c["GCrs"][idx].tolist()]  # math, as the pymavlink path: same bits
+            spd = c["Spd"][idx].tolist()
+            gnss = np.column_stack([tg, tg, [v * math.cos(a) for v, a in zip(spd, cog)],
+                                    [v * math.sin(a) for v, a in zip(spd, cog)], c["VZ"][idx].astype(np.float64)])
+    if len(instances) == 1:
+        imu = imu_rows[instances[0]]
+        imu_src = "IMU" + (f" instance {instances[0]}" if instances[0] else "")
+    else:
+        missing = [i for i in instances if not imu_rows[i].size]
+        imu = np.zeros((0, 7)) if missing else _average_imu_arrays(imu_rows, instances)
+        imu_src = f"IMU instances {', '.join(map(str, instances))} averaged" + (
+            f" (instance {', '.join(map(str, missing))} not in the log)" if missing else "")
+    mag_src = "MAG" + (f" instance {mag_instance}" if mag_instance else "")
+    log = _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, deg=True, gnss=gnss)
+    ts = np.array([cc[0] for cc in controls], dtype=float)
+    rows = np.searchsorted(log.t_s, ts, side="left") if log.n_imu else np.zeros(len(controls), int)
+    log.controls = sorted(((int(r), cc[1]) for r, cc in zip(rows, controls)), key=lambda rc: rc[0])
+    log.corrupt_bytes = int(df.skipped_bytes)
+    log.resyncs = 0
+    if df.bad_formats:
+        log.notes.append(f"ignored {df.bad_formats} damaged FMT records")
+    return log
+
+
+TLOG_TYPES = IMU_MESSAGES + ("ATTITUDE", "SIMSTATE", "PARAM_VALUE", "GPS_RAW_INT")
+
+
+def _tlog_imu(kind: str, m: np.ndarray):
+    """IMU rows (N, 7) and magnetometer (N, 3) gauss with a 'has' mask, as ``mavmsg.imu_sample_from_msg``."""
+    if kind == "HIGHRES_IMU":
+        t = m["time_usec"].astype(np.float64) * 1e-6
+        rows = np.column_stack([t] + [m[k].astype(np.float64) for k in
+                                      ("xgyro", "ygyro", "zgyro", "xacc", "yacc", "zacc")])
+        mag = np.column_stack([m[k].astype(np.float64) for k in ("xmag", "ymag", "zmag")])
+        upd = m["fields_updated"].astype(np.int64)
+        has = ~((upd != 0) & ((upd & HIGHRES_MAG_BITS) == 0))
+        return rows, mag, has
+    t = (m["time_usec"].astype(np.float64) * 1e-6 if kind == "RAW_IMU" else
+         m["time_boot_ms"].astype(np.float64) * 1e-3)
+    rows = np.column_stack([t] + [m[k].astype(np.float64) * 1e-3 for k in ("xgyro", "ygyro", "zgyro")]
+                           + [m[k].astype(np.float64) * MG_TO_M_S2 for k in ("xacc", "yacc", "zacc")])
+    mag = np.column_stack([m[k].astype(np.float64) * 1e-3 for k in ("xmag", "ymag", "zmag")])
+    has = ~(mag == 0.0).all(axis=1)
+    return rows, mag, has
+
+
+def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
+    from .tlogfile import TlogFile
+
+    f = TlogFile(path, TLOG_TYPES)
+    prefer = ["HIGHRES_IMU"] + (["RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"])
+    chosen = next((k for k in prefer if f.count(k)), None)
+    if chosen is None:
+        chosen = next((k for k in IMU_MESSAGES if f.count(k)), prefer[0])
+    m = f.messages(chosen)
+    imu_ofs = f.offsets(chosen)
+    imu_a, mag_a, has = _tlog_imu(chosen, m) if m.size else (np.zeros((0, 7)), np.zeros((0, 3)), np.zeros(0, bool))
+    n = imu_a.shape[0]
+    t = imu_a[:, 0]
+    mag_rows = np.where(has[:, None], mag_a, np.nan)
+    a = f.messages("ATTITUDE")
+    att = np.column_stack([a["time_boot_ms"] * 1e-3] + [a[k].astype(np.float64) for k in ("roll", "pitch", "yaw")])
+    s = f.messages("SIMSTATE")
+    # SIMSTATE has no time field: the latest autopilot boot time seen before it (0 before any)
+    k = np.searchsorted(f.offsets("ATTITUDE"), f.offsets("SIMSTATE")) - 1
+    t_sim = np.where(k >= 0, a["time_boot_ms"][np.maximum(k, 0)] * 1e-3 if a.size else 0.0, 0.0)
+    sim = np.column_stack([t_sim] + [s[k2].astype(np.float64) for k2 in ("roll", "pitch", "yaw")])
+    events = []  # (file offset, event)
+    pv = f.messages("PARAM_VALUE")
+    for o, pid, v in zip(f.offsets("PARAM_VALUE"), pv["param_id"].tolist(), pv["param_value"].tolist()):
+        name = pid.split(b"\x00", 1)[0].decode(errors="ignore")
+        if name in ARDUPILOT_PARAMS and math.isfinite(v):
+            events.append((int(o), ParamValue(name, float(v))))
+    gp = f.messages("GPS_RAW_INT")
+    have_fix = False
+    for o, fix_type, lat, lon, alt, vel, cog in zip(f.offsets("GPS_RAW_INT"), *(gp[k2].tolist() for k2 in (
+            "fix_type", "lat", "lon", "alt", "vel", "cog"))):
+        if fix_type < 3:
+            continue
+        if (lat or lon) and not have_fix:
+            have_fix = True
+            events.append((int(o), GpsFix(lat * 1e-7, lon * 1e-7, alt * 1e-3)))
+        if vel != 65535 and cog != 65535:
+            v, c = vel * 0.01, math.radians(cog * 0.01)
+            events.append((int(o), GnssSample((v * math.cos(c), v * math.sin(c), math.nan))))
+    events.sort(key=lambda e: e[0])
+    seen = np.searchsorted(imu_ofs, np.array([e[0] for e in events], dtype=np.int64))
+    gnss_rows = np.full((n, 4), np.nan)
+    has_gnss = np.zeros(n, dtype=bool)
+    controls = []
+    for r, (_, ev) in zip(seen.tolist(), events):
+        if isinstance(ev, GnssSample):
+            if 0 < r < n:
+                gnss_rows[r] = (t[r - 1],) + ev.vel_ned_m_s
+                has_gnss[r] = True
+        else:
+            controls.append((r, ev))
+    log = SensorLog(path=str(path), kind="tlog", imu_source=chosen, mag_source=chosen + " (magnetometer fields)",
+                    t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
+                    gnss=gnss_rows, has_gnss=has_gnss, controls=controls,
+                    truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
+    log.corrupt_bytes = int(f.skipped_bytes)
+    log.resyncs = int(f.resyncs)
     return log
 
 
