@@ -48,7 +48,8 @@ def main() -> int:
     args = ap.parse_args()
     p = load_params("xsens_mti")
     p.simulation.imu_rate_hz = p.simulation.mag_rate_hz = args.rate
-    sim = simulate_sensors(make_trajectory("high-dynamic", args.seconds + 2, seed=3), p.simulation, seed=3)
+    sim = simulate_sensors(make_trajectory("high-dynamic", args.seconds + 2, seed=3,
+                                           imu_rate_hz=args.rate), p.simulation, seed=3)
     port = free_port()
     svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}",
                             "--attitude-rate", str(args.rate), "--imu-rate", str(args.rate), "--duration",

@@ -42,7 +42,7 @@ def run(case):
     sp.gyro_arw_rad_s_sqrt_hz, sp.gyro_bias_deg_s = arw, bias
     sp.gnss_rate_hz = 5.0 if gnss else 0.0
     sp.declination_deg = p.environment.declination_deg  # no log here to carry COMPASS_DEC
-    d = simulate_sensors(make_trajectory(scen, seed=seed), sp, seed=seed)
+    d = simulate_sensors(make_trajectory(scen, seed=seed, imu_rate_hz=rate), sp, seed=seed)
     mag, has = merge_onto_imu(d.t_imu_s, d.t_mag_s, d.mag_gauss)
     gv = hg = None
     if gnss and d.t_gnss_s is not None and d.t_gnss_s.size:

@@ -97,7 +97,7 @@ def cmd_simulate(args) -> int:
         raise MavAhrsError(f"--out {out}: give a .bin (dataflash), .tlog (telemetry) or .log/.asc/.blf (CAN) file")
     if suffix in CAN_LOG_SUFFIXES and args.format not in ("dronecan", "plain"):
         raise MavAhrsError(f"--out {out}: a CAN log needs --format dronecan or --format plain")
-    traj = make_trajectory(args.scenario, args.duration, seed=args.seed)
+    traj = make_trajectory(args.scenario, args.duration, seed=args.seed, imu_rate_hz=sp.imu_rate_hz)
     sim = simulate_sensors(traj, sp, seed=args.seed)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -233,7 +233,8 @@ def cmd_sim_autopilot(args) -> int:
     if args.rate:
         p.simulation.imu_rate_hz = args.rate
         p.simulation.mag_rate_hz = min(p.simulation.mag_rate_hz, args.rate)
-    sim = simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed), p.simulation,
+    sim = simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed,
+                                           imu_rate_hz=p.simulation.imu_rate_hz), p.simulation,
                            seed=args.seed)
     key = signing_key(passphrase=args.signing_passphrase or "")
     conn = open_link(args.out, "--out", 1, key, True)

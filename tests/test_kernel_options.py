@@ -162,7 +162,7 @@ def test_rest_noise_estimate_matches_the_simulator(rate):
     sp = p.simulation
     sp.imu_rate_hz = sp.mag_rate_hz = rate
     sp.gyro_arw_rad_s_sqrt_hz, sp.acc_noise_m_s2_sqrt_hz = 1e-3, 4e-3  # 0.02 rad/s per sample at 400 Hz: still
-    d = simulate_sensors(make_trajectory("stationary", 10.0, seed=3), sp, seed=3)
+    d = simulate_sensors(make_trajectory("stationary", 10.0, seed=3, imu_rate_hz=rate), sp, seed=3)
     from mav_ahrs.estimator import estimate_batch
     from mav_ahrs.samples import merge_onto_imu
 

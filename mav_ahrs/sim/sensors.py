@@ -8,7 +8,7 @@ import numpy as np
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_conj, quat_mul, quat_to_dcm, quat_to_rotvec
 from ..params import SimulationParams
-from .trajectory import FINE_HZ, Trajectory
+from .trajectory import Trajectory
 
 
 @dataclass
@@ -44,11 +44,14 @@ def earth_field_ned(sp: SimulationParams) -> np.ndarray:
 def simulate_sensors(traj: Trajectory, sp: SimulationParams, seed: int = 0) -> SimData:
     """Sample the trajectory at the IMU rate and corrupt it with the MEMS error model of ``sp``."""
     rng = np.random.default_rng(seed)
-    step = max(int(round(FINE_HZ / sp.imu_rate_hz)), 1)
+    step = max(int(round(traj.fine_hz / sp.imu_rate_hz)), 1)
+    if abs(step * sp.imu_rate_hz - traj.fine_hz) > 1e-6 * traj.fine_hz:
+        raise ValueError(f"IMU rate {sp.imu_rate_hz:g} Hz does not divide the trajectory's {traj.fine_hz:g} Hz "
+                         f"grid: make the trajectory with imu_rate_hz={sp.imu_rate_hz:g}")
     idx = np.arange(0, traj.t_s.size, step)
     t = traj.t_s[idx]
     n = t.size
-    dt = step / FINE_HZ
+    dt = step / traj.fine_hz
     q = traj.q_nb[idx]
     # gyro: mean rate over the interval ending at each sample, from the exact relative rotation
     dq = quat_mul(quat_conj(q[:-1]), q[1:])

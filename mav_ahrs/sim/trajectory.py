@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from ..conventions import GRAVITY_M_S2
@@ -27,7 +29,18 @@ from ..core.quat import quat_from_euler
 
 SCENARIOS = ("stationary", "low-dynamic", "high-dynamic", "high-dynamic-ground")
 DEFAULT_DURATION_S = {"stationary": 60.0, "low-dynamic": 120.0, "high-dynamic": 120.0, "high-dynamic-ground": 120.0}
-FINE_HZ = 1000.0
+FINE_HZ = 1000.0  # the truth's grid unless an IMU rate needs a finer one (``fine_grid_hz``)
+
+
+def fine_grid_hz(imu_rate_hz: float | None) -> float:
+    """The truth's grid for an IMU rate: 1 kHz when the rate divides it, else the smallest multiple of the rate
+    above 1 kHz (400 Hz -> 1200 Hz), so that every IMU sample falls on the grid."""
+    if imu_rate_hz is None or imu_rate_hz <= 0:
+        return FINE_HZ
+    k = FINE_HZ / imu_rate_hz
+    if abs(k - round(k)) < 1e-9 and round(k) >= 1:
+        return FINE_HZ
+    return imu_rate_hz * math.ceil(k)
 
 
 @dataclass
@@ -40,11 +53,12 @@ class Trajectory:
     acc_n_m_s2: np.ndarray  # (M, 3) kinematic acceleration in NED
     vel_n_m_s: np.ndarray  # (M, 3)
     pos_n_m: np.ndarray  # (M, 3)
+    fine_hz: float = FINE_HZ  # the grid's rate
 
 
-def _smooth(x: np.ndarray, width_s: float) -> np.ndarray:
+def _smooth(x: np.ndarray, width_s: float, fine_hz: float = FINE_HZ) -> np.ndarray:
     """Moving average over width_s (twice, for continuous derivatives)."""
-    n = max(int(width_s * FINE_HZ), 1)
+    n = max(int(width_s * fine_hz), 1)
     k = np.ones(n) / n
     for _ in range(2):
         x = np.convolve(np.pad(x, (n, n), mode="edge"), k, mode="same")[n:-n]
@@ -67,12 +81,15 @@ def _body_motion(t, amp_deg, pitch_period_s, roll_period_s, rng):
     return pitch, roll, np.zeros_like(t)
 
 
-def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 0) -> Trajectory:
+def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 0,
+                    imu_rate_hz: float | None = None) -> Trajectory:
+    """The truth of a scenario on a grid fine enough for ``imu_rate_hz`` (``fine_grid_hz``)."""
+    fine = fine_grid_hz(imu_rate_hz)
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r} (one of {', '.join(SCENARIOS)})")
     dur = float(duration_s if duration_s is not None else DEFAULT_DURATION_S[scenario])
     rng = np.random.default_rng(seed + 1000)
-    t = np.arange(int(round(dur * FINE_HZ)) + 2) / FINE_HZ
+    t = np.arange(int(round(dur * fine)) + 2) / fine
     d2r = np.pi / 180.0
     g = GRAVITY_M_S2
     yaw0 = rng.uniform(-np.pi, np.pi)
@@ -93,8 +110,8 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
                 segs_psidot.append((tt + 5, tt + 5 + rng.uniform(5, 10), rng.choice([-1, 1]) * 4 * d2r))
                 segs_vdot.append((tt + 16, tt + 20, -0.1))
                 tt += 25
-            vdot = _smooth(_piecewise(t, segs_vdot), 1.5)
-            psidot = _smooth(_piecewise(t, segs_psidot), 2.0)
+            vdot = _smooth(_piecewise(t, segs_vdot), 1.5, fine)
+            psidot = _smooth(_piecewise(t, segs_psidot), 2.0, fine)
             vehicle = "ground"
             extra_pitch, extra_roll, climb = _body_motion(t, 3.0, 23.0, 17.0, rng)
         elif scenario == "high-dynamic-ground":
@@ -105,8 +122,8 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             turns = [(14, 18, 20.0), (24, 27, -25.0), (34, 38, 15.0), (40, 43, -20.0), (57, 61, 22.0),
                      (63, 66, -18.0), (75, 78, 25.0), (85, 89, -15.0), (104, 108, 20.0)]
             segs_psidot = [(a, b, v * d2r) for a, b, v in turns if b < dur]
-            vdot = _smooth(_piecewise(t, segs_vdot), 0.3)
-            psidot = _smooth(_piecewise(t, segs_psidot), 0.4)
+            vdot = _smooth(_piecewise(t, segs_vdot), 0.3, fine)
+            psidot = _smooth(_piecewise(t, segs_psidot), 0.4, fine)
             vehicle = "ground"
             extra_pitch, extra_roll, climb = _body_motion(t, 2.0, 7.0, 5.0, rng)
         else:  # high-dynamic
@@ -116,18 +133,19 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             turns = [(18, 27, 20.0), (30, 36, -20.0), (45, 52, 15.0), (60, 66, -22.0), (66, 72, 22.0),
                      (82, 89, -18.0), (95, 101, 20.0), (110, 115, -15.0)]
             segs_psidot = [(a, b, v * d2r) for a, b, v in turns]
-            vdot = _smooth(_piecewise(t, [s for s in segs_vdot if s[0] < dur]), 0.4)
-            psidot = _smooth(_piecewise(t, [s for s in segs_psidot if s[0] < dur]), 0.6)
+            vdot = _smooth(_piecewise(t, [s for s in segs_vdot if s[0] < dur]), 0.4, fine)
+            psidot = _smooth(_piecewise(t, [s for s in segs_psidot if s[0] < dur]), 0.6, fine)
             vehicle = "aircraft"
-            extra_pitch = _smooth(_piecewise(t, [(36, 40, 8 * d2r), (72, 75, -6 * d2r), (101, 104, 7 * d2r)]), 1.0)
+            extra_pitch = _smooth(_piecewise(t, [(36, 40, 8 * d2r), (72, 75, -6 * d2r), (101, 104, 7 * d2r)]), 1.0,
+                                  fine)
             extra_roll = np.zeros_like(t)
             climb = -np.sin(extra_pitch)  # per unit speed, NED down
-        v = v0 + np.cumsum(vdot) / FINE_HZ
+        v = v0 + np.cumsum(vdot) / fine
         v = np.maximum(v, 0.0)
-        yaw = yaw0 + np.cumsum(psidot) / FINE_HZ
+        yaw = yaw0 + np.cumsum(psidot) / fine
         vel = np.stack([v * np.cos(yaw) * np.cos(extra_pitch), v * np.sin(yaw) * np.cos(extra_pitch), v * climb],
                        axis=-1)
-        acc = np.gradient(vel, 1.0 / FINE_HZ, axis=0)
+        acc = np.gradient(vel, 1.0 / fine, axis=0)
         if vehicle == "aircraft":
             # coordinated: bank balances the centripetal acceleration; pitch follows the flight path
             lateral = v * psidot
@@ -138,5 +156,5 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             pitch = extra_pitch
     q = quat_from_euler(roll, pitch, yaw)
     e = np.stack([roll, pitch, np.angle(np.exp(1j * yaw))], axis=-1)
-    pos = np.cumsum(vel, axis=0) / FINE_HZ
-    return Trajectory(t_s=t, q_nb=q, euler_rad=e, acc_n_m_s2=acc, vel_n_m_s=vel, pos_n_m=pos)
+    pos = np.cumsum(vel, axis=0) / fine
+    return Trajectory(t_s=t, q_nb=q, euler_rad=e, acc_n_m_s2=acc, vel_n_m_s=vel, pos_n_m=pos, fine_hz=fine)
