@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .core._jit import njit
 from .core.quat import quat_from_euler, quat_to_euler, wrap_pi
 
 
@@ -31,13 +32,50 @@ class Score:
 def interpolate_quat(t_src: np.ndarray, q_src: np.ndarray, t_dst: np.ndarray) -> np.ndarray:
     """nlerp of (N, 4) quaternions at times t_src onto t_dst (inside the span)."""
     idx = np.clip(np.searchsorted(t_src, t_dst, side="right") - 1, 0, len(t_src) - 2)
-    t0, t1 = t_src[idx], t_src[idx + 1]
-    w = np.clip((t_dst - t0) / np.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)[:, None]
-    q0, q1 = q_src[idx], q_src[idx + 1].copy()
-    flip = np.sum(q0 * q1, axis=1) < 0
-    q1[flip] *= -1
-    q = (1 - w) * q0 + w * q1
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+    return _nlerp(np.ascontiguousarray(t_src, dtype=np.float64), np.ascontiguousarray(q_src, dtype=np.float64),
+                  np.ascontiguousarray(t_dst, dtype=np.float64), idx.astype(np.int64))
+
+
+@njit
+def _nlerp(t_src, q_src, t_dst, idx):
+    out = np.empty((t_dst.size, 4))
+    for k in range(t_dst.size):
+        i = idx[k]
+        t0, t1 = t_src[i], t_src[i + 1]
+        w = (t_dst[k] - t0) / (t1 - t0) if t1 > t0 else 0.0
+        w = min(max(w, 0.0), 1.0)
+        sgn = 1.0
+        if (q_src[i, 0] * q_src[i + 1, 0] + q_src[i, 1] * q_src[i + 1, 1] + q_src[i, 2] * q_src[i + 1, 2]
+                + q_src[i, 3] * q_src[i + 1, 3]) < 0:
+            sgn = -1.0
+        nrm = 0.0
+        for j in range(4):
+            v = (1 - w) * q_src[i, j] + w * sgn * q_src[i + 1, j]
+            out[k, j] = v
+            nrm += v * v
+        nrm = np.sqrt(nrm)
+        for j in range(4):
+            out[k, j] /= nrm
+    return out
+
+
+@njit
+def _euler_err_deg(t_src, q_src, t_dst, e_ref, idx):
+    """(n, 3) roll/pitch/yaw error in deg (wrapped to (-180, 180]) of the nlerp of q_src at t_dst (``_nlerp``,
+    ``quat_to_euler``) against the reference Euler angles (rad)."""
+    q = _nlerp(t_src, q_src, t_dst, idx)
+    out = np.empty((t_dst.size, 3))
+    for k in range(t_dst.size):
+        w, x, y, z = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
+        e0 = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        e1 = np.arcsin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
+        e2 = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        for j, e in enumerate((e0, e1, e2)):
+            d = np.mod(e - e_ref[k, j] + np.pi, 2.0 * np.pi) - np.pi
+            if d == -np.pi:
+                d = np.pi
+            out[k, j] = np.degrees(d)
+    return out
 
 
 def score(t_est: np.ndarray, q_est: np.ndarray, valid: np.ndarray, ref_name: str, t_ref: np.ndarray,
@@ -54,8 +92,10 @@ def score(t_est: np.ndarray, q_est: np.ndarray, valid: np.ndarray, ref_name: str
     if m.sum() == 0:
         return Score(ref_name, 0, np.full(3, np.nan), np.full(3, np.nan), np.zeros(0), np.zeros((0, 3)))
     tr = t_ref[m]
-    qi = interpolate_quat(te, qe, tr)
-    err = np.degrees(wrap_pi(quat_to_euler(qi) - euler_ref_rad[m]))
+    idx = np.clip(np.searchsorted(te, tr, side="right") - 1, 0, len(te) - 2).astype(np.int64)
+    err = _euler_err_deg(np.ascontiguousarray(te, dtype=np.float64), np.ascontiguousarray(qe, dtype=np.float64),
+                         np.ascontiguousarray(tr, dtype=np.float64),
+                         np.ascontiguousarray(euler_ref_rad[m], dtype=np.float64), idx)
     return Score(ref_name, int(m.sum()), np.sqrt(np.mean(err ** 2, axis=0)), np.max(np.abs(err), axis=0), tr, err)
 
 

@@ -21,6 +21,7 @@ ways and asserts equal values.
 """
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -179,7 +180,7 @@ class Format:
     units: dict = field(default_factory=dict)  # column -> unit label (FMTU + UNIT)
     multipliers: dict = field(default_factory=dict)  # column -> multiplier (FMTU + MULT; metadata, as pymavlink)
 
-    @property
+    @functools.cached_property
     def dtype(self) -> np.dtype:
         names, types = [], []
         for k, c in enumerate(self.format):
@@ -217,6 +218,8 @@ class DataflashLog:
             progress(1.0)
         self.n_records = int(kept)
         self._ofs, self._typ = ofs[:nw], typ[:nw]
+        self._order = np.argsort(self._typ, kind="stable")  # each type's records, in file order
+        self._bounds = np.searchsorted(self._typ[self._order], np.arange(257))
         self._lengths = lengths
         self.formats: dict[str, Format] = {}
         self._by_id: dict[int, Format] = {}
@@ -241,13 +244,29 @@ class DataflashLog:
         f = self.formats.get(name)
         if f is None:
             return np.zeros(0, dtype=np.dtype([]))
-        offs = self._ofs[self._typ == f.type_id]
+        offs = self.offsets(name)
+        if f.length == 3:  # a record with no fields (STRT)
+            return np.zeros(offs.size, dtype=f.dtype)
         data = _gather(self._buf, offs, 3, f.length - 3) if offs.size else np.zeros((0, f.length - 3), np.uint8)
         return np.ascontiguousarray(data).view(f.dtype).reshape(-1)
 
+    def field(self, name: str, column: str) -> np.ndarray:
+        """One column of one type as stored (unscaled), gathered straight from the file: contiguous and aligned,
+        without decoding the rest of the record (the replay's hot path)."""
+        f = self.formats[name]
+        dt = f.dtype
+        ftype, off = dt.fields[column][:2]
+        offs = self.offsets(name)
+        data = _gather(self._buf, offs, 3 + off, ftype.itemsize) if offs.size else np.zeros((0, ftype.itemsize),
+                                                                                           np.uint8)
+        return data.view(ftype).reshape((offs.size,) + ftype.shape)
+
     def offsets(self, name: str) -> np.ndarray:
+        """File offsets of one type's records, ascending."""
         f = self.formats.get(name)
-        return self._ofs[self._typ == f.type_id] if f is not None else np.zeros(0, np.int64)
+        if f is None:
+            return np.zeros(0, np.int64)
+        return self._ofs[self._order[self._bounds[f.type_id]:self._bounds[f.type_id + 1]]]
 
     def columns(self, name: str) -> dict:
         """{column: array} for one message type, scaled as pymavlink scales it (float64 for scaled columns,
@@ -273,7 +292,7 @@ class DataflashLog:
 
     def count(self, name: str) -> int:
         f = self.formats.get(name)
-        return int((self._typ == f.type_id).sum()) if f is not None else 0
+        return int(self._bounds[f.type_id + 1] - self._bounds[f.type_id]) if f is not None else 0
 
     def _units(self) -> None:
         """FMTU (FmtType, UnitIds, MultIds) with UNIT / MULT -> each Format's units and multipliers."""

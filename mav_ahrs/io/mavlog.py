@@ -241,23 +241,26 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     """Rows (t, roll, pitch, yaw) in arrival order -> a Reference sorted by time within each boot segment."""
     if rows is None or len(rows) == 0:
         return None
-    a = np.array(rows, dtype=float).reshape(-1, 4)
-    a = a[np.isfinite(a).all(axis=1)]
+    a = np.asarray(rows, dtype=float).reshape(-1, 4)
+    fin = np.isfinite(a).all(axis=1)
+    if not fin.all():
+        a = a[fin]
     if a.size == 0:
         return None
     seg = segments_of(a[:, 0])
-    order = np.lexsort((a[:, 0], seg))
-    a, seg = a[order], seg[order]
-    e = np.radians(a[:, 1:4]) if deg else a[:, 1:4]
+    if not (np.all(np.diff(seg) >= 0) and np.all((np.diff(a[:, 0]) >= 0) | (np.diff(seg) > 0))):
+        order = np.lexsort((a[:, 0], seg))  # not in time order within a segment
+        a, seg = a[order], seg[order]
+    e = np.radians(a[:, 1:4]) if deg else a[:, 1:4].copy()
     e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
     return Reference(name, a[:, 0], e, seg if seg.any() else None)
 
 
 def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, deg, gnss=()) -> SensorLog:
     """``gnss`` rows: (time to merge on, IMU-clock time, v_N, v_E, v_D)."""
-    imu_a = np.array(imu, dtype=float).reshape(-1, 7)
-    mag_a = np.array(mag, dtype=float).reshape(-1, 4)
-    gnss_a = np.array(gnss, dtype=float).reshape(-1, 5)
+    imu_a = np.asarray(imu, dtype=float).reshape(-1, 7)
+    mag_a = np.asarray(mag, dtype=float).reshape(-1, 4)
+    gnss_a = np.asarray(gnss, dtype=float).reshape(-1, 5)
     t = imu_a[:, 0]
     mag_rows, has = merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
     gnss_rows, has_gnss = merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:5])
@@ -352,23 +355,40 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
 
 # ------------------------------------------------------------------------------------------------------ fast readers
 
+from .dataflash import FORMAT_TYPES  # noqa: E402
+
 DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS")
 
 
-def _df_time_s(c: dict) -> np.ndarray | None:
-    if "TimeUS" in c:
-        return c["TimeUS"].astype(np.float64) * 1e-6
-    if "TimeMS" in c:
-        return c["TimeMS"].astype(np.float64) * 1e-3
+def _df_time_s(c) -> np.ndarray | None:
+    names = c.dtype.names if isinstance(c, np.ndarray) else c
+    if "TimeUS" in names:
+        return c["TimeUS"] * 1e-6
+    if "TimeMS" in names:
+        return c["TimeMS"] * 1e-3
     return None
 
 
-def _df_rows(c: dict, cols: tuple) -> np.ndarray | None:
-    """(N, 1 + len(cols)) float rows (time first) of one type's columns, or None when a column is missing."""
-    t = _df_time_s(c)
-    if t is None or any(k not in c for k in cols):
+def _df_rows(df, name: str, cols: tuple, scale: float = 1.0) -> np.ndarray | None:
+    """(N, 1 + len(cols)) float rows (time s first, then the columns x ``scale``) of one type, straight from its
+    records (as ``DataflashLog.columns`` scales them), or None when the type or a column is missing."""
+    f = df.formats.get(name)
+    if f is None:
         return None
-    return np.column_stack([t] + [c[k].astype(np.float64) for k in cols])
+    names = f.dtype.names or ()
+    if not ("TimeUS" in names or "TimeMS" in names) or any(k not in names for k in cols):
+        return None
+    n = df.count(name)
+    out = np.empty((n, 1 + len(cols)))
+    out[:, 0] = df.field(name, "TimeUS") * 1e-6 if "TimeUS" in names else df.field(name, "TimeMS") * 1e-3
+    for j, k in enumerate(cols):
+        mult = FORMAT_TYPES[f.format[names.index(k)]][1]
+        out[:, 1 + j] = df.field(name, k)
+        if mult is not None:
+            out[:, 1 + j] /= 1.0 / mult  # as pymavlink: divide by 1/multiplier
+        if scale != 1.0:
+            out[:, 1 + j] *= scale
+    return out
 
 
 def _average_imu_arrays(rows: dict, instances: tuple) -> np.ndarray:
@@ -396,31 +416,34 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
     imu_cols = ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ")
     imu_rows = {i: np.zeros((0, 7)) for i in instances}
     for name in ("IMU", "IMU2", "IMU3"):
-        c = df.columns(name)
-        r = _df_rows(c, imu_cols) if c else None
+        r = _df_rows(df, name, imu_cols)
         if r is None:
             continue
-        inst = c["I"].astype(int) if "I" in c else np.full(len(r), 0 if name == "IMU" else int(name[3:]) - 1)
+        names = df.formats[name].columns
+        inst = (df.field(name, "I").astype(int) if "I" in names else
+                np.full(len(r), 0 if name == "IMU" else int(name[3:]) - 1))
         for i in instances:
-            if (inst == i).any():
-                imu_rows[i] = np.concatenate([imu_rows[i], r[inst == i]]) if imu_rows[i].size else r[inst == i]
+            sel = inst == i
+            if sel.all() and not imu_rows[i].size:
+                imu_rows[i] = r
+            elif sel.any():
+                imu_rows[i] = np.concatenate([imu_rows[i], r[sel]]) if imu_rows[i].size else r[sel]
     mag = np.zeros((0, 4))
     for name in ("MAG", "MAG2", "MAG3"):
-        c = df.columns(name)
-        r = _df_rows(c, ("MagX", "MagY", "MagZ")) if c else None
+        r = _df_rows(df, name, ("MagX", "MagY", "MagZ"))
         if r is None:
             continue
-        if "I" in c:
-            keep = c["I"].astype(int) == mag_instance
+        if "I" in df.formats[name].columns:
+            keep = df.field(name, "I").astype(int) == mag_instance
         elif name == "MAG":
             keep = np.full(len(r), mag_instance == 0)
         else:
             keep = np.full(len(r), name == f"MAG{mag_instance + 1}")
         r = r[keep]
-        r[:, 1:] *= 1e-3  # milligauss -> gauss
+        r[:, 1:] *= 1e-3  # milligauss -> gauss (as the pymavlink path: value * 1e-3)
         mag = np.concatenate([mag, r]) if mag.size else r
-    att = _df_rows(df.columns("ATT"), ("Roll", "Pitch", "Yaw"))
-    sim = _df_rows(df.columns("SIM"), ("Roll", "Pitch", "Yaw"))
+    att = _df_rows(df, "ATT", ("Roll", "Pitch", "Yaw"))
+    sim = _df_rows(df, "SIM", ("Roll", "Pitch", "Yaw"))
     controls = []
     c = df.columns("PARM")
     if c and "Name" in c and "Value" in c:

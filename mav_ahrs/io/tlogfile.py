@@ -17,6 +17,7 @@ pymavlink's ``mavutil.mavlogfile`` stays the reference (``tests/test_readers.py`
 """
 from __future__ import annotations
 
+import functools
 import os
 import re
 from pathlib import Path
@@ -52,6 +53,7 @@ _STRUCT_TO_NUMPY = {"b": "<i1", "B": "<u1", "c": "S1", "h": "<i2", "H": "<u2", "
                     "Q": "<u8", "f": "<f4", "d": "<f8"}
 
 
+@functools.lru_cache(maxsize=None)
 def message_dtype(name: str) -> tuple[np.dtype, int, int]:
     """(structured dtype of the full payload, full length, message id) of a message, from pymavlink's layout."""
     mp = _dialect().mavlink_map
@@ -134,10 +136,11 @@ def _packet_at(buf, m, ids, extras):
 
 
 @njit
-def _scan(buf, ids, extras, wanted_ids, out, fill):
-    """Walk ``timestamp + packet`` records.  ``out`` rows: (magic offset, header length, payload length, id) of the
-    packets whose id is in ``wanted_ids`` (sorted).  Returns (packets kept, wanted kept, skipped bytes, resyncs)."""
+def _scan(buf, ids, extras, wanted_ids):
+    """Walk ``timestamp + packet`` records in one pass.  Returns (rows, packets kept, skipped bytes, resyncs); rows:
+    (magic offset, header length, payload length, id) of the packets whose id is in ``wanted_ids`` (sorted)."""
     n = buf.size
+    out = np.empty((1024, 4), dtype=np.int64)
     p = 0
     kept = 0
     nw = 0
@@ -164,11 +167,14 @@ def _scan(buf, ids, extras, wanted_ids, out, fill):
         in_bad = False
         j = np.searchsorted(wanted_ids, mid)
         if j < wanted_ids.size and wanted_ids[j] == mid:
-            if fill:
-                out[nw, 0] = m
-                out[nw, 1] = hdr
-                out[nw, 2] = plen
-                out[nw, 3] = mid
+            if nw == out.shape[0]:  # grow by doubling
+                bigger = np.empty((2 * nw, 4), dtype=np.int64)
+                bigger[:nw] = out
+                out = bigger
+            out[nw, 0] = m
+            out[nw, 1] = hdr
+            out[nw, 2] = plen
+            out[nw, 3] = mid
             nw += 1
         kept += 1
         p = m + total
@@ -176,8 +182,8 @@ def _scan(buf, ids, extras, wanted_ids, out, fill):
         skipped_then = skipped
         resyncs_then = resyncs
     if n - good_end < TS_BYTES + 280:  # a log cut short in its last packet: not damage
-        return kept, nw, skipped_then, resyncs_then
-    return kept, nw, skipped + max(n - p, 0), resyncs
+        return out[:nw].copy(), kept, skipped_then, resyncs_then
+    return out[:nw].copy(), kept, skipped + max(n - p, 0), resyncs
 
 
 @njit
@@ -205,10 +211,7 @@ class TlogFile:
         ids, extras = crc_table()
         self._layout = {name: message_dtype(name) for name in types}
         wanted = np.array(sorted({v[2] for v in self._layout.values()}), dtype=np.int64)
-        none = np.zeros((0, 4), np.int64)
-        _, nw, _, _ = _scan(self._buf, ids, extras, wanted, none, False)
-        rows = np.empty((nw, 4), np.int64)
-        self.n_packets, _, self.skipped_bytes, self.resyncs = _scan(self._buf, ids, extras, wanted, rows, True)
+        rows, self.n_packets, self.skipped_bytes, self.resyncs = _scan(self._buf, ids, extras, wanted)
         if progress is not None:
             progress(1.0)
         self._rows = rows
