@@ -1,4 +1,4 @@
-"""Command line: ``mav-ahrs simulate | replay | compare``.
+"""Command line: ``mav-ahrs simulate | replay | compare | fleet | run | tune | benchmark``.
 
 Every user error is one line on stderr (what, where, what to do) with exit code 2; no tracebacks.
 """
@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -57,7 +58,8 @@ def read_any(path, args, progress=None):
     if Path(path).suffix.lower() in CAN_LOG_SUFFIXES:
         return read_can_log(path, profile=args.can_profile or "dronecan", node_id=args.can_node,
                             truth_csv=args.truth)
-    return read_log(path, imu_instance=args.imu, mag_instance=args.mag, progress=progress)
+    return read_log(path, imu_instance=args.imu, mag_instance=args.mag, progress=progress,
+                    reader=getattr(args, "reader", "fast"))
 
 
 def _read(args):
@@ -324,6 +326,65 @@ def cmd_tune(args) -> int:
     return 0
 
 
+def cmd_fleet(args) -> int:
+    from .fleet import EVENT_COLUMNS, RESULT_COLUMNS, expand_inputs, run_fleet, total_rms, write_summary, write_table
+
+    params = load_params(args.params)
+    for path, what in ((args.out, "--out"), (args.events, "--events")):
+        if path and Path(path).suffix.lower() not in (".csv", ".parquet"):
+            raise MavAhrsError(f"{what} {path}: give a .csv or .parquet file")
+    if args.jobs < 0:
+        raise MavAhrsError(f"--jobs {args.jobs}: give 0 (one per CPU) or a positive number")
+    paths = expand_inputs(args.logs)
+    if not paths:
+        raise MavAhrsError(f"fleet: no logs ({', '.join(args.logs)}): give .bin/.tlog/CAN logs or directories")
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else \
+        f"{args.jobs or os.cpu_count()} local process(es)"
+    print(f"fleet: {len(paths)} logs on {where}, params {params_source(args.params)}", file=sys.stderr)
+    bar = None
+    if not args.no_progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(paths), desc="fleet", unit="log", file=sys.stderr)
+        except ImportError:
+            bar = None
+
+    def progress(done, total, path):
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix_str(Path(path).name[-30:])
+
+    try:
+        rows, events = run_fleet(paths, params, jobs=args.jobs, scheduler=args.scheduler, progress=progress,
+                                 threshold_deg=args.threshold, min_event_s=args.min_event)
+    finally:
+        if bar is not None:
+            bar.close()
+    write_table(rows, RESULT_COLUMNS, args.out)
+    print(f"wrote {args.out} ({len(rows)} logs)")
+    if args.events:
+        write_table(events, EVENT_COLUMNS, args.events)
+        print(f"wrote {args.events} ({len(events)} events above {args.threshold:g}° for {args.min_event:g} s)")
+    summary = args.summary or str(Path(args.out).with_suffix(".png"))
+    if summary != "none":
+        write_summary(rows, events, summary)
+        print(f"wrote {summary}")
+    bad = [r for r in rows if r["error"]]
+    scored = [r for r in rows if not r["error"]]
+    vals = sorted(total_rms(r) for r in scored)
+    if vals:
+        print(f"{len(scored)} scored: median RMS {vals[len(vals) // 2]:.2f}°, worst {vals[-1]:.2f}° "
+              f"(roll/pitch/yaw combined); {len(events)} events")
+    for r in bad:
+        print(f"  {r['log']}: {r['error']}")
+    return 0
+
+
+def params_source(name) -> str:
+    return name or "params/default.yaml"
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="mav-ahrs", description="Adaptive Kalman filter AHRS (Li & Wang 2013) for MAVLink logs "
                                                "and companion computers.")
@@ -341,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--can-node", dest="can_node", type=int, default=0,
                        help="DroneCAN source node (default: the first IMU node seen)")
         p.add_argument("--truth", default=None, help="truth CSV for a CAN log (default: <log>.truth.csv)")
+        p.add_argument("--reader", choices=("fast", "pymavlink"), default="fast",
+                       help="log decoder: the project's compiled readers (default; resync on damage) or pymavlink's "
+                            "(the reference, 30-50x slower)")
 
     p = sub.add_parser("simulate", help="write a simulated ArduPilot log (.bin or .tlog) with the truth inside")
     p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic"))
@@ -453,6 +517,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--end", type=float, default=None, help="logs: score up to this time (s)")
     p.add_argument("--out", default=None, help="write the best set as a params YAML")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("fleet", help="evaluate many logs (local processes or a Dask cluster) into a results table")
+    p.add_argument("logs", nargs="+", help="log files, directories (searched recursively) or globs")
+    p.add_argument("--out", required=True, help="RESULTS.csv or RESULTS.parquet: one row per log")
+    p.add_argument("--events", default=None, help="EVENTS.csv or .parquet: where mav-ahrs and the autopilot "
+                                                  "disagree")
+    p.add_argument("--params", default=None, help="params YAML or shipped name (default: params/default.yaml)")
+    p.add_argument("--jobs", type=int, default=0, help="local processes (default: one per CPU)")
+    p.add_argument("--scheduler", default=None, help="run on a Dask cluster: tcp://HOST:8786")
+    p.add_argument("--threshold", type=float, default=10.0, help="event threshold on any axis, deg (default 10)")
+    p.add_argument("--min-event", dest="min_event", type=float, default=1.0,
+                   help="shortest event, s (default 1)")
+    p.add_argument("--summary", default=None, help="summary PNG (default: RESULTS.png beside --out; 'none': "
+                                                   "no plot)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_fleet)
 
     p = sub.add_parser("compare", help="the paper's table layout: a row per strategy, per log")
     p.add_argument("logs", nargs="+")

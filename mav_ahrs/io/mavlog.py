@@ -357,7 +357,45 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
 
 from .dataflash import FORMAT_TYPES  # noqa: E402
 
-DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS")
+DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS", "AHR2", "MSG", "VER")
+_FIRMWARE_RE = re.compile(r"^((?:Ardu|APM:)\w+|ArduPilot|PX4\w*|Rover|Blimp|AP_Periph)\s+V?\d[\w.\-]*")
+# AHRS_EKF_TYPE values (ArduPilot): the estimator whose attitude ATT logs
+EKF_TYPES = {0: "DCM", 2: "EKF2", 3: "EKF3", 10: "SITL", 11: "external"}
+
+
+def _vehicle_of(firmware: str) -> str:
+    """'ArduCopter V4.7.0-dev (fb8f3488)' / 'APM:Copter V3.3' -> 'Copter'."""
+    m = re.match(r"^(?:Ardu|APM:)(\w+)", firmware)
+    return m.group(1) if m else firmware.split(" ")[0]
+
+
+def _dataflash_meta(df, params: dict) -> dict:
+    """Vehicle, firmware and the autopilot's estimator from VER / MSG / PARM records."""
+    meta = {}
+    if df.count("VER"):
+        fws = df.columns("VER").get("FWS")
+        if fws is not None and len(fws) and fws[0]:
+            meta["firmware"] = str(fws[0])
+    msgs = list(df.columns("MSG").get("Message", [])) if df.count("MSG") else []
+    if "firmware" not in meta:
+        meta["firmware"] = next((str(m) for m in msgs if _FIRMWARE_RE.match(str(m))), "")
+    frame = next((str(m)[7:].strip() for m in msgs if str(m).startswith("Frame: ")), "")
+    vehicle = _vehicle_of(meta["firmware"]) if meta["firmware"] else ""
+    meta["vehicle"] = f"{vehicle} {frame}".strip()
+    meta["autopilot_estimator"] = _estimator_of(params)
+    return meta
+
+
+def _estimator_of(params: dict) -> str:
+    """The estimator ATT / ATTITUDE comes from, by the autopilot's parameters (ArduPilot)."""
+    if "AHRS_EKF_TYPE" in params:
+        v = params["AHRS_EKF_TYPE"]
+        return EKF_TYPES.get(int(v), f"type {v:g}")
+    if "AHRS_EKF_USE" in params:  # 3.2: EKF1 or DCM
+        return "EKF1" if params["AHRS_EKF_USE"] else "DCM"
+    if any(k.startswith("EKF_") and k not in ("EKF_ACTION", "EKF_CHECK_THRESH") for k in params):
+        return "EKF1"  # 3.3-3.4 Copter: EKF1 always (parameters EKF_*)
+    return ""
 
 
 def _df_time_s(c) -> np.ndarray | None:
@@ -446,9 +484,11 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
     sim = _df_rows(df, "SIM", ("Roll", "Pitch", "Yaw"))
     controls = []
     c = df.columns("PARM")
+    all_params = {}
     if c and "Name" in c and "Value" in c:
         t = _df_time_s(c)
         for k, (nm, v) in enumerate(zip(c["Name"], c["Value"])):
+            all_params.setdefault(nm, float(v))
             if nm in ARDUPILOT_PARAMS:
                 controls.append((float(t[k]) if t is not None else -math.inf, ParamValue(nm, float(v))))
     gnss = np.zeros((0, 5))
@@ -485,12 +525,41 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
     log.controls = sorted(((int(r), cc[1]) for r, cc in zip(rows, controls)), key=lambda rc: rc[0])
     log.corrupt_bytes = int(df.skipped_bytes)
     log.resyncs = 0
+    log.meta = _dataflash_meta(df, all_params)
+    log.secondary = _reference("AHR2", _df_rows(df, "AHR2", ("Roll", "Pitch", "Yaw")), deg=True)
     if df.bad_formats:
         log.notes.append(f"ignored {df.bad_formats} damaged FMT records")
     return log
 
 
-TLOG_TYPES = IMU_MESSAGES + ("ATTITUDE", "SIMSTATE", "PARAM_VALUE", "GPS_RAW_INT")
+TLOG_TYPES = IMU_MESSAGES + ("ATTITUDE", "SIMSTATE", "PARAM_VALUE", "GPS_RAW_INT", "AHRS2", "HEARTBEAT", "STATUSTEXT",
+                             "AUTOPILOT_VERSION")
+
+
+def _tlog_meta(f) -> dict:
+    """Vehicle (HEARTBEAT type of the autopilot), firmware (AUTOPILOT_VERSION, or the STATUSTEXT banner)."""
+    from .mavconn import mavutil
+
+    mav = mavutil().mavlink
+    meta = {"vehicle": "", "firmware": "", "autopilot_estimator": ""}
+    hb = f.messages("HEARTBEAT")
+    if hb.size:
+        ap = hb[hb["autopilot"] != mav.MAV_AUTOPILOT_INVALID]  # not a ground station
+        if ap.size:
+            types, counts = np.unique(ap["type"], return_counts=True)
+            t = int(types[np.argmax(counts)])
+            name = mav.enums["MAV_TYPE"][t].name if t in mav.enums["MAV_TYPE"] else str(t)
+            meta["vehicle"] = name.replace("MAV_TYPE_", "").replace("_", " ").lower()
+    for text in f.messages("STATUSTEXT")["text"].tolist():
+        s = text.split(b"\x00", 1)[0].decode(errors="replace")
+        if _FIRMWARE_RE.match(s):
+            meta["firmware"] = s
+            break
+    av = f.messages("AUTOPILOT_VERSION")
+    if not meta["firmware"] and av.size:
+        v = int(av["flight_sw_version"][0])
+        meta["firmware"] = f"{v >> 24 & 0xFF}.{v >> 16 & 0xFF}.{v >> 8 & 0xFF}"
+    return meta
 
 
 def _tlog_imu(kind: str, m: np.ndarray):
@@ -535,8 +604,11 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
     sim = np.column_stack([t_sim] + [s[k2].astype(np.float64) for k2 in ("roll", "pitch", "yaw")])
     events = []  # (file offset, event)
     pv = f.messages("PARAM_VALUE")
+    all_params = {}
     for o, pid, v in zip(f.offsets("PARAM_VALUE"), pv["param_id"].tolist(), pv["param_value"].tolist()):
         name = pid.split(b"\x00", 1)[0].decode(errors="ignore")
+        if math.isfinite(v):
+            all_params.setdefault(name, float(v))
         if name in ARDUPILOT_PARAMS and math.isfinite(v):
             events.append((int(o), ParamValue(name, float(v))))
     gp = f.messages("GPS_RAW_INT")
@@ -569,6 +641,14 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
                     truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
     log.corrupt_bytes = int(f.skipped_bytes)
     log.resyncs = int(f.resyncs)
+    log.meta = _tlog_meta(f)
+    log.meta["autopilot_estimator"] = _estimator_of(all_params)
+    a2 = f.messages("AHRS2")  # ArduPilot's DCM (no time field: the latest ATTITUDE time before it)
+    if a2.size and a.size:
+        k = np.searchsorted(f.offsets("ATTITUDE"), f.offsets("AHRS2")) - 1
+        ok = k >= 0
+        log.secondary = _reference("AHRS2", np.column_stack([a["time_boot_ms"][k[ok]] * 1e-3] + [
+            a2[c][ok].astype(np.float64) for c in ("roll", "pitch", "yaw")]), deg=False)
     return log
 
 
