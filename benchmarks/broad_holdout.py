@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """Leave-one-out check of the BROAD result: for each trial, tune on the other trials only, score on it.
 
-    python benchmarks/broad_holdout.py ../shared/data/broad [--budget 300] [--refine 100] [--jobs 2] [--seed 0]
+    python benchmarks/broad_holdout.py ../shared/data/broad [--budget 300] [--jobs 2] [--seed 0]
         [--fix options.mag_reject=true --fix options.mag_new_field_s=120 ...] [--only 34]
 
-The search is `mav-ahrs tune`'s (random search over SPACE + OPTION_SPACE, then the local refinement), from the
+The search is `mav-ahrs tune`'s (Optuna TPE over SPACE + OPTION_SPACE), from the
 dataclass defaults (declination 0: BROAD is referenced to magnetic north), so no fold has seen its held-out trial,
 not even through a base set.  Prints per trial: the held-out total RMSE of the set tuned without it, that set's
 in-sample cost on the other trials, and VQF 9D at its defaults on the same trial; then the means.  ``--fix KEY=V``
@@ -23,14 +23,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from mav_ahrs.broad import broad_rmse, find_trials, load_trial, run_mav_ahrs, run_peer  # noqa: E402
 from mav_ahrs.params import Params  # noqa: E402
-from mav_ahrs.tune import OPTION_SPACE, SPACE, search  # noqa: E402
+from mav_ahrs.tune import OPTION_SPACE, SPACE, best_changes, search  # noqa: E402
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data")
     ap.add_argument("--budget", type=int, default=300)
-    ap.add_argument("--refine", type=int, default=100)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--fix", action="append", default=[], metavar="KEY=VALUE")
@@ -52,8 +51,8 @@ def main() -> int:
         if a.only and a.only not in f.stem:
             continue
         train = [str(g) for g in files if g != f]
-        best, changes, _ = search(train, base, budget=a.budget, seed=a.seed, keys=keys, jobs=a.jobs,
-                                  refine=a.refine, log=lambda s: None)
+        study, _ = search(train, base, budget=a.budget, seed=a.seed, keys=keys, jobs=a.jobs)
+        best, changes = best_changes(study)
         tr = load_trial(f)
         ours = broad_rmse(run_mav_ahrs(tr, base.replace(**changes)), tr).total_deg
         vqf = broad_rmse(run_peer("vqf", tr), tr).total_deg

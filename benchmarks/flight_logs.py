@@ -169,13 +169,14 @@ def main() -> int:
         print(f"  zero-phase {fc:.0f} Hz smoothing of our roll    roll {s.rms_deg[0]:.3f}")
 
     if a.holdout:
-        from mav_ahrs.tune import OPTION_SPACE, SPACE, search
+        from mav_ahrs.tune import OPTION_SPACE, SPACE, best_changes, search
 
         print("4. held out: the default's tune command on one log, scored on the other")
         base = load_params("ardupilot_sitl")
         for train, win in ((c47, ""), (c33, "@80:200")):
-            _, changes, _ = search([f"{train}{win}"], base, budget=1000, seed=3, keys=list(SPACE) + list(OPTION_SPACE),
-                                   jobs=2, imu=(0, 1), log=lambda s: None, reference="autopilot", refine=200)
+            study, _ = search([f"{train}{win}"], base, budget=1000, seed=3, keys=list(SPACE) + list(OPTION_SPACE),
+                              jobs=2, imu=(0, 1), reference="autopilot")
+            _, changes = best_changes(study)
             q = base.replace(**changes)
             other = (replay_log(L33, q, C33_WINDOW).vs_autopilot if train == c47 else replay_log(L47, q).vs_truth)
             print(f"  tuned on {train.name:28s} -> {'copter33' if train == c47 else 'copter47'} {fmt(other.rms_deg, 3)}")

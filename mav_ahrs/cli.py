@@ -303,26 +303,45 @@ def cmd_benchmark(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    from .tune import OPTION_SPACE, SPACE, params_yaml, search
+    from .tune import OPTION_SPACE, SPACE, best_changes, params_yaml, search
 
     base = load_params(args.params)
     if args.strategy:
         base = base.replace(strategy=args.strategy)
+    if args.budget < 1:
+        raise MavAhrsError(f"--budget {args.budget}: give at least 1 trial")
+    if args.out:
+        out = Path(args.out)
+        if out.is_dir() or not out.parent.exists():
+            raise MavAhrsError(f"--out {out}: give a file in an existing directory")
     keys = list(SPACE) + (list(OPTION_SPACE) if args.options else [])
-    best, changes, _ = search(args.data, base, budget=args.budget, seed=args.seed, keys=keys, jobs=args.jobs,
-                              imu=args.imu, mag=args.mag, reference=args.reference, window=(args.start, args.end),
-                              refine=args.refine)
+
+    def log(msg):
+        print(msg, file=sys.stderr, flush=True)
+
+    study, interrupted = search(args.data, base, budget=args.budget, seed=args.seed, keys=keys, jobs=args.jobs,
+                                imu=args.imu, mag=args.mag, reference=args.reference,
+                                window=(args.start, args.end), storage=args.storage, study_name=args.study,
+                                base_name=args.params, log=log)
+    best, changes = best_changes(study)
     p = base.replace(**changes)
-    header = (f"mav-ahrs tune: best of {args.budget} sets (seed {args.seed}) on {', '.join(map(str, args.data))}\n"
-              f"cost {best:.4f} deg (BROAD: mean total RMSE; logs: mean of (roll + pitch + yaw/2)/3 RMS)")
+    n_done = sum(1 for t in study.trials if t.value is not None)
+    header = (f"mav-ahrs tune: best of {n_done} trials of study {study.study_name} (Optuna TPE, seed {args.seed})"
+              f"{' - interrupted' if interrupted else ''} on {', '.join(map(str, args.data))}\n"
+              f"cost {best:.4f} deg (BROAD: mean total RMSE; logs: mean of (roll + pitch + yaw/2)/3 RMS), in-sample "
+              f"on these data")
     text = params_yaml(p, header)
     if args.out:
         try:
             Path(args.out).write_text(text)
         except OSError as e:
             raise MavAhrsError(f"cannot write {args.out}: {e.strerror}: choose a writable path") from None
-        print(f"wrote {args.out}")
-    print(text)
+        log(f"tune: wrote {args.out} (cost {best:.4f}, trial {study.best_trial.number})")
+    else:
+        sys.stdout.write(text)
+    if interrupted:
+        log("mav-ahrs: interrupted; the best set so far was kept")
+        return EXIT_INTERRUPTED
     return 0
 
 
@@ -500,17 +519,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_benchmark)
 
-    p = sub.add_parser("tune", help="random search of the adaptive/noise parameters against truth")
+    p = sub.add_parser("tune", help="tune the adaptive/noise parameters against a reference (Optuna)")
     p.add_argument("data", nargs="+", help="BROAD trials/directories and/or logs with truth")
     p.add_argument("--params", default="default", help="the base set")
     p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
-    p.add_argument("--budget", type=int, default=200, help="parameter sets to try")
+    p.add_argument("--budget", type=int, default=200, help="trials to add to the study")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--options", action="store_true", help="also search the options (departures from the paper)")
-    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--jobs", type=int, default=1, help="processes working on the study")
     p.add_argument("--imu", default="0", help="IMU instance(s), as for compare")
     p.add_argument("--mag", type=int, default=0)
-    p.add_argument("--refine", type=int, default=0, help="local-search iterations after the random search")
+    p.add_argument("--storage", default=None, help="Optuna storage to keep and resume the study: "
+                                                   "sqlite:///study.db, any database URL, or journal:FILE")
+    p.add_argument("--study", default=None, help="study name (default: derived from the data, base set and space,"
+                                                 " so the same command resumes)")
     p.add_argument("--reference", choices=("truth", "autopilot"), default="truth",
                    help="logs: score against the truth (SIM/SIMSTATE) or the autopilot's ATT/ATTITUDE")
     p.add_argument("--start", type=float, default=None, help="logs: score from this time (s)")

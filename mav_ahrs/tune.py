@@ -1,9 +1,11 @@
-"""``mav-ahrs tune``: random search over the adaptive/noise parameters against truth.
+"""``mav-ahrs tune``: Optuna (TPE) over the adaptive/noise parameters against a reference.
 
 Data: BROAD trials (.hdf5 files or directories: cost = mean total RMSE, deg) and/or logs with a truth (SIM,
-SIMSTATE or a CAN truth CSV: cost = mean over logs of (roll RMS + pitch RMS + yaw RMS / 2) / 3, deg).  The
-estimator never sees the truth; only the score does.  Log-uniform sampling around the base set; the best set is
-printed (and written) as a params YAML.
+SIMSTATE or a CAN truth CSV: cost = mean over logs of (roll RMS + pitch RMS + yaw RMS / 2) / 3, deg), each log
+optionally windowed as ``LOG@START:END``.  The estimator never sees the truth; only the score does.  The base set
+is the study's first trial; the search space is ``SPACE`` (+ ``OPTION_SPACE`` with ``--options``).  A study in a
+storage (``--storage sqlite:///study.db``) resumes where it stopped, and several processes or machines can work on
+one study at once.  The best set is written as a params YAML.
 """
 from __future__ import annotations
 
@@ -44,21 +46,6 @@ OPTION_SPACE = {
 def _get(p: Params, key):
     sec, name = key.split(".")
     return getattr(getattr(p, sec), name)
-
-
-def sample(rng, base: Params, keys) -> dict:
-    out = {}
-    for key in keys:
-        spec = SPACE.get(key) or OPTION_SPACE[key]
-        if len(spec) == 3 and isinstance(spec[2], bool) and not isinstance(spec[0], (bool, str)):
-            lo, hi, log = spec
-            v = float(math.exp(rng.uniform(math.log(lo), math.log(hi)))) if log else float(rng.uniform(lo, hi))
-        else:
-            v = spec[int(rng.integers(len(spec)))]
-        if key == "sensor.acc_std_m_s2":
-            v = [v, v, v]
-        out[key] = v
-    return out
 
 
 @dataclass
@@ -125,86 +112,181 @@ def cost(ds: Dataset, params: Params, window=(None, None)) -> tuple[float, list]
     return float(np.mean(parts)), parts
 
 
-_DS = None
-_WINDOW = (None, None)
+def _distribution_args(key):
+    """(kind, args) of a search-space entry: ("float", (lo, hi, log)) or ("categorical", (choices,))."""
+    spec = SPACE.get(key) or OPTION_SPACE[key]
+    if len(spec) == 3 and isinstance(spec[2], bool) and not isinstance(spec[0], (bool, str)):
+        return "float", spec
+    return "categorical", (tuple(dict.fromkeys(spec)),)
 
 
-def _worker_init(paths, imu, mag, reference, window):
-    global _DS, _WINDOW
-    _DS = load_dataset(paths, imu, mag, reference)
-    _WINDOW = window
+def suggest(trial, keys) -> dict:
+    """The changes one Optuna trial proposes (``acc_std_m_s2`` as a per-axis list)."""
+    out = {}
+    for key in keys:
+        kind, args = _distribution_args(key)
+        if kind == "float":
+            lo, hi, log = args
+            v = trial.suggest_float(key, lo, hi, log=log)
+        else:
+            v = trial.suggest_categorical(key, list(args[0]))
+        out[key] = [v, v, v] if key == "sensor.acc_std_m_s2" else v
+    return out
 
 
-def _worker_eval(args):
-    base, changes = args
-    return cost(_DS, base.replace(**changes), _WINDOW)
+def base_values(base: Params, keys) -> dict:
+    """The base set as a trial (enqueued first, so a study never ends worse than the set it started from);
+    values outside the search space are left for the sampler."""
+    out = {}
+    for key in keys:
+        v = _get(base, key)
+        v = v[0] if isinstance(v, (list, tuple)) else v
+        kind, args = _distribution_args(key)
+        if kind == "float":
+            lo, hi, _ = args
+            if isinstance(v, (int, float)) and lo <= v <= hi:
+                out[key] = float(v)
+        elif v in args[0]:
+            out[key] = v
+    return out
+
+
+def study_name_for(paths, base_name: str, keys, reference: str) -> str:
+    """A name that is the same whenever the same data, base set and space are tuned (so a rerun resumes)."""
+    import hashlib
+
+    h = hashlib.sha1("|".join([*map(str, paths), str(base_name), *keys, reference]).encode()).hexdigest()[:10]
+    return f"mav-ahrs-tune-{h}"
+
+
+class _Objective:
+    """Picklable objective: loads the data once per process."""
+
+    def __init__(self, paths, base, keys, imu, mag, reference, window):
+        self.paths, self.base, self.keys = paths, base, keys
+        self.imu, self.mag, self.reference, self.window = imu, mag, reference, window
+        self._ds = None
+
+    def __call__(self, trial) -> float:
+        if self._ds is None:
+            self._ds = load_dataset(self.paths, self.imu, self.mag, self.reference)
+        val, parts = cost(self._ds, self.base.replace(**suggest(trial, self.keys)), self.window)
+        trial.set_user_attr("parts", [float(x) for x in parts])
+        return val
+
+
+def _optimize_worker(storage_url, study_name, objective, n_trials, seed):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.ERROR)  # our own progress lines; a failed trial raises
+    study = optuna.load_study(study_name=study_name, storage=_storage(storage_url),
+                              sampler=optuna.samplers.TPESampler(seed=seed))
+    try:
+        study.optimize(objective, n_trials=n_trials)
+    except KeyboardInterrupt:
+        pass
+
+
+def _storage(url):
+    """An Optuna storage from a URL: ``sqlite:///study.db`` (any RDB URL), or ``journal:PATH`` for a journal
+    file (safe for many processes on one machine or a shared file system)."""
+    import optuna
+
+    if url is None:
+        return None
+    if url.startswith("journal:"):
+        from optuna.storages import JournalStorage
+        from optuna.storages.journal import JournalFileBackend
+
+        return JournalStorage(JournalFileBackend(url[len("journal:"):]))
+    return url
 
 
 def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, jobs: int = 1, imu=0, mag=0,
-           log=print, reference="truth", window=(None, None), refine: int = 0):
-    """Random search; the base set is always evaluated first.  Returns (best_cost, best_changes, history)."""
+           log=None, reference="truth", window=(None, None), storage=None, study_name=None, base_name="default"):
+    """Tune with Optuna (TPE, seeded).  ``budget`` trials are added to the study ``study_name`` in ``storage``
+    (a new in-memory study without one); the base set is its first trial.  ``jobs`` > 1 runs that many processes
+    on one storage (a temporary journal file when none is given).  Ctrl-C stops the search and keeps what was
+    found.  Returns (study, interrupted)."""
+    import optuna
+
     keys = list(keys or SPACE)
-    rng = np.random.default_rng(seed)
-    candidates = [{}] + [sample(rng, base, keys) for _ in range(max(budget - 1, 0))]
-    history = []
-    best = (math.inf, {})
-    if jobs > 1:
-        import multiprocessing as mp
+    log = log or (lambda s: None)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)  # our own progress lines; a failed trial raises
+    load_dataset(paths, imu, mag, reference)  # fail early, in this process, on bad data
+    study_name = study_name or study_name_for(paths, base_name, keys, reference)
+    tmp = None
+    if jobs > 1 and storage is None:
+        import tempfile
 
-        with mp.get_context("fork").Pool(jobs, initializer=_worker_init,
-                                         initargs=(paths, imu, mag, reference, window)) as pool:
-            results = pool.imap(_worker_eval, [(base, c) for c in candidates], chunksize=2)
-            for i, (c, (val, parts)) in enumerate(zip(candidates, results)):
-                history.append((val, c))
-                if val < best[0]:
-                    best = (val, c)
-                    log(f"tune: {i + 1}/{len(candidates)} cost {val:.3f}  {_fmt(c)}")
-    else:
-        ds = load_dataset(paths, imu, mag, reference)
-        for i, c in enumerate(candidates):
-            val, parts = cost(ds, base.replace(**c), window)
-            history.append((val, c))
-            if val < best[0]:
-                best = (val, c)
-                log(f"tune: {i + 1}/{len(candidates)} cost {val:.3f}  {_fmt(c)}")
-    if refine:
-        best = _refine(paths, base, best, keys, refine, rng, jobs, imu, mag, reference, window, log, history)
-    return best[0], best[1], history
+        tmp = tempfile.TemporaryDirectory(prefix="mav-ahrs-tune-")
+        storage = f"journal:{tmp.name}/study.log"
+    try:
+        try:
+            study = optuna.create_study(study_name=study_name, storage=_storage(storage), direction="minimize",
+                                        load_if_exists=True, sampler=optuna.samplers.TPESampler(seed=seed))
+        except Exception as e:  # bad URL, unreachable database, a study of the same name minimising otherwise
+            raise MavAhrsError(f"tune --storage {storage}: {type(e).__name__}: {e}") from None
+        done_before = len(study.trials)
+        if done_before == 0:
+            study.enqueue_trial(base_values(base, keys))
+        log(f"tune: study {study_name}" + (f" in {storage}" if storage and tmp is None else "")
+            + (f", resuming after {done_before} trials (best {study.best_value:.4f})" if done_before and
+               _has_best(study) else "") + f"; {budget} more trials")
+        objective = _Objective(paths, base, keys, imu, mag, reference, window)
+        state = {"best": study.best_value if _has_best(study) else math.inf, "n": 0}
+
+        def report(st, trial):
+            state["n"] += 1
+            if trial.value is not None and trial.value < state["best"]:
+                state["best"] = trial.value
+                what = "(the base set)" if "fixed_params" in trial.system_attrs else _fmt(_changes(trial.params))
+                log(f"tune: trial {trial.number} ({state['n']}/{budget}) cost {trial.value:.4f}  {what}")
+
+        interrupted = False
+        try:
+            if jobs > 1:
+                import multiprocessing as mp
+
+                ctx = mp.get_context("spawn")
+                share = [budget // jobs + (1 if k < budget % jobs else 0) for k in range(jobs)]
+                procs = [ctx.Process(target=_optimize_worker, args=(storage, study_name, objective, n, seed + k))
+                         for k, n in enumerate(share) if n]
+                for p in procs:
+                    p.start()
+                for p in procs:
+                    p.join()
+                for t in study.trials[done_before:]:
+                    report(study, t)
+            else:
+                study.optimize(objective, n_trials=budget, callbacks=[report])
+        except KeyboardInterrupt:
+            interrupted = True
+            if jobs > 1:
+                for p in procs:  # a terminal's Ctrl-C reached them too; a signal to this process alone did not
+                    p.terminate()
+                    p.join(10)
+        if not _has_best(study):
+            raise MavAhrsError("tune: no trial finished" + (" before the interrupt" if interrupted else ""))
+        return study, interrupted
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
 
 
-def _refine(paths, base, best, keys, iters, rng, jobs, imu, mag, reference, window, log, history):
-    """Local search: multiplicative perturbations of 1-3 continuous keys (log-normal, σ 0.6), flips of choices."""
-    import multiprocessing as mp
+def _has_best(study) -> bool:
+    import optuna
 
-    cont = [k for k in keys if len(SPACE.get(k, OPTION_SPACE.get(k))) == 3
-            and not isinstance(SPACE.get(k, OPTION_SPACE.get(k))[0], (bool, str))]
-    choice = [k for k in keys if k not in cont]
-    cur = dict(best[1])
-    for k in cont:
-        cur.setdefault(k, _get(base, k))
-    ctx = mp.get_context("fork")
-    with ctx.Pool(max(jobs, 1), initializer=_worker_init, initargs=(paths, imu, mag, reference, window)) as pool:
-        bval = best[0]
-        for it in range(iters):
-            cands = []
-            for _ in range(max(jobs, 1)):
-                c = dict(cur)
-                for k in rng.choice(cont, size=min(len(cont), int(rng.integers(1, 4))), replace=False):
-                    v = c[k][0] if isinstance(c[k], list) else c[k]
-                    v = float(max(v, 1e-9) * math.exp(rng.normal(0.0, 0.6)))
-                    c[k] = [v, v, v] if k == "sensor.acc_std_m_s2" else v
-                if choice and rng.random() < 0.25:
-                    k = choice[int(rng.integers(len(choice)))]
-                    vals = OPTION_SPACE[k]
-                    c[k] = vals[int(rng.integers(len(vals)))]
-                cands.append(c)
-            vals = pool.map(_worker_eval, [(base, c) for c in cands])
-            for c, (v, _) in zip(cands, vals):
-                history.append((v, c))
-                if v < bval:
-                    bval, cur = v, c
-                    log(f"tune: refine {it + 1}/{iters} cost {v:.3f}  {_fmt(c)}")
-    return bval, cur
+    return any(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+
+
+def _changes(trial_params: dict) -> dict:
+    return {k: ([v, v, v] if k == "sensor.acc_std_m_s2" else v) for k, v in trial_params.items()}
+
+
+def best_changes(study) -> tuple[float, dict]:
+    """(best cost, the best trial's changes to the base set)."""
+    return float(study.best_value), _changes(study.best_params)
 
 
 def _fmt(c: dict) -> str:

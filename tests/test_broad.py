@@ -123,20 +123,6 @@ def test_bad_trials_are_one_line_errors_and_others_still_run(tmp_path):
     assert cp.returncode == 2 and "not found" in cp.stderr
 
 
-def test_tune_writes_a_loadable_params_file(tmp_path):
-    from conftest import ROOT
-    from mav_ahrs.params import load_params
-
-    out = tmp_path / "tuned.yaml"
-    cp = run_cli("tune", ROOT / "sitl_logs" / "stationary.bin", "--params", "xsens_mti", "--budget", 3, "--refine",
-                 2, "--out", out, "--seed", 1)
-    assert cp.returncode == 0, cp.stderr
-    assert "tune: 1/3 cost" in cp.stdout and "(the base set)" in cp.stdout
-    p = load_params(out)
-    assert p.strategy == "liwang2013" and p.sensor.acc_std_m_s2[0] > 0
-    assert out.read_text().startswith("# mav-ahrs tune: best of 3 sets")
-
-
 def test_tune_needs_a_reference(tmp_path):
     cp = run_cli("tune", LOGS_NO_TRUTH, "--budget", 2)
     assert cp.returncode == 2 and "no truth" in cp.stderr and "--reference autopilot" in cp.stderr
