@@ -174,6 +174,60 @@ class SensorLog:
             nxt = next(ctl, None)
 
 
+TIME_SPIKE_STEPS = 5.0  # a lone sample this many sample intervals off its neighbours has a damaged timestamp
+
+
+def time_spikes(t_s: np.ndarray, steps: float = TIME_SPIKE_STEPS) -> np.ndarray:
+    """Samples whose time stamp is damaged (a flipped bit in a log without checksums): a lone sample more than
+    ``steps`` median sample intervals away from the midpoint of its neighbours, while those two are consecutive
+    (at most 4 intervals apart).  Unremoved, one such sample looks like a reboot (the clock "going back" after it)
+    or makes the samples after it "out of time order"; either costs the estimator far more than the sample.  A
+    real reboot or gap is a step, not a spike: the samples after it agree with each other."""
+    t = np.asarray(t_s, float)
+    bad = ~np.isfinite(t)
+    if t.size < 3:
+        return bad
+    d = np.diff(t)
+    pos = d[np.isfinite(d) & (d > 0)]
+    if pos.size == 0:
+        return bad
+    dt = float(np.median(pos))
+    tol = max(steps * dt, 1e-3)
+    mid = 0.5 * (t[:-2] + t[2:])
+    nb = t[2:] - t[:-2]
+    spike = np.zeros(t.size, dtype=bool)
+    spike[1:-1] = (np.abs(t[1:-1] - mid) > tol) & (nb > 0) & (nb <= 4 * dt)
+    # the first sample: far from the second while the second and third are consecutive
+    if abs(t[0] - t[1]) > tol and 0 < t[2] - t[1] <= 2 * dt:
+        spike[0] = True
+    return bad | spike
+
+
+ANGLE_SPIKE_DEG = 5.0
+
+
+def angle_spikes(euler_rad: np.ndarray, min_deg: float = ANGLE_SPIKE_DEG) -> np.ndarray:
+    """Reference samples with a damaged angle (a flipped bit in a log without checksums): the sample's attitude is
+    more than ``min_deg`` and more than 3x the rotation between its two neighbours away from their midpoint
+    (rotation angles of quaternions: no gimbal-lock artefacts).  One such sample of 180° adds 1.6° to the RMS of a
+    12 000-sample score; real motion, a tumble included, moves the neighbours too."""
+    from .core.quat import quat_from_euler
+
+    e = np.asarray(euler_rad, float)
+    bad = np.zeros(e.shape[0], dtype=bool)
+    if e.shape[0] < 3:
+        return bad
+    q = quat_from_euler(e[:, 0], e[:, 1], e[:, 2])
+    a, b, c = q[:-2], q[1:-1], q[2:]
+    sgn = np.where(np.sum(a * c, axis=1) < 0, -1.0, 1.0)[:, None]
+    mid = a + sgn * c
+    mid /= np.maximum(np.linalg.norm(mid, axis=1, keepdims=True), 1e-12)
+    dev = 2 * np.arccos(np.clip(np.abs(np.sum(b * mid, axis=1)), 0.0, 1.0))
+    nbr = 2 * np.arccos(np.clip(np.abs(np.sum(a * c, axis=1)), 0.0, 1.0))
+    bad[1:-1] = dev > np.maximum(np.radians(min_deg), 3.0 * nbr)
+    return bad
+
+
 def segments_of(t_s: np.ndarray) -> np.ndarray:
     """Boot segment of each time stamp in arrival order: a new one starts where the time is more than
     ``REBOOT_BACKSTEP_S`` behind the latest finite time before it (the session's reboot rule)."""

@@ -224,3 +224,42 @@ def test_damaged_tlog_resyncs(tmp_path):
     log = read_log(p)
     assert time.perf_counter() - t0 < 10  # pymavlink takes 20-30 s
     assert log.n_imu >= n0 - 2 and log.corrupt_bytes > 1_190_000 and log.resyncs >= 1
+
+
+DATAFLASH = [p for p in COMMITTED if p.suffix == ".bin"] + [p for p in SHARED_LOGS if p.suffix == ".bin"]
+
+
+@pytest.mark.parametrize("path", DATAFLASH, ids=lambda p: p.name)
+def test_fuzz_damage_does_not_derail_the_estimate(tmp_path, path):
+    """A dataflash log has no checksums: a flipped bit is a wrong value.  Lone damaged timestamps and reference
+    angles are dropped (``samples.time_spikes`` / ``angle_spikes``), a GNSS pair implying more than 6 g is not
+    used: on 8 seeded damaged copies (1-20 flips) each axis' RMS stays within 0.5° of the undamaged log's."""
+    from mav_ahrs.params import load_params
+    from mav_ahrs.pipeline import replay_log
+
+    assert path.exists()
+    p = load_params("default")
+    clean = replay_log(read_log(path), p).primary.rms_deg
+    data = path.read_bytes()
+    rng = np.random.default_rng(20261213)
+    for trial in range(8):
+        bad = tmp_path / f"{trial}.bin"
+        bad.write_bytes(_flip_bits(data, int(rng.integers(1, 21)), rng))
+        r = replay_log(read_log(bad), p)
+        assert np.all(r.primary.rms_deg <= clean + 0.5), (trial, r.primary.rms_deg, clean, r.notes)
+
+
+def test_a_wild_gnss_velocity_is_not_used():
+    """One GNSS velocity of 17 km/s (a flipped exponent bit in copter33's GPS record): the pair implies more than
+    6 g and is skipped; the estimate is that of the undamaged log."""
+    from mav_ahrs.params import load_params
+    from mav_ahrs.pipeline import replay_log
+
+    log = read_log(LOGS / "copter33_log171.bin")
+    p = load_params("default")
+    clean = replay_log(log, p)
+    rows = np.flatnonzero(log.has_gnss)
+    log.gnss[rows[len(rows) // 2], 1:3] = (-12216.9, 17045.6)
+    r = replay_log(log, p)
+    assert r.batch.stats["skipped_gnss"] >= clean.batch.stats["skipped_gnss"] + 1
+    assert np.allclose(r.primary.rms_deg, clean.primary.rms_deg, atol=0.05)

@@ -14,6 +14,9 @@ from ._jit import njit
 from .kalman import scalar_update2
 from .state import RING_DT_S, RING_N
 
+GNSS_MAX_ACC_M_S2 = 60.0  # horizontal acceleration between two GNSS velocities beyond which the pair is not physics
+# (6 g; a multirotor manages < 3 g, an aerobatic aircraft 9 g only briefly): a damaged sample, never used
+
 
 @njit
 def reset_gnss_history(st):
@@ -105,6 +108,9 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     g = co.g
     an = (st.gnss_v[0] - st.gnss_v_prev[0]) / span
     ae = (st.gnss_v[1] - st.gnss_v_prev[1]) / span
+    if an * an + ae * ae > GNSS_MAX_ACC_M_S2 * GNSS_MAX_ACC_M_S2:
+        st.skip_gnss += 1.0
+        return
     fbn = d0 / span
     fbe = d1 / span
     fbd = d2 / span

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from ..samples import GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of
+from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of,
+                       angle_spikes, time_spikes)
 from ..vehicle import ARDUPILOT_PARAMS
 from .mavmsg import HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg
 
@@ -429,6 +430,20 @@ def _df_rows(df, name: str, cols: tuple, scale: float = 1.0) -> np.ndarray | Non
     return out
 
 
+def _drop_time_spikes(rows, counter: list, angles: bool = False):
+    """Rows (time first) without the samples whose timestamp is damaged (``samples.time_spikes``), and for a
+    reference track (``angles``: roll, pitch, yaw deg) those whose angle is (``samples.angle_spikes``)."""
+    if rows is None or len(rows) < 3:
+        return rows
+    bad = time_spikes(rows[:, 0])
+    if angles:
+        bad |= angle_spikes(np.radians(rows[:, 1:4]))
+    if bad.any():
+        counter[0] += int(bad.sum())
+        return rows[~bad]
+    return rows
+
+
 def _average_imu_arrays(rows: dict, instances: tuple) -> np.ndarray:
     """``_average_imus`` on arrays: the mean of several instances at the timestamps all of them have."""
     firsts = []
@@ -451,6 +466,7 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
     from .dataflash import DataflashLog
 
     df = DataflashLog(path, DATAFLASH_TYPES)
+    spikes = [0]
     imu_cols = ("GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ")
     imu_rows = {i: np.zeros((0, 7)) for i in instances}
     for name in ("IMU", "IMU2", "IMU3"):
@@ -463,9 +479,10 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
         for i in instances:
             sel = inst == i
             if sel.all() and not imu_rows[i].size:
-                imu_rows[i] = r
+                imu_rows[i] = _drop_time_spikes(r, spikes)
             elif sel.any():
-                imu_rows[i] = np.concatenate([imu_rows[i], r[sel]]) if imu_rows[i].size else r[sel]
+                ri = _drop_time_spikes(r[sel], spikes)
+                imu_rows[i] = np.concatenate([imu_rows[i], ri]) if imu_rows[i].size else ri
     mag = np.zeros((0, 4))
     for name in ("MAG", "MAG2", "MAG3"):
         r = _df_rows(df, name, ("MagX", "MagY", "MagZ"))
@@ -477,11 +494,11 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
             keep = np.full(len(r), mag_instance == 0)
         else:
             keep = np.full(len(r), name == f"MAG{mag_instance + 1}")
-        r = r[keep]
+        r = _drop_time_spikes(r[keep], spikes)
         r[:, 1:] *= 1e-3  # milligauss -> gauss (as the pymavlink path: value * 1e-3)
         mag = np.concatenate([mag, r]) if mag.size else r
-    att = _df_rows(df, "ATT", ("Roll", "Pitch", "Yaw"))
-    sim = _df_rows(df, "SIM", ("Roll", "Pitch", "Yaw"))
+    att = _drop_time_spikes(_df_rows(df, "ATT", ("Roll", "Pitch", "Yaw")), spikes, angles=True)
+    sim = _drop_time_spikes(_df_rows(df, "SIM", ("Roll", "Pitch", "Yaw")), spikes, angles=True)
     controls = []
     c = df.columns("PARM")
     all_params = {}
@@ -510,6 +527,7 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
             spd = c["Spd"][idx].tolist()
             gnss = np.column_stack([tg, tg, [v * math.cos(a) for v, a in zip(spd, cog)],
                                     [v * math.sin(a) for v, a in zip(spd, cog)], c["VZ"][idx].astype(np.float64)])
+            gnss = _drop_time_spikes(gnss, spikes)
     if len(instances) == 1:
         imu = imu_rows[instances[0]]
         imu_src = "IMU" + (f" instance {instances[0]}" if instances[0] else "")
@@ -526,7 +544,11 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
     log.corrupt_bytes = int(df.skipped_bytes)
     log.resyncs = 0
     log.meta = _dataflash_meta(df, all_params)
-    log.secondary = _reference("AHR2", _df_rows(df, "AHR2", ("Roll", "Pitch", "Yaw")), deg=True)
+    log.secondary = _reference("AHR2", _drop_time_spikes(_df_rows(df, "AHR2", ("Roll", "Pitch", "Yaw")), spikes,
+                                                         angles=True), deg=True)
+    if spikes[0]:
+        log.notes.append(f"dropped {spikes[0]} samples with a damaged timestamp or reference angle (a lone jump "
+                         f"away and back)")
     if df.bad_formats:
         log.notes.append(f"ignored {df.bad_formats} damaged FMT records")
     return log
