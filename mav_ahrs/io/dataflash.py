@@ -180,17 +180,23 @@ class Format:
     units: dict = field(default_factory=dict)  # column -> unit label (FMTU + UNIT)
     multipliers: dict = field(default_factory=dict)  # column -> multiplier (FMTU + MULT; metadata, as pymavlink)
 
-    @functools.cached_property
+    @property
     def dtype(self) -> np.dtype:
-        names, types = [], []
-        for k, c in enumerate(self.format):
-            t, n = FORMAT_TYPES[c]
-            name = self.columns[k] if k < len(self.columns) and self.columns[k] else f"_{k}"
-            if name in names:
-                name = f"{name}_{k}"
-            names.append(name)
-            types.append((t, (n,)) if c == "a" else t)
-        return np.dtype({"names": names, "formats": types})
+        return _format_dtype(self.format, tuple(self.columns))
+
+
+@functools.lru_cache(maxsize=4096)
+def _format_dtype(fmt: str, columns: tuple) -> np.dtype:
+    """The packed little-endian structured dtype of an FMT format (shared by every log of the same firmware)."""
+    names, types = [], []
+    for k, c in enumerate(fmt):
+        t, n = FORMAT_TYPES[c]
+        name = columns[k] if k < len(columns) and columns[k] else f"_{k}"
+        if name in names:
+            name = f"{name}_{k}"
+        names.append(name)
+        types.append((t, (n,)) if c == "a" else t)
+    return np.dtype({"names": names, "formats": types})
 
 
 class DataflashLog:
