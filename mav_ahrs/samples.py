@@ -217,14 +217,26 @@ def angle_spikes(euler_rad: np.ndarray, min_deg: float = ANGLE_SPIKE_DEG) -> np.
     bad = np.zeros(e.shape[0], dtype=bool)
     if e.shape[0] < 3:
         return bad
-    q = quat_from_euler(e[:, 0], e[:, 1], e[:, 2])
-    a, b, c = q[:-2], q[1:-1], q[2:]
+    # candidates first (cheap, per axis): a sample within min_deg of both neighbours on every axis is no spike
+    lim = np.radians(min_deg)
+    d_prev = np.abs((e[1:-1] - e[:-2] + np.pi) % (2 * np.pi) - np.pi).max(axis=1)
+    d_next = np.abs((e[2:] - e[1:-1] + np.pi) % (2 * np.pi) - np.pi).max(axis=1)
+    cand = np.flatnonzero((d_prev > lim) & (d_next > lim)) + 1
+    if cand.size == 0:
+        return bad
+    q = quat_from_euler(e[:, 0], e[:, 1], e[:, 2]) if cand.size * 10 > e.shape[0] else None
+    if q is None:
+        idx = np.unique(np.concatenate([cand - 1, cand, cand + 1]))
+        qi = quat_from_euler(e[idx, 0], e[idx, 1], e[idx, 2])
+        q = np.zeros((e.shape[0], 4))
+        q[idx] = qi
+    a, b, c = q[cand - 1], q[cand], q[cand + 1]
     sgn = np.where(np.sum(a * c, axis=1) < 0, -1.0, 1.0)[:, None]
     mid = a + sgn * c
     mid /= np.maximum(np.linalg.norm(mid, axis=1, keepdims=True), 1e-12)
     dev = 2 * np.arccos(np.clip(np.abs(np.sum(b * mid, axis=1)), 0.0, 1.0))
     nbr = 2 * np.arccos(np.clip(np.abs(np.sum(a * c, axis=1)), 0.0, 1.0))
-    bad[1:-1] = dev > np.maximum(np.radians(min_deg), 3.0 * nbr)
+    bad[cand] = dev > np.maximum(lim, 3.0 * nbr)
     return bad
 
 
