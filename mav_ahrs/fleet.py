@@ -339,8 +339,8 @@ def write_summary(rows: list, events: list, path, worst: int = 15) -> None:
         ax2.barh(y, v, left=left, color=col, label=f"RMS {axis}")
         left += v
     for yi, r in zip(y, top[::-1]):
-        ax2.text(left[yi], yi, f"  vs {r.get('reference') or ''}; {r.get('events') or 0} events", va="center",
-                 fontsize=8)
+        ref = (r.get("reference") or "").split(" ")[0]  # "truth CSV x.csv" -> "truth"
+        ax2.text(left[yi], yi, f"  vs {ref}; {r.get('events') or 0} events", va="center", fontsize=8)
     ax2.set_yticks(y, names, fontsize=8)
     ax2.set_xlabel("deg (stacked per axis)")
     ax2.set_title(f"the {len(top)} logs that disagree most")

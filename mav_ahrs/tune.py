@@ -10,6 +10,7 @@ one study at once.  The best set is written as a params YAML.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -254,10 +255,18 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
                          for k, n in enumerate(share) if n]
                 for p in procs:
                     p.start()
+                reported = {t.number for t in study.get_trials(deepcopy=False)}
+                while True:  # progress from the shared storage while the workers run
+                    alive = any(p.is_alive() for p in procs)
+                    for t in study.get_trials(deepcopy=False):
+                        if t.number not in reported and t.state.is_finished():
+                            reported.add(t.number)
+                            report(study, t)
+                    if not alive:
+                        break
+                    time.sleep(0.5)
                 for p in procs:
                     p.join()
-                for t in study.trials[done_before:]:
-                    report(study, t)
             else:
                 study.optimize(objective, n_trials=budget, callbacks=[report])
         except KeyboardInterrupt:
