@@ -255,7 +255,7 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
                          for k, n in enumerate(share) if n]
                 for p in procs:
                     p.start()
-                reported = {t.number for t in study.get_trials(deepcopy=False)}
+                reported = {t.number for t in study.get_trials(deepcopy=False) if t.state.is_finished()}
                 while True:  # progress from the shared storage while the workers run
                     alive = any(p.is_alive() for p in procs)
                     for t in study.get_trials(deepcopy=False):
