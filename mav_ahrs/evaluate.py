@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .core._jit import njit
-from .core.quat import quat_from_euler, quat_to_euler, wrap_pi
+from .core.quat import quat_from_euler
 
 
 @dataclass

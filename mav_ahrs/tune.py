@@ -191,8 +191,6 @@ def _optimize_worker(storage_url, study_name, objective, n_trials, seed):
 def _storage(url):
     """An Optuna storage from a URL: ``sqlite:///study.db`` (any RDB URL), or ``journal:PATH`` for a journal
     file (safe for many processes on one machine or a shared file system)."""
-    import optuna
-
     if url is None:
         return None
     if url.startswith("journal:"):

@@ -22,6 +22,7 @@ from ..errors import LogError
 from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of,
                        angle_spikes, time_spikes)
 from ..vehicle import ARDUPILOT_PARAMS
+from .dataflash import FORMAT_TYPES
 from .mavmsg import HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg
 
 
@@ -329,34 +330,17 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
         chosen = next((k for k in IMU_MESSAGES if rows[k]), prefer[0])
     imu_a = np.array(rows[chosen], dtype=float).reshape(-1, 7)
     n = imu_a.shape[0]
-    t = imu_a[:, 0]
     mag_rows = np.full((n, 3), np.nan)
     has = np.zeros(n, dtype=bool)
     for r, *mg in mags[chosen]:
         mag_rows[r] = mg
         has[r] = True
-    gnss_rows = np.full((n, 4), np.nan)
-    has_gnss = np.zeros(n, dtype=bool)
-    controls = []
-    for seen, ev in arrivals:
-        r = seen[chosen]
-        if isinstance(ev, GnssSample):  # stamped with the IMU clock at arrival: the row before it (the session's rule)
-            if 0 < r < n:
-                gnss_rows[r] = (t[r - 1],) + ev.vel_ned_m_s
-                has_gnss[r] = True
-        else:
-            controls.append((r, ev))
-    log = SensorLog(path=str(path), kind="tlog", imu_source=chosen, mag_source=chosen + " (magnetometer fields)",
-                    t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
-                    gnss=gnss_rows, has_gnss=has_gnss, controls=controls,
-                    truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
+    log = _tlog_log(path, chosen, imu_a, mag_rows, has, [(seen[chosen], ev) for seen, ev in arrivals], sim, att)
     log.bad_packets = bad  # RAW_IMU/HIGHRES_IMU time_usec and ATTITUDE time_boot_ms share ArduPilot's boot clock
     return log
 
 
 # ------------------------------------------------------------------------------------------------------ fast readers
-
-from .dataflash import FORMAT_TYPES  # noqa: E402
 
 DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS", "AHR2", "MSG", "VER")
 _FIRMWARE_RE = re.compile(r"^((?:Ardu|APM:)\w+|ArduPilot|PX4\w*|Rover|Blimp|AP_Periph)\s+V?\d[\w.\-]*")
@@ -614,8 +598,6 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
     m = f.messages(chosen)
     imu_ofs = f.offsets(chosen)
     imu_a, mag_a, has = _tlog_imu(chosen, m) if m.size else (np.zeros((0, 7)), np.zeros((0, 3)), np.zeros(0, bool))
-    n = imu_a.shape[0]
-    t = imu_a[:, 0]
     mag_rows = np.where(has[:, None], mag_a, np.nan)
     a = f.messages("ATTITUDE")
     att = np.column_stack([a["time_boot_ms"] * 1e-3] + [a[k].astype(np.float64) for k in ("roll", "pitch", "yaw")])
@@ -647,20 +629,8 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
             events.append((int(o), GnssSample((v * math.cos(c), v * math.sin(c), math.nan))))
     events.sort(key=lambda e: e[0])
     seen = np.searchsorted(imu_ofs, np.array([e[0] for e in events], dtype=np.int64))
-    gnss_rows = np.full((n, 4), np.nan)
-    has_gnss = np.zeros(n, dtype=bool)
-    controls = []
-    for r, (_, ev) in zip(seen.tolist(), events):
-        if isinstance(ev, GnssSample):
-            if 0 < r < n:
-                gnss_rows[r] = (t[r - 1],) + ev.vel_ned_m_s
-                has_gnss[r] = True
-        else:
-            controls.append((r, ev))
-    log = SensorLog(path=str(path), kind="tlog", imu_source=chosen, mag_source=chosen + " (magnetometer fields)",
-                    t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
-                    gnss=gnss_rows, has_gnss=has_gnss, controls=controls,
-                    truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
+    log = _tlog_log(path, chosen, imu_a, mag_rows, has, [(r, ev) for r, (_, ev) in zip(seen.tolist(), events)],
+                    sim, att)
     log.corrupt_bytes = int(f.skipped_bytes)
     log.resyncs = int(f.resyncs)
     log.meta = _tlog_meta(f)
@@ -672,6 +642,28 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
         log.secondary = _reference("AHRS2", np.column_stack([a["time_boot_ms"][k[ok]] * 1e-3] + [
             a2[c][ok].astype(np.float64) for c in ("roll", "pitch", "yaw")]), deg=False)
     return log
+
+
+def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog:
+    """A telemetry log's SensorLog from its IMU rows and its events, each with the number of IMU rows that arrived
+    before it: a GNSS velocity is stamped with the IMU clock at arrival (the row before it, the session's rule),
+    parameters and fixes become ``controls``."""
+    n = imu_a.shape[0]
+    t = imu_a[:, 0]
+    gnss_rows = np.full((n, 4), np.nan)
+    has_gnss = np.zeros(n, dtype=bool)
+    controls = []
+    for r, ev in placed:
+        if isinstance(ev, GnssSample):
+            if 0 < r < n:
+                gnss_rows[r] = (t[r - 1],) + ev.vel_ned_m_s
+                has_gnss[r] = True
+        else:
+            controls.append((r, ev))
+    return SensorLog(path=str(path), kind="tlog", imu_source=chosen, mag_source=chosen + " (magnetometer fields)",
+                     t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
+                     gnss=gnss_rows, has_gnss=has_gnss, controls=controls,
+                     truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
 
 
 def describe(log: SensorLog) -> str:
