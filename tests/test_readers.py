@@ -103,8 +103,8 @@ def test_dataflash_every_column_type_and_units(tmp_path):
             else:
                 assert np.array_equal(np.asarray(ours[col], float), np.asarray(ref, float)), col
     assert df.formats["TYPB"].type_id == 133
-    m = df.formats["MULT"]
-    assert m.units == {"TimeUS": "s"} and m.multipliers == {"TimeUS": 1e-6, "Id": 0.0, "Mult": 0.0}
+    units, mults = df.units("MULT")
+    assert units == {"TimeUS": "s"} and mults == {"TimeUS": 1e-6, "Id": 0.0, "Mult": 0.0}
 
 
 def _mavlink_tlog(path, version, sign=False):

@@ -177,7 +177,7 @@ class Format:
     length: int
     format: str
     columns: list
-    units: dict = field(default_factory=dict)  # column -> unit label (FMTU + UNIT)
+    units: dict = field(default_factory=dict)  # column -> unit label (FMTU + UNIT; ``DataflashLog.units``)
     multipliers: dict = field(default_factory=dict)  # column -> multiplier (FMTU + MULT; metadata, as pymavlink)
 
     @property
@@ -242,7 +242,7 @@ class DataflashLog:
         self.formats["FMT"] = Format(FMT_TYPE, "FMT", FMT_LEN, "BBnNZ", ["Type", "Length", "Name", "Format",
                                                                           "Columns"])
         self._by_id[FMT_TYPE] = self.formats["FMT"]
-        self._units()
+        self._units_done = False
 
     # ------------------------------------------------------------------ decode
     def raw(self, name: str) -> np.ndarray:
@@ -299,6 +299,14 @@ class DataflashLog:
     def count(self, name: str) -> int:
         f = self.formats.get(name)
         return int(self._bounds[f.type_id + 1] - self._bounds[f.type_id]) if f is not None else 0
+
+    def units(self, name: str) -> tuple[dict, dict]:
+        """({column: unit}, {column: multiplier}) of a type, from FMTU / UNIT / MULT (decoded on first use)."""
+        if not self._units_done:
+            self._units()
+            self._units_done = True
+        f = self.formats[name]
+        return f.units, f.multipliers
 
     def _units(self) -> None:
         """FMTU (FmtType, UnitIds, MultIds) with UNIT / MULT -> each Format's units and multipliers."""
