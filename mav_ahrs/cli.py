@@ -51,7 +51,8 @@ def _load(args, strategy=None):
 
 
 def read_any(path, args, progress=None):
-    """A dataflash/telemetry log through pymavlink, or a CAN log (.log/.asc/.blf) through python-can."""
+    """A dataflash/telemetry log (the compiled readers, or pymavlink with ``--reader pymavlink``), or a CAN log
+    (.log/.asc/.blf) through python-can."""
     from .io.can import CAN_LOG_SUFFIXES, read_can_log
     from .io.mavlog import read_log
 

@@ -1,4 +1,5 @@
-"""Read ArduPilot dataflash (.bin) and telemetry (.tlog) logs through pymavlink into SI sample arrays.
+"""Read ArduPilot dataflash (.bin) and telemetry (.tlog) logs into SI sample arrays: with the compiled readers
+(``io.dataflash``, ``io.tlogfile``; the default) or through pymavlink (``reader="pymavlink"``, the reference).
 
 Dataflash: IMU (rad/s, m/s²) and MAG (milligauss, offsets applied) with ``TimeUS`` (Copter ≥ 3.4) or ``TimeMS``
 (≤ 3.3); several sensors come as an instance field ``I`` (4.x) or as IMU2/IMU3, MAG2/MAG3 messages (3.3).
