@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.quat import wrap_pi
 from ..errors import LogError
 from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of,
                        angle_spikes, time_spikes)
@@ -255,7 +256,7 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
         order = np.lexsort((a[:, 0], seg))  # not in time order within a segment
         a, seg = a[order], seg[order]
     e = np.radians(a[:, 1:4]) if deg else a[:, 1:4].copy()
-    e[:, 2] = np.angle(np.exp(1j * e[:, 2]))
+    e[:, 2] = wrap_pi(e[:, 2])
     return Reference(name, a[:, 0], e, seg if seg.any() else None)
 
 
