@@ -42,7 +42,7 @@ def _progress(enabled: bool, desc: str):
 
 
 def _load(args, strategy=None):
-    p = load_params(args.params)
+    p = load_params(args.params, getattr(args, "set", None) or ())
     if strategy is not None:
         p = p.replace(strategy=strategy)
     elif getattr(args, "strategy", None):
@@ -171,7 +171,7 @@ def cmd_compare(args) -> int:
     for s in strategies:
         if s not in L.STRATEGIES:
             raise MavAhrsError(f"--strategies: unknown strategy '{s}' (one of {', '.join(L.STRATEGIES)})")
-    base = load_params(args.params)
+    base = load_params(args.params, args.set or ())
     status = 0
     for path in args.logs:
         try:
@@ -221,7 +221,7 @@ def cmd_run(args) -> int:
     if args.allow_unsigned:
         cfg.allow_unsigned = True
     validate(cfg)
-    params = load_params(cfg.params)
+    params = load_params(cfg.params, args.set or ())
     return run_service(cfg, params)
 
 
@@ -243,7 +243,7 @@ def cmd_sim_autopilot(args) -> int:
     conn = open_link(args.out, "--out", 1, key, True)
     faults = Faults(silence_at_s=args.silence_at, silence_for_s=args.silence_for, reboot_at_s=args.reboot_at,
                     garbage_every=args.garbage_every, other_system_every=args.other_system_every,
-                    nan_every=args.nan_every)
+                    nan_every=args.nan_every, bad_fields_every=args.bad_fields_every)
     supported = args.supported.split(",") if args.supported else IMU_MESSAGES
     ap = SimAutopilot(sim, conn, system_id=args.system_id, speed=args.speed, supported=supported, faults=faults,
                       seed=args.seed, trim_deg=(args.trim_roll, args.trim_pitch), autodec=args.autodec)
@@ -270,7 +270,7 @@ def cmd_benchmark(args) -> int:
             raise MavAhrsError(f"--peers: unknown peer '{p}' (one of {', '.join(PEERS)})")
     sets = {}
     for name in (args.params or ["default"]):
-        p = load_params(name)
+        p = load_params(name, args.set or ())
         if args.strategy:
             p = p.replace(strategy=args.strategy)
         label = f"mav-ahrs {Path(name).stem}" + (f" ({p.strategy})" if p.strategy != "liwang2013" else "")
@@ -306,7 +306,7 @@ def cmd_benchmark(args) -> int:
 def cmd_tune(args) -> int:
     from .tune import OPTION_SPACE, SPACE, best_changes, params_yaml, search
 
-    base = load_params(args.params)
+    base = load_params(args.params, args.set or ())
     if args.strategy:
         base = base.replace(strategy=args.strategy)
     if args.budget < 1:
@@ -349,7 +349,7 @@ def cmd_tune(args) -> int:
 def cmd_fleet(args) -> int:
     from .fleet import EVENT_COLUMNS, RESULT_COLUMNS, expand_inputs, run_fleet, total_rms, write_summary, write_table
 
-    params = load_params(args.params)
+    params = load_params(args.params, args.set or ())
     for path, what in ((args.out, "--out"), (args.events, "--events")):
         if path and Path(path).suffix.lower() not in (".csv", ".parquet"):
             raise MavAhrsError(f"{what} {path}: give a .csv or .parquet file")
@@ -412,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common_log(p):
         p.add_argument("--params", default=None, help="params YAML or shipped name (default: params/default.yaml)")
+        p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
+                       help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
         p.add_argument("--imu", default="0", help="IMU instance to use (default 0); a comma list (0,1) averages "
                                                   "several, sample by sample (dataflash logs)")
         p.add_argument("--mag", type=int, default=0, help="magnetometer instance to use (default 0)")
@@ -480,6 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-unsigned", action="store_true", help="with signing, still accept unsigned input")
     p.add_argument("--record", default=None, help="record the autopilot's messages to this .tlog")
     p.add_argument("--csv", default=None, help="write the estimates to this CSV")
+    p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
+                   help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("sim-autopilot", help="stream the simulator's IMU as ArduPilot would (for demos and tests)")
@@ -499,6 +503,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--garbage-every", type=int, default=0)
     p.add_argument("--other-system-every", type=int, default=0)
     p.add_argument("--nan-every", type=int, default=0)
+    p.add_argument("--bad-fields-every", type=int, default=0,
+                   help="every N IMU samples: ATTITUDE/PARAM_VALUE/GPS_RAW_INT with inf, NaN or absurd fields")
     p.add_argument("--trim-roll", type=float, default=0.0, help="AHRS_TRIM_X it reports, deg (board -> vehicle)")
     p.add_argument("--trim-pitch", type=float, default=0.0, help="AHRS_TRIM_Y it reports, deg")
     p.add_argument("--autodec", action="store_true",
@@ -518,6 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="trials in parallel processes")
     p.add_argument("--limit", type=int, default=None, help="only the first N samples of each trial")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
+                   help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("tune", help="tune the adaptive/noise parameters against a reference (Optuna)")
@@ -539,6 +547,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", type=float, default=None, help="logs: score from this time (s)")
     p.add_argument("--end", type=float, default=None, help="logs: score up to this time (s)")
     p.add_argument("--out", default=None, help="write the best set as a params YAML")
+    p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
+                   help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("fleet", help="evaluate many logs (local processes or a Dask cluster) into a results table")
@@ -555,6 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", default=None, help="summary PNG (default: RESULTS.png beside --out; 'none': "
                                                    "no plot)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
+                   help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
     p.set_defaults(func=cmd_fleet)
 
     p = sub.add_parser("compare", help="the paper's table layout: a row per strategy, per log")

@@ -192,70 +192,130 @@ SIGNED_KEYS = {"declination_deg", "latitude_deg", "trim_roll_deg", "trim_pitch_d
 # measurement σ's: an R of zero would divide by zero once P has converged
 POSITIVE_KEYS = {"acc_std_m_s2", "compass_std_deg", "gnss_acc_std_m_s2", "rest_rate_std_rad_s"}
 _YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
+# key -> (low, high): inclusive bounds where "finite and >= 0" is not enough (the value makes the filter useless,
+# or is not physics); an open low bound is written as the smallest value that makes sense
+RANGES = {
+    "environment.gravity_m_s2": (9.5, 10.1),  # Earth's g is 9.78-9.83 m/s²; 0 would silence every δf row
+    "environment.declination_deg": (-180.0, 180.0),
+    "environment.latitude_deg": (-90.0, 90.0),
+    "timing.max_dt_s": (1e-3, 10.0),  # 0 makes every sample a gap
+    "init.align_window_s": (0.01, 60.0),  # 1e12 never aligns
+    "init.tilt_std_deg": (0.01, 90.0),
+    "init.heading_std_deg": (0.01, 180.0),
+    "sensor.trim_roll_deg": (-90.0, 90.0),
+    "sensor.trim_pitch_deg": (-90.0, 90.0),
+    "sensor.gyro_range_rad_s": (0.1, 1e3),
+    "sensor.acc_range_m_s2": (10.0, 1e4),
+    "sensor.mag_norm_max_gauss": (1e-3, 100.0),
+    "adaptive.th_large": (1.0, 1e12),
+    "adaptive.k": (0.0, 1e9),
+    "adaptive.recovery_s": (0.0, 3600.0),
+    "options.rest_time_s": (0.01, 3600.0),
+    "options.mag_new_field_s": (0.1, 3600.0),
+    "options.acc_lowpass_s": (0.0, 600.0),
+    "options.gnss_timeout_s": (0.01, 3600.0),
+    "options.gnss_max_pair_s": (0.01, 60.0),
+    "options.gnss_latency_s": (0.0, 5.0),
+    "options.r_innovation_window_s": (0.01, 3600.0),
+    "options.r_reference_rate_hz": (0.0, 1e5),
+    "simulation.imu_rate_hz": (1.0, 1e4),
+    "simulation.mag_rate_hz": (0.1, 1e4),
+    "simulation.gnss_rate_hz": (0.0, 100.0),
+    "simulation.mag_dip_deg": (-90.0, 90.0),
+    "simulation.declination_deg": (-180.0, 180.0),
+}
+MAX_ABS = 1e15  # any other number: finite and at most this in size
+BASE_PAPER = "paper"  # ``base: paper``: the code's built-in defaults, the paper's filter with every option off
 
 
 def _check_value(path: str, key: str, default: Any, value: Any) -> Any:
+    from .yamlfile import short
+
     where = f"{path}: {key}"
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ParamsError(f"{where} must be true or false, got {value!r}")
+            raise ParamsError(f"{where} must be true or false, got {short(value)}")
         return value
     if isinstance(default, (int, float)):
         if isinstance(value, str) and _YAML11_FLOAT.match(value.strip()):
             value = float(value)  # PyYAML reads 1.0e6 (no exponent sign) as a string
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParamsError(f"{where} must be a number, got {value!r}")
-        value = float(value)
+            raise ParamsError(f"{where} must be a number, got {short(value)}")
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ParamsError(f"{where} is too large, got {short(value)}") from None
         if not math.isfinite(value):
-            raise ParamsError(f"{where} must be finite, got {value!r}")
+            raise ParamsError(f"{where} must be finite, got {short(value)}")
         if value < 0 and key.split(".")[-1] not in SIGNED_KEYS:
-            raise ParamsError(f"{where} must not be negative, got {value!r}")
+            raise ParamsError(f"{where} must not be negative, got {short(value)}")
         if value == 0 and key.split(".")[-1] in POSITIVE_KEYS:
-            raise ParamsError(f"{where} must be positive (a measurement σ), got {value!r}")
+            raise ParamsError(f"{where} must be positive (a measurement σ), got {short(value)}")
+        lo, hi = RANGES.get(key, (-MAX_ABS, MAX_ABS))
+        if not lo <= value <= hi:
+            raise ParamsError(f"{where} must be in [{lo:g}, {hi:g}], got {short(value)}")
         return value
     if isinstance(default, list):
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             value = [value] * len(default)
         if not isinstance(value, list) or len(value) != len(default):
-            raise ParamsError(f"{where} must be a number or a list of {len(default)} numbers, got {value!r}")
+            raise ParamsError(f"{where} must be a number or a list of {len(default)} numbers, got {short(value)}")
         return [_check_value(path, key, default[0], v) for v in value]
     if isinstance(default, str):
         choices = CHOICES.get(key)
         if not isinstance(value, str) or (choices and value not in choices):
-            raise ParamsError(f"{where} must be one of {', '.join(choices or ('a string',))}, got {value!r}")
+            raise ParamsError(f"{where} must be one of {', '.join(choices or ('a string',))}, got {short(value)}")
         return value
-    raise ParamsError(f"{where}: unsupported value {value!r}")  # pragma: no cover
+    raise ParamsError(f"{where}: unsupported value {short(value)}")  # pragma: no cover
 
 
-def params_from_dict(data: Any, path: str = "<params>") -> Params:
-    """Validate a parsed YAML mapping (partial: missing keys keep their defaults) and build ``Params``."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ParamsError(f"{path}: top level must be a mapping of sections, got {type(data).__name__}")
-    p = Params()
-    for key, value in data.items():
-        if key == "strategy":
-            if not isinstance(value, str) or value not in L.STRATEGIES:
-                raise ParamsError(f"{path}: strategy must be one of {', '.join(L.STRATEGIES)}, got {value!r}")
-            p.strategy = value
-            continue
-        if key not in SECTIONS:
-            raise ParamsError(f"{path}: unknown key '{key}' (known: strategy, {', '.join(SECTIONS)})")
-        if value is None:
-            continue
-        if not isinstance(value, dict):
-            raise ParamsError(f"{path}: section '{key}' must be a mapping, got {value!r}")
-        section = getattr(p, key)
-        names = {f.name for f in dataclasses.fields(section)}
-        for name, v in value.items():
-            if name not in names:
-                raise ParamsError(f"{path}: unknown key '{key}.{name}' (known in {key}: {', '.join(sorted(names))})")
-            setattr(section, name, _check_value(path, f"{key}.{name}", getattr(section, name), v))
+def _check_relations(p: "Params", path: str) -> None:
+    """Constraints between keys."""
+    s = p.sensor
+    if not s.mag_norm_min_gauss < s.mag_norm_max_gauss:
+        raise ParamsError(f"{path}: sensor.mag_norm_min_gauss ({s.mag_norm_min_gauss:g}) must be below "
+                          f"sensor.mag_norm_max_gauss ({s.mag_norm_max_gauss:g})")
+    if s.acc_range_m_s2 <= p.environment.gravity_m_s2:
+        raise ParamsError(f"{path}: sensor.acc_range_m_s2 ({s.acc_range_m_s2:g}) must exceed gravity: every sample "
+                          f"at rest would count as saturated")
     for key in ("noise_arw_bounds_rad_s_sqrt_hz", "noise_acc_std_bounds_m_s2"):
         lo, hi = getattr(p.options, key)
         if lo > hi:
             raise ParamsError(f"{path}: options.{key} must be [floor, ceiling] with floor <= ceiling, got {[lo, hi]}")
+
+
+def params_from_dict(data: Any, path: str = "<params>", start: "Params | None" = None) -> Params:
+    """Validate a parsed YAML mapping and build ``Params``: the keys given replace those of ``start`` (the code's
+    built-in defaults, the paper's filter, when None).  ``load_params`` resolves the file's ``base``."""
+    from .yamlfile import short
+
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ParamsError(f"{path}: top level must be a mapping of sections, got {type(data).__name__}")
+    p = start.replace() if start is not None else Params()
+    for key, value in data.items():
+        if key == "base":
+            continue
+        if key == "strategy":
+            if not isinstance(value, str) or value not in L.STRATEGIES:
+                raise ParamsError(f"{path}: strategy must be one of {', '.join(L.STRATEGIES)}, got {short(value)}")
+            p.strategy = value
+            continue
+        if key not in SECTIONS:
+            raise ParamsError(f"{path}: unknown key {short(key)} (known: base, strategy, {', '.join(SECTIONS)})")
+        if value is None:
+            continue
+        if not isinstance(value, dict):
+            raise ParamsError(f"{path}: section '{key}' must be a mapping, got {short(value)}")
+        section = getattr(p, key)
+        names = {f.name for f in dataclasses.fields(section)}
+        for name, v in value.items():
+            if name not in names:
+                raise ParamsError(f"{path}: unknown key {short(f'{key}.{name}')} (known in {key}: "
+                                  f"{', '.join(sorted(names))})")
+            setattr(section, name, _check_value(path, f"{key}.{name}", getattr(section, name), v))
+    _check_relations(p, path)
     return p
 
 
@@ -267,14 +327,64 @@ def resolve_params_path(name: str | Path) -> Path:
     return PARAMS_DIR / f"{name}.yaml"
 
 
-def load_params(name: str | Path | None = None) -> Params:
-    """Load and validate a params YAML (a path or a shipped name); ``None`` gives ``params/default.yaml``."""
-    from .yamlfile import read_yaml
+def load_params(name: str | Path | None = None, overrides=()) -> Params:
+    """Load and validate a params YAML (a path or a shipped name); ``None`` gives ``params/default.yaml``.
 
-    path = resolve_params_path(name if name is not None else "default")
-    shipped = ", ".join(sorted(p.stem for p in PARAMS_DIR.glob("*.yaml")))
+    A file lists only what it changes: it starts from its ``base`` — ``params/default.yaml`` unless it says
+    ``base: paper`` (the code's built-in defaults: the paper's filter, every option off; what the shipped sets
+    use) or names another set.  ``overrides``: ``section.key=value`` strings (``--set``), applied last."""
+    p = _load_with_base(name if name is not None else "default", ())
+    for text in overrides:
+        p = apply_override(p, text)
+    return p
+
+
+def _load_with_base(name, chain: tuple) -> Params:
+    from .yamlfile import read_yaml, short
+
+    path = resolve_params_path(name)
+    shipped = ", ".join(sorted(q.stem for q in PARAMS_DIR.glob("*.yaml") if q.stem != "can_plain_example"))
     data = read_yaml(path, "params file", f"give an existing YAML file or one of {shipped}", ParamsError)
-    return params_from_dict(data, str(path))
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ParamsError(f"{path}: top level must be a mapping of sections, got {type(data).__name__}")
+    base = data.get("base", "default")
+    if not isinstance(base, str) or not base:
+        raise ParamsError(f"{path}: base must be 'paper', 'default' or a params file, got {short(base)}")
+    key = str(path.resolve()) if path.exists() else str(path)
+    if base == BASE_PAPER:
+        start = Params()
+    else:
+        base_path = resolve_params_path(base)
+        if not base_path.is_absolute() and not base_path.exists() and (path.parent / base).exists():
+            base_path = path.parent / base  # a path relative to the file that names it
+        if base_path.resolve() == path.resolve():
+            raise ParamsError(f"{path}: a params file cannot be its own base (say base: paper)")
+        if str(base_path.resolve()) in chain or len(chain) >= 4:
+            raise ParamsError(f"{path}: base {short(base)} loops back or nests too deep")
+        start = _load_with_base(base_path, chain + (key,))
+    return params_from_dict(data, str(path), start=start)
+
+
+def apply_override(p: Params, text: str) -> Params:
+    """One ``section.key=value`` (``strategy=...`` too); the value is YAML (``0.5``, ``true``, ``[1, 2]``) and is
+    validated as in a file."""
+    from .yamlfile import parse_yaml, short
+
+    key, sep, raw = str(text).partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ParamsError(f"--set {short(text)}: give section.key=value, e.g. --set adaptive.k=2")
+    value = parse_yaml(raw, f"--set {key}", ParamsError)
+    if key == "strategy":
+        data = {"strategy": value}
+    elif "." in key:
+        sec, name = key.split(".", 1)
+        data = {sec: {name: value}}
+    else:
+        raise ParamsError(f"--set {short(text)}: give section.key=value (sections: {', '.join(SECTIONS)})")
+    return params_from_dict(data, "--set", start=p)
 
 
 def derive_coefficients(p: Params) -> np.recarray:

@@ -90,7 +90,11 @@ class Session:
             self._feed(ev)
 
     def _apply_vehicle(self, ev) -> None:
-        if not self.vehicle.apply(ev):
+        changed = self.vehicle.apply(ev)
+        if not changed:
+            for note in self.vehicle.notes[:1]:  # a rejected value: say so (once per batch of notes)
+                self.log(note)
+            self.vehicle.notes.clear()
             return
         d = self.vehicle.declination()
         if d is not None and d[0] != self.est.declination_rad:

@@ -19,6 +19,10 @@ AUTODEC = "COMPASS_AUTODEC"
 TRIM_X = "AHRS_TRIM_X"
 TRIM_Y = "AHRS_TRIM_Y"
 ARDUPILOT_PARAMS = (DECLINATION, AUTODEC, TRIM_X, TRIM_Y)  # what the session waits for from an ArduPilot
+# the values ArduPilot itself accepts (COMPASS_DEC ±π rad; AHRS_TRIM_X/Y ±10°; AUTODEC 0/1): anything else in a
+# PARAM_VALUE or PARM record is a damaged or hostile value and is ignored (and counted)
+PARAM_RANGES = {DECLINATION: (-math.pi, math.pi), AUTODEC: (0.0, 1.0), TRIM_X: (-0.1746, 0.1746),
+                TRIM_Y: (-0.1746, 0.1746)}
 
 
 def wmm_declination_rad(fix: GpsFix) -> float:
@@ -36,17 +40,27 @@ class VehicleSettings:
     fix: GpsFix | None = None
     wmm_rad: float | None = None
     notes: list = field(default_factory=list)
+    rejected: int = 0  # parameters and fixes ignored: non-finite or outside what ArduPilot accepts
 
     def apply(self, ev) -> bool:
-        """Take a ParamValue or GpsFix; True if it changes the declination or the trim.  Non-finite values are
-        ignored."""
+        """Take a ParamValue or GpsFix; True if it changes the declination or the trim.  Non-finite and
+        out-of-range values (``PARAM_RANGES``; a fix off the globe) are ignored and counted in ``rejected``."""
         before = (self.declination(), self.trim())
         if isinstance(ev, ParamValue):
-            if ev.name not in ARDUPILOT_PARAMS or not math.isfinite(ev.value):
+            if ev.name not in ARDUPILOT_PARAMS:
+                return False
+            lo, hi = PARAM_RANGES[ev.name]
+            if not (math.isfinite(ev.value) and lo <= ev.value <= hi):
+                self.rejected += 1
+                self.notes.append(f"ignored {ev.name} = {ev.value:g}: outside [{lo:g}, {hi:g}]")
                 return False
             self.values[ev.name] = float(ev.value)
         elif isinstance(ev, GpsFix):
-            if self.fix is not None or not (math.isfinite(ev.lat_deg) and math.isfinite(ev.lon_deg)):
+            if self.fix is not None:
+                return False
+            if not (math.isfinite(ev.lat_deg) and math.isfinite(ev.lon_deg) and math.isfinite(ev.alt_m)
+                    and abs(ev.lat_deg) <= 90 and abs(ev.lon_deg) <= 180 and -1000 <= ev.alt_m <= 100_000):
+                self.rejected += 1
                 return False
             self.fix = ev
         else:

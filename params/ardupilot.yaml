@@ -5,6 +5,7 @@
 # i.e. on two logs only: the Copter 4.7 SITL flight against its SIM truth and the real Copter 3.3 flight
 # (Loiter, 80-200 s) against ArduPilot's own EKF (ATT); cost 0.463 deg. Values rounded to 3-4 digits.
 # params/default.yaml is this set. Every key carries its unit in its name.
+base: paper                     # start from the code's built-in defaults (the paper's filter), not default.yaml
 strategy: liwang2013
 
 sensor:

@@ -1,6 +1,7 @@
 # mav-ahrs parameters for ArduPilot data (SITL and real autopilots logging IMU at 25-50 Hz, MAG at 10 Hz).
 # Tuned on ../shared/data/logs/sitl_copter47_guided.bin against its SIM truth (a grid over acc_std, k, Th_acc,
 # ARW, compass sigma and heading tilt; see README "Tuning"). Every key carries its unit in its name.
+base: paper                     # start from the code's built-in defaults (the paper's filter), not default.yaml
 strategy: liwang2013
 
 sensor:

@@ -13,6 +13,7 @@
 # - Noise is measured from the data when the start is still (noise_from_rest): it can raise Q and R, not lower them.
 # - Magnetic disturbance rejection, chi-square gating, recovery and bounded bias/scale are on.
 # Every key carries its unit in its name (see mav_ahrs/params.py for each key's meaning).
+base: paper                     # start from the code's built-in defaults (the paper's filter), not default.yaml
 strategy: liwang2013
 
 sensor:

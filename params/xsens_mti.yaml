@@ -1,5 +1,6 @@
 # mav-ahrs parameters for the paper's sensor: Xsens MTi at 100 Hz (Li & Wang 2013, §4, Table 2).
 # Every key carries its unit in its name. Missing keys keep the defaults documented in mav_ahrs/params.py.
+base: paper                     # start from the code's built-in defaults (the paper's filter), not default.yaml
 strategy: liwang2013            # liwang2013 (AKF_III) | wang2004 (AKF_I) | munguia2011 (AKF_II) | fixed
 
 sensor:                         # what the filter assumes (Q eq. 22, R eqs. 23-24, P0)

@@ -50,14 +50,44 @@ def gnss_velocity_from_msg(msg):
         return None
     if msg.vel == 65535 or msg.cog == 65535:
         return None  # unknown
+    if msg.vel > MAX_GNSS_SPEED_CM_S or msg.cog > 36000:
+        return None  # not physics (a corrupted field)
     v = msg.vel * 0.01
     cog = math.radians(msg.cog * 0.01)
     return v * math.cos(cog), v * math.sin(cog), math.nan
 
 
+MAX_GNSS_SPEED_CM_S = 20000  # 200 m/s: a GPS_RAW_INT vel above this (and not 65535, unknown) is not used
+_ANGLE_SLACK = 1e-3  # rad beyond ±π (roll, yaw) and ±π/2 (pitch) still taken as rounding
+
+
+def field_problem(msg) -> str | None:
+    """Why a message's fields cannot be used (non-finite, out of range), or None.  For the messages whose fields the
+    session uses beyond the IMU ones (those the estimator checks itself: non-finite and saturated samples are
+    skipped and counted there)."""
+    kind = msg.get_type()
+    if kind == "ATTITUDE":
+        r, pch, y = msg.roll, msg.pitch, msg.yaw
+        if not all(math.isfinite(x) for x in (r, pch, y)):
+            return "ATTITUDE with a non-finite angle"
+        if abs(r) > math.pi + _ANGLE_SLACK or abs(y) > 2 * math.pi + _ANGLE_SLACK or \
+                abs(pch) > math.pi / 2 + _ANGLE_SLACK:
+            return "ATTITUDE with an angle out of range"
+    elif kind == "PARAM_VALUE":
+        if not math.isfinite(msg.param_value):
+            return "PARAM_VALUE with a non-finite value"
+    elif kind == "GPS_RAW_INT":
+        if msg.fix_type >= 3 and (abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000):
+            return "GPS_RAW_INT with a position out of range"
+    return None
+
+
 def events_from_msg(msg) -> list:
-    """The session's events in one non-IMU MAVLink message (PARAM_VALUE, GPS_RAW_INT, ATTITUDE); non-finite
-    values are dropped.  IMU messages go through ``imu_sample_from_msg`` (the caller picks the IMU stream)."""
+    """The session's events in one non-IMU MAVLink message (PARAM_VALUE, GPS_RAW_INT, ATTITUDE); fields that are
+    non-finite or out of range (``field_problem``) are dropped.  IMU messages go through ``imu_sample_from_msg``
+    (the caller picks the IMU stream)."""
+    if field_problem(msg) is not None:
+        return []
     kind = msg.get_type()
     if kind == "PARAM_VALUE":
         v = float(msg.param_value)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,11 +42,21 @@ class RunConfig:
     csv: str = ""  # write the estimates (replay's CSV columns) to this file
 
 
+# numeric settings: (low, high) inclusive; rates must be > 0 (low given as the smallest sensible value)
+RANGES = {
+    "can_node": (0, 127), "system_id": (1, 255), "target_system": (0, 255), "component_id": (0, 255),
+    "imu_rate_hz": (0.1, 10000.0), "attitude_rate_hz": (0.1, 10000.0), "telemetry_rate_hz": (0.01, 1000.0),
+    "heartbeat_rate_hz": (0.01, 100.0), "warn_threshold_deg": (0.0, 360.0), "warn_interval_s": (0.0, 86400.0),
+    "declination_timeout_s": (0.0, 3600.0), "imu_timeout_s": (0.05, 3600.0), "silence_report_s": (0.0, 3600.0),
+    "heartbeat_timeout_s": (0.0, 86400.0), "duration_s": (0.0, 1e7), "status_interval_s": (0.0, 86400.0),
+}
+
+
 def load_run_config(path: str | None) -> RunConfig:
     cfg = RunConfig()
     if not path:
         return cfg
-    from ..yamlfile import read_yaml
+    from ..yamlfile import read_yaml, short
 
     p = Path(path)
     data = read_yaml(p, "config file", "give an existing YAML file") or {}
@@ -54,28 +65,46 @@ def load_run_config(path: str | None) -> RunConfig:
     fields = {f.name: f for f in dataclasses.fields(RunConfig)}
     for key, value in data.items():
         if key not in fields:
-            raise MavAhrsError(f"config file {p}: unknown key '{key}' (known: {', '.join(fields)})")
+            raise MavAhrsError(f"config file {p}: unknown key {short(key)} (known: {', '.join(fields)})")
         default = getattr(cfg, key)
         ok = (isinstance(value, list) and all(isinstance(v, str) for v in value) if isinstance(default, list)
               else isinstance(value, bool) if isinstance(default, bool)
               else isinstance(value, (int, float)) and not isinstance(value, bool) if isinstance(default, (int, float))
               else isinstance(value, str))
         if not ok:
-            raise MavAhrsError(f"config file {p}: {key} must be {type(default).__name__}, got {value!r}")
+            raise MavAhrsError(f"config file {p}: {key} must be {type(default).__name__}, got {short(value)}")
+        if isinstance(default, int) and not isinstance(default, bool) and isinstance(value, float):
+            if not value.is_integer():
+                raise MavAhrsError(f"config file {p}: {key} must be a whole number, got {short(value)}")
+        if isinstance(default, list) and len(value) > 16:
+            raise MavAhrsError(f"config file {p}: {key}: at most 16 entries, got {len(value)}")
         if isinstance(default, (int, float)) and not isinstance(default, bool):
-            if value < 0:
-                raise MavAhrsError(f"config file {p}: {key} must not be negative, got {value!r}")
+            try:
+                finite = math.isfinite(value)
+            except OverflowError:
+                finite = False
+            if not finite or abs(value) > 1e15:
+                raise MavAhrsError(f"config file {p}: {key} must be a finite number, got {short(value)}")
             value = type(default)(value)
         setattr(cfg, key, value)
-    validate(cfg, str(p))
+    validate(cfg, f"config file {p}")
     return cfg
 
 
-def validate(cfg: RunConfig, where: str = "--") -> None:
+def validate(cfg: RunConfig, where: str = "run settings") -> None:
+    """Every setting in range: numbers finite and inside ``RANGES`` (a NaN rate would crash the service once an
+    autopilot appears, an infinite duration never stops), choices known."""
+    from ..yamlfile import short
+
     if cfg.imu_message not in IMU_CHOICES:
-        raise MavAhrsError(f"{where}: imu_message must be one of {', '.join(IMU_CHOICES)}, got {cfg.imu_message!r}")
-    for name in ("imu_rate_hz", "attitude_rate_hz", "telemetry_rate_hz", "heartbeat_rate_hz"):
-        if getattr(cfg, name) <= 0:
-            raise MavAhrsError(f"{where}: {name} must be positive, got {getattr(cfg, name)}")
-    if not 0 <= cfg.component_id <= 255 or not 0 <= cfg.target_system <= 255:
-        raise MavAhrsError(f"{where}: component_id and target_system must be 0..255")
+        raise MavAhrsError(f"{where}: imu_message must be one of {', '.join(IMU_CHOICES)}, got "
+                           f"{short(cfg.imu_message)}")
+    for name, (lo, hi) in RANGES.items():
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+            raise MavAhrsError(f"{where}: {name} must be a finite number in [{lo:g}, {hi:g}], got {short(v)}")
+    for name in ("master", "can", "can_profile", "params", "signing_key_file", "signing_passphrase", "record",
+                 "csv"):
+        v = getattr(cfg, name)
+        if len(v) > 4096 or "\x00" in v:
+            raise MavAhrsError(f"{where}: {name} is not a usable string ({short(v)})")

@@ -33,6 +33,7 @@ class LinkCounters:
     """What the service saw on its links (the estimator's own counters are ``Session.n`` / ``Estimator.stats``)."""
 
     bad_packets: int = 0
+    bad_fields: int = 0  # messages whose fields are non-finite or out of range (``mavmsg.field_problem``)
     unsigned_rejected: int = 0
     other_system: int = 0
     link_gaps: int = 0  # the autopilot link silent for longer than silence_report_s
@@ -209,7 +210,8 @@ class LiveService:
         return (f"stopped ({self.stop_reason}): {sn.imu} IMU samples ({self.proto.imu_type or 'none'}), "
                 f"sent {sent or 'nothing'}; skipped {st['skipped_nonfinite']} non-finite, "
                 f"{st['skipped_saturated']} saturated, {st['skipped_time']} out-of-order samples; "
-                f"{n.bad_packets} bad packets, {n.unsigned_rejected} unsigned rejected, {n.other_system} from other "
+                f"{n.bad_packets} bad packets, {n.bad_fields + self.session.vehicle.rejected} bad fields, "
+                f"{n.unsigned_rejected} unsigned rejected, {n.other_system} from other "
                 f"systems; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
                 f"{st['imu_gaps']} IMU time jumps, "
                 f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used), "

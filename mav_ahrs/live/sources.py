@@ -9,7 +9,7 @@ import struct
 import time
 
 from ..errors import MavAhrsError
-from ..io.mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
+from ..io.mavmsg import IMU_MESSAGES, events_from_msg, field_problem, imu_sample_from_msg
 from .links import open_link
 from .protocol import is_autopilot_heartbeat
 
@@ -91,6 +91,12 @@ class MavlinkSource:
                 n.longest_gap_s = max(n.longest_gap_s, silent)
                 svc.log(f"link silent for {silent:.1f} s, data again")
         self.last_msg_wall = now
+        problem = field_problem(msg)
+        if problem is not None:
+            n.bad_fields += 1
+            if n.bad_fields == 1 or n.bad_fields % 100 == 0:
+                svc.log(f"ignored {problem} ({n.bad_fields} messages with bad fields so far)")
+            return
         if kind == "HEARTBEAT":
             session.start_clock(now)
         elif kind == "COMMAND_ACK":

@@ -33,6 +33,8 @@ class Faults:
     garbage_every: int = 0  # every N IMU samples: random bytes, a bad-CRC packet
     other_system_every: int = 0  # every N IMU samples: an IMU message from system 77
     nan_every: int = 0  # every N IMU samples: an IMU message with NaN fields (HIGHRES_IMU only)
+    bad_fields_every: int = 0  # every N IMU samples: valid packets with hostile fields (ATTITUDE yaw inf / roll
+    # 1e30, PARAM_VALUE COMPASS_DEC NaN / 1e30, AHRS_TRIM_X 3 rad, GPS_RAW_INT off the globe at 900 m/s)
 
 
 @dataclass
@@ -167,6 +169,17 @@ class SimAutopilot:
             pkt[-1] ^= 0xFF  # bad CRC
             self.conn.write(bytes(pkt))
             self._count("GARBAGE")
+        if f.bad_fields_every and i % f.bad_fields_every == 0:
+            tb = int(round(self._boot_s(self.sim.t_imu_s[i]) * 1e3))
+            inf, nan = float("inf"), float("nan")
+            self._send(m.attitude_encode(tb, 0.0, 0.0, inf, 0.0, 0.0, 0.0))
+            self._send(m.attitude_encode(tb, 1e30, 0.0, 0.0, 0.0, 0.0, 0.0))
+            self._send(m.param_value_encode(b"COMPASS_DEC", nan, 9, 0, 9))
+            self._send(m.param_value_encode(b"COMPASS_DEC", 1e30, 9, 0, 9))
+            self._send(m.param_value_encode(b"AHRS_TRIM_X", 3.0, 9, 0, 9))
+            self._send(m.gps_raw_int_encode(tb * 1000, 3, 2_000_000_000, 2_100_000_000, 0, 100, 100, 65000, 1000,
+                                            10))
+            self._count("BAD_FIELDS")
         if f.other_system_every and i % f.other_system_every == 0:
             src = m.srcSystem
             m.srcSystem = 77
