@@ -35,7 +35,12 @@ def signing_key(key_file: str = "", passphrase: str = "") -> bytes | None:
 def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_unsigned: bool):
     """Open a pymavlink connection; failures become one-line errors (exit 2)."""
     from ..io.mavconn import mavutil
+    from .wire import exclusive_bind_check
 
+    busy = exclusive_bind_check(conn)
+    if busy is not None:
+        raise MavAhrsError(f"cannot open {role} {conn}: {busy}: another program (MAVProxy, mavlink-router, a second "
+                           f"mav-ahrs) holds the port: stop it or pick another")
     try:
         m = mavutil().mavlink_connection(conn, source_system=GCS_SYSTEM_ID, source_component=component_id,
                                        robust_parsing=True, autoreconnect=True, retries=2)

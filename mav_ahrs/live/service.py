@@ -57,6 +57,7 @@ class LiveService:
         self.stop_reason: str | None = None
         self.stop_flag = {"sig": None}
         self.key = signing_key(cfg.signing_key_file, cfg.signing_passphrase)
+        self.signing = None  # live.wire.SigningCheck of the autopilot link (with a key)
         self.links = []  # the autopilot link (MAVLink sources) first, then every --out
         self.source = None
         self.mav = None  # the MAVLink encoder of what we send
@@ -84,6 +85,11 @@ class LiveService:
             self.proto.target_system = c.system_id
         else:
             self.links = [open_link(c.master, "--master", c.component_id, self.key, c.allow_unsigned)]
+            if self.key is not None:
+                from .wire import SigningCheck
+
+                self.signing = SigningCheck(self.key, c.allow_unsigned)
+                self.links[0].mav.signing.timestamp = self.signing.outgoing_timestamp()
             self.source = MavlinkSource(self)
         for o in c.out:
             self.links.append(open_link(o, "--out", c.component_id, self.key, True))
@@ -107,11 +113,15 @@ class LiveService:
             if c.target_system:
                 self.set_identity(c.target_system)
         self.telemetry = TelemetrySink(self.mav, self.send, c, self.session, self.n)
+        if self.signing is not None:
+            self.telemetry.signing_rejected = self.signing_rejected
         self.session.sinks.append(self.telemetry)
 
     def close(self) -> None:
         if isinstance(self.source, CanSource):
             self.source.close()
+        if self.signing is not None:
+            self.signing.save(force=True)
         for link in self.links:
             try:
                 link.close()
@@ -203,6 +213,22 @@ class LiveService:
         return (f"{self.session.n.imu} IMU samples ({self.proto.imu_type or 'none yet'}), mode {e.mode}, "
                 f"roll {r:.1f}° pitch {p:.1f}° yaw {y:.1f}°, diff to autopilot {diff:.2f}°")
 
+    def wire_counts(self) -> tuple[int, int]:
+        """(bad packets, packets from other systems) of the autopilot link."""
+        r = getattr(self.source, "reader", None)
+        return (r.n.bad_packets, r.n.other_system) if r is not None else (self.n.bad_packets, self.n.other_system)
+
+    def signing_rejected(self) -> int:
+        return self.signing.n.rejected() if self.signing is not None else 0
+
+    def signing_summary(self) -> str:
+        if self.signing is None:
+            return "no signing"
+        g = self.signing.n
+        return (f"signing: {g.bad_signature} bad signature, {g.replayed} replayed, {g.too_old} too old, "
+                f"{g.unsigned} unsigned rejected" + (f", {g.unsigned_accepted} unsigned accepted"
+                                                     if g.unsigned_accepted else ""))
+
     def summary_line(self) -> str:
         n, sn = self.n, self.session.n
         st = self.est.stats
@@ -210,8 +236,8 @@ class LiveService:
         return (f"stopped ({self.stop_reason}): {sn.imu} IMU samples ({self.proto.imu_type or 'none'}), "
                 f"sent {sent or 'nothing'}; skipped {st['skipped_nonfinite']} non-finite, "
                 f"{st['skipped_saturated']} saturated, {st['skipped_time']} out-of-order samples; "
-                f"{n.bad_packets} bad packets, {n.bad_fields + self.session.vehicle.rejected} bad fields, "
-                f"{n.unsigned_rejected} unsigned rejected, {n.other_system} from other "
+                f"{self.wire_counts()[0]} bad packets, {n.bad_fields + self.session.vehicle.rejected} bad fields, "
+                f"{self.signing_summary()}, {self.wire_counts()[1]} from other "
                 f"systems; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
                 f"{st['imu_gaps']} IMU time jumps, "
                 f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used), "

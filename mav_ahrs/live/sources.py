@@ -25,9 +25,12 @@ class MavlinkSource:
     (``AutopilotProtocol``) and pushes IMU samples, parameters, fixes, GNSS velocities and ATTITUDE to the session."""
 
     def __init__(self, svc):
+        from .wire import WireReader
+
         self.svc = svc  # the service: config, links, session, protocol, counters, log
         self.last_imu_wall = 0.0
         self.last_msg_wall = None
+        self.reader = WireReader(self.link, svc.signing)
 
     @property
     def link(self):
@@ -47,41 +50,34 @@ class MavlinkSource:
             svc.request_streams(now)
 
     def pump(self) -> None:
-        got = 0
         try:
-            while got < MAX_MESSAGES_PER_PUMP:
-                msg = self.link.recv_msg()
-                if msg is None:
-                    break
-                got += 1
-                self.handle(msg, time.monotonic())
-            if not got:
+            packets = self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system)
+            for msg, addr in packets:
+                self.handle(msg, time.monotonic(), addr)
+            if not packets:
                 self.link.select(SELECT_TIMEOUT_S)
         except (OSError, EOFError) as e:  # a TCP autopilot went away, a serial adapter was unplugged, ...
             self.reopen(e)
+        if self.svc.signing is not None:
+            self.svc.signing.save()
 
-    def handle(self, msg, now: float) -> None:
+    def handle(self, msg, now: float, addr=None) -> None:
         svc, n, p, session = self.svc, self.svc.n, self.svc.proto, self.svc.session
         kind = msg.get_type()
-        if kind == "BAD_DATA":
-            if "signature" in str(getattr(msg, "reason", "")).lower():
-                n.unsigned_rejected += 1
-            else:
-                n.bad_packets += 1
-            return
         src = msg.get_srcSystem()
         if p.target_system == 0:
             if kind == "HEARTBEAT" and is_autopilot_heartbeat(msg):
                 p.target_system = src
                 p.target_component = msg.get_srcComponent()
+                self.reader.lock_reply(addr, now)
                 svc.set_identity(src)
                 svc.log(f"following autopilot system {src} component {p.target_component}")
                 session.start_clock(now)
                 svc.request_streams(now)
             return
         if src != p.target_system:
-            n.other_system += 1
-            return
+            return  # counted by the reader
+        self.reader.lock_reply(addr, now)
         if svc.record_f is not None:
             svc.record_f.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
         if self.last_msg_wall is not None:
@@ -127,7 +123,15 @@ class MavlinkSource:
             return
         m.mav.srcSystem = self.link.mav.srcSystem
         m.mav.srcComponent = c.component_id
+        if svc.signing is not None:
+            m.mav.signing.timestamp = svc.signing.outgoing_timestamp()
         svc.links[0] = m
+        from .wire import WireReader
+
+        old = self.reader
+        self.reader = WireReader(m, svc.signing)
+        self.reader.n = old.n  # the counters run on
+        self.reader.locked_addr, self.reader.locked_seen = old.locked_addr, old.locked_seen
         svc.set_encoder(m.mav)
         svc.log(f"autopilot link {c.master} open again")
         if svc.proto.target_system:

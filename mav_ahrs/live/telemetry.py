@@ -8,6 +8,7 @@ NAMED_VALUE_FLOAT names (at ``telemetry_rate_hz``, see README):
   AHRS_GAPS  link gaps so far (the link silent for longer than silence_report_s)
   AHRS_GNSS  1 while the δf rows are GNSS-aided (option gnss_accel), else 0
   AHRS_RECOV re-initialisations from the sensors so far (adaptive.recovery_s)
+  AHRS_SIGRJ incoming packets refused by the signing check (bad signature, replayed, too old, unsigned)
 Both our attitude and the autopilot's are the vehicle's (trim applied), so AHRS_DATT compares like with like.
 """
 from __future__ import annotations
@@ -42,6 +43,7 @@ class TelemetrySink:
         self.next_nvf_t = -1e18
         self.last_warn_wall = -1e9
         self.att_diff = (math.nan, math.nan)
+        self.signing_rejected = None  # a callable giving the signing rejections, with signing
 
     def on_reboot(self) -> None:
         self.next_att_t = self.next_nvf_t = -1e18
@@ -74,6 +76,8 @@ class TelemetrySink:
                   ("AHRS_DATT", total), ("AHRS_DYAW", dyaw),
                   ("AHRS_SKIP", float(self.session.n.rejected)), ("AHRS_GAPS", float(self.counters.link_gaps)),
                   ("AHRS_GNSS", 1.0 if e.gnss_aided else 0.0), ("AHRS_RECOV", float(e.recoveries))]
+        if self.signing_rejected is not None:
+            values.append(("AHRS_SIGRJ", float(self.signing_rejected())))
         for name, v in values:
             self.send(m.named_value_float_encode(tb, name.encode(), float(v)))
         now = time.monotonic()

@@ -1,0 +1,302 @@
+"""The live service's MAVLink receive path: its own packet framing, signature checks and reply address.
+
+pymavlink's byte-at-a-time parser is replaced on the way in (pymavlink still encodes what we send):
+
+* **Framing**: a UDP datagram is parsed on its own (a packet never spans datagrams, so garbage in one cannot eat
+  the next); a serial or TCP stream's bytes go through a bounded buffer.  Packets are found by magic byte, length
+  and CRC (with each message's CRC_EXTRA: the compiled ``io.tlogfile._packet_at``); after a bad packet the scan
+  goes on at the next byte, so garbage never costs the valid packet behind it.  A packet of a system we do not
+  follow is counted before it is decoded (a flood of foreign packets costs little).
+* **Signing** (``SigningCheck``), as the MAVLink 2 specification describes it: the signature is verified before
+  any state changes; only a valid signature moves its stream's (system, component, link id) timestamp; a new
+  stream's first timestamp must not be older than the local clock minus one minute; the last timestamps are
+  persisted per key across restarts, so packets captured earlier and replayed into a fresh service are refused;
+  rejections are counted by reason.
+* **Reply address** (``udpin``): replies go to the autopilot only: the link's client set is locked to the address
+  its heartbeat came from (pymavlink would answer whoever sent last, a flooder included); a new address is taken
+  only after the old one has been silent for ``RELOCK_S``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core._jit import njit
+from ..io.tlogfile import _packet_at, crc_table
+
+MAX_STREAM_BUFFER = 65536  # bytes of a serial/TCP stream held while a packet is incomplete
+MAX_DATAGRAM = 65535
+RELOCK_S = 5.0  # udpin: the autopilot's address may change only after this long without a packet from it
+SIGNING_EPOCH_S = 1420070400  # 1 Jan 2015 GMT: signing timestamps count 10 µs units from here
+NEW_STREAM_SLACK = 60 * 100_000  # a new stream's timestamp may lag the local clock by one minute (10 µs units)
+PERSIST_EVERY_S = 10.0
+
+
+@njit
+def scan_packets(buf, n, ids, extras, final, out):
+    """CRC-checked packets in ``buf[:n]``: rows (start, total length, header length, msg id, 1) in ``out``.  Returns (rows, bytes skipped, resyncs, bytes consumed).  ``final``: the buffer is a whole
+    datagram (an incomplete packet at its end is garbage); else it is kept for more bytes."""
+    p = 0
+    k = 0
+    skipped = 0
+    resyncs = 0
+    in_bad = False
+    while p < n and k < out.shape[0]:
+        c = buf[p]
+        if c != 0xFE and c != 0xFD:
+            p += 1
+            skipped += 1
+            if not in_bad:
+                resyncs += 1
+                in_bad = True
+            continue
+        total, hdr, plen, mid, ok = _packet_at(buf[:n], p, ids, extras)
+        if ok == -1 and total == 0 and not final:
+            # maybe incomplete: wait for more bytes if what is there could still be a packet
+            if n - p < 280:
+                break
+        if ok < 1:  # a bad CRC, or an id the dialect does not know (no CRC to check: not taken)
+            p += 1
+            skipped += 1
+            if not in_bad:
+                resyncs += 1
+                in_bad = True
+            continue
+        in_bad = False
+        out[k, 0] = p
+        out[k, 1] = total
+        out[k, 2] = hdr
+        out[k, 3] = mid
+        out[k, 4] = ok
+        k += 1
+        p += total
+    return k, skipped, resyncs, p
+
+
+def signing_now() -> int:
+    """The local signing clock: 10 µs units since 1 Jan 2015."""
+    return int((time.time() - SIGNING_EPOCH_S) * 100_000)
+
+
+@dataclass
+class SigningCounters:
+    bad_signature: int = 0  # signed with another key (or damaged)
+    replayed: int = 0  # a timestamp not newer than its stream's last one
+    too_old: int = 0  # a new stream's timestamp more than a minute behind the local clock
+    unsigned: int = 0  # unsigned packets refused
+    unsigned_accepted: int = 0  # unsigned packets let through (allow_unsigned)
+
+    def rejected(self) -> int:
+        return self.bad_signature + self.replayed + self.too_old + self.unsigned
+
+
+@dataclass
+class SigningCheck:
+    """MAVLink 2 signature verification (see the module docstring).  ``state_file``: where the last timestamps
+    are kept (default: ``~/.cache/mav-ahrs/signing/<hash of the key>.json``)."""
+
+    key: bytes
+    allow_unsigned: bool = False
+    state_file: Path | None = None
+    n: SigningCounters = field(default_factory=SigningCounters)
+
+    def __post_init__(self):
+        if self.state_file is None:
+            base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mav-ahrs" / "signing"
+            self.state_file = base / (hashlib.sha256(b"mav-ahrs" + self.key).hexdigest()[:16] + ".json")
+        self.streams: dict = {}
+        self.local_ts = signing_now()
+        self._last_save = time.monotonic()
+        try:
+            saved = json.loads(Path(self.state_file).read_text())
+            self.streams = {tuple(int(x) for x in k.split(",")): int(v) for k, v in saved.get("streams", {}).items()}
+            self.local_ts = max(self.local_ts, int(saved.get("local_ts", 0)))
+        except (OSError, ValueError, AttributeError, TypeError):
+            pass
+
+    def check(self, pkt: bytes, signed: bool, sysid: int, compid: int) -> str | None:
+        """None when the packet may be used, else the reason it is refused (and counted)."""
+        if not signed:
+            if self.allow_unsigned:
+                self.n.unsigned_accepted += 1
+                return None
+            self.n.unsigned += 1
+            return "unsigned"
+        link_id = pkt[-13]
+        ts = int.from_bytes(pkt[-12:-6], "little")
+        sig = hashlib.sha256(self.key + pkt[:-6]).digest()[:6]
+        if sig != pkt[-6:]:
+            self.n.bad_signature += 1  # nothing else changes: a wrong-key packet cannot move any timestamp
+            return "bad signature"
+        stream = (sysid, compid, link_id)
+        last = self.streams.get(stream)
+        if last is not None:
+            if ts <= last:
+                self.n.replayed += 1
+                return "replayed timestamp"
+        elif ts < self.local_ts - NEW_STREAM_SLACK:
+            self.n.too_old += 1
+            return "timestamp too old for a new stream"
+        self.streams[stream] = ts
+        self.local_ts = max(self.local_ts, ts)
+        return None
+
+    def outgoing_timestamp(self) -> int:
+        """Where our own outgoing signing clock must start (never behind what was seen or sent before)."""
+        return max(signing_now(), self.local_ts + 1)
+
+    def save(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last_save < PERSIST_EVERY_S:
+            return
+        self._last_save = now
+        try:
+            Path(self.state_file).parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(str(self.state_file) + ".tmp")
+            tmp.write_text(json.dumps({"local_ts": max(self.local_ts, signing_now()),
+                                       "streams": {",".join(map(str, k)): v for k, v in self.streams.items()}}))
+            os.replace(tmp, self.state_file)
+        except OSError:
+            pass  # a read-only home: the protection lasts for this run only
+
+
+@dataclass
+class WireCounters:
+    bytes_skipped: int = 0
+    bad_packets: int = 0  # places where the framing was lost (garbage, bad CRC)
+    other_system: int = 0
+    undecodable: int = 0
+
+
+class WireReader:
+    """Packets from one pymavlink link's transport (see the module docstring).  ``read(max_packets, target)``
+    returns [(msg, sender address)] with msg a decoded pymavlink message; packets of systems other than
+    ``target`` (when known) are counted, not decoded, except heartbeats while no target is known."""
+
+    def __init__(self, link, signing: SigningCheck | None = None):
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+        self.link = link
+        self.signing = signing
+        self.decoder = mavlink2.MAVLink(None)  # no key: signatures are checked here, before any state changes
+        self.decoder.robust_parsing = True
+        self.ids, self.extras = crc_table()
+        self.udp = hasattr(link, "udp_server")
+        self.server = bool(getattr(link, "udp_server", False))
+        self.n = WireCounters()
+        self.rows = np.zeros((512, 5), dtype=np.int64)
+        self.pending = b""
+        self.locked_addr = None
+        self.locked_seen = 0.0
+        if self.server:
+            link.clients.clear()
+
+    def _chunks(self, budget: int):
+        """Raw chunks: (bytes, address, whole datagram?)."""
+        if self.udp:
+            sock = self.link.port
+            for _ in range(budget):
+                try:
+                    data, addr = sock.recvfrom(MAX_DATAGRAM)
+                except (BlockingIOError, InterruptedError):
+                    return
+                except ConnectionRefusedError:  # udpout with nobody listening yet
+                    return
+                if not self.server and getattr(self.link, "broadcast", False):
+                    self.link.last_address = addr
+                yield data, addr, True
+        else:
+            data = self.link.recv(4096)
+            if data:
+                yield (data if isinstance(data, (bytes, bytearray)) else bytes(data)), None, False
+
+    def read(self, max_packets: int, target: int) -> list:
+        out = []
+        for data, addr, whole in self._chunks(max_packets):
+            buf = data if whole else self.pending + data
+            arr = np.frombuffer(buf, dtype=np.uint8)
+            while True:
+                k, skipped, resyncs, used = scan_packets(arr, arr.size, self.ids, self.extras, whole, self.rows)
+                self.n.bytes_skipped += skipped
+                self.n.bad_packets += resyncs
+                for r in range(k):
+                    start, total = int(self.rows[r, 0]), int(self.rows[r, 1])
+                    got = self._packet(buf[start:start + total], int(self.rows[r, 2]), int(self.rows[r, 3]),
+                                       target, addr)
+                    if got is not None:
+                        out.append((got, addr))
+                if k < self.rows.shape[0] or used >= arr.size:
+                    break
+                arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
+            if not whole:
+                rest = buf[used:]
+                self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
+            if len(out) >= max_packets:
+                break
+        return out
+
+    def _packet(self, pkt: bytes, hdr: int, mid: int, target: int, addr):
+        v2 = pkt[0] == 0xFD
+        sysid = pkt[5] if v2 else pkt[3]
+        compid = pkt[6] if v2 else pkt[4]
+        signed = v2 and bool(pkt[2] & 1)
+        if self.signing is not None and not signed:  # cheap: no hash
+            if self.signing.check(pkt, False, sysid, compid) is not None:
+                return None
+        if target and sysid != target and mid != 0:
+            self.n.other_system += 1
+            return None
+        if target == 0 and mid != 0:  # nothing but heartbeats before an autopilot is chosen
+            return None
+        if self.signing is not None and signed:  # the hash only for what we would use
+            if self.signing.check(pkt, True, sysid, compid) is not None:
+                return None
+        try:
+            msg = self.decoder.decode(bytearray(pkt))
+        except Exception:  # pymavlink raises MAVError and friends on a packet it cannot unpack
+            self.n.undecodable += 1
+            return None
+        if target and sysid != target:
+            self.n.other_system += 1  # a foreign heartbeat, decoded only to tell it apart
+        return msg
+
+    def lock_reply(self, addr, now: float) -> None:
+        """udpin: replies go to ``addr`` (the autopilot's), never to other senders."""
+        if not self.server or addr is None:
+            return
+        if self.locked_addr is None or (addr != self.locked_addr and now - self.locked_seen > RELOCK_S):
+            self.locked_addr = addr
+            self.link.clients.clear()
+            self.link.clients.add(addr)
+            self.link.clients_last_alive[addr] = time.time()
+        if addr == self.locked_addr:
+            self.locked_seen = now
+
+
+def exclusive_bind_check(conn: str) -> str | None:
+    """For ``udpin:HOST:PORT`` / ``tcpin:HOST:PORT``: None when the port is free, else why not.  pymavlink binds
+    with SO_REUSEADDR, so a second program on the same UDP port would share it silently (and starve); a probe bind
+    without it finds the holder."""
+    kind, _, rest = conn.partition(":")
+    if kind not in ("udpin", "udp", "tcpin"):
+        return None
+    host, _, port = rest.rpartition(":")
+    try:
+        port_n = int(port)
+    except ValueError:
+        return None
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcpin" else socket.SOCK_DGRAM)
+    try:
+        s.bind((host or "0.0.0.0", port_n))
+    except OSError as e:
+        return e.strerror or str(e)
+    finally:
+        s.close()
+    return None
