@@ -212,7 +212,7 @@ def cmd_run(args) -> int:
     for key in ("master", "can", "can_profile", "can_node", "system_id", "params", "target_system", "component_id",
                 "imu_message", "imu_rate_hz", "attitude_rate_hz", "telemetry_rate_hz", "warn_threshold_deg",
                 "warn_interval_s", "duration_s", "heartbeat_timeout_s", "signing_key_file", "signing_passphrase",
-                "record", "csv", "status_interval_s", "declination_timeout_s"):
+                "record", "csv", "status_interval_s", "declination_timeout_s", "signing_state"):
         v = getattr(args, key, None)
         if v is not None:
             setattr(cfg, key, v)
@@ -480,6 +480,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", dest="signing_key_file", default=None, help="32-byte key file")
     p.add_argument("--signing-passphrase", dest="signing_passphrase", default=None)
     p.add_argument("--allow-unsigned", action="store_true", help="with signing, still accept unsigned input")
+    p.add_argument("--signing-state", dest="signing_state", default=None,
+                   help="file keeping the last signing timestamps across restarts "
+                        "(default ~/.cache/mav-ahrs/signing/<key hash>.json)")
     p.add_argument("--record", default=None, help="record the autopilot's messages to this .tlog")
     p.add_argument("--csv", default=None, help="write the estimates to this CSV")
     p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",

@@ -38,6 +38,7 @@ class RunConfig:
     signing_key_file: str = ""  # MAVLink 2 signing: a file holding the 32-byte key (raw or 64 hex digits)
     signing_passphrase: str = ""  # ... or a passphrase, hashed with SHA-256 as MAVProxy does
     allow_unsigned: bool = False  # with signing: still accept unsigned incoming messages
+    signing_state: str = ""  # where the last signing timestamps are kept (default ~/.cache/mav-ahrs/signing/)
     record: str = ""  # write every accepted message from the autopilot to this .tlog
     csv: str = ""  # write the estimates (replay's CSV columns) to this file
 
@@ -104,7 +105,7 @@ def validate(cfg: RunConfig, where: str = "run settings") -> None:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
             raise MavAhrsError(f"{where}: {name} must be a finite number in [{lo:g}, {hi:g}], got {short(v)}")
     for name in ("master", "can", "can_profile", "params", "signing_key_file", "signing_passphrase", "record",
-                 "csv"):
+                 "csv", "signing_state"):
         v = getattr(cfg, name)
         if len(v) > 4096 or "\x00" in v:
             raise MavAhrsError(f"{where}: {name} is not a usable string ({short(v)})")

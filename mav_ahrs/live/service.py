@@ -16,6 +16,7 @@ import signal
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from ..errors import MavAhrsError
 from ..params import Params
@@ -88,7 +89,8 @@ class LiveService:
             if self.key is not None:
                 from .wire import SigningCheck
 
-                self.signing = SigningCheck(self.key, c.allow_unsigned)
+                self.signing = SigningCheck(self.key, c.allow_unsigned,
+                                            Path(c.signing_state) if c.signing_state else None)
                 self.links[0].mav.signing.timestamp = self.signing.outgoing_timestamp()
             self.source = MavlinkSource(self)
         for o in c.out:

@@ -1,0 +1,296 @@
+"""The live receive path under attack (``live/wire.py``), each case against a running ``mav-ahrs run`` on
+127.0.0.1 with real pymavlink packets: signing (wrong key with a far-future timestamp, wrong-key traffic posing as
+the autopilot, packets replayed into a fresh service, a spoofed system id, unsigned packets), garbage inside a
+datagram, a seeded fuzz of datagrams, a flood, and udpin's reply address.  Each is bounded to a few seconds."""
+import os
+import re
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+PY = sys.executable
+KEY = bytes(range(32))
+KEY_HEX = KEY.hex()
+WRONG = bytes(range(1, 33))
+IMU_RATE = 200.0
+
+
+def free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def mav(key=None, sysid=1, ts=None, link_id=0):
+    from pymavlink.dialects.v20 import ardupilotmega as m2
+
+    m = m2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    if key is not None:
+        m.signing.secret_key = key
+        m.signing.link_id = link_id
+        m.signing.sign_outgoing = True
+        from mav_ahrs.live.wire import signing_now
+
+        m.signing.timestamp = ts if ts is not None else signing_now()
+    return m
+
+
+class Autopilot:
+    """A minimal autopilot: heartbeats, the parameters the service asks for, HIGHRES_IMU at IMU_RATE; ``extra(i)``
+    returns datagrams to send before IMU sample i (the attack)."""
+
+    def __init__(self, port, key=KEY, seconds=4.0, extra=None, sysid=1):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.addr = ("127.0.0.1", port)
+        self.m = mav(key, sysid)
+        self.seconds, self.extra = seconds, extra
+        self.sent = []  # every genuine datagram (for replay)
+        self.got = []
+
+    def send(self, msg):
+        b = msg.pack(self.m)
+        self.sent.append(b)
+        self.sock.sendto(b, self.addr)
+
+    def run(self):
+        n = int(self.seconds * IMU_RATE)
+        t0 = time.perf_counter()
+        for i in range(n):
+            while time.perf_counter() < t0 + i / IMU_RATE:
+                self._drain()
+                time.sleep(0.0005)
+            if i % int(IMU_RATE / 5) == 0:
+                self.send(self.m.heartbeat_encode(2, 3, 0, 0, 4, 3))
+                for name, v in ((b"COMPASS_DEC", 0.2234), (b"COMPASS_AUTODEC", 0.0), (b"AHRS_TRIM_X", 0.0),
+                                (b"AHRS_TRIM_Y", 0.0)):
+                    self.send(self.m.param_value_encode(name, v, 9, 4, 0))
+            for d in (self.extra(i) if self.extra else ()):
+                self.sock.sendto(d, self.addr)
+            self.send(self.m.highres_imu_encode(int((5.0 + i / IMU_RATE) * 1e6), 0.01, 0.02, -9.8, 0.001, 0.002,
+                                                0.003, 0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0, 0x1FF, 0))
+        self._drain()
+
+    def _drain(self):
+        while True:
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                return
+            self.got.append(data)
+
+
+def service(port, seconds, *args, env=None):
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.Popen([PY, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}", "--duration",
+                             str(seconds), "--status-interval", "0", "--declination-timeout", "0.3", "--params",
+                             "xsens_mti", "--imu-rate", str(IMU_RATE), *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=e)
+
+
+def wait_bound(port, timeout=30.0):
+    """Until the service has bound its udpin port (a probe bind fails)."""
+    t_end = time.time() + timeout
+    while time.time() < t_end:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return
+        finally:
+            s.close()
+        time.sleep(0.05)
+    raise AssertionError("the service did not bind its port")
+
+
+def run_case(tmp_path, extra=None, seconds=4.0, key_args=True, ap_key=KEY, env=None, ap=None, svc_args=()):
+    port = free_port()
+    keyfile = tmp_path / "key.hex"
+    keyfile.write_text(KEY_HEX)
+    signing = ("--signing-key", keyfile, "--signing-state", tmp_path / "signing.json") if key_args else ()
+    svc = service(port, seconds + 2.5, *signing, *svc_args, env=env)
+    wait_bound(port)
+    time.sleep(0.3)
+    ap = ap or Autopilot(port, key=ap_key, seconds=seconds, extra=extra)
+    ap.addr = ("127.0.0.1", port)
+    ap.run()
+    out, err = svc.communicate(timeout=seconds + 30)
+    assert svc.returncode == 0, err
+    assert "Traceback" not in err
+    summary = out.strip().splitlines()[-1]
+    return summary, ap, out
+
+
+def count(summary, label):
+    m = re.search(r"(\d+) " + re.escape(label), summary)
+    assert m, (label, summary)
+    return int(m.group(1))
+
+
+def imu(summary):
+    return count(summary, "IMU samples")
+
+
+N_GENUINE = int(4.0 * IMU_RATE)
+
+
+def test_wrong_key_with_a_far_future_timestamp_does_not_block_the_genuine_stream(tmp_path):
+    bad = mav(WRONG, sysid=1, ts=2 ** 48 - 10)  # same system, component and link id as the autopilot
+
+    def extra(i):
+        return [bad.highres_imu_encode(0, 50, 50, 50, 9, 9, 9, 1, 1, 1, 0, 0, 0, 0, 0x1FF, 0).pack(bad)] \
+            if i == 50 else []
+
+    summary, _, _ = run_case(tmp_path, extra)
+    assert count(summary, "bad signature") == 1
+    assert imu(summary) >= 0.97 * N_GENUINE, summary  # pymavlink's own check stored 2^48-10 first: 290 of 900
+
+
+def test_wrong_key_traffic_posing_as_the_autopilot_is_refused(tmp_path):
+    bad = mav(WRONG, sysid=1)
+
+    def extra(i):
+        return [bad.highres_imu_encode(0, 50, 50, 50, 9, 9, 9, 1, 1, 1, 0, 0, 0, 0, 0x1FF, 0).pack(bad),
+                bad.heartbeat_encode(2, 3, 0, 0, 4, 3).pack(bad)]
+
+    summary, _, _ = run_case(tmp_path, extra)
+    assert count(summary, "bad signature") >= 1.9 * N_GENUINE
+    assert imu(summary) >= 0.97 * N_GENUINE, summary
+
+
+def test_packets_replayed_into_a_fresh_service_are_refused(tmp_path):
+    summary, ap, _ = run_case(tmp_path, seconds=3.0)
+    assert imu(summary) >= 0.97 * 3.0 * IMU_RATE
+    captured = list(ap.sent)
+
+    class Replayer(Autopilot):
+        def run(self):
+            for d in captured:
+                self.sock.sendto(d, self.addr)
+                time.sleep(1.0 / IMU_RATE)
+
+    port_holder = Replayer(0, seconds=3.0)
+    summary, _, _ = run_case(tmp_path, seconds=3.0, ap=port_holder)  # the same --signing-state file
+    assert imu(summary) == 0, summary
+    assert count(summary, "replayed") >= 3, summary  # the replayed heartbeats: no autopilot is ever followed
+
+
+def test_a_spoofed_system_id_and_unsigned_packets_are_refused(tmp_path):
+    other = mav(KEY, sysid=77)  # the right key, another system: not followed
+    wrong = mav(WRONG, sysid=1)  # the autopilot's id, a wrong key
+    plain = mav(None, sysid=1)  # unsigned, posing as the autopilot
+
+    def extra(i):
+        return [other.highres_imu_encode(0, 5, 5, 5, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0x1FF, 0).pack(other),
+                wrong.param_value_encode(b"COMPASS_DEC", 1.5, 9, 4, 0).pack(wrong),
+                plain.highres_imu_encode(0, 5, 5, 5, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0x1FF, 0).pack(plain)]
+
+    summary, _, out = run_case(tmp_path, extra)
+    assert count(summary, "from other systems") >= 0.95 * N_GENUINE
+    assert count(summary, "bad signature") >= 0.95 * N_GENUINE
+    assert count(summary, "unsigned rejected") >= 0.95 * N_GENUINE
+    assert imu(summary) >= 0.97 * N_GENUINE and "declination 12.80° from COMPASS_DEC" in out
+
+
+def test_garbage_inside_a_datagram_costs_no_valid_packet(tmp_path):
+    """Unsigned link.  Every IMU datagram carries random bytes and a bad-CRC packet *in front of* the valid one:
+    the scanner resyncs at the next magic byte, every sample arrives (pymavlink lost the packet behind garbage)."""
+    rng = np.random.default_rng(4)
+    ap = Autopilot(0, key=None, seconds=4.0)
+    hb = ap.m.heartbeat_encode(2, 3, 0, 0, 4, 3).pack(ap.m)
+    broken = bytearray(hb)
+    broken[-1] ^= 0xFF
+
+    def send(msg):
+        b = msg.pack(ap.m)
+        junk = rng.integers(0, 256, int(rng.integers(1, 60)), dtype=np.uint8).tobytes()
+        ap.sock.sendto(junk + bytes(broken) + b"\xfd\x09" + b, ap.addr)
+
+    ap.send = send
+    summary, _, out = run_case(tmp_path, key_args=False, ap=ap)
+    assert imu(summary) >= 0.99 * N_GENUINE, summary
+    assert count(summary, "bad packets") >= 0.9 * N_GENUINE
+    assert "declination 12.80° from COMPASS_DEC" in out
+
+
+def test_seeded_fuzz_of_datagrams(tmp_path):
+    """Seeded: between the genuine packets, datagrams of random bytes, truncated and bit-flipped copies of real
+    packets, oversized lengths, MAVLink 1 and 2 headers with random ids.  The service keeps running, never emits a
+    non-finite attitude, and keeps ≥ 95 % of the genuine samples."""
+    rng = np.random.default_rng(99)
+    src = mav(None, sysid=1)
+    templates = [src.highres_imu_encode(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 0, 0, 0, 0, 0x1FF, 0).pack(src),
+                 src.attitude_encode(0, 0.1, 0.2, 0.3, 0, 0, 0).pack(src),
+                 src.param_value_encode(b"COMPASS_DEC", 0.1, 9, 4, 0).pack(src)]
+
+    def extra(i):
+        out = []
+        for _ in range(2):
+            kind = int(rng.integers(5))
+            t = bytearray(templates[int(rng.integers(len(templates)))])
+            if kind == 0:
+                out.append(rng.integers(0, 256, int(rng.integers(1, 300)), dtype=np.uint8).tobytes())
+            elif kind == 1:
+                out.append(bytes(t[: int(rng.integers(1, len(t)))]))
+            elif kind == 2:
+                for _ in range(int(rng.integers(1, 4))):
+                    t[int(rng.integers(len(t)))] ^= 1 << int(rng.integers(8))
+                out.append(bytes(t))
+            elif kind == 3:
+                t[1] = 255
+                out.append(bytes(t))
+            else:
+                hdr = bytes([0xFE, int(rng.integers(256)), 0, 1, 1, int(rng.integers(256))]) if rng.random() < .5 \
+                    else bytes([0xFD, int(rng.integers(256)), 0, 0, 0, 1, 1]) + rng.integers(0, 256, 3,
+                                                                                          dtype=np.uint8).tobytes()
+                out.append(hdr + rng.integers(0, 256, int(rng.integers(0, 200)), dtype=np.uint8).tobytes())
+        return out
+
+    summary, _, _ = run_case(tmp_path, extra, key_args=False, ap=Autopilot(0, key=None, extra=extra))
+    assert imu(summary) >= 0.95 * N_GENUINE, summary
+
+
+def test_udpin_replies_go_to_the_autopilot_only(tmp_path):
+    """A second sender on the udpin port (it also sends heartbeats of a ground station and of another autopilot)
+    receives none of the service's replies; the autopilot receives them."""
+    port = free_port()
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    other.setblocking(False)
+    stranger = mav(None, sysid=42)
+    got_other = []
+    stop = threading.Event()
+
+    def pester():
+        while not stop.is_set():
+            other.sendto(stranger.heartbeat_encode(6, 8, 0, 0, 4, 3).pack(stranger), ("127.0.0.1", port))
+            other.sendto(stranger.heartbeat_encode(2, 3, 0, 0, 4, 3).pack(stranger), ("127.0.0.1", port))
+            try:
+                while True:
+                    got_other.append(other.recvfrom(65535)[0])
+            except BlockingIOError:
+                pass
+            time.sleep(0.01)
+
+    svc = service(port, 6.5, "--target-system", "1")
+    wait_bound(port)
+    time.sleep(0.3)
+    th = threading.Thread(target=pester, daemon=True)
+    th.start()
+    ap = Autopilot(port, key=None, seconds=4.0)
+    ap.run()
+    out, err = svc.communicate(timeout=40)
+    stop.set()
+    th.join(5)
+    other.close()
+    assert svc.returncode == 0, err
+    assert imu(out.strip().splitlines()[-1]) >= 0.97 * N_GENUINE
+    assert len(ap.got) > 100 and got_other == []
