@@ -28,6 +28,9 @@ from mav_ahrs.sim.sensors import simulate_sensors  # noqa: E402
 from mav_ahrs.sim.trajectory import make_trajectory  # noqa: E402
 
 
+WARM_S = 2.0
+
+
 def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
@@ -68,7 +71,8 @@ def main() -> int:
     recv_at = {}
     n = min(int(args.seconds * args.rate), sim.t_imu_s.size)
     period = 1.0 / args.rate
-    cpu0 = cpu_seconds(svc.pid)
+    warm = int(args.rate * WARM_S)  # the first samples (alignment) are not measured
+    cpu0 = None
     t0 = time.perf_counter()
     next_hb = t0
     for i in range(n):
@@ -85,9 +89,13 @@ def main() -> int:
             m.heartbeat_send(2, 3, 0, 0, 4, 3)
         tb_us = int(round((5.0 + i * period) * 1e6))
         g, a, mg = sim.gyr_rad_s[i], sim.acc_m_s2[i], sim.mag_gauss[min(i, sim.mag_gauss.shape[0] - 1)]
+        if i == warm:
+            cpu0, t_meas = cpu_seconds(svc.pid), time.perf_counter()
         m.highres_imu_send(tb_us, *map(float, a), *map(float, g), *map(float, mg), 1013.0, 0, 0, 25.0, 0x1FF, 0)
-        sent_at[tb_us // 1000] = time.perf_counter()
+        if i >= warm:
+            sent_at[tb_us // 1000] = time.perf_counter()
     send_wall = time.perf_counter() - t0
+    meas_wall = time.perf_counter() - t_meas
     end = time.perf_counter() + 1.0
     while time.perf_counter() < end:
         while (msg := conn.recv_msg()) is not None:
@@ -106,8 +114,8 @@ def main() -> int:
     if lat.size:
         print(f"latency IMU sent -> ATTITUDE_QUATERNION received (ms): p50 {np.percentile(lat, 50):.3f}  "
               f"p99 {np.percentile(lat, 99):.3f}  max {lat.max():.3f}")
-    print(f"service CPU: {(cpu1 - cpu0) / max(est, 1) * 1e6:.1f} µs per IMU message "
-          f"({(cpu1 - cpu0) / send_wall * 100:.0f} % of one core)")
+    print(f"service CPU (after the first {WARM_S:g} s): {(cpu1 - cpu0) / max(n - warm, 1) * 1e6:.1f} µs per IMU "
+          f"message ({(cpu1 - cpu0) / meas_wall * 100:.0f} % of one core)")
     print(summary)
     return 0
 

@@ -294,3 +294,20 @@ def test_udpin_replies_go_to_the_autopilot_only(tmp_path):
     assert svc.returncode == 0, err
     assert imu(out.strip().splitlines()[-1]) >= 0.97 * N_GENUINE
     assert len(ap.got) > 100 and got_other == []
+
+
+def test_flood_of_20000_datagrams_per_second(tmp_path):
+    """benchmarks/flood.py's harness, shorter: 20 000 datagrams/s for 3 s (random bytes, broken packets, a foreign
+    system's valid packets) against a 200 Hz autopilot stream.  The attitude rate stays ≥ 90 % of what it was,
+    memory grows ≤ 20 MB, and the CPU is back to normal within a second of the end."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("flood_bench", ROOT / "benchmarks" / "flood.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    r = mod.run(pps=20000.0, flood_s=3.0, rate=200.0, lead_s=3.0, tail_s=2.0, seed=3)
+    assert r["returncode"] == 0, r["summary"]
+    assert r["att_before"] > 40 and r["att_during"] >= 0.9 * r["att_before"], r
+    assert r["rss_growth_mb"] <= 20, r
+    assert r["cpu_after_1s"] <= r["cpu_before"] + 0.15, r
+    assert count(r["summary"], "bad packets") > 10000 and count(r["summary"], "from other systems") > 5000

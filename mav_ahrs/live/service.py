@@ -79,8 +79,27 @@ class LiveService:
         return getattr(self.source, "bus", None)
 
     # ------------------------------------------------------------------ links and sinks
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernels now, on a throwaway estimator and a dummy packet, not on
+        the autopilot's first samples (a second's stall there, and a backlog to drain)."""
+        from ..estimator import Estimator
+        from .wire import scan_packets
+        from ..io.tlogfile import crc_table
+
+        est = Estimator(self.params)
+        for k in range(300):
+            if k % 10 == 0:
+                est.update_mag((0.2, 0.0, 0.4))
+            est.update_imu(k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -self.params.environment.gravity_m_s2))
+            est.estimate()
+        import numpy as np
+
+        ids, extras = crc_table()
+        scan_packets(np.zeros(16, np.uint8), 16, ids, extras, True, np.zeros((4, 5), np.int64))
+
     def open(self) -> None:
         c = self.cfg
+        self.warm_up()
         if c.can:
             self.source = CanSource(self)
             self.proto.target_system = c.system_id

@@ -50,12 +50,11 @@ class MavlinkSource:
             svc.request_streams(now)
 
     def pump(self) -> None:
+        """Wait (up to SELECT_TIMEOUT_S) for data, then handle what is waiting: one wake-up per burst."""
         try:
-            packets = self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system)
-            for msg, addr in packets:
-                self.handle(msg, time.monotonic(), addr)
-            if not packets:
-                self.link.select(SELECT_TIMEOUT_S)
+            if self.reader.pending_packets() or self.link.select(SELECT_TIMEOUT_S):
+                for msg, addr in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system):
+                    self.handle(msg, time.monotonic(), addr)
         except (OSError, EOFError) as e:  # a TCP autopilot went away, a serial adapter was unplugged, ...
             self.reopen(e)
         if self.svc.signing is not None:
