@@ -52,7 +52,7 @@ class MavlinkSource:
     def pump(self) -> None:
         """Wait (up to SELECT_TIMEOUT_S) for data, then handle what is waiting: one wake-up per burst."""
         try:
-            if self.reader.pending_packets() or self.link.select(SELECT_TIMEOUT_S):
+            if self.link.select(SELECT_TIMEOUT_S):  # a stream's buffer holds at most an incomplete packet
                 for msg, addr in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system):
                     self.handle(msg, time.monotonic(), addr)
         except (OSError, EOFError) as e:  # a TCP autopilot went away, a serial adapter was unplugged, ...

@@ -198,10 +198,6 @@ class WireReader:
         if self.server:
             link.clients.clear()
 
-    def pending_packets(self) -> bool:
-        """A stream's buffer may hold complete packets already (serial/TCP); a UDP socket holds none here."""
-        return bool(self.pending) and len(self.pending) >= 12
-
     def _chunks(self, budget: int):
         """Raw chunks: (bytes, address, whole datagram?)."""
         if self.udp:
