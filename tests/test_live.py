@@ -293,9 +293,14 @@ def test_signing(tmp_path):
     assert lis.bad == 0
 
 
-def test_busy_udp_port_is_a_one_line_error():
+@pytest.mark.parametrize("reuse", [False, True], ids=["plain", "SO_REUSEADDR"])
+def test_busy_udp_port_is_a_one_line_error(reuse):
+    """Also when the holder shares the port with SO_REUSEADDR, as MAVProxy and pymavlink do (the second program
+    would otherwise start and starve)."""
     port = free_port()
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    if reuse:
+        blocker.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     blocker.bind(("127.0.0.1", port))
     try:
         cp = subprocess.run([PY, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}", "--duration",
