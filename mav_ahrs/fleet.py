@@ -26,7 +26,7 @@ import numpy as np
 
 from .errors import MavAhrsError
 
-LOG_SUFFIXES = (".bin", ".tlog", ".log", ".asc", ".blf")
+LOG_SUFFIXES = (".bin", ".tlog", ".ulg", ".log", ".asc", ".blf")
 RESULT_COLUMNS = (
     "log", "kind", "reference", "rms_roll_deg", "rms_pitch_deg", "rms_yaw_deg", "max_err_deg", "n_reference",
     "error", "vehicle", "firmware", "autopilot_estimator", "duration_s", "imu_rate_hz", "imu_samples",

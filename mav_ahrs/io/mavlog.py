@@ -35,8 +35,9 @@ def _check_file(path: Path) -> None:
         raise LogError(f"log {path} is a directory: give a .bin or .tlog file")
     if path.stat().st_size == 0:
         raise LogError(f"log {path} is empty (0 bytes): nothing to replay")
-    if path.suffix.lower() not in (".bin", ".tlog"):
-        raise LogError(f"log {path}: unknown log type '{path.suffix}' (expected .bin dataflash or .tlog telemetry)")
+    if path.suffix.lower() not in (".bin", ".tlog", ".ulg"):
+        raise LogError(f"log {path}: unknown log type '{path.suffix}' (expected .bin dataflash, .tlog telemetry or "
+                       f".ulg PX4 ULog)")
 
 
 class _Captured:
@@ -113,6 +114,15 @@ def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, pro
     if reader not in READERS:
         raise LogError(f"reader {reader!r}: choose one of {', '.join(READERS)}")
     instances = imu_instances(imu_instance)
+    if path.suffix.lower() == ".ulg":
+        from .ulog import read_ulog
+
+        if len(instances) > 1:
+            raise LogError(f"log {path}: averaging IMU instances needs a dataflash log; give one --imu instance")
+        log = read_ulog(path, instances[0])
+        if progress is not None:
+            progress(1.0)
+        return log
     if len(instances) > 1 and path.suffix.lower() != ".bin":
         raise LogError(f"log {path}: averaging IMU instances {instances} needs a dataflash log (.bin); a telemetry "
                        f"log's IMU messages do not share timestamps: give one --imu instance")

@@ -1,0 +1,34 @@
+"""PX4 ULog replay through pyulog: replay, compare and fleet read the shared PX4 log, scored against PX4's own
+vehicle_attitude."""
+import csv
+
+from conftest import SHARED, run_cli
+
+ULG = SHARED / "data" / "ulog" / "px4_sample_tagged.ulg"
+
+
+def test_replay_and_compare_a_px4_ulog(tmp_path):
+    assert ULG.exists(), f"{ULG} missing: the tests need ../shared beside the clone (as CI has)"
+    cp = run_cli("replay", ULG, "--csv", tmp_path / "u.csv")
+    assert cp.returncode == 0, cp.stderr
+    assert "ulog" in cp.stdout and "sensor_combined" in cp.stdout and "vehicle_magnetometer" in cp.stdout
+    assert "vs the autopilot's estimate (vehicle_attitude" in cp.stdout
+    assert "declination 2.98° (COMPASS_DEC)" in cp.stdout  # EKF2_MAG_DECL, deg
+    rows = list(csv.DictReader(open(tmp_path / "u.csv")))
+    assert len(rows) > 1500 and float(rows[0]["time_s"]) > 0  # the ULog timestamp in seconds
+    line = next(x for x in cp.stdout.splitlines() if "RMS yaw" in x)
+    yaw = float(line.split("RMS yaw ")[1].split("°")[0])
+    assert yaw < 5.0, line  # a bound, not a tuned figure: a parked SITL vehicle, the default set
+    cp = run_cli("replay", ULG, "--imu", "1")  # vehicle_imu instance 1: delta angles and velocities
+    assert cp.returncode == 0 and "vehicle_imu instance 1" in cp.stdout, cp.stderr
+    cp = run_cli("compare", ULG)
+    assert cp.returncode == 0 and "vehicle_attitude" in cp.stdout, cp.stderr
+
+
+def test_fleet_reads_ulog(tmp_path):
+    out = tmp_path / "r.csv"
+    cp = run_cli("fleet", ULG.parent, "--out", out, "--jobs", "1", "--summary", "none", "--no-progress")
+    assert cp.returncode == 0, cp.stderr
+    (row,) = list(csv.DictReader(open(out)))
+    assert row["kind"] == "ulog" and row["reference"] == "vehicle_attitude" and row["error"] == ""
+    assert row["vehicle"].startswith("PX4") and row["firmware"].startswith("PX4 v")
