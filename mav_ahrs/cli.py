@@ -75,6 +75,24 @@ def _read(args):
     return log
 
 
+def _check_window(args) -> None:
+    """--start / --end: finite, and start before end."""
+    lo, hi = getattr(args, "start", None), getattr(args, "end", None)
+    for name, v in (("--start", lo), ("--end", hi)):
+        if v is not None and not math.isfinite(v):
+            raise MavAhrsError(f"{name} {v}: give a time in seconds of log time")
+    if lo is not None and hi is not None and lo >= hi:
+        raise MavAhrsError(f"--start {lo:g} is not before --end {hi:g}: the score window would be empty")
+
+
+def _check_out_dir(path, what: str) -> None:
+    """An output file's directory must exist (it is not created behind the user's back)."""
+    if path:
+        d = Path(path).parent
+        if not d.exists():
+            raise MavAhrsError(f"{what} {path}: directory {d} does not exist: create it or choose another path")
+
+
 def _fmt(x):
     return "    nan" if not math.isfinite(x) else f"{x:7.3f}"
 
@@ -100,6 +118,8 @@ def cmd_simulate(args) -> int:
         raise MavAhrsError(f"--out {out}: give a .bin (dataflash), .tlog (telemetry) or .log/.asc/.blf (CAN) file")
     if suffix in CAN_LOG_SUFFIXES and args.format not in ("dronecan", "plain"):
         raise MavAhrsError(f"--out {out}: a CAN log needs --format dronecan or --format plain")
+    if suffix not in CAN_LOG_SUFFIXES and args.format is not None:
+        raise MavAhrsError(f"--format {args.format} is for CAN logs (.log/.asc/.blf); {out} is a {suffix} log")
     traj = make_trajectory(args.scenario, args.duration, seed=args.seed, imu_rate_hz=sp.imu_rate_hz)
     sim = simulate_sensors(traj, sp, seed=args.seed)
     try:
@@ -133,6 +153,9 @@ def cmd_replay(args) -> int:
     from .pipeline import replay_log
 
     params = _load(args)
+    _check_window(args)
+    for what in ("csv", "json", "plot"):
+        _check_out_dir(getattr(args, what), f"--{what}")
     log = _read(args)
     res = replay_log(log, params, (args.start, args.end))
     b = res.batch
@@ -172,6 +195,7 @@ def cmd_compare(args) -> int:
         if s not in L.STRATEGIES:
             raise MavAhrsError(f"--strategies: unknown strategy '{s}' (one of {', '.join(L.STRATEGIES)})")
     base = load_params(args.params, args.set or ())
+    _check_window(args)
     status = 0
     for path in args.logs:
         try:
@@ -232,6 +256,12 @@ def cmd_sim_autopilot(args) -> int:
     from .sim.sensors import simulate_sensors
     from .sim.trajectory import make_trajectory
 
+    supported = args.supported.split(",") if args.supported else IMU_MESSAGES
+    unknown = [x for x in supported if x not in IMU_MESSAGES]
+    if unknown:
+        raise MavAhrsError(f"--supported: unknown IMU message {', '.join(unknown)} (one of {', '.join(IMU_MESSAGES)})")
+    if not (math.isfinite(args.speed) and 0.01 <= args.speed <= 1000):
+        raise MavAhrsError(f"--speed {args.speed:g}: give a pace between 0.01 and 1000 times real time")
     p = load_params(args.params)
     if args.rate:
         p.simulation.imu_rate_hz = args.rate
@@ -408,6 +438,9 @@ def params_source(name) -> str:
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="mav-ahrs", description="Adaptive Kalman filter AHRS (Li & Wang 2013) for MAVLink logs "
                                                "and companion computers.")
+    from . import __version__
+
+    ap.add_argument("--version", action="version", version=f"mav-ahrs {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
     def common_log(p):

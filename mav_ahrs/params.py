@@ -320,11 +320,15 @@ def params_from_dict(data: Any, path: str = "<params>", start: "Params | None" =
 
 
 def resolve_params_path(name: str | Path) -> Path:
-    """A path as given, or the name of a shipped set (``default``, ``ardupilot``, ``xsens_mti``, ``ardupilot_sitl``)."""
+    """A path, or the name of a shipped set (``default``, ``ardupilot``, ``xsens_mti``, ``ardupilot_sitl``).  A name
+    is a path only when it is written as one (a ``.yaml`` suffix or a directory separator) or names a file: a
+    folder ``./broad`` does not shadow a set of that name."""
     path = Path(name)
-    if path.exists() or path.suffix in (".yaml", ".yml") or "/" in str(name):
+    text = str(name)
+    if path.suffix in (".yaml", ".yml") or "/" in text or "\\" in text or path.is_file():
         return path
-    return PARAMS_DIR / f"{name}.yaml"
+    shipped = PARAMS_DIR / f"{name}.yaml"
+    return shipped if shipped.exists() or not path.exists() else path
 
 
 def load_params(name: str | Path | None = None, overrides=()) -> Params:

@@ -92,9 +92,14 @@ def split_window(arg) -> tuple[Path, tuple | None]:
     try:
         if not sep:
             raise ValueError
-        return Path(name), (float(lo) if lo.strip() else None, float(hi) if hi.strip() else None)
+        win = (float(lo) if lo.strip() else None, float(hi) if hi.strip() else None)
+        if any(v is not None and not math.isfinite(v) for v in win):
+            raise ValueError
     except ValueError:
         raise MavAhrsError(f"tune: {text}: a log time window is LOG@START:END in seconds, e.g. log.bin@80:200")
+    if win[0] is not None and win[1] is not None and win[0] >= win[1]:
+        raise MavAhrsError(f"tune: {text}: the window starts at {win[0]:g} s, after its end {win[1]:g} s")
+    return Path(name), win
 
 
 def cost(ds: Dataset, params: Params, window=(None, None)) -> tuple[float, list]:

@@ -145,3 +145,38 @@ def test_shipped_params_load():
 def test_unwritable_output_is_one_line(tmp_path):
     one_line_error(run_cli("replay", ROOT / "sitl_logs" / "stationary.bin", "--csv", "/proc/nope/o.csv"),
                    "/proc/nope/o.csv")
+
+
+@pytest.mark.parametrize("args,expect", [
+    (("replay", "sitl_logs/stationary.bin", "--start", "100", "--end", "50"), "is not before --end"),
+    (("tune", "sitl_logs/stationary.bin@200:80"), "after its end"),
+    (("sim-autopilot", "--out", "udpout:127.0.0.1:9", "--speed", "0"), "--speed 0"),
+    (("sim-autopilot", "--out", "udpout:127.0.0.1:9", "--supported", "FOO_IMU"), "unknown IMU message FOO_IMU"),
+    (("simulate", "--scenario", "stationary", "--out", "x.bin", "--format", "plain"), "is for CAN logs"),
+    (("replay", "sitl_logs/low_dynamic_scaled_imu2.tlog", "--imu", "3"), "a telemetry log has IMU instances"),
+    (("replay", "sitl_logs/high_dynamic.tlog", "--imu", "2"), "no SCALED_IMU3 for --imu 2"),
+    (("replay", "sitl_logs/stationary.bin", "--csv", "/nonexistent/dir/x.csv"), "does not exist"),
+])
+def test_nonsense_arguments_are_one_line_errors(args, expect):
+    cp = run_cli(*args, timeout=60)
+    assert cp.returncode == 2, (cp.stdout, cp.stderr)
+    assert expect in cp.stderr and len(cp.stderr.strip().splitlines()) == 1 and "Traceback" not in cp.stderr
+
+
+def test_version_and_module_entry_point():
+    import subprocess
+    import sys
+
+    cp = subprocess.run([sys.executable, "-m", "mav_ahrs", "--version"], capture_output=True, text=True, cwd=ROOT)
+    assert cp.returncode == 0 and cp.stdout.startswith("mav-ahrs ")
+
+
+def test_a_folder_does_not_shadow_a_shipped_params_set(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "default").mkdir()
+    (tmp_path / "xsens_mti").mkdir()
+    cp = subprocess.run([sys.executable, "-m", "mav_ahrs", "replay", str(ROOT / "sitl_logs" / "stationary.bin"),
+                         "--params", "xsens_mti"], capture_output=True, text=True, cwd=tmp_path)
+    assert cp.returncode == 0, cp.stderr

@@ -123,6 +123,9 @@ def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, pro
         if progress is not None:
             progress(1.0)
         return log
+    if path.suffix.lower() == ".tlog" and instances[0] > 2:
+        raise LogError(f"log {path}: --imu {instances[0]}: a telemetry log has IMU instances 0 (HIGHRES_IMU, "
+                       f"RAW_IMU, SCALED_IMU), 1 (SCALED_IMU2) and 2 (SCALED_IMU3)")
     if len(instances) > 1 and path.suffix.lower() != ".bin":
         raise LogError(f"log {path}: averaging IMU instances {instances} needs a dataflash log (.bin); a telemetry "
                        f"log's IMU messages do not share timestamps: give one --imu instance")
@@ -295,7 +298,7 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
 
     conn = mavutil().mavlink_connection(str(path), robust_parsing=True, notimestamps=False)
     # which IMU message: HIGHRES_IMU if present, else SCALED_IMU{n}/RAW_IMU by instance
-    prefer = ["HIGHRES_IMU"] + (["RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"])
+    prefer = ["HIGHRES_IMU", "RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"]
     rows = {k: [] for k in IMU_MESSAGES}
     mags = {k: [] for k in IMU_MESSAGES}  # (row, mag) of each IMU message's own magnetometer fields
     att, sim = [], []
@@ -339,7 +342,11 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
                 arrivals.append((seen, ev))
     chosen = next((k for k in prefer if rows.get(k)), None)
     if chosen is None:
-        chosen = next((k for k in IMU_MESSAGES if rows[k]), prefer[0])
+        have = [k for k in IMU_MESSAGES if rows[k]]
+        if imu_instance and have:
+            raise LogError(f"log {path}: no {prefer[-1]} for --imu {imu_instance} (the log has "
+                           f"{', '.join(have)}): give --imu 0")
+        chosen = next(iter(have), prefer[0])
     imu_a = np.array(rows[chosen], dtype=float).reshape(-1, 7)
     n = imu_a.shape[0]
     mag_rows = np.full((n, 3), np.nan)
@@ -603,10 +610,14 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
     from .tlogfile import TlogFile
 
     f = TlogFile(path, TLOG_TYPES)
-    prefer = ["HIGHRES_IMU"] + (["RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"])
+    prefer = ["HIGHRES_IMU", "RAW_IMU", "SCALED_IMU"] if imu_instance == 0 else [f"SCALED_IMU{imu_instance + 1}"]
     chosen = next((k for k in prefer if f.count(k)), None)
     if chosen is None:
-        chosen = next((k for k in IMU_MESSAGES if f.count(k)), prefer[0])
+        have = [k for k in IMU_MESSAGES if f.count(k)]
+        if imu_instance and have:
+            raise LogError(f"log {path}: no {prefer[-1]} for --imu {imu_instance} (the log has "
+                           f"{', '.join(have)}): give --imu 0")
+        chosen = next(iter(have), prefer[0])
     m = f.messages(chosen)
     imu_ofs = f.offsets(chosen)
     imu_a, mag_a, has = _tlog_imu(chosen, m) if m.size else (np.zeros((0, 7)), np.zeros((0, 3)), np.zeros(0, bool))

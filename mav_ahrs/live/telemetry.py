@@ -85,5 +85,5 @@ class TelemetrySink:
                 and now - self.last_warn_wall >= self.cfg.warn_interval_s):
             self.last_warn_wall = now
             self.counters.warnings += 1
-            text = f"mav-ahrs: attitude differs from autopilot by {total:.1f} deg"
+            text = f"mav-ahrs: attitude {total:.1f} deg off autopilot"  # <= 50 characters (STATUSTEXT)
             self.send(m.statustext_encode(MAV_SEVERITY_WARNING, text.encode()[:STATUSTEXT_LEN]))
