@@ -232,3 +232,26 @@ def test_copter47_against_sim_beside_the_ekf():
     ours, ekf = r.vs_truth.rms_deg, r.autopilot_vs_truth.rms_deg
     assert ours[1] <= ekf[1] and ours[2] <= ekf[2], (ours, ekf)
     assert ekf[0] < 0.2 and ours[0] < 0.5, (ours, ekf)  # a bound: roll is the known shortfall (README)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "sitl_logs").glob("*.bin")), ids=lambda p: p.name)
+def test_committed_dataflash_logs_read_without_a_complaint(path):
+    """pymavlink's DFReader reads every committed simulated log without printing anything (the real formats of
+    ArduPilot Copter 4.7: GPS with GMS/GWk, FMTU units), and mavlogdump.py exits 0."""
+    import contextlib
+    import io
+
+    from pymavlink import DFReader
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+        r = DFReader.DFReader_binary(str(path), zero_time_base=False)
+        n = 0
+        while r.recv_msg() is not None:
+            n += 1
+    assert n > 1000 and buf.getvalue() == "", buf.getvalue()[:300]
+    sim = r.formats[r.name_to_id["SIM"]] if hasattr(r, "name_to_id") else None
+    assert sim is None or sim.units[1] == "deg"
+    cp = subprocess.run([sys.executable, mavlogdump(), "--types", "GPS", str(path)], capture_output=True, text=True,
+                        timeout=120)
+    assert cp.returncode == 0 and "bad msg" not in cp.stdout + cp.stderr

@@ -11,7 +11,7 @@ from pathlib import Path
 
 # dataflash format characters -> struct codes (subset used here, as in ArduPilot's AP_Logger)
 _DF_CODES = {"B": "B", "b": "b", "h": "h", "H": "H", "i": "i", "I": "I", "f": "f", "d": "d", "Q": "Q", "q": "q",
-             "n": "4s", "N": "16s", "Z": "64s", "L": "i", "c": "h", "C": "H", "e": "i", "E": "I", "M": "B"}
+             "n": "4s", "N": "16s", "Z": "64s", "L": "i", "c": "h", "C": "H", "e": "i", "E": "I", "M": "b"}
 HEAD = b"\xa3\x95"
 
 

@@ -1,8 +1,9 @@
 """Write a simulation as a real ArduPilot log: dataflash (.bin) or telemetry (.tlog).
 
-The .bin has FMT records, PARM COMPASS_DEC (deg), IMU (rad/s, m/s²), MAG (milligauss), ATT (the simulated
-autopilot's estimate, deg) and SIM (the truth, deg, with Q1..Q4) as ArduPilot SITL logs them, all stamped with
-TimeUS.  The .tlog has HEARTBEAT, PARAM_VALUE COMPASS_DEC, the IMU message chosen (HIGHRES_IMU in SI/gauss, or
+The .bin has ArduPilot Copter 4.7's formats (``AP_FORMATS``: FMT, UNIT, MULT, FMTU with each column's unit and
+multiplier), PARM COMPASS_DEC (rad), IMU (rad/s, m/s²), MAG (milligauss), GPS (with GMS/GWk, which pymavlink's
+clock needs), ATT (the simulated autopilot's estimate, deg) and SIM (the truth, centidegrees, with Q1..Q4) as
+ArduPilot SITL logs them, all stamped with TimeUS.  The .tlog has HEARTBEAT, PARAM_VALUE COMPASS_DEC, the IMU message chosen (HIGHRES_IMU in SI/gauss, or
 SCALED_IMU / RAW_IMU in mG, mrad/s, mgauss), ATTITUDE and SIMSTATE (truth, rad).
 
 The "autopilot's estimate" is a Mahony complementary filter (kp 0.5, ki 0.02) on the same samples, so that
@@ -22,6 +23,30 @@ from ..io.writers import DataflashWriter, TlogWriter
 from .sensors import SimData
 
 BOOT_OFFSET_S = 5.0  # sensor clock at the first sample (a log never starts at boot)
+GPS_WEEK = 2400  # the GPS week the simulated fixes claim (2026); GMS counts ms of that week from boot
+WEEK_MS = 604_800_000
+GPS_WEEK_MS0 = 200_000_000
+
+# ArduPilot Copter 4.7's message formats (Type letters, columns, FMTU unit and multiplier ids), as its logs hold
+# them, so that pymavlink, mavlogdump and MAVExplorer read a simulated log as they read a real one
+AP_FORMATS = {
+    "UNIT": ("QbZ", "TimeUS,Id,Label", "", ""),
+    "MULT": ("Qbd", "TimeUS,Id,Mult", "", ""),
+    "FMTU": ("QBNN", "TimeUS,FmtType,UnitIds,MultIds", "", ""),
+    "PARM": ("QNff", "TimeUS,Name,Value,Default", "s---", "F---"),
+    "IMU": ("QBffffffIIfBBHH", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,EG,EA,T,GH,AH,GHz,AHz",
+            "s#EEEooo--O--zz", "F-000000-----00"),
+    "MAG": ("QBhhhhhhhhhBI", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S",
+            "s#GGGGGGGGG-s", "F-CCCCCCCCC-F"),
+    "GPS": ("QBBIHBcLLeffffB", "TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw,U",
+            "s#-s-S-DUmnhnh-", "F--C-0BGGB000--"),
+    "ATT": ("QffffffB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,AEKF", "sddddhh-", "F000000-"),
+    "SIM": ("QccCfLLffff", "TimeUS,Roll,Pitch,Yaw,Alt,Lat,Lng,Q1,Q2,Q3,Q4", "sddhmDU----", "FBBB0GG0000"),
+}
+AP_UNITS = (("-", ""), ("#", "instance"), ("s", "s"), ("d", "deg"), ("h", "degheading"), ("D", "deglatitude"),
+            ("U", "deglongitude"), ("m", "m"), ("n", "m/s"), ("o", "m/s/s"), ("E", "rad/s"), ("G", "Gauss"),
+            ("O", "degC"), ("S", "satellites"), ("z", "Hz"))
+AP_MULTS = (("-", 0.0), ("?", 1.0), ("0", 1.0), ("B", 1e-2), ("C", 1e-3), ("F", 1e-6), ("G", 1e-7))
 
 
 def mahony(t, gyr, acc, mag_rows, has_mag, decl_rad, kp=0.5, ki=0.02, q0=None):
@@ -123,33 +148,44 @@ def write_dataflash(sim: SimData, path: str | Path, att_rate_hz: float = 10.0) -
     mag_iter = iter(sim.mag_gauss)
     att_every = max(int(round((sim.t_imu_s.size - 1) / max(sim.t_imu_s[-1] - sim.t_imu_s[0], 1e-9) / att_rate_hz)),
                     1)
+    rate_hz = int(round((sim.t_imu_s.size - 1) / max(sim.t_imu_s[-1] - sim.t_imu_s[0], 1e-9)))
     with DataflashWriter(path) as w:
-        w.add_format("PARM", "QNf", "TimeUS,Name,Value")
-        w.add_format("IMU", "QBffffff", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ")
-        w.add_format("MAG", "QBhhhhhh", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ")
-        w.add_format("ATT", "Qffffff", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw")
-        w.add_format("SIM", "QfffLLLffff", "TimeUS,Roll,Pitch,Yaw,Alt,Lat,Lng,Q1,Q2,Q3,Q4")
-        w.add_format("GPS", "QBBLLffff", "TimeUS,I,Status,Lat,Lng,Alt,Spd,GCrs,VZ")
-        w.write("PARM", int(t_us[0]), "COMPASS_DEC", float(sim.declination_rad))
-        w.write("PARM", int(t_us[0]), "INS_GYRO_RATE", float(round((sim.t_imu_s.size - 1) /
-                                                                   (sim.t_imu_s[-1] - sim.t_imu_s[0]))))
+        for name, (fmt, cols, _, _) in AP_FORMATS.items():
+            w.add_format(name, fmt, cols)
+        for uid, label in AP_UNITS:
+            w.write("UNIT", 0, ord(uid), label)
+        for mid, mult in AP_MULTS:
+            w.write("MULT", 0, ord(mid), mult)
+        for name, (_, _, units, mults) in AP_FORMATS.items():
+            if units:
+                w.write("FMTU", 0, w.formats[name][0], units, mults)
+        w.write("PARM", int(t_us[0]), "COMPASS_DEC", float(sim.declination_rad), 0.0)
+        w.write("PARM", int(t_us[0]), "INS_GYRO_RATE", float(rate_hz), 0.0)
         gnss = gnss_rows(sim)
         for i in range(sim.t_imu_s.size):
             tu = int(t_us[i])
             if i in gnss:
                 lat, lng, alt, spd, cog_deg, vd = gnss[i]
-                w.write("GPS", tu, 0, 3, lat, lng, alt, spd, cog_deg, vd)
+                gms = (GPS_WEEK_MS0 + tu // 1000) % WEEK_MS
+                w.write("GPS", tu, 0, 3, gms, GPS_WEEK, 12, 80, lat, lng, int(round(alt * 100.0)), spd, cog_deg, vd,
+                        0.0, 1)
             if i in mag_idx:
                 m = np.clip(np.round(next(mag_iter) * 1000.0), -32768, 32767).astype(int)  # gauss -> milligauss
-                w.write("MAG", tu, 0, int(m[0]), int(m[1]), int(m[2]), 0, 0, 0)
+                w.write("MAG", tu, 0, int(m[0]), int(m[1]), int(m[2]), 0, 0, 0, 0, 0, 0, 1, tu // 1000)
             g, a = sim.gyr_rad_s[i], sim.acc_m_s2[i]
-            w.write("IMU", tu, 0, *(float(v) for v in g), *(float(v) for v in a))
+            w.write("IMU", tu, 0, *(float(v) for v in g), *(float(v) for v in a), 0, 0, 25.0, 1, 1, rate_hz,
+                    rate_hz)
             q = sim.q_true[i]
             lat, lng, alt = _geodetic(sim.pos_n_m[i])
-            w.write("SIM", tu, float(e_tr[i, 0]), float(e_tr[i, 1]), float(e_tr[i, 2] % 360.0),
-                    int(round(alt)), lat, lng, *(float(v) for v in q))
+            w.write("SIM", tu, _cdeg(e_tr[i, 0]), _cdeg(e_tr[i, 1]), int(round(e_tr[i, 2] % 360.0 * 100.0)) % 36000,
+                    float(alt), lat, lng, *(float(v) for v in q))
             if i % att_every == 0:
-                w.write("ATT", tu, 0.0, float(e_ap[i, 0]), 0.0, float(e_ap[i, 1]), 0.0, float(e_ap[i, 2] % 360.0))
+                w.write("ATT", tu, 0.0, float(e_ap[i, 0]), 0.0, float(e_ap[i, 1]), 0.0, float(e_ap[i, 2] % 360.0), 3)
+
+
+def _cdeg(deg: float) -> int:
+    """Degrees -> centidegrees in int16 (SIM's Roll/Pitch, 'c')."""
+    return int(np.clip(round(deg * 100.0), -32768, 32767))
 
 
 def write_tlog(sim: SimData, path: str | Path, imu_message: str = "HIGHRES_IMU", att_rate_hz: float = 10.0,
