@@ -616,6 +616,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if args.cmd in ("replay", "compare", "run", "fleet", "tune", "benchmark"):
+        from .core._jit import cache_is_cold
+
+        if cache_is_cold():
+            print("mav-ahrs: compiling the estimator (first run only, about 10 s)", file=sys.stderr, flush=True)
     try:
         return int(args.func(args) or 0)
     except MavAhrsError as e:

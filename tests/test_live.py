@@ -323,10 +323,21 @@ def test_unreachable_serial_port_is_a_one_line_error():
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_stops_cleanly_with_a_summary(sig):
+    """Also a signal during startup (the kernels' warm-up): the handlers are in place before the link opens, so
+    the service still stops with its summary.  The signal is sent as soon as the port is bound, not after a guess."""
     port = free_port()
     p = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--duration", 30)
     try:
-        time.sleep(2.0)
+        t_end = time.time() + 30
+        while time.time() < t_end:  # bound = the probe bind fails
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                break
+            finally:
+                s.close()
+            time.sleep(0.02)
         p.send_signal(sig)
         rc, out, err = finish(p, timeout=20)
     finally:

@@ -42,6 +42,22 @@ if os.environ.get("MAV_AHRS_NO_NUMBA", "") not in ("1", "true", "yes"):
         _numba = None
 
 
+def cache_is_cold() -> bool:
+    """True when numba will compile the kernels on this run (no cached machine code yet: a first run, or the
+    kernel sources changed): about 10 s on a small machine."""
+    if not JIT_ENABLED:
+        return False
+    from pathlib import Path
+
+    d = os.environ.get("NUMBA_CACHE_DIR")
+    if not d:
+        return False
+    try:
+        return not any(Path(d).rglob("akf*.nbi"))
+    except OSError:
+        return False
+
+
 def njit(func):
     """Compile ``func`` with numba (nopython, cached on disk) where available, else return it unchanged."""
     if JIT_ENABLED:

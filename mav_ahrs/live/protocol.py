@@ -40,6 +40,7 @@ class AutopilotProtocol:
         self.target_component = 1
         self.requests = 0
         self.last_request_wall = -1e9
+        self.said_refused = False
 
     def request_streams(self, mav, now: float) -> None:
         """Ask for the IMU stream (and GPS_RAW_INT with gnss_accel) and for the vehicle's parameters."""
@@ -71,9 +72,13 @@ class AutopilotProtocol:
 
     def on_ack(self, msg) -> bool:
         """COMMAND_ACK: True when a refused IMU stream made us move to the next candidate (ask again)."""
-        if (msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and msg.result != MAV_RESULT_ACCEPTED
-                and self.imu_type is None):
-            return self.next_candidate(f"SET_MESSAGE_INTERVAL refused (result {msg.result})")
+        if msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and msg.result != MAV_RESULT_ACCEPTED:
+            if self.imu_type is None:
+                return self.next_candidate(f"SET_MESSAGE_INTERVAL refused (result {msg.result})")
+            if not self.said_refused and len(self.candidates) == 1:
+                self.said_refused = True
+                self.log(f"the autopilot refused to stream {self.imu_type} (SET_MESSAGE_INTERVAL result "
+                         f"{msg.result}): try --imu-message auto, or another message")
         return False
 
     def next_candidate(self, why: str) -> bool:

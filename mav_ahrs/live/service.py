@@ -57,6 +57,8 @@ class LiveService:
         self.proto.target_system = cfg.target_system
         self.stop_reason: str | None = None
         self.stop_flag = {"sig": None}
+        self._signals_installed = False
+        self.said: set = set()  # the one-time hints already given
         self.key = signing_key(cfg.signing_key_file, cfg.signing_passphrase)
         self.signing = None  # live.wire.SigningCheck of the autopilot link (with a key)
         self.links = []  # the autopilot link (MAVLink sources) first, then every --out
@@ -182,16 +184,21 @@ class LiveService:
         self.request_streams(time.monotonic())
 
     # ------------------------------------------------------------------ main loop
-    def run(self) -> int:
-        c = self.cfg
-        stop = {"sig": None}
+    def install_signals(self) -> dict:
+        """SIGINT/SIGTERM set the stop flag (from the very start: a signal during open still ends with the summary);
+        returns the previous handlers."""
+        stop = self.stop_flag
 
         def on_signal(signum, frame):
             stop["sig"] = signal.Signals(signum).name
 
-        old = ({s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-               if threading.current_thread() is threading.main_thread() else {})
-        self.stop_flag = stop
+        return ({s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+                if threading.current_thread() is threading.main_thread() else {})
+
+    def run(self) -> int:
+        c = self.cfg
+        stop = self.stop_flag
+        old = {} if self._signals_installed else self.install_signals()
         start = time.monotonic()
         next_hb = start
         next_status = start + c.status_interval_s if c.status_interval_s > 0 else float("inf")
@@ -214,6 +221,7 @@ class LiveService:
                         self.send(self.proto.heartbeat(self.mav))
                 self.source.tick(now, start)
                 self.session.poll(now)
+                self.waiting_hints(now, start)
                 if now >= next_status:
                     next_status = now + c.status_interval_s
                     self.log(self.status_line())
@@ -227,7 +235,30 @@ class LiveService:
         return 0
 
     # ------------------------------------------------------------------ status
+    def hint_once(self, key: str, text: str) -> None:
+        """Say ``text`` once per run (what the service is waiting for, and the remedy)."""
+        if key not in self.said:
+            self.said.add(key)
+            self.log(text)
+
+    def waiting_hints(self, now: float, start: float) -> None:
+        c = self.cfg
+        if isinstance(self.source, MavlinkSource) and not self.proto.target_system and now - start > 5.0:
+            self.hint_once("no-heartbeat", f"no autopilot heartbeat on {c.master} after 5 s: check the link and the "
+                                           f"connection string (heartbeats of ground stations and companion computers"
+                                           + (f", and of systems other than {c.target_system}" if c.target_system
+                                              else "") + " do not count)")
+        g = self.signing.n if self.signing is not None else None
+        if g is not None and g.unsigned:
+            self.hint_once("unsigned", f"refusing unsigned MAVLink on {c.master} ({g.unsigned} packets so far): "
+                                       f"sign the autopilot's link with the same key, or pass --allow-unsigned")
+        if g is not None and g.bad_signature:
+            self.hint_once("badsig", f"refusing packets signed with another key on {c.master} "
+                                     f"({g.bad_signature} so far): check --signing-key / --signing-passphrase")
+
     def status_line(self) -> str:
+        if isinstance(self.source, MavlinkSource) and not self.proto.target_system:
+            return f"waiting for an autopilot heartbeat on {self.cfg.master}"
         e = self.est.estimate()
         r, p, y = e.euler_deg
         diff = self.telemetry.att_diff[0] if self.telemetry else math.nan
@@ -268,5 +299,16 @@ class LiveService:
 
 def run_service(cfg: RunConfig, params: Params) -> int:
     svc = LiveService(cfg, params)
-    svc.open()
-    return svc.run()
+    old = svc.install_signals()
+    svc._signals_installed = True
+    try:
+        if not svc.stop_flag.get("sig"):
+            svc.open()
+        if svc.stop_flag.get("sig") and svc.source is None:
+            svc.stop_reason = svc.stop_flag["sig"]
+            svc.log(f"stopped ({svc.stop_reason}) before the link was open")
+            return 0
+        return svc.run()
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
