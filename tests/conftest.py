@@ -57,3 +57,21 @@ def mti():
     from mav_ahrs.params import load_params
 
     return load_params("xsens_mti")
+
+
+def pytest_configure(config):
+    """Compile the kernels into numba's cache once, in the controlling process, before any worker starts: the live
+    tests spawn services with short durations, which must not spend them compiling (a fresh clone's first run)."""
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller did it
+        return
+    from mav_ahrs.core._jit import cache_is_cold
+
+    if not cache_is_cold():
+        return
+    subprocess.run([sys.executable, "-c", (
+        "from mav_ahrs.live.service import LiveService; from mav_ahrs.live.config import RunConfig;"
+        "from mav_ahrs.params import load_params; from mav_ahrs.pipeline import replay_log;"
+        "from mav_ahrs.io.mavlog import read_log;"
+        "[LiveService(RunConfig(), load_params(n)).warm_up() for n in ('default', 'xsens_mti')];"
+        f"replay_log(read_log(r'{ROOT / 'sitl_logs' / 'stationary.bin'}'), load_params('default'))")],
+        cwd=ROOT, timeout=600, check=False)
