@@ -22,6 +22,20 @@ from .errors import MavAhrsError
 S2 = math.sqrt(0.5)
 Q_ENU_NED = np.array([0.0, S2, S2, 0.0])  # rotates NED vectors into ENU (x<->y, z -> -z)
 PEERS = ("vqf", "vqf-offline", "madgwick", "mahony", "fusion")
+PEER_PACKAGES = {"vqf": "vqf", "vqf-offline": "vqf", "madgwick": "ahrs", "mahony": "ahrs", "fusion": "imufusion"}
+
+
+def check_peers(peers) -> None:
+    """Each peer known and its package importable; else one line naming the extra to install."""
+    import importlib.util
+
+    for p in peers:
+        if p not in PEERS:
+            raise MavAhrsError(f"--peers: unknown peer '{p}' (one of {', '.join(PEERS)})")
+        pkg = PEER_PACKAGES[p]
+        if importlib.util.find_spec(pkg) is None:
+            raise MavAhrsError(f"--peers {p} needs the '{pkg}' package: pip install -e '.[bench]' (or pip install "
+                               f"{pkg})")
 
 
 @dataclass

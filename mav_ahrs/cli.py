@@ -187,6 +187,34 @@ def cmd_replay(args) -> int:
     return 0
 
 
+def _write_compare(table, json_path, csv_path) -> None:
+    """compare's table as JSON (a list of rows) and/or CSV: log, row (strategy), reference, RMS and max roll /
+    pitch / yaw (deg), reference samples."""
+    import csv
+    import json
+
+    rows = []
+    for log, label, ref, sc in table:
+        ok = sc is not None and sc.n > 0
+        rows.append({"log": log, "row": label, "reference": ref, "n_reference": int(sc.n) if ok else 0,
+                     **{f"rms_{a}_deg": (float(sc.rms_deg[k]) if ok else None)
+                        for k, a in enumerate(("roll", "pitch", "yaw"))},
+                     **{f"max_{a}_deg": (float(sc.max_deg[k]) if ok else None)
+                        for k, a in enumerate(("roll", "pitch", "yaw"))}})
+    try:
+        if json_path:
+            Path(json_path).write_text(json.dumps(rows, indent=2) + "\n")
+            print(f"wrote {json_path}")
+        if csv_path:
+            with open(csv_path, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else ["log"])
+                w.writeheader()
+                w.writerows(rows)
+            print(f"wrote {csv_path}")
+    except OSError as e:
+        raise MavAhrsError(f"cannot write the compare table: {e.strerror}: choose a writable path") from None
+
+
 def cmd_compare(args) -> int:
     from .pipeline import replay_log
 
@@ -196,7 +224,10 @@ def cmd_compare(args) -> int:
             raise MavAhrsError(f"--strategies: unknown strategy '{s}' (one of {', '.join(L.STRATEGIES)})")
     base = load_params(args.params, args.set or ())
     _check_window(args)
+    _check_out_dir(args.json, "--json")
+    _check_out_dir(args.csv, "--csv")
     status = 0
+    table = []  # (log, row label, reference, score) for --json / --csv
     for path in args.logs:
         try:
             log = read_any(path, args)
@@ -220,11 +251,13 @@ def cmd_compare(args) -> int:
                 print(f"  note: {n}")
         print(f"  {'':24s} {'Yaw/deg':>8s} {'Pitch/deg':>10s} {'Roll/deg':>9s}")
         for label, sc in rows:
+            table.append((str(path), label, ref_name, sc))
             if sc is None or sc.n == 0:
                 print(f"  {label:24s} {'-':>8s} {'-':>10s} {'-':>9s}")
                 continue
             y, pch, r = sc.yaw_pitch_roll
             print(f"  {label:24s} {_fmt(y):>8s} {_fmt(pch):>10s} {_fmt(r):>9s}")
+    _write_compare(table, args.json, args.csv)
     return status
 
 
@@ -290,14 +323,15 @@ def cmd_sim_autopilot(args) -> int:
 def cmd_benchmark(args) -> int:
     import json
 
-    from .broad import PEERS, find_trials, format_table, results_json, run_benchmark
+    from .broad import PEERS, check_peers, find_trials, format_table, results_json, run_benchmark
 
     if args.dataset != "broad":
         raise MavAhrsError(f"benchmark: unknown dataset '{args.dataset}' (supported: broad)")
     peers = [p for p in (args.peers.split(",") if args.peers else []) if p]
-    for p in peers:
-        if p not in PEERS:
-            raise MavAhrsError(f"--peers: unknown peer '{p}' (one of {', '.join(PEERS)})")
+    check_peers(peers)
+    if args.limit is not None and args.limit < 1000:
+        raise MavAhrsError(f"--limit {args.limit}: at least 1000 samples per trial (the alignment and BROAD's "
+                           f"movement phases need them)")
     sets = {}
     for name in (args.params or ["default"]):
         p = load_params(name, args.set or ())
@@ -321,6 +355,12 @@ def cmd_benchmark(args) -> int:
     filters = list(sets) + peers
     print(f"BROAD: {len(results)} trials from {args.dir}; RMSE (deg) over the movement samples")
     print(format_table(results, filters))
+    nan_trials = [r.trial for r in results if r.error is None and r.scores and
+                  all(not math.isfinite(sc.total_deg) for sc in r.scores.values())]
+    if nan_trials:
+        why = (f"no movement samples in the first {args.limit} samples (BROAD scores its movement phases only): "
+               f"raise --limit" if args.limit else "no movement samples with a valid reference")
+        print(f"  note: nan for {', '.join(nan_trials)}: {why}")
     if args.json:
         try:
             Path(args.json).write_text(json.dumps(results_json(results, filters), indent=2) + "\n")
@@ -553,7 +593,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", action="append", default=None,
                    help="params set(s) to run, each a column group (repeatable; default: params/default.yaml)")
     p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
-    p.add_argument("--peers", default="", help="comma list: vqf,vqf-offline,madgwick,mahony,ekf,fusion")
+    p.add_argument("--peers", default="", help="comma list of peers beside mav-ahrs: vqf, vqf-offline, madgwick, "
+                                               "mahony, fusion (default none)")
     p.add_argument("--json", default=None)
     p.add_argument("--save-quats", dest="save_quats", default=None, help="QDIR/<trial>.csv with qw,qx,qy,qz "
                                                                            "(body -> NED), a row per sample")
@@ -609,6 +650,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("logs", nargs="+")
     common_log(p)
     p.add_argument("--strategies", default=None, help="comma list (default all four)")
+    p.add_argument("--json", default=None, help="write the table as JSON (a row per log and strategy)")
+    p.add_argument("--csv", default=None, help="write the table as CSV")
     p.set_defaults(func=cmd_compare)
     return ap
 

@@ -180,3 +180,23 @@ def test_a_folder_does_not_shadow_a_shipped_params_set(tmp_path):
     cp = subprocess.run([sys.executable, "-m", "mav_ahrs", "replay", str(ROOT / "sitl_logs" / "stationary.bin"),
                          "--params", "xsens_mti"], capture_output=True, text=True, cwd=tmp_path)
     assert cp.returncode == 0, cp.stderr
+
+
+def test_benchmark_peers_limit_and_compare_tables(tmp_path):
+    import json
+
+    from conftest import SHARED
+
+    trial = SHARED / "data" / "broad" / "02_undisturbed_slow_rotation_B.hdf5"
+    cp = run_cli("benchmark", "broad", trial, "--peers", "ekf", "--no-progress")
+    assert cp.returncode == 2 and "unknown peer 'ekf'" in cp.stderr and "Traceback" not in cp.stderr
+    cp = run_cli("benchmark", "broad", "--help")
+    assert "ekf" not in cp.stdout
+    cp = run_cli("benchmark", "broad", trial, "--limit", "5000", "--no-progress")
+    assert cp.returncode == 0 and "no movement samples in the first 5000 samples" in cp.stdout, cp.stdout
+    cp = run_cli("compare", "sitl_logs/stationary.bin", "--params", "xsens_mti", "--json", tmp_path / "c.json",
+                 "--csv", tmp_path / "c.csv")
+    assert cp.returncode == 0, cp.stderr
+    rows = json.loads((tmp_path / "c.json").read_text())
+    assert len(rows) == 5 and rows[0]["reference"] == "SIM" and rows[0]["rms_yaw_deg"] < 0.1
+    assert (tmp_path / "c.csv").read_text().splitlines()[0].startswith("log,row,reference")
