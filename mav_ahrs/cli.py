@@ -156,6 +156,10 @@ def cmd_replay(args) -> int:
     _check_window(args)
     for what in ("csv", "json", "plot"):
         _check_out_dir(getattr(args, what), f"--{what}")
+    if args.plot:
+        from .io.sinks import check_plot_path
+
+        check_plot_path(args.plot)
     log = _read(args)
     res = replay_log(log, params, (args.start, args.end))
     b = res.batch
@@ -182,7 +186,7 @@ def cmd_replay(args) -> int:
         write_json(res, args.json)
         print(f"wrote {args.json}")
     if args.plot:
-        write_plot(res, args.plot)
+        write_plot(res, args.plot, (args.start, args.end))
         print(f"wrote {args.plot}")
     return 0
 

@@ -200,3 +200,12 @@ def test_benchmark_peers_limit_and_compare_tables(tmp_path):
     rows = json.loads((tmp_path / "c.json").read_text())
     assert len(rows) == 5 and rows[0]["reference"] == "SIM" and rows[0]["rms_yaw_deg"] < 0.1
     assert (tmp_path / "c.csv").read_text().splitlines()[0].startswith("log,row,reference")
+
+
+def test_plot_path_is_checked_before_the_replay(tmp_path):
+    for bad in ("out.pgn", "noext"):
+        cp = run_cli("replay", "sitl_logs/stationary.bin", "--plot", tmp_path / bad)
+        assert cp.returncode == 2 and "give a .png, .pdf, .svg file" in cp.stderr and "Traceback" not in cp.stderr
+        assert not (tmp_path / bad).exists() and not (tmp_path / f"{bad}.png").exists()
+    cp = run_cli("replay", "sitl_logs/high_dynamic.bin", "--plot", tmp_path / "p.png", "--start", "20", "--end", "80")
+    assert cp.returncode == 0 and (tmp_path / "p.png").stat().st_size > 20_000, cp.stderr

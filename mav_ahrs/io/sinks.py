@@ -111,33 +111,72 @@ def write_json(result, path) -> None:
         f.write("\n")
 
 
-def write_plot(result, path) -> None:
-    """Angle errors over time against the primary reference (needs matplotlib: ``pip install mav-ahrs[plot]``)."""
-    try:
-        import matplotlib
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+
+def check_plot_path(path) -> None:
+    """Before a replay: a suffix matplotlib writes, and matplotlib itself (one-line errors)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in PLOT_SUFFIXES:
+        raise MavAhrsError(f"--plot {path}: give a {', '.join(PLOT_SUFFIXES)} file")
+    try:
+        import matplotlib  # noqa: F401
     except ImportError:
         raise MavAhrsError("--plot needs matplotlib: pip install 'mav-ahrs[plot]'") from None
+
+
+def write_plot(result, path, window=(None, None)) -> None:
+    """Estimate and reference angles, the angle errors, α and the adaptive mode over time (``window``: the score's
+    --start / --end, applied to every panel).  Needs matplotlib (``pip install mav-ahrs[plot]``)."""
+    check_plot_path(path)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     s = result.primary
-    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
     b = result.batch
+    lo = window[0] if window[0] is not None else -np.inf
+    hi = window[1] if window[1] is not None else np.inf
+    m = b.valid & (b.t_s >= lo) & (b.t_s <= hi)
+    fig, axes = plt.subplots(5, 1, figsize=(10, 11), sharex=True)
+    e = np.degrees(b.euler_rad)
+    names = ("roll", "pitch", "yaw")
+    for k, col in enumerate(("tab:blue", "tab:orange", "tab:green")):
+        axes[0].plot(b.t_s[m], e[m, k], lw=0.8, color=col, label=f"{names[k]} (mav-ahrs)")
+    ref = result.log.truth if result.vs_truth is not None else result.log.autopilot
+    if ref is not None:
+        rm = (ref.t_s >= lo) & (ref.t_s <= hi)
+        for k, col in enumerate(("tab:blue", "tab:orange", "tab:green")):
+            axes[0].plot(ref.t_s[rm], np.degrees(ref.euler_rad[rm, k]), lw=0.8, ls="--", color=col, alpha=0.7,
+                         label=f"{names[k]} ({ref.name})")
+    axes[0].set_ylabel("angle (deg)")
+    axes[0].legend(fontsize=7, ncol=2, loc="upper right")
+    axes[0].grid(True, alpha=0.3)
     if s is not None and s.n:
-        for k, name in enumerate(("roll", "pitch", "yaw")):
-            axes[k].plot(s.t_s, s.err_deg[:, k], lw=0.8)
-            axes[k].set_ylabel(f"{name} err (deg)")
-            axes[k].grid(True, alpha=0.3)
-            axes[k].set_title(f"{name}: RMS {s.rms_deg[k]:.3f}° vs {s.reference}", fontsize=9, loc="left")
-    axes[3].plot(b.t_s, b.alpha, lw=0.6, label="α (m/s²)")
-    axes[3].plot(b.t_s, b.mode, lw=0.8, label="mode (0 non, 1 low, 2 high)")
-    axes[3].legend(fontsize=8)
-    axes[3].set_xlabel("log time (s)")
+        for k in range(3):
+            axes[1].plot(s.t_s, s.err_deg[:, k], lw=0.8, label=f"{names[k]}: RMS {s.rms_deg[k]:.3f}°")
+        axes[1].set_title(f"error against {s.reference}", fontsize=9, loc="left")
+        axes[1].legend(fontsize=7, loc="upper right")
+    axes[1].set_ylabel("error (deg)")
+    axes[1].grid(True, alpha=0.3)
+    axes[2].plot(b.t_s[m], b.alpha[m], lw=0.6, color="tab:purple")
+    axes[2].set_ylabel("α (m/s²)")
+    axes[2].grid(True, alpha=0.3)
+    axes[3].step(b.t_s[m], b.mode[m], where="post", lw=0.8, color="tab:red")
+    axes[3].set_yticks([-1, 0, 1, 2], ["align", "non-acc", "low-acc", "high-acc"], fontsize=7)
+    axes[3].set_ylabel("mode")
+    axes[3].grid(True, alpha=0.3)
+    axes[4].plot(b.t_s[m], np.degrees(b.gyro_bias[m]), lw=0.8)
+    axes[4].set_ylabel("gyro bias (°/s)")
+    axes[4].set_xlabel("log time (s)")
+    axes[4].grid(True, alpha=0.3)
     fig.suptitle(f"{Path(result.log.path).name} — {result.params.strategy}")
     fig.tight_layout()
     try:
         fig.savefig(path, dpi=90)
-    except OSError as e:
-        raise MavAhrsError(f"cannot write {path}: {e.strerror}: choose a writable path") from None
+    except (OSError, ValueError) as e:
+        raise MavAhrsError(f"cannot write {path}: {getattr(e, 'strerror', None) or e}: choose a writable path") \
+            from None
     finally:
         plt.close(fig)
