@@ -20,6 +20,10 @@ STRATEGY_LABEL = {"liwang2013": "liwang2013 (AKF_III)", "wang2004": "wang2004 (A
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *a, **kw):
+        kw.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)  # every help says its default
+        super().__init__(*a, **kw)
+
     def error(self, message):  # one line, exit 2 (argparse's own code)
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
@@ -327,7 +331,7 @@ def cmd_sim_autopilot(args) -> int:
 def cmd_benchmark(args) -> int:
     import json
 
-    from .broad import PEERS, check_peers, find_trials, format_table, results_json, run_benchmark
+    from .broad import check_peers, find_trials, format_table, results_json, run_benchmark
 
     if args.dataset != "broad":
         raise MavAhrsError(f"benchmark: unknown dataset '{args.dataset}' (supported: broad)")
@@ -506,22 +510,25 @@ def build_parser() -> argparse.ArgumentParser:
                             "(the reference, 30-50x slower)")
 
     p = sub.add_parser("simulate", help="write a simulated ArduPilot log (.bin or .tlog) with the truth inside")
-    p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic"))
+    p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic"),
+                   help="the simulated motion (README Simulator)")
     p.add_argument("--out", required=True, help="output FILE.bin or FILE.tlog")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the trajectory and the sensor errors")
     p.add_argument("--duration", type=float, default=None, help="seconds (default per scenario)")
     p.add_argument("--rate", type=float, default=None, help="IMU rate Hz (default params simulation.imu_rate_hz)")
     p.add_argument("--params", default="xsens_mti", help="params with the simulation section (default xsens_mti)")
     p.add_argument("--tlog-imu", default="HIGHRES_IMU", choices=("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2",
-                                                                  "SCALED_IMU3", "RAW_IMU"))
+                                                                  "SCALED_IMU3", "RAW_IMU"),
+                   help="the IMU message of a .tlog")
     p.add_argument("--format", default=None, choices=("dronecan", "plain"),
                    help="for a CAN log: DroneCAN RawIMU/MagneticFieldStrength2, or params/can_plain_example.yaml")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("replay", help="run the estimator over a .bin/.tlog and score it")
-    p.add_argument("log")
+    p.add_argument("log", help="a .bin, .tlog, .ulg or CAN (.log/.asc/.blf) log")
     common_log(p)
-    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
+    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None,
+                   help="override the params' strategy (the paper's AKF_III and its rivals)")
     p.add_argument("--csv", default=None, help="write one row per IMU sample")
     p.add_argument("--json", default=None, help="write a JSON summary")
     p.add_argument("--plot", default=None, help="write a PNG of the angle errors (needs matplotlib)")
@@ -540,22 +547,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--can-node", dest="can_node", type=int, default=None, help="DroneCAN IMU node (0 = first)")
     p.add_argument("--system-id", dest="system_id", type=int, default=None,
                    help="MAVLink system id of the telemetry with --can (default 1)")
-    p.add_argument("--params", default=None)
-    p.add_argument("--target-system", dest="target_system", type=int, default=None)
-    p.add_argument("--component-id", dest="component_id", type=int, default=None)
+    p.add_argument("--params", default=None, help="params YAML or shipped name (default: params/default.yaml)")
+    p.add_argument("--target-system", dest="target_system", type=int, default=None,
+                   help="autopilot system id to follow (default 0: the first autopilot heard)")
+    p.add_argument("--component-id", dest="component_id", type=int, default=None,
+                   help="our MAVLink component id (default 191, MAV_COMP_ID_ONBOARD_COMPUTER)")
     p.add_argument("--imu-message", dest="imu_message", default=None,
-                   choices=("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"))
-    p.add_argument("--imu-rate", dest="imu_rate_hz", type=float, default=None)
-    p.add_argument("--attitude-rate", dest="attitude_rate_hz", type=float, default=None)
-    p.add_argument("--telemetry-rate", dest="telemetry_rate_hz", type=float, default=None)
-    p.add_argument("--warn-threshold", dest="warn_threshold_deg", type=float, default=None)
-    p.add_argument("--warn-interval", dest="warn_interval_s", type=float, default=None)
+                   choices=("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU"),
+                   help="IMU message to ask for (default auto: HIGHRES_IMU, then SCALED_IMU, then RAW_IMU)")
+    p.add_argument("--imu-rate", dest="imu_rate_hz", type=float, default=None,
+                   help="IMU stream rate asked for, Hz (default 50)")
+    p.add_argument("--attitude-rate", dest="attitude_rate_hz", type=float, default=None,
+                   help="ATTITUDE_QUATERNION rate in sensor time, Hz (default 50)")
+    p.add_argument("--telemetry-rate", dest="telemetry_rate_hz", type=float, default=None,
+                   help="NAMED_VALUE_FLOAT rate, Hz (default 5)")
+    p.add_argument("--warn-threshold", dest="warn_threshold_deg", type=float, default=None,
+                   help="STATUSTEXT warning above this difference to the autopilot, deg (default 10)")
+    p.add_argument("--warn-interval", dest="warn_interval_s", type=float, default=None,
+                   help="at most one warning per this many seconds (default 10)")
     p.add_argument("--duration", dest="duration_s", type=float, default=None, help="stop after S seconds")
-    p.add_argument("--heartbeat-timeout", dest="heartbeat_timeout_s", type=float, default=None)
-    p.add_argument("--declination-timeout", dest="declination_timeout_s", type=float, default=None)
-    p.add_argument("--status-interval", dest="status_interval_s", type=float, default=None)
+    p.add_argument("--heartbeat-timeout", dest="heartbeat_timeout_s", type=float, default=None,
+                   help="give up without an autopilot heartbeat after this long, s (default 0: wait)")
+    p.add_argument("--declination-timeout", dest="declination_timeout_s", type=float, default=None,
+                   help="wait this long for COMPASS_DEC & co before using the params', s (default 3)")
+    p.add_argument("--status-interval", dest="status_interval_s", type=float, default=None,
+                   help="a status line this often, s (default 10; 0: never)")
     p.add_argument("--signing-key", dest="signing_key_file", default=None, help="32-byte key file")
-    p.add_argument("--signing-passphrase", dest="signing_passphrase", default=None)
+    p.add_argument("--signing-passphrase", dest="signing_passphrase", default=None,
+                   help="MAVLink 2 signing key as SHA-256 of this passphrase (MAVProxy's way)")
     p.add_argument("--allow-unsigned", action="store_true", help="with signing, still accept unsigned input")
     p.add_argument("--signing-state", dest="signing_state", default=None,
                    help="file keeping the last signing timestamps across restarts "
@@ -568,21 +587,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sim-autopilot", help="stream the simulator's IMU as ArduPilot would (for demos and tests)")
     p.add_argument("--out", required=True, help="link to the service, e.g. udpout:127.0.0.1:14550")
-    p.add_argument("--scenario", default="low-dynamic", choices=("stationary", "low-dynamic", "high-dynamic"))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=None)
+    p.add_argument("--scenario", default="low-dynamic", choices=("stationary", "low-dynamic", "high-dynamic"),
+                   help="the simulated motion")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the simulation")
+    p.add_argument("--duration", type=float, default=None, help="seconds of simulated data (default per scenario)")
     p.add_argument("--rate", type=float, default=None, help="IMU rate Hz of the simulated sensor")
     p.add_argument("--speed", type=float, default=1.0, help="pace: this many times real time")
-    p.add_argument("--params", default="xsens_mti")
-    p.add_argument("--system-id", dest="system_id", type=int, default=1)
+    p.add_argument("--params", default="xsens_mti", help="params with the simulation section")
+    p.add_argument("--system-id", dest="system_id", type=int, default=1, help="its MAVLink system id")
     p.add_argument("--supported", default=None, help="comma list of IMU messages it will stream")
-    p.add_argument("--signing-passphrase", default=None)
+    p.add_argument("--signing-passphrase", default=None, help="sign its packets with the SHA-256 of this passphrase")
     p.add_argument("--silence-at", type=float, default=None, help="go silent at this sim time (s)")
-    p.add_argument("--silence-for", type=float, default=5.0)
+    p.add_argument("--silence-for", type=float, default=5.0, help="seconds of silence after --silence-at")
     p.add_argument("--reboot-at", type=float, default=None, help="reboot at this sim time (s)")
-    p.add_argument("--garbage-every", type=int, default=0)
-    p.add_argument("--other-system-every", type=int, default=0)
-    p.add_argument("--nan-every", type=int, default=0)
+    p.add_argument("--garbage-every", type=int, default=0,
+                   help="every N IMU samples: random bytes and a bad-CRC packet (0: never)")
+    p.add_argument("--other-system-every", type=int, default=0,
+                   help="every N IMU samples: a packet of another system (0: never)")
+    p.add_argument("--nan-every", type=int, default=0,
+                   help="every N IMU samples: a HIGHRES_IMU with NaN/inf fields (0: never)")
     p.add_argument("--bad-fields-every", type=int, default=0,
                    help="every N IMU samples: ATTITUDE/PARAM_VALUE/GPS_RAW_INT with inf, NaN or absurd fields")
     p.add_argument("--trim-roll", type=float, default=0.0, help="AHRS_TRIM_X it reports, deg (board -> vehicle)")
@@ -592,33 +615,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sim_autopilot)
 
     p = sub.add_parser("benchmark", help="real-data benchmark: BROAD trials, mav-ahrs beside its peers")
-    p.add_argument("dataset", choices=("broad",))
+    p.add_argument("dataset", choices=("broad",), help="the dataset (broad: the BROAD benchmark's .hdf5 trials)")
     p.add_argument("dir", help="a directory of BROAD .hdf5 trials (or one trial)")
     p.add_argument("--params", action="append", default=None,
                    help="params set(s) to run, each a column group (repeatable; default: params/default.yaml)")
-    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
+    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None, help="override the params' strategy")
     p.add_argument("--peers", default="", help="comma list of peers beside mav-ahrs: vqf, vqf-offline, madgwick, "
                                                "mahony, fusion (default none)")
-    p.add_argument("--json", default=None)
+    p.add_argument("--json", default=None, help="write the results as JSON")
     p.add_argument("--save-quats", dest="save_quats", default=None, help="QDIR/<trial>.csv with qw,qx,qy,qz "
                                                                            "(body -> NED), a row per sample")
     p.add_argument("--jobs", type=int, default=1, help="trials in parallel processes")
     p.add_argument("--limit", type=int, default=None, help="only the first N samples of each trial")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
                    help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
     p.set_defaults(func=cmd_benchmark)
 
     p = sub.add_parser("tune", help="tune the adaptive/noise parameters against a reference (Optuna)")
-    p.add_argument("data", nargs="+", help="BROAD trials/directories and/or logs with truth")
+    p.add_argument("data", nargs="+", help="BROAD trials (.hdf5) or directories of them, and/or logs with a truth; "
+                                           "a log may carry its own scoring window as LOG@START:END (seconds of log "
+                                           "time, e.g. log.bin@80:200; either side may be empty)")
     p.add_argument("--params", default="default", help="the base set")
-    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None)
+    p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None, help="override the base set's strategy")
     p.add_argument("--budget", type=int, default=200, help="trials to add to the study")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the TPE sampler")
     p.add_argument("--options", action="store_true", help="also search the options (departures from the paper)")
     p.add_argument("--jobs", type=int, default=1, help="processes working on the study")
     p.add_argument("--imu", default="0", help="IMU instance(s), as for compare")
-    p.add_argument("--mag", type=int, default=0)
+    p.add_argument("--mag", type=int, default=0, help="magnetometer instance (dataflash logs)")
     p.add_argument("--storage", default=None, help="Optuna storage to keep and resume the study: "
                                                    "sqlite:///study.db, any database URL, or journal:FILE")
     p.add_argument("--study", default=None, help="study name (default: derived from the data, base set and space,"
@@ -645,13 +670,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shortest event, s (default 1)")
     p.add_argument("--summary", default=None, help="summary PNG (default: RESULTS.png beside --out; 'none': "
                                                    "no plot)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
                    help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
     p.set_defaults(func=cmd_fleet)
 
     p = sub.add_parser("compare", help="the paper's table layout: a row per strategy, per log")
-    p.add_argument("logs", nargs="+")
+    p.add_argument("logs", nargs="+", help="logs (.bin, .tlog, .ulg, CAN); a table per log")
     common_log(p)
     p.add_argument("--strategies", default=None, help="comma list (default all four)")
     p.add_argument("--json", default=None, help="write the table as JSON (a row per log and strategy)")

@@ -209,3 +209,25 @@ def test_plot_path_is_checked_before_the_replay(tmp_path):
         assert not (tmp_path / bad).exists() and not (tmp_path / f"{bad}.png").exists()
     cp = run_cli("replay", "sitl_logs/high_dynamic.bin", "--plot", tmp_path / "p.png", "--start", "20", "--end", "80")
     assert cp.returncode == 0 and (tmp_path / "p.png").stat().st_size > 20_000, cp.stderr
+
+
+def test_every_flag_has_a_help_text():
+    import argparse
+
+    from mav_ahrs.cli import build_parser
+
+    ap = build_parser()
+    for name, sp in ap._subparsers._group_actions[0].choices.items():
+        missing = [a.dest for a in sp._actions if not a.help and not isinstance(a, argparse._HelpAction)]
+        assert not missing, (name, missing)
+    cp = run_cli("tune", "--help")
+    assert "LOG@START:END" in cp.stdout and "(default: 200)" in cp.stdout
+
+
+@pytest.mark.parametrize("conn,expect", [("foo:bar", "not a connection string"),
+                                         ("udpin:127.0.0.1:0x", "with a port 1-65535"),
+                                         ("tcp:127.0.0.1:1", "nothing listens there")])
+def test_connection_string_errors_are_sentences(conn, expect):
+    cp = run_cli("run", "--master", conn, "--duration", "1", timeout=60)
+    assert cp.returncode == 2 and expect in cp.stderr and "Traceback" not in cp.stderr
+    assert len(cp.stderr.strip().splitlines()) == 1 and "sleeping" not in cp.stdout + cp.stderr

@@ -32,8 +32,29 @@ def signing_key(key_file: str = "", passphrase: str = "") -> bytes | None:
     return None
 
 
+LINK_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST:PORT", "/dev/ttyACM0,921600")
+
+
+def check_link_string(conn: str, role: str) -> None:
+    """The connection string's shape, before pymavlink sees it (its errors are Python's, not a sentence)."""
+    forms = ", ".join(LINK_FORMS)
+    kind, sep, rest = conn.partition(":")
+    if conn.startswith("/dev/") or conn.upper().startswith("COM"):
+        dev, _, baud = conn.partition(",")
+        if baud and not baud.isdigit():
+            raise MavAhrsError(f"{role} {conn}: the baud rate '{baud}' is not a number (e.g. {dev},921600)")
+        return
+    if kind in ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin"):
+        host, _, port = rest.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise MavAhrsError(f"{role} {conn}: expected {kind}:HOST:PORT with a port 1-65535 (forms: {forms})")
+        return
+    raise MavAhrsError(f"{role} {conn}: not a connection string mav-ahrs knows (forms: {forms})")
+
+
 def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_unsigned: bool):
     """Open a pymavlink connection; failures become one-line errors (exit 2)."""
+    check_link_string(conn, role)
     from ..io.mavconn import mavutil
     from .wire import exclusive_bind_check
 
@@ -41,15 +62,22 @@ def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_
     if busy is not None:
         raise MavAhrsError(f"cannot open {role} {conn}: {busy}: another program (MAVProxy, mavlink-router, a second "
                            f"mav-ahrs) holds the port: stop it or pick another")
+    import contextlib
+    import io
+
     try:
-        m = mavutil().mavlink_connection(conn, source_system=GCS_SYSTEM_ID, source_component=component_id,
-                                       robust_parsing=True, autoreconnect=True, retries=2)
+        with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints "... sleeping" between its retries
+            m = mavutil().mavlink_connection(conn, source_system=GCS_SYSTEM_ID, source_component=component_id,
+                                           robust_parsing=True, autoreconnect=True, retries=2)
     except ImportError as e:
         raise MavAhrsError(f"{role} {conn}: {e}: install pyserial for serial links (pip install pyserial)") from None
     except (OSError, ValueError) as e:
         reason = getattr(e, "strerror", None) or str(e)
+        low = reason.lower()
         hint = ("another program (MAVProxy, mavlink-router, a second mav-ahrs) holds the port: stop it or pick "
-                "another" if "in use" in reason.lower() else "check the connection string, device and permissions")
+                "another" if "in use" in low else
+                "nothing listens there: start the autopilot (or mavlink-router) first, or check the port"
+                if "refused" in low else "check the connection string, device and permissions")
         raise MavAhrsError(f"cannot open {role} {conn}: {reason}: {hint}") from None
     except Exception as e:  # serial.SerialException and friends
         raise MavAhrsError(f"cannot open {role} {conn}: {e}: check the device and permissions") from None
