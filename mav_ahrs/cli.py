@@ -89,6 +89,22 @@ def _check_window(args) -> None:
         raise MavAhrsError(f"--start {lo:g} is not before --end {hi:g}: the score window would be empty")
 
 
+def _score_window(args, log) -> tuple:
+    """(start, end) of the score: --start/--end, narrowed to the log's flight (first take-off to last landing)
+    with --in-flight."""
+    lo, hi = args.start, args.end
+    if getattr(args, "in_flight", False):
+        from .io.phases import clip
+
+        flight = clip(log.flight, lo, hi)
+        if not flight:
+            why = ("the log says nothing of its flight phases (no EV events, armed flag or vehicle_status)"
+                   if not log.flight else "no flight inside --start/--end")
+            raise MavAhrsError(f"--in-flight: {why}: give --start/--end instead")
+        lo, hi = flight[0][0], flight[-1][1]
+    return lo, hi
+
+
 def _check_out_dir(path, what: str) -> None:
     """An output file's directory must exist (it is not created behind the user's back)."""
     if path:
@@ -165,7 +181,8 @@ def cmd_replay(args) -> int:
 
         check_plot_path(args.plot)
     log = _read(args)
-    res = replay_log(log, params, (args.start, args.end))
+    window = _score_window(args, log)
+    res = replay_log(log, params, window)
     b = res.batch
     modes = b.mode[b.valid]
     counts = ", ".join(f"{L.MODE_NAMES[m]} {int((modes == m).sum())}"
@@ -174,6 +191,12 @@ def cmd_replay(args) -> int:
           f"({res.declination_source}); modes: {counts}")
     for n in res.notes:
         print(f"  note: {n}")
+    from .io.phases import describe
+
+    sc = res.primary
+    covers = (f"{sc.t_s[0]:.1f}-{sc.t_s[-1]:.1f} s" if sc is not None and sc.n else "nothing")
+    print(f"  phases: {describe(log.flight)}; the score covers {covers}"
+          + ("" if window != (None, None) or not log.flight else " (the whole log: --in-flight scores the flight)"))
     if res.vs_truth is not None:
         _print_score_line(f"vs truth ({res.vs_truth.reference})", res.vs_truth)
         if res.autopilot_vs_truth is not None:
@@ -190,7 +213,7 @@ def cmd_replay(args) -> int:
         write_json(res, args.json)
         print(f"wrote {args.json}")
     if args.plot:
-        write_plot(res, args.plot, (args.start, args.end))
+        write_plot(res, args.plot, window)
         print(f"wrote {args.plot}")
     return 0
 
@@ -245,8 +268,9 @@ def cmd_compare(args) -> int:
             continue
         rows = []
         ref_name = None
+        window = _score_window(args, log)
         for s in strategies:
-            res = replay_log(log, base.replace(strategy=s), (args.start, args.end))
+            res = replay_log(log, base.replace(strategy=s), window)
             sc = res.primary
             ref_name = sc.reference if sc is not None else None
             rows.append((STRATEGY_LABEL[s], sc))
@@ -500,6 +524,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--mag", type=int, default=0, help="magnetometer instance to use (default 0)")
         p.add_argument("--start", type=float, default=None, help="score from this log time (s)")
         p.add_argument("--end", type=float, default=None, help="score up to this log time (s)")
+        p.add_argument("--in-flight", action="store_true",
+                       help="score only the flight (take-off to landing, from the log's events or armed state)")
         p.add_argument("--can-profile", dest="can_profile", default=None,
                        help="CAN logs (.log/.asc/.blf): dronecan (default) or a plain-profile YAML")
         p.add_argument("--can-node", dest="can_node", type=int, default=0,

@@ -131,6 +131,8 @@ class SensorLog:
     corrupt_bytes: int = 0  # bytes passed over to find the next valid record
     resyncs: int = 0  # places where the reader lost and found the record stream again
     meta: dict = field(default_factory=dict)  # what the log says of itself: vehicle, firmware, autopilot_estimator
+    flight: list = field(default_factory=list)  # [(start s, end s)] in flight, from the log's events (see
+    # ``io.phases``); empty when the log says nothing about it
     secondary: Reference | None = None  # the autopilot's second estimate, where logged (AHR2: ArduPilot's DCM)
     bad_packets: int = 0
 

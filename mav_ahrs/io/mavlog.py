@@ -361,7 +361,8 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
 
 # ------------------------------------------------------------------------------------------------------ fast readers
 
-DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS", "AHR2", "MSG", "VER")
+DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS", "AHR2", "MSG", "VER",
+                   "EV")
 _FIRMWARE_RE = re.compile(r"^((?:Ardu|APM:)\w+|ArduPilot|PX4\w*|Rover|Blimp|AP_Periph)\s+V?\d[\w.\-]*")
 # AHRS_EKF_TYPE values (ArduPilot): the estimator whose attitude ATT logs
 EKF_TYPES = {0: "DCM", 2: "EKF2", 3: "EKF3", 10: "SITL", 11: "external"}
@@ -552,6 +553,18 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
     if spikes[0]:
         log.notes.append(f"dropped {spikes[0]} samples with a damaged timestamp or reference angle (a lone jump "
                          f"away and back)")
+    if df.count("EV") and log.n_imu:
+        from .phases import from_events
+
+        ev_ids = df.field("EV", "Id")
+        if "TimeUS" in df.formats["EV"].columns or "TimeMS" in df.formats["EV"].columns:
+            t_ev = _df_rows(df, "EV", ())[:, 0]
+        else:  # old logs: the time of the IMU record before the event in the file
+            imu_name = next(n for n in ("IMU", "IMU2", "IMU3") if df.count(n))
+            io_, it = df.offsets(imu_name), _df_rows(df, imu_name, ())[:, 0]
+            k = np.clip(np.searchsorted(io_, df.offsets("EV")) - 1, 0, len(it) - 1)
+            t_ev = it[k]
+        log.flight = from_events(t_ev, ev_ids, float(np.nanmax(log.t_s)))
     if df.bad_formats:
         log.notes.append(f"ignored {df.bad_formats} damaged FMT records")
     return log
@@ -658,6 +671,15 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
     log.resyncs = int(f.resyncs)
     log.meta = _tlog_meta(f)
     log.meta["autopilot_estimator"] = _estimator_of(all_params)
+    hb = f.messages("HEARTBEAT")
+    if hb.size and n_imu_rows(imu_a):
+        from .phases import MAV_MODE_FLAG_SAFETY_ARMED, intervals
+
+        ap = hb["autopilot"] != 8  # MAV_AUTOPILOT_INVALID: ground stations, companions
+        k = np.searchsorted(imu_ofs, f.offsets("HEARTBEAT")[ap]) - 1
+        t_hb = np.where(k >= 0, imu_a[np.clip(k, 0, None), 0], imu_a[0, 0])
+        armed = (hb["base_mode"][ap] & MAV_MODE_FLAG_SAFETY_ARMED) != 0
+        log.flight = intervals(t_hb, armed, float(imu_a[-1, 0]))
     a2 = f.messages("AHRS2")  # ArduPilot's DCM (no time field: the latest ATTITUDE time before it)
     if a2.size and a.size:
         k = np.searchsorted(f.offsets("ATTITUDE"), f.offsets("AHRS2")) - 1
@@ -665,6 +687,10 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
         log.secondary = _reference("AHRS2", np.column_stack([a["time_boot_ms"][k[ok]] * 1e-3] + [
             a2[c][ok].astype(np.float64) for c in ("roll", "pitch", "yaw")]), deg=False)
     return log
+
+
+def n_imu_rows(a) -> int:
+    return int(a.shape[0])
 
 
 def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog:

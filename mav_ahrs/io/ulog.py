@@ -45,7 +45,7 @@ def read_ulog(path, imu_instance: int = 0) -> SensorLog:
         raise LogError(f"log {path}: reading PX4 ULog needs pyulog: pip install pyulog") from None
     path = Path(path)
     topics = ["sensor_combined", "vehicle_imu", "vehicle_magnetometer", "sensor_mag", "vehicle_gps_position",
-              "sensor_gps", "vehicle_attitude"]
+              "sensor_gps", "vehicle_attitude", "vehicle_status"]
     try:
         u = ULog(str(path), message_name_filter_list=topics)
     except Exception as e:  # pyulog raises assorted errors on a damaged file
@@ -127,6 +127,12 @@ def read_ulog(path, imu_instance: int = 0) -> SensorLog:
         fw += f" ({str(info['ver_sw'])[:8]})"
     log.meta = {"vehicle": str(info.get("sys_name", "PX4")) + (f" {info['ver_hw']}" if info.get("ver_hw") else ""),
                 "firmware": fw, "autopilot_estimator": "EKF2"}
+    vs = _topic(u, "vehicle_status")
+    if vs is not None and "arming_state" in vs and t.size:
+        from .phases import intervals
+
+        log.flight = intervals(np.asarray(vs["timestamp"], float) * 1e-6, np.asarray(vs["arming_state"]) == 2,
+                               float(t[-1]))
     if log.n_imu == 0:
         raise LogError(f"log {path} has no IMU samples ({imu_src}): nothing to estimate from")
     if log.n_mag == 0:
