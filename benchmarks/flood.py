@@ -12,7 +12,6 @@ first second after it.
 from __future__ import annotations
 
 import argparse
-import os
 import socket
 import subprocess
 import sys
@@ -23,19 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def proc_stat(pid):
-    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    cpu = (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-    rss = next(int(line.split()[1]) * 1024 for line in Path(f"/proc/{pid}/status").read_text().splitlines()
-               if line.startswith("VmRSS:"))
-    return cpu, rss
+from mav_ahrs.sim.loopback import free_port, proc_stat, wait_bound  # noqa: E402
 
 
 def run(pps=20000.0, flood_s=4.0, rate=200.0, lead_s=3.0, tail_s=3.0, seed=0):
@@ -49,17 +36,7 @@ def run(pps=20000.0, flood_s=4.0, rate=200.0, lead_s=3.0, tail_s=3.0, seed=0):
                             str(rate), "--duration", str(total + 4), "--status-interval", "0",
                             "--declination-timeout", "0.3", "--params", "xsens_mti", "--target-system", "1"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # wait for the bind
-    t_end = time.time() + 30
-    while time.time() < t_end:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", port))
-            s.close()
-            time.sleep(0.05)
-        except OSError:
-            s.close()
-            break
+    wait_bound(port)
     lis = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     lis.bind(("127.0.0.1", out_port))
     lis.settimeout(0.05)

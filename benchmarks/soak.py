@@ -12,7 +12,6 @@ hour, least squares over the periods after the first) and the totals.  Targets o
 from __future__ import annotations
 
 import argparse
-import os
 import socket
 import subprocess
 import sys
@@ -24,19 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def proc_stat(pid):
-    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    cpu = (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-    rss = next(int(line.split()[1]) * 1024 for line in Path(f"/proc/{pid}/status").read_text().splitlines()
-               if line.startswith("VmRSS:"))
-    return cpu, rss
+from mav_ahrs.sim.loopback import free_port, proc_stat, wait_bound  # noqa: E402
 
 
 def main() -> int:
@@ -53,16 +40,7 @@ def main() -> int:
                             "--attitude-rate", str(a.rate), "--imu-rate", str(a.rate), "--duration",
                             str(total + 15), "--status-interval", "0", "--declination-timeout", "0.2", "--params",
                             "xsens_mti"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    t_end = time.time() + 30
-    while time.time() < t_end:  # until the service has bound its port
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", port))
-            s.close()
-            time.sleep(0.05)
-        except OSError:
-            s.close()
-            break
+    wait_bound(port)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
     addr = ("127.0.0.1", port)

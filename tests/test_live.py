@@ -328,16 +328,9 @@ def test_signal_stops_cleanly_with_a_summary(sig):
     port = free_port()
     p = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--duration", 30)
     try:
-        t_end = time.time() + 30
-        while time.time() < t_end:  # bound = the probe bind fails
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                break
-            finally:
-                s.close()
-            time.sleep(0.02)
+        from mav_ahrs.sim.loopback import wait_bound
+
+        wait_bound(port)
         p.send_signal(sig)
         rc, out, err = finish(p, timeout=20)
     finally:

@@ -5,16 +5,15 @@ datagram, a seeded fuzz of datagrams, a flood, and udpin's reply address.  Each 
 import os
 import re
 import socket
-import struct
 import subprocess
 import sys
 import threading
 import time
 
 import numpy as np
-import pytest
 
 from conftest import ROOT
+from mav_ahrs.sim.loopback import free_port, wait_bound
 
 PY = sys.executable
 KEY = bytes(range(32))
@@ -23,10 +22,6 @@ WRONG = bytes(range(1, 33))
 IMU_RATE = 200.0
 
 
-def free_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def mav(key=None, sysid=1, ts=None, link_id=0):
@@ -97,19 +92,6 @@ def service(port, seconds, *args, env=None):
                             stderr=subprocess.PIPE, text=True, env=e)
 
 
-def wait_bound(port, timeout=30.0):
-    """Until the service has bound its udpin port (a probe bind fails)."""
-    t_end = time.time() + timeout
-    while time.time() < t_end:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return
-        finally:
-            s.close()
-        time.sleep(0.05)
-    raise AssertionError("the service did not bind its port")
 
 
 def run_case(tmp_path, extra=None, seconds=4.0, key_args=True, ap_key=KEY, env=None, ap=None, svc_args=()):
