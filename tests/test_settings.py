@@ -140,3 +140,14 @@ def test_fuzz_params_and_config_files(tmp_path):
         except MavAhrsError as e:
             assert "\n" not in str(e) and len(str(e)) < 400, str(e)
         assert time.time() < t_end
+
+
+def test_the_example_config_documents_every_key():
+    import dataclasses
+
+    from mav_ahrs.live.config import RunConfig
+
+    cfg = load_run_config(str(ROOT / "deploy" / "mav-ahrs.yaml"))
+    text = (ROOT / "deploy" / "mav-ahrs.yaml").read_text()
+    missing = [f.name for f in dataclasses.fields(RunConfig) if f"\n{f.name}:" not in "\n" + text]
+    assert not missing and cfg.params == "default", missing

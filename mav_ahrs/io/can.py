@@ -190,10 +190,18 @@ class PlainProfile:
 
 
 def load_plain_profile(path) -> PlainProfile:
+    """A plain-frame profile: a YAML path, or a shipped profile by name (``can_plain_example`` or
+    ``plain_example``, from params/)."""
+    from ..params import PARAMS_DIR
     from ..yamlfile import read_yaml
 
     p = Path(path)
-    data = read_yaml(p, "CAN profile", "give 'dronecan' or a YAML profile file")
+    if not p.suffix and "/" not in str(path) and not p.is_file():
+        for cand in (PARAMS_DIR / f"{path}.yaml", PARAMS_DIR / f"can_{path}.yaml"):
+            if cand.is_file():
+                p = cand
+                break
+    data = read_yaml(p, "CAN profile", "give 'dronecan', a shipped profile (plain_example) or a YAML file")
 
     def need(d, key, where):
         if not isinstance(d, dict) or key not in d:
