@@ -448,6 +448,47 @@ def cmd_tune(args) -> int:
     return 0
 
 
+def cmd_sim_can(args) -> int:
+    """Stream the simulator's IMU as CAN frames on a python-can bus, paced in real time (x --speed): a CAN IMU
+    node to try ``run --can`` with, on one machine (udp_multicast crosses processes)."""
+    from .io.can import open_bus
+    from .sim.canlog import dronecan_messages, plain_messages
+    from .sim.sensors import simulate_sensors
+    from .sim.trajectory import make_trajectory
+
+    if not (math.isfinite(args.speed) and 0.01 <= args.speed <= 1000):
+        raise MavAhrsError(f"--speed {args.speed:g}: give a pace between 0.01 and 1000 times real time")
+    p = load_params(args.params)
+    sim = simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed,
+                                           imu_rate_hz=p.simulation.imu_rate_hz), p.simulation, seed=args.seed)
+    bus = open_bus(args.bus)
+    msgs = dronecan_messages(sim, seed=args.seed) if args.format == "dronecan" else plain_messages(sim, seed=args.seed)
+    import time as _time
+
+    import can
+
+    sent = 0
+    t_wall0 = _time.monotonic()
+    ts0 = None
+    print(f"sim-can: {args.scenario}, {sim.t_imu_s.size} IMU samples at {p.simulation.imu_rate_hz:g} Hz as "
+          f"{args.format} frames on {args.bus}, {args.speed:g}x real time", flush=True)
+    try:
+        for m in msgs:
+            ts0 = m.timestamp if ts0 is None else ts0
+            delay = t_wall0 + (m.timestamp - ts0) / args.speed - _time.monotonic()
+            if delay > 0:
+                _time.sleep(delay)
+            try:
+                bus.send(m)
+            except can.CanError:
+                continue
+            sent += 1
+    finally:
+        bus.shutdown()
+    print(f"sim-can: sent {sent} frames")
+    return 0
+
+
 def cmd_fleet(args) -> int:
     from .fleet import EVENT_COLUMNS, RESULT_COLUMNS, expand_inputs, run_fleet, total_rms, write_summary, write_table
 
@@ -639,6 +680,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--autodec", action="store_true",
                    help="report COMPASS_AUTODEC 1 and COMPASS_DEC 0 (the declination comes from the GPS fix)")
     p.set_defaults(func=cmd_sim_autopilot)
+
+    p = sub.add_parser("sim-can", help="a simulated CAN IMU node on a python-can bus (try run --can on one machine)")
+    p.add_argument("--bus", required=True, help="python-can bus INTERFACE:CHANNEL, e.g. udp_multicast:239.74.163.2 "
+                                                "(crosses processes on one machine)")
+    p.add_argument("--scenario", default="low-dynamic", choices=("stationary", "low-dynamic", "high-dynamic"),
+                   help="the simulated motion")
+    p.add_argument("--format", default="dronecan", choices=("dronecan", "plain"),
+                   help="DroneCAN RawIMU/MagneticFieldStrength2, or params/can_plain_example.yaml's frames")
+    p.add_argument("--duration", type=float, default=None, help="seconds of simulated data (default per scenario)")
+    p.add_argument("--speed", type=float, default=1.0, help="pace: this many times real time")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the simulation")
+    p.add_argument("--params", default="xsens_mti", help="params with the simulation section")
+    p.set_defaults(func=cmd_sim_can)
 
     p = sub.add_parser("benchmark", help="real-data benchmark: BROAD trials, mav-ahrs beside its peers")
     p.add_argument("dataset", choices=("broad",), help="the dataset (broad: the BROAD benchmark's .hdf5 trials)")

@@ -264,3 +264,34 @@ def test_can_sensor_clock_restart_realigns():
         assert svc.est.stats["skipped_time"] == 0 and svc.est.stats["imu"] == 350
     finally:
         svc.close()
+
+
+def test_live_can_across_processes_with_sim_can():
+    """`mav-ahrs sim-can` (a simulated DroneCAN IMU node) on python-can's udp_multicast bus, read by `mav-ahrs run
+    --can` in another process: the CAN path end to end on one machine."""
+    import random
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT
+
+    group = f"239.74.{random.randint(1, 254)}.{random.randint(1, 254)}"
+    svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--can", f"udp_multicast:{group}",
+                            "--duration", "7", "--params", "xsens_mti", "--status-interval", "0"], cwd=ROOT,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(2.0)  # the bus is joined at open
+        cp = subprocess.run([sys.executable, "-m", "mav_ahrs.cli", "sim-can", "--bus", f"udp_multicast:{group}",
+                             "--scenario", "low-dynamic", "--duration", "20", "--speed", "5"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=60)
+        assert cp.returncode == 0, cp.stderr
+        out, err = svc.communicate(timeout=60)
+    finally:
+        if svc.poll() is None:
+            svc.kill()
+    assert svc.returncode == 0, err
+    summary = out.strip().splitlines()[-1]
+    n = int(summary.split(" IMU samples")[0].split()[-1])
+    att = int(summary.split(" ATTITUDE_QUATERNION")[0].split()[-1])
+    assert n > 1500 and att > 300 and "CAN dronecan" in summary, summary
