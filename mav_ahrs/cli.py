@@ -182,7 +182,12 @@ def cmd_replay(args) -> int:
         check_plot_path(args.plot)
     log = _read(args)
     window = _score_window(args, log)
-    res = replay_log(log, params, window)
+    cb, close = _progress(args.progress or (sys.stderr.isatty() and not args.no_progress and log.n_imu > 500_000),
+                          "estimating")
+    try:
+        res = replay_log(log, params, window, progress=cb)
+    finally:
+        close()
     b = res.batch
     modes = b.mode[b.valid]
     counts = ", ".join(f"{L.MODE_NAMES[m]} {int((modes == m).sum())}"

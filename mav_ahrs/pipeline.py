@@ -37,9 +37,9 @@ class ReplayResult:
         return self.vs_truth if self.vs_truth is not None else self.vs_autopilot
 
 
-def run_session(log: SensorLog, params: Params) -> tuple[BatchResult, np.ndarray, Session]:
+def run_session(log: SensorLog, params: Params, progress=None) -> tuple[BatchResult, np.ndarray, Session]:
     """The log through the one session (the batch fast path): (batch, segment of each row, the session)."""
-    ses = Session(params, expect=ARDUPILOT_PARAMS if log.autopilot_params else ())
+    ses = Session(params, expect=ARDUPILOT_PARAMS if log.autopilot_params else (), progress=progress)
     batch, seg = ses.run_log(log)
     return batch, seg, ses
 
@@ -64,8 +64,8 @@ def score_segments(batch: BatchResult, seg: np.ndarray, ref: Reference, window=(
                  np.concatenate([p.t_s for p in parts]), err)
 
 
-def replay_log(log: SensorLog, params: Params, window=(None, None)) -> ReplayResult:
-    batch, seg, ses = run_session(log, params)
+def replay_log(log: SensorLog, params: Params, window=(None, None), progress=None) -> ReplayResult:
+    batch, seg, ses = run_session(log, params, progress)
     r = ReplayResult(log=log, params=params, batch=batch, declination_rad=ses.est.declination_rad,
                      declination_source=ses.declination_source, notes=list(log.notes), segment=seg)
     valid = batch.valid

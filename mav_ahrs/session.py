@@ -30,6 +30,7 @@ from .samples import (REBOOT_BACKSTEP_S, AutopilotAttitude, GnssSample, GpsFix, 
 from .vehicle import ARDUPILOT_PARAMS, VehicleSettings
 
 GATE_TIMEOUT_S = 3.0  # how long the session waits for the autopilot's declination and trim
+PROGRESS_ROWS = 200_000  # with a progress callback, rows per compiled batch between two reports
 
 
 @dataclass
@@ -44,8 +45,9 @@ class Session:
     """The estimator between sources and sinks (see the module docstring)."""
 
     def __init__(self, params: Params, sinks=(), expect=ARDUPILOT_PARAMS, gate_timeout_s: float = GATE_TIMEOUT_S,
-                 log=None, on_reboot=None):
+                 log=None, on_reboot=None, progress=None):
         self.params = params
+        self.progress = progress  # run_log: called with the fraction of rows done
         self.est = Estimator(params)
         self.sinks = list(sinks)
         self.expect = tuple(expect)
@@ -253,8 +255,16 @@ class Session:
         if hi <= lo:
             return
         lg = self._log
-        self.est.run_rows(lg.t_s, lg.gyr_rad_s, lg.acc_m_s2, lg.mag_gauss, lg.has_mag, self._gnss, self._has_g,
-                          lo, hi, self._out_q, self._out_info)
+        n = lg.n_imu
+        step = PROGRESS_ROWS if self.progress is not None else hi - lo
+        a = lo
+        while a < hi:  # in chunks when someone watches: the kernel's state carries over, the rows are the same
+            b = min(a + step, hi)
+            self.est.run_rows(lg.t_s, lg.gyr_rad_s, lg.acc_m_s2, lg.mag_gauss, lg.has_mag, self._gnss, self._has_g,
+                              a, b, self._out_q, self._out_info)
+            if self.progress is not None:
+                self.progress(b / max(n, 1))
+            a = b
         self._seg[lo:hi] = self.segment
         self._held = hi
 

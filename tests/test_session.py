@@ -118,3 +118,18 @@ def test_gate_holds_samples_until_the_vehicle_is_known():
     # a source that knows it restarted says so: the same reboot policy
     t.push(Reboot("sensor power cycle"))
     assert t.n.reboots == 1 and t.segment == 1 and not t.est.aligned
+
+
+def test_progress_chunks_give_the_same_rows(monkeypatch):
+    """With a progress callback the batch runs in chunks; the kernel's state carries over: identical rows."""
+    import mav_ahrs.session as S
+    from mav_ahrs.pipeline import replay_log
+
+    log, p = read_log(ROOT / "sitl_logs" / "high_dynamic.bin"), load_params("default")
+    plain = replay_log(log, p)
+    monkeypatch.setattr(S, "PROGRESS_ROWS", 997)
+    seen = []
+    chunked = replay_log(log, p, progress=seen.append)
+    assert np.array_equal(plain.batch.q_nb, chunked.batch.q_nb)
+    assert np.array_equal(plain.batch.info, chunked.batch.info, equal_nan=True)
+    assert len(seen) > 10 and seen == sorted(seen) and seen[-1] == 1.0
