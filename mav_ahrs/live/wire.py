@@ -167,6 +167,45 @@ class SigningCheck:
             pass  # a read-only home: the protection lasts for this run only
 
 
+class FastMsg:
+    """A decoded hot message (IMU streams, ATTITUDE) without pymavlink's object machinery: the fields by name, and
+    the few methods the service calls (``get_type``, ``get_srcSystem``, ``get_srcComponent``, ``get_msgbuf``)."""
+
+    __slots__ = ("_type", "_sys", "_comp", "_buf", "__dict__")
+
+    def __init__(self, name, sysid, compid, buf, names, values):
+        self._type, self._sys, self._comp, self._buf = name, sysid, compid, buf
+        self.__dict__.update(zip(names, values))
+
+    def get_type(self):
+        return self._type
+
+    def get_srcSystem(self):
+        return self._sys
+
+    def get_srcComponent(self):
+        return self._comp
+
+    def get_msgbuf(self):
+        return self._buf
+
+
+FAST_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU", "ATTITUDE")
+
+
+def _fast_layouts() -> dict:
+    """msg id -> (name, struct.Struct of the full payload, field names in wire order) for FAST_MESSAGES (no
+    arrays in any of them)."""
+    from ..io.mavconn import mavutil
+
+    mp = mavutil().mavlink.mavlink_map
+    out = {}
+    for mid, cls in mp.items():
+        if cls.msgname in FAST_MESSAGES and not any(cls.array_lengths):
+            out[mid] = (cls.msgname, cls.unpacker, tuple(cls.ordered_fieldnames))
+    return out
+
+
 @dataclass
 class WireCounters:
     bytes_skipped: int = 0
@@ -195,6 +234,7 @@ class WireReader:
         self.pending = b""
         self.locked_addr = None
         self.locked_seen = 0.0
+        self.fast = _fast_layouts()
         if self.server:
             link.clients.clear()
 
@@ -258,6 +298,17 @@ class WireReader:
         if self.signing is not None and signed:  # the hash only for what we would use
             if self.signing.check(pkt, True, sysid, compid) is not None:
                 return None
+        lay = self.fast.get(mid)
+        if lay is not None:  # the hot messages: struct straight from the payload (zero-padded: MAVLink 2 truncation)
+            name, st, names = lay
+            sig = 13 if (v2 and pkt[2] & 1) else 0
+            payload = pkt[hdr:len(pkt) - 2 - sig]
+            if len(payload) < st.size:
+                payload = payload + bytes(st.size - len(payload))
+            msg = FastMsg(name, sysid, compid, pkt, names, st.unpack_from(payload))
+            if target and sysid != target:
+                self.n.other_system += 1
+            return msg
         try:
             msg = self.decoder.decode(bytearray(pkt))
         except Exception:  # pymavlink raises MAVError and friends on a packet it cannot unpack
