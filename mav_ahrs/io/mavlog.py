@@ -172,19 +172,6 @@ def _time_s(m) -> float:
     return m.TimeMS * 1e-3
 
 
-def _average_imus(rows: dict, instances: tuple) -> list:
-    """Rows (t, gyr, acc) of several instances -> their mean at the timestamps all of them have."""
-    common = set.intersection(*(set(r[0] for r in rows[i]) for i in instances))
-    out = {}
-    for i in instances:
-        for r in rows[i]:
-            if r[0] in common:
-                acc = out.setdefault(r[0], [0.0] * 6)
-                for k in range(6):
-                    acc[k] += r[1 + k] / len(instances)
-    return [(t,) + tuple(v) for t, v in sorted(out.items())]
-
-
 def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -> SensorLog:
     from pymavlink import DFReader
 
@@ -237,12 +224,19 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
                     gnss.append((t_gps, t_gps, m.Spd * math.cos(cog), m.Spd * math.sin(cog), m.VZ))
         except AttributeError:
             continue  # a record whose format lacks the fields (corrupt FMT)
+    imu_rows = {i: np.asarray(r, dtype=float).reshape(-1, 7) for i, r in imu_rows.items()}
+    return _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
+
+
+def _dataflash_log(path, instances, mag_instance, imu_rows: dict, mag, att, sim, gnss, controls) -> SensorLog:
+    """A dataflash log's SensorLog (both readers): the IMU instance asked for, or several averaged at their common
+    timestamps, with the parameters and fixes ``controls`` (time s, event) placed on the IMU rows."""
     if len(instances) == 1:
         imu = imu_rows[instances[0]]
         imu_src = "IMU" + (f" instance {instances[0]}" if instances[0] else "")
     else:
-        missing = [i for i in instances if not imu_rows[i]]
-        imu = [] if missing else _average_imus(imu_rows, instances)
+        missing = [i for i in instances if not len(imu_rows[i])]
+        imu = np.zeros((0, 7)) if missing else _average_imu_arrays(imu_rows, instances)
         imu_src = f"IMU instances {', '.join(map(str, instances))} averaged" + (
             f" (instance {', '.join(map(str, missing))} not in the log)" if missing else "")
     mag_src = "MAG" + (f" instance {mag_instance}" if mag_instance else "")
@@ -449,7 +443,8 @@ def _drop_time_spikes(rows, counter: list, angles: bool = False):
 
 
 def _average_imu_arrays(rows: dict, instances: tuple) -> np.ndarray:
-    """``_average_imus`` on arrays: the mean of several instances at the timestamps all of them have."""
+    """The mean of several IMU instances' rows (t, gyr, acc) at the timestamps all of them have (a timestamp logged
+    twice by one instance counts once)."""
     firsts = []
     for i in instances:
         _, first = np.unique(rows[i][:, 0], return_index=True)
@@ -532,19 +527,7 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
             gnss = np.column_stack([tg, tg, [v * math.cos(a) for v, a in zip(spd, cog)],
                                     [v * math.sin(a) for v, a in zip(spd, cog)], c["VZ"][idx].astype(np.float64)])
             gnss = _drop_time_spikes(gnss, spikes)
-    if len(instances) == 1:
-        imu = imu_rows[instances[0]]
-        imu_src = "IMU" + (f" instance {instances[0]}" if instances[0] else "")
-    else:
-        missing = [i for i in instances if not imu_rows[i].size]
-        imu = np.zeros((0, 7)) if missing else _average_imu_arrays(imu_rows, instances)
-        imu_src = f"IMU instances {', '.join(map(str, instances))} averaged" + (
-            f" (instance {', '.join(map(str, missing))} not in the log)" if missing else "")
-    mag_src = "MAG" + (f" instance {mag_instance}" if mag_instance else "")
-    log = _assemble(path, "dataflash", imu_src, mag_src, imu, mag, att, sim, deg=True, gnss=gnss)
-    ts = np.array([cc[0] for cc in controls], dtype=float)
-    rows = np.searchsorted(log.t_s, ts, side="left") if log.n_imu else np.zeros(len(controls), int)
-    log.controls = sorted(((int(r), cc[1]) for r, cc in zip(rows, controls)), key=lambda rc: rc[0])
+    log = _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
     log.corrupt_bytes = int(df.skipped_bytes)
     log.resyncs = 0
     log.meta = _dataflash_meta(df, all_params)
@@ -672,7 +655,7 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
     log.meta = _tlog_meta(f)
     log.meta["autopilot_estimator"] = _estimator_of(all_params)
     hb = f.messages("HEARTBEAT")
-    if hb.size and n_imu_rows(imu_a):
+    if hb.size and imu_a.shape[0]:
         from .phases import MAV_MODE_FLAG_SAFETY_ARMED, intervals
 
         ap = hb["autopilot"] != 8  # MAV_AUTOPILOT_INVALID: ground stations, companions
@@ -687,10 +670,6 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
         log.secondary = _reference("AHRS2", np.column_stack([a["time_boot_ms"][k[ok]] * 1e-3] + [
             a2[c][ok].astype(np.float64) for c in ("roll", "pitch", "yaw")]), deg=False)
     return log
-
-
-def n_imu_rows(a) -> int:
-    return int(a.shape[0])
 
 
 def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog:

@@ -31,12 +31,10 @@ from .telemetry import TelemetrySink
 
 @dataclass
 class LinkCounters:
-    """What the service saw on its links (the estimator's own counters are ``Session.n`` / ``Estimator.stats``)."""
+    """What the service saw on its links beyond the receive path's own counters (``wire.WireCounters``); the
+    estimator's are ``Session.n`` / ``Estimator.stats``."""
 
-    bad_packets: int = 0
     bad_fields: int = 0  # messages whose fields are non-finite or out of range (``mavmsg.field_problem``)
-    unsigned_rejected: int = 0
-    other_system: int = 0
     link_gaps: int = 0  # the autopilot link silent for longer than silence_report_s
     longest_gap_s: float = 0.0
     link_errors: int = 0
@@ -266,9 +264,10 @@ class LiveService:
                 f"roll {r:.1f}° pitch {p:.1f}° yaw {y:.1f}°, diff to autopilot {diff:.2f}°")
 
     def wire_counts(self) -> tuple[int, int]:
-        """(bad packets, packets from other systems) of the autopilot link."""
+        """(bad packets, packets from other systems) of the autopilot link (the receive path counts them; a CAN
+        source has none)."""
         r = getattr(self.source, "reader", None)
-        return (r.n.bad_packets, r.n.other_system) if r is not None else (self.n.bad_packets, self.n.other_system)
+        return (r.n.bad_packets, r.n.other_system) if r is not None else (0, 0)
 
     def signing_rejected(self) -> int:
         return self.signing.n.rejected() if self.signing is not None else 0

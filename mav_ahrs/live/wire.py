@@ -49,20 +49,13 @@ def scan_packets(buf, n, ids, extras, final, out):
     resyncs = 0
     in_bad = False
     while p < n and k < out.shape[0]:
+        ok = -1
         c = buf[p]
-        if c != 0xFE and c != 0xFD:
-            p += 1
-            skipped += 1
-            if not in_bad:
-                resyncs += 1
-                in_bad = True
-            continue
-        total, hdr, plen, mid, ok = _packet_at(buf[:n], p, ids, extras)
-        if ok == -1 and total == 0 and not final:
-            # maybe incomplete: wait for more bytes if what is there could still be a packet
-            if n - p < 280:
-                break
-        if ok < 1:  # a bad CRC, or an id the dialect does not know (no CRC to check: not taken)
+        if c == 0xFE or c == 0xFD:
+            total, hdr, plen, mid, ok = _packet_at(buf[:n], p, ids, extras)
+            if ok == -1 and total == 0 and not final and n - p < 280:
+                break  # maybe incomplete: wait for more bytes, what is there could still be a packet
+        if ok < 1:  # no magic, a bad CRC, or an id the dialect does not know (no CRC to check: not taken)
             p += 1
             skipped += 1
             if not in_bad:
