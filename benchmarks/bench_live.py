@@ -7,6 +7,12 @@ A pymavlink "autopilot" in this process streams HIGHRES_IMU at --rate to ``mav-a
 --attitude-rate equal to the IMU rate so that every sample is answered) and receives its ATTITUDE_QUATERNION on
 the same socket.  Printed: samples sent / estimated (drops), latency from sending an IMU message to receiving its
 ATTITUDE_QUATERNION (matched by time_boot_ms), p50/p99/max, and the service's CPU time per message.
+
+Beside it, the machine's floor: a bare Python receiver (select + recvfrom, one 60-byte answer per datagram, nothing
+else) fed by the same sender loop at the same rate.  What it costs per datagram is the price of one wake-up, two
+system calls and an answer on this machine (≈ 64 µs on the 2-core Firecracker VM the project is developed on),
+which no work in the service can remove; the service's own share is the difference.  ``--burst K`` sends K
+messages back to back every K periods (as a serial link or a batching autopilot delivers them): one wake-up per K.
 """
 from __future__ import annotations
 
@@ -48,7 +54,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--burst", type=int, default=1, help="messages sent back to back every --burst periods")
+    ap.add_argument("--floor-rx", type=int, default=0, help=argparse.SUPPRESS)  # internal: the bare receiver
+    ap.add_argument("--no-floor", action="store_true", help="skip the bare-receiver floor measurement")
     args = ap.parse_args()
+    if args.floor_rx:
+        return floor_receiver(args.floor_rx, args.seconds + 3)
     p = load_params("xsens_mti")
     p.simulation.imu_rate_hz = p.simulation.mag_rate_hz = args.rate
     sim = simulate_sensors(make_trajectory("high-dynamic", args.seconds + 2, seed=3,
@@ -76,7 +87,7 @@ def main() -> int:
     t0 = time.perf_counter()
     next_hb = t0
     for i in range(n):
-        target = t0 + i * period
+        target = t0 + (i // args.burst) * args.burst * period
         while True:
             now = time.perf_counter()
             while (msg := conn.recv_msg()) is not None:
@@ -117,7 +128,59 @@ def main() -> int:
     print(f"service CPU (after the first {WARM_S:g} s): {(cpu1 - cpu0) / max(n - warm, 1) * 1e6:.1f} µs per IMU "
           f"message ({(cpu1 - cpu0) / meas_wall * 100:.0f} % of one core)")
     print(summary)
+    if not args.no_floor:
+        f = floor(args.rate, args.seconds, args.burst)
+        own = (cpu1 - cpu0) / max(n - warm, 1) * 1e6 - f
+        print(f"floor, a bare Python receiver answering each datagram: {f:.1f} µs per datagram; the service's own "
+              f"share: {own:.1f} µs per IMU message")
     return 0
+
+
+def floor_receiver(port: int, seconds: float) -> int:
+    """The floor's receiver: select + recvfrom until empty, one 60-byte answer per datagram; prints CPU µs each."""
+    import select
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", port))
+    s.setblocking(False)
+    n, n0, c0 = 0, 0, None
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if select.select([s], [], [], 0.005)[0]:
+            while True:
+                try:
+                    d, a = s.recvfrom(65535)
+                except BlockingIOError:
+                    break
+                n += 1
+                s.sendto(d[:60], a)
+        if c0 is None and n >= 1000:
+            c0, n0 = time.process_time(), n
+    print(f"{(time.process_time() - c0) / max(n - n0, 1) * 1e6:.2f}" if c0 is not None else "nan", flush=True)
+    return 0
+
+
+def floor(rate: float, seconds: float, burst: int) -> float:
+    """CPU µs per datagram of the bare receiver, fed as the service is (same loop, same answers read)."""
+    port = free_port()
+    rx = subprocess.Popen([sys.executable, __file__, "--floor-rx", str(port), "--seconds", str(seconds)],
+                          stdout=subprocess.PIPE, text=True)
+    time.sleep(0.5)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.setblocking(False)
+    payload = bytes(range(62))
+    period = 1.0 / rate
+    t0 = time.perf_counter()
+    for i in range(int(seconds * rate)):
+        target = t0 + (i // burst) * burst * period
+        while time.perf_counter() < target:
+            try:
+                tx.recvfrom(65535)
+            except BlockingIOError:
+                pass
+        tx.sendto(payload, ("127.0.0.1", port))
+    out, _ = rx.communicate(timeout=seconds + 10)
+    return float(out.strip() or "nan")
 
 
 if __name__ == "__main__":

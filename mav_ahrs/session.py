@@ -160,10 +160,13 @@ class Session:
         if st < 0:
             self.n.rejected += 1
             return
-        if self.sinks:
-            e = est.estimate()
-            for s in self.sinks:
-                s.on_estimate(e, st)
+        if self.sinks:  # the public estimate is built only when a sink will use it (``due(t_s)``, default always)
+            t = est.time_s
+            due = [s for s in self.sinks if getattr(s, "due", None) is None or s.due(t)]
+            if due:
+                e = est.estimate()
+                for s in due:
+                    s.on_estimate(e, st)
 
     def reboot(self, why: str) -> None:
         """The source restarted: feed what is held, re-align, start a new segment."""

@@ -293,3 +293,79 @@ def test_flood_of_20000_datagrams_per_second(tmp_path):
     assert r["rss_growth_mb"] <= 20, r
     assert r["cpu_after_1s"] <= r["cpu_before"] + 0.15, r
     assert count(r["summary"], "bad packets") > 10000 and count(r["summary"], "from other systems") > 5000
+
+
+def test_own_encoder_packs_what_pymavlink_packs():
+    """encode.Outgoing (ATTITUDE_QUATERNION, NAMED_VALUE_FLOAT) == pymavlink's bytes, unsigned and signed, as the
+    sequence number and signing timestamp move; pymavlink's parser takes them back."""
+    from mav_ahrs.live.encode import attitude_quaternion, named_value_float
+
+    class Sink:
+        def __init__(self):
+            self.out = []
+
+        def write(self, b):
+            self.out.append(bytes(b))
+
+    rng = np.random.default_rng(5)
+    for key in (None, KEY):
+        ours, ref = mav(key, sysid=7, ts=123456789), mav(key, sysid=7, ts=123456789)
+        ours.file, ref.file = Sink(), Sink()
+        for i in range(300):
+            q = rng.normal(size=4) * (i % 3 != 0)  # every third all zero: the truncation of a zero payload
+            w = rng.normal(size=3)
+            tb = int(rng.integers(0, 2 ** 32))
+            attitude_quaternion(tb, q, w).send(ours)
+            ref.send(ref.attitude_quaternion_encode(tb, *map(float, q), *map(float, w), [0.0] * 4))
+            name, v = b"AHRS_GBX"[: 1 + i % 8], float(rng.normal()) * (i % 5 != 0)
+            named_value_float(tb, name, v).send(ours)
+            ref.send(ref.named_value_float_encode(tb, name, v))
+        assert ours.file.out == ref.file.out
+        assert (ours.seq, ours.total_packets_sent, ours.total_bytes_sent) == \
+            (ref.seq, ref.total_packets_sent, ref.total_bytes_sent)
+        parser = mav(key, sysid=9, ts=0)
+        got = [parser.parse_char(bytearray(b)) for b in ours.file.out]
+        assert all(m is not None for m in got)
+        assert {m.get_type() for m in got} == {"ATTITUDE_QUATERNION", "NAMED_VALUE_FLOAT"}
+
+
+def test_single_packet_datagrams_take_the_fast_path_the_scan_agrees_with():
+    """WireReader._single (one whole packet per datagram, checked in Python) accepts a datagram exactly when the
+    compiled scan finds one good packet spanning all of it, with the same header length and id (seeded fuzz)."""
+    from mav_ahrs.live.wire import WireReader, scan_packets
+
+    class Link:
+        pass
+
+    r = WireReader(Link())
+    rng = np.random.default_rng(11)
+    m1 = mav(None)
+    from pymavlink.dialects.v10 import ardupilotmega as m10
+
+    v1 = m10.MAVLink(None, srcSystem=1, srcComponent=1)
+    good = [m1.highres_imu_encode(i, *([0.5] * 9), 1013.0, 0.0, 0.0, 25.0, 0x1FF, 0).pack(m1) for i in range(20)]
+    good += [mav(KEY).heartbeat_encode(2, 3, 0, 0, 4, 3).pack(mav(KEY))]
+    good += [v1.attitude_encode(5, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(v1)]
+    taken = 0
+    rows = np.zeros((64, 5), np.int64)
+    for k in range(3000):
+        d = bytearray(good[k % len(good)])
+        how = k % 5
+        if how == 1:
+            d[int(rng.integers(0, len(d)))] ^= 1 << int(rng.integers(0, 8))
+        elif how == 2:
+            d = d[: int(rng.integers(1, len(d)))]
+        elif how == 3:
+            d = d + good[0]
+        elif how == 4:
+            d = bytearray(rng.integers(0, 256, int(rng.integers(1, 60)), dtype=np.uint8).tobytes()) + d
+        d = bytes(d)
+        one = r._single(d)
+        arr = np.frombuffer(d, np.uint8)
+        n, skipped, _, used = scan_packets(arr, arr.size, r.ids, r.extras, True, rows)
+        whole = n == 1 and rows[0, 0] == 0 and rows[0, 1] == len(d) and skipped == 0
+        assert (one is not None) == whole, (k, how, d.hex())
+        if one is not None:
+            taken += 1
+            assert one == (int(rows[0, 2]), int(rows[0, 3]))
+    assert taken > 600

@@ -23,6 +23,7 @@ from ..params import Params
 from ..session import Session
 from ..vehicle import ARDUPILOT_PARAMS
 from .config import RunConfig
+from .encode import Outgoing
 from .links import open_link, signing_key
 from .protocol import AutopilotProtocol
 from .sources import CanSource, MavlinkSource
@@ -154,10 +155,15 @@ class LiveService:
             self.csv.close()
 
     def send(self, msg) -> None:
+        """To every link: a pymavlink message, or an ``encode.Outgoing`` (the hot messages, packed here)."""
         kind = msg.get_type()
+        own = isinstance(msg, Outgoing)
         for link in self.links:
             try:
-                link.mav.send(msg)
+                if own:
+                    msg.send(link.mav)
+                else:
+                    link.mav.send(msg)
             except OSError:
                 pass  # a ground station that is not there yet (udpout) must not stop the service
         self.n.sent[kind] = self.n.sent.get(kind, 0) + 1

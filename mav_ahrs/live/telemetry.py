@@ -18,6 +18,7 @@ import time
 
 from ..core.quat import quat_conj, quat_from_euler, quat_mul
 from ..io.sinks import MODE_IDS
+from .encode import attitude_quaternion, named_value_float
 from .protocol import MAV_SEVERITY_WARNING, STATUSTEXT_LEN
 
 
@@ -48,6 +49,10 @@ class TelemetrySink:
     def on_reboot(self) -> None:
         self.next_att_t = self.next_nvf_t = -1e18
 
+    def due(self, t_s: float) -> bool:
+        """Will ``on_estimate`` at sensor time ``t_s`` send anything?  (The session builds the estimate only then.)"""
+        return t_s >= self.next_att_t or t_s >= self.next_nvf_t
+
     def on_estimate(self, e, status: int) -> None:
         if not e.aligned:
             return
@@ -61,9 +66,7 @@ class TelemetrySink:
             self.send_values(e)
 
     def send_attitude(self, e) -> None:
-        q, w = e.q_nb, e.rate_rad_s
-        self.send(self.mav.attitude_quaternion_encode(int(round(e.time_s * 1e3)) & 0xFFFFFFFF, *map(float, q),
-                                                      *map(float, w), [0.0, 0.0, 0.0, 0.0]))
+        self.send(attitude_quaternion(int(round(e.time_s * 1e3)), e.q_nb, e.rate_rad_s))
 
     def send_values(self, e) -> None:
         m = self.mav
@@ -79,7 +82,7 @@ class TelemetrySink:
         if self.signing_rejected is not None:
             values.append(("AHRS_SIGRJ", float(self.signing_rejected())))
         for name, v in values:
-            self.send(m.named_value_float_encode(tb, name.encode(), float(v)))
+            self.send(named_value_float(tb, name.encode(), v))
         now = time.monotonic()
         if (math.isfinite(total) and total > self.cfg.warn_threshold_deg
                 and now - self.last_warn_wall >= self.cfg.warn_interval_s):

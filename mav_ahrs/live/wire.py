@@ -31,6 +31,17 @@ import numpy as np
 from ..core._jit import njit
 from ..io.tlogfile import _packet_at, crc_table
 
+try:  # pymavlink's own CRC (X.25 / MCRF4XX) in C; pymavlink depends on fastcrc
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+
+    def _crc16(b: bytes) -> int:
+        return _mcrf4xx(b)
+except ImportError:  # pragma: no cover
+    def _crc16(b: bytes) -> int:
+        from pymavlink.dialects.v20.ardupilotmega import x25crc
+
+        return x25crc(b).crc
+
 MAX_STREAM_BUFFER = 65536  # bytes of a serial/TCP stream held while a packet is incomplete
 MAX_DATAGRAM = 65535
 RELOCK_S = 5.0  # udpin: the autopilot's address may change only after this long without a packet from it
@@ -220,6 +231,7 @@ class WireReader:
         self.decoder = mavlink2.MAVLink(None)  # no key: signatures are checked here, before any state changes
         self.decoder.robust_parsing = True
         self.ids, self.extras = crc_table()
+        self.extra_of = dict(zip(self.ids.tolist(), self.extras.tolist()))
         self.udp = hasattr(link, "udp_server")
         self.server = bool(getattr(link, "udp_server", False))
         self.n = WireCounters()
@@ -253,6 +265,15 @@ class WireReader:
     def read(self, max_packets: int, target: int) -> list:
         out = []
         for data, addr, whole in self._chunks(max_packets):
+            if whole:
+                one = self._single(data)
+                if one is not None:  # the common case: a datagram that is exactly one good packet
+                    got = self._packet(data, one[0], one[1], target, addr)
+                    if got is not None:
+                        out.append((got, addr))
+                    if len(out) >= max_packets:
+                        break
+                    continue
             buf = data if whole else self.pending + data
             arr = np.frombuffer(buf, dtype=np.uint8)
             while True:
@@ -274,6 +295,32 @@ class WireReader:
             if len(out) >= max_packets:
                 break
         return out
+
+    def _single(self, d: bytes):
+        """(header length, msg id) when the datagram ``d`` is exactly one packet with a good CRC, else None (then
+        the compiled scan takes it: garbage, several packets, an unknown id).  Same checks as ``_packet_at``."""
+        n = len(d)
+        if n < 8:
+            return None
+        c = d[0]
+        if c == 0xFD:
+            if n < 12 or d[2] & 0xFE:
+                return None
+            hdr, mid = 10, d[7] | (d[8] << 8) | (d[9] << 16)
+            end = 12 + d[1]
+            total = end + (13 if d[2] & 1 else 0)
+        elif c == 0xFE:
+            hdr, mid = 6, d[5]
+            end = 8 + d[1]
+            total = end
+        else:
+            return None
+        extra = self.extra_of.get(mid)
+        if total != n or extra is None:
+            return None
+        if _crc16(d[1:end - 2] + bytes((extra,))) != d[end - 2] | (d[end - 1] << 8):
+            return None
+        return hdr, mid
 
     def _packet(self, pkt: bytes, hdr: int, mid: int, target: int, addr):
         v2 = pkt[0] == 0xFD
