@@ -97,6 +97,11 @@ class LiveService:
 
         ids, extras = crc_table()
         scan_packets(np.zeros(16, np.uint8), 16, ids, extras, True, np.zeros((4, 5), np.int64))
+        import gc
+
+        gc.collect()
+        gc.freeze()  # the ≈ 80 000 objects of numba, numpy and pymavlink's dialect leave the collector's sight: a full
+        # collection (≈ 57 ms here, a few per minute at 1 kHz) then walks only what the service made since
 
     def open(self) -> None:
         c = self.cfg
