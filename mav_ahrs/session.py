@@ -54,7 +54,8 @@ class Session:
         self.gate_timeout_s = float(gate_timeout_s)
         self.log = log or (lambda s: None)
         self.on_reboot = on_reboot
-        self.vehicle = VehicleSettings()
+        self.vehicle = VehicleSettings(wmm_without_autopilot=not self.expect
+                                       and params.environment.declination_deg == 0.0)
         self.n = SessionCounters()
         self.gate_open = not self.expect
         self.deadline: float | None = None

@@ -6,6 +6,10 @@ One reader of ArduPilot's parameters, shared by the live link, telemetry logs an
 * with ``COMPASS_AUTODEC`` set and COMPASS_DEC 0 (ArduPilot logs 0 before its GPS fix), the declination comes from
   the World Magnetic Model at the first 3-D fix, as the autopilot does;
 * ``AHRS_TRIM_X`` / ``AHRS_TRIM_Y`` (rad) turn the IMU board's attitude into the vehicle's (ArduPilot's ATT).
+
+A source with no autopilot to ask (a CAN bus: ``wmm_without_autopilot``) takes the WMM declination at its first 3-D
+fix as ArduPilot's default (COMPASS_AUTODEC 1) does, unless the params give a declination (non-zero
+``environment.declination_deg``).
 """
 from __future__ import annotations
 
@@ -41,6 +45,7 @@ class VehicleSettings:
     wmm_rad: float | None = None
     notes: list = field(default_factory=list)
     rejected: int = 0  # parameters and fixes ignored: non-finite or outside what ArduPilot accepts
+    wmm_without_autopilot: bool = False  # no autopilot parameters will come: WMM at the first fix (module doc)
 
     def apply(self, ev) -> bool:
         """Take a ParamValue or GpsFix; True if it changes the declination or the trim.  Non-finite and
@@ -70,11 +75,13 @@ class VehicleSettings:
                 self.wmm_rad = wmm_declination_rad(self.fix)
             except Exception as e:  # no ahrs package, or a model error: keep COMPASS_DEC and say so
                 self.wmm_rad = math.nan
-                self.notes.append(f"COMPASS_AUTODEC is set but the declination at the GPS fix could not be "
-                                  f"computed ({e})")
+                self.notes.append(f"the WMM declination at the GPS fix could not be computed ({e}): "
+                                  f"declination stays as it was")
         return (self.declination(), self.trim()) != before
 
     def _wants_wmm(self) -> bool:
+        if self.wmm_without_autopilot and DECLINATION not in self.values and AUTODEC not in self.values:
+            return True
         return self.values.get(AUTODEC, 0.0) != 0.0 and self.values.get(DECLINATION, 0.0) == 0.0
 
     def autodec_pending(self) -> bool:
@@ -88,8 +95,9 @@ class VehicleSettings:
         """(rad, source) or None when the autopilot has not told us."""
         if self._wants_wmm() and self.wmm_rad is not None and math.isfinite(self.wmm_rad):
             f = self.fix
-            return self.wmm_rad, (f"WMM at the first GPS fix {f.lat_deg:.4f}, {f.lon_deg:.4f} (COMPASS_AUTODEC; "
-                                  f"COMPASS_DEC is 0)")
+            why = ("no autopilot to ask, no declination in the params" if AUTODEC not in self.values
+                   else "COMPASS_AUTODEC; COMPASS_DEC is 0")
+            return self.wmm_rad, f"WMM at the first GPS fix {f.lat_deg:.4f}, {f.lon_deg:.4f} ({why})"
         if DECLINATION in self.values:
             return self.values[DECLINATION], "COMPASS_DEC"
         return None

@@ -23,7 +23,8 @@ LOGS = [
     ("high-dynamic", 1003, 120, "high_dynamic.tlog", ["--tlog-imu", "HIGHRES_IMU"]),
     ("low-dynamic", 1004, 40, "low_dynamic_scaled_imu2.tlog", ["--tlog-imu", "SCALED_IMU2", "--params",
                                                                 "ardupilot_sitl"]),
-    # DroneCAN RawIMU + MagneticFieldStrength2 candump log, truth in high_dynamic_dronecan.truth.csv
+    # DroneCAN RawIMU + MagneticFieldStrength2 (IMU node 10) + Fix2 (GNSS node 20) candump log, truth in
+    # high_dynamic_dronecan.truth.csv
     ("high-dynamic", 1005, 20, "high_dynamic_dronecan.log", ["--format", "dronecan"]),
 ]
 

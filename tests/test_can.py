@@ -126,6 +126,63 @@ def test_committed_can_log_and_truth():
     assert "vs truth (truth CSV high_dynamic_dronecan.truth.csv)" in cp.stdout
 
 
+def test_fix2_gives_the_gnss_velocity_and_the_first_fix():
+    """A GNSS node's Fix2 (another node than the IMU's) decodes to the simulated GNSS velocity, one GpsFix at the
+    first 3-D fix; a fix that is not 3-D, or a velocity that is not finite or not physics, is dropped and counted."""
+    import dronecan
+
+    from mav_ahrs.io.can import DroneCanDecoder
+    from mav_ahrs.samples import GnssSample, GpsFix, ImuSample
+    from mav_ahrs.sim.canlog import GNSS_NODE, _message, dronecan_messages
+
+    s = sim(duration=10)
+    dec = DroneCanDecoder()
+    ev = [e for m in dronecan_messages(s) for e in dec.events(m)]
+    g = [e for e in ev if isinstance(e, GnssSample)]
+    fixes = [e for e in ev if isinstance(e, GpsFix)]
+    assert len(g) == s.t_gnss_s.size == dec.stats.gnss
+    assert len(fixes) == 1 and abs(fixes[0].lat_deg + 35.3633) < 0.01 and abs(fixes[0].lon_deg - 149.165) < 0.01
+    np.testing.assert_allclose(np.array([x.vel_ned_m_s for x in g]), s.vel_gnss_n_m_s, atol=1e-4)  # float32
+    assert sum(isinstance(e, ImuSample) for e in ev) == s.t_imu_s.size
+    assert dec.node_id != GNSS_NODE
+
+    import can
+
+    def fix2(status, vel, tid):
+        f = dronecan.uavcan.equipment.gnss.Fix2()
+        f.status, f.ned_velocity = status, vel
+        fr = dronecan.transport.Transfer(transfer_id=tid, source_node_id=GNSS_NODE, payload=f).to_frames()
+        return [_message(can, x.message_id, x.bytes, 5.0 + 0.1 * tid) for x in fr]
+
+    bad = DroneCanDecoder()
+    out = [e for k, (st, v) in enumerate([(2, [1.0, 0, 0]), (3, [float("nan"), 0, 0]), (3, [900.0, 0, 0])])
+           for m in fix2(st, v, k) for e in bad.events(m)]
+    assert out == []
+    assert bad.stats.dropped == {"GNSS without a 3-D fix": 1, "bad GNSS velocity": 2}
+
+
+def test_committed_can_log_is_gnss_aided_through_a_sustained_acceleration():
+    """The committed DroneCAN log's 5 s straight acceleration: with its Fix2 frames the default's δf rows are
+    GNSS-aided and hold the tilt (the accelerometer alone cannot tell that acceleration from tilt); the declination
+    comes from the WMM at the first fix.  Behaviour, not a tuned figure: against the same log without its GNSS."""
+    import dataclasses
+    import math
+
+    from mav_ahrs.io.can import read_can_log
+    from mav_ahrs.params import load_params
+    from mav_ahrs.pipeline import replay_log
+
+    log = read_can_log(ROOT / "sitl_logs" / "high_dynamic_dronecan.log")
+    p = load_params("default")
+    r = replay_log(log, p)
+    r0 = replay_log(dataclasses.replace(log, gnss=None, has_gnss=None, controls=[]), p)
+    assert log.n_gnss > 50 and r.batch.stats["gnss_updates"] > 50
+    assert r.declination_source.startswith("WMM") and abs(math.degrees(r.declination_rad) - 12.8) < 0.5
+    assert r0.declination_source.startswith("params")
+    tilt, tilt0 = r.vs_truth.rms_deg[:2].max(), r0.vs_truth.rms_deg[:2].max()
+    assert tilt < tilt0 / 3, (tilt, tilt0)
+
+
 def test_bad_can_inputs(tmp_path):
     cp = run_cli("replay", tmp_path / "none.log")
     assert cp.returncode == 2 and "not found" in cp.stderr and len(cp.stderr.strip().splitlines()) == 1

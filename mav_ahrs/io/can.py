@@ -1,5 +1,10 @@
-"""CAN IMU input: DroneCAN (RawIMU 1003, MagneticFieldStrength2 1002 / MagneticFieldStrength 1001) and plain fixed
-frames described in YAML; live from any python-can interface, or from candump/ASC/BLF logs.
+"""CAN IMU input: DroneCAN (RawIMU 1003, MagneticFieldStrength2 1002 / MagneticFieldStrength 1001, and a GNSS
+receiver's Fix2 1063) and plain fixed frames described in YAML; live from any python-can interface, or from
+candump/ASC/BLF logs.
+
+A GNSS node's Fix2 (any node: the receiver is not the IMU node) with a 3-D fix gives the NED velocity for the
+``gnss_accel`` rows, stamped on arrival with the latest IMU time (a Fix2 ``timestamp`` is network time, which an
+IMU node's RawIMU clock need not share), and its first position the WMM declination (``vehicle``).
 
 DroneCAN frames are reassembled and decoded with the ``dronecan`` package's own transport and DSDL (multi-frame
 transfers, transfer CRC seeded by the data type signature, toggle bit, transfer id, float16); python-can does the
@@ -15,11 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError, MavAhrsError
-from ..samples import ImuSample, Reference, SensorLog
+from ..samples import GnssSample, GpsFix, ImuSample, Reference, SensorLog
 
 RAW_IMU_DTID = 1003
 MAG2_DTID = 1002
 MAG_DTID = 1001
+FIX2_DTID = 1063
+FIX2_STATUS_3D = 3
+MAX_GNSS_SPEED_M_S = 200.0  # a Fix2 velocity above this is not physics (a damaged or hostile value): dropped
 TRANSFER_TIMEOUT_S = 1.0  # partial transfers older than this are dropped (missing frames)
 
 
@@ -29,6 +37,7 @@ class CanStats:
     transfers: int = 0
     imu: int = 0
     mag: int = 0
+    gnss: int = 0
     dropped: dict = field(default_factory=dict)  # reason -> count
     error_frames: int = 0
     bus_errors: int = 0
@@ -51,8 +60,8 @@ class CanStats:
 
     def describe(self) -> str:
         d = ", ".join(f"{v} {k}" for k, v in sorted(self.dropped.items())) or "none"
-        return (f"{self.frames} CAN frames, {self.transfers} transfers, {self.imu} IMU and {self.mag} magnetometer "
-                f"samples; dropped: {d}; {self.error_frames} error frames, {self.bus_errors} bus errors, "
+        return (f"{self.frames} CAN frames, {self.transfers} transfers, {self.imu} IMU, {self.mag} magnetometer "
+                f"and {self.gnss} GNSS samples; dropped: {d}; {self.error_frames} error frames, {self.bus_errors} bus errors, "
                 f"{self.reopened} reopens")
 
 
@@ -73,6 +82,7 @@ class DroneCanDecoder:
         self.pending_mag: dict = {}  # node -> the latest magnetometer sample not yet attached to an IMU sample
         self.last_tid: dict = {}  # (node, dtid) -> (tid, time)
         self.partial_started: dict = {}  # transfer key -> first frame time
+        self.fix_sent = False  # the first 3-D fix's position was passed on (for the WMM declination)
 
     def _cleanup(self, now: float) -> None:
         old = [k for k, t in self.partial_started.items() if now - t > TRANSFER_TIMEOUT_S]
@@ -84,6 +94,17 @@ class DroneCanDecoder:
                 self.stats.drop("incomplete transfer")
 
     def feed(self, msg) -> ImuSample | None:
+        """The IMU sample a frame completes, or None (other events, ``events``, are dropped here)."""
+        ev = self.events(msg)
+        return next((e for e in ev if isinstance(e, ImuSample)), None)
+
+    def events(self, msg) -> list:
+        """What a frame completes: [] or [ImuSample], or a GNSS fix's [GnssSample] (and, at the first fix,
+        [GpsFix, GnssSample])."""
+        s = self._transfer(msg)
+        return [] if s is None else s if isinstance(s, list) else [s]
+
+    def _transfer(self, msg):
         st = self.stats
         if not st.count_frame(msg):
             return None
@@ -95,10 +116,10 @@ class DroneCanDecoder:
         service = bool(can_id & 0x80)
         src = can_id & 0x7F
         dtid = (can_id >> 8) & 0xFFFF
-        if service or src == 0 or dtid not in (RAW_IMU_DTID, MAG2_DTID, MAG_DTID):
+        if service or src == 0 or dtid not in (RAW_IMU_DTID, MAG2_DTID, MAG_DTID, FIX2_DTID):
             st.drop("unknown id")
             return None
-        if self.node_id and src != self.node_id:
+        if self.node_id and src != self.node_id and dtid != FIX2_DTID:
             st.drop("other node")
             return None
         frame = self.dronecan.transport.Frame(can_id, bytes(msg.data), ts_monotonic=ts, ts_real=ts)
@@ -135,6 +156,8 @@ class DroneCanDecoder:
         self.last_tid[k] = (tr.transfer_id, ts)
         st.transfers += 1
         p = tr.payload
+        if dtid == FIX2_DTID:
+            return self._fix2(p)
         if dtid in (MAG2_DTID, MAG_DTID):
             self.pending_mag[src] = tuple(float(v) for v in p.magnetic_field_ga)
             st.mag += 1
@@ -152,6 +175,28 @@ class DroneCanDecoder:
         st.imu += 1
         mag = self.pending_mag.pop(src, None)
         return ImuSample(int(p.timestamp.usec) * 1e-6, gyr, acc, mag)
+
+
+    def _fix2(self, p):
+        """Fix2 → [GnssSample] with a 3-D fix and a sane velocity (else dropped and counted); the first adds a
+        GpsFix."""
+        st = self.stats
+        if int(p.status) != FIX2_STATUS_3D:
+            st.drop("GNSS without a 3-D fix")
+            return None
+        v = tuple(float(x) for x in p.ned_velocity)
+        if not all(math.isfinite(x) for x in v) or math.hypot(v[0], v[1]) > MAX_GNSS_SPEED_M_S:
+            st.drop("bad GNSS velocity")
+            return None
+        st.gnss += 1
+        out = [GnssSample(v, None)]
+        if not self.fix_sent:
+            lat, lon = int(p.latitude_deg_1e8) * 1e-8, int(p.longitude_deg_1e8) * 1e-8
+            alt = int(p.height_msl_mm) * 1e-3
+            if abs(lat) <= 90 and abs(lon) <= 180 and (lat, lon) != (0.0, 0.0):
+                self.fix_sent = True
+                out.insert(0, GpsFix(lat, lon, alt))
+        return out
 
 
 # ------------------------------------------------------------------------------------------------------ plain
@@ -260,7 +305,23 @@ class PlainDecoder:
         self.values: dict = {}
         self.mag_fresh = False
 
+    def events(self, msg) -> list:
+        """[ImuSample] or [] (a plain profile carries IMU and magnetometer frames only)."""
+        x = self.feed(msg)
+        return [] if x is None else [x]
+
     def feed(self, msg) -> ImuSample | None:
+        """The IMU sample a frame completes, or None (other events, ``events``, are dropped here)."""
+        ev = self.events(msg)
+        return next((e for e in ev if isinstance(e, ImuSample)), None)
+
+    def events(self, msg) -> list:
+        """What a frame completes: [] or [ImuSample], or a GNSS fix's [GnssSample] (and, at the first fix,
+        [GpsFix, GnssSample])."""
+        s = self._transfer(msg)
+        return [] if s is None else s if isinstance(s, list) else [s]
+
+    def _transfer(self, msg):
         st = self.stats
         if not st.count_frame(msg):
             return None
@@ -354,6 +415,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
         raise LogError(f"CAN log {path} is empty (0 bytes): nothing to replay")
     dec = make_decoder(profile, node_id)
     imu, mag_rows, mag = [], [], []
+    gnss_rows, gnss, controls = [], [], []
     bad_lines = 0
     try:
         reader = can.LogReader(str(path))
@@ -368,13 +430,19 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
                 if bad_lines > 10_000:
                     break
                 continue
-            s = dec.feed(msg)
-            if s is None:
-                continue
-            if s.mag_gauss is not None:
-                mag_rows.append(len(imu))  # the sample the decoder attached it to
-                mag.append(s.mag_gauss)
-            imu.append((s.t_s,) + tuple(s.gyr_rad_s) + tuple(s.acc_m_s2))
+            for s in dec.events(msg):
+                if isinstance(s, GnssSample):
+                    if imu:  # stamped with the latest IMU time (module doc), before the next IMU row
+                        gnss_rows.append(len(imu))
+                        gnss.append((imu[-1][0],) + tuple(s.vel_ned_m_s))
+                    continue
+                if isinstance(s, GpsFix):
+                    controls.append((len(imu), s))
+                    continue
+                if s.mag_gauss is not None:
+                    mag_rows.append(len(imu))  # the sample the decoder attached it to
+                    mag.append(s.mag_gauss)
+                imu.append((s.t_s,) + tuple(s.gyr_rad_s) + tuple(s.acc_m_s2))
     except LogError:
         raise
     except Exception as e:
@@ -394,6 +462,14 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     if not has.any():
         raise LogError(f"CAN log {path} has no magnetometer samples for profile {profile}: the heading cannot be "
                        f"observed")
+    g_arr, has_g = None, None
+    if gnss_rows:
+        keep = np.array(gnss_rows) < t.size
+        g_arr = np.full((t.size, 4), np.nan)
+        has_g = np.zeros(t.size, dtype=bool)
+        rows_g = np.array(gnss_rows)[keep]
+        g_arr[rows_g] = np.array(gnss, dtype=float).reshape(-1, 4)[keep]  # the last one of a row wins
+        has_g[rows_g] = True
     truth = None
     tc = Path(truth_csv) if truth_csv else path.with_suffix(".truth.csv")
     if tc.exists():
@@ -402,7 +478,8 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
                           np.radians(np.column_stack([a["roll_deg"], a["pitch_deg"], a["yaw_deg"]])))
     log = SensorLog(path=str(path), kind="can", imu_source=f"{profile} IMU" + (
         f" node {dec.node_id}" if isinstance(dec, DroneCanDecoder) else ""), mag_source=f"{profile} magnetometer",
-        t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=rows, has_mag=has, truth=truth,
+        t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=rows, has_mag=has, gnss=g_arr,
+        has_gnss=has_g, controls=[(min(r, t.size - 1), ev) for r, ev in controls], truth=truth,
         autopilot_params=False)
     if dec.stats.dropped_total or dec.stats.error_frames:
         log.notes.append(f"CAN: {dec.stats.describe()}")

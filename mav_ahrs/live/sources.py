@@ -10,6 +10,7 @@ import time
 
 from ..errors import MavAhrsError
 from ..io.mavmsg import IMU_MESSAGES, events_from_msg, field_problem, imu_sample_from_msg
+from ..samples import ImuSample
 from .links import open_link
 from .protocol import is_autopilot_heartbeat
 
@@ -174,12 +175,11 @@ class CanSource:
                 if st.error_frames % 100 == 1:
                     svc.log(f"CAN error frame on {svc.cfg.can} ({st.error_frames} so far)")
                 continue
-            sample = self.decoder.feed(msg)
-            if sample is not None:
-                if svc.proto.imu_type is None:
+            for ev in self.decoder.events(msg):
+                if svc.proto.imu_type is None and isinstance(ev, ImuSample):
                     svc.proto.imu_type = f"CAN {svc.cfg.can_profile}"
                     svc.log(f"using {svc.proto.imu_type} IMU frames")
-                svc.session.push(sample, now)
+                svc.session.push(ev, now)
 
     def reopen(self) -> None:
         from ..io.can import open_bus

@@ -1,5 +1,6 @@
-"""The simulator on a CAN bus: DroneCAN RawIMU / MagneticFieldStrength2 frames (built with the ``dronecan``
-package's own encoder) or plain-profile frames, as python-can messages, optionally with broken transfers mixed in;
+"""The simulator on a CAN bus: DroneCAN RawIMU / MagneticFieldStrength2 frames from the IMU node and, with GNSS
+in the simulation, Fix2 frames from a GNSS node (built with the ``dronecan`` package's own encoder) or
+plain-profile frames, as python-can messages, optionally with broken transfers mixed in;
 written as candump/ASC/BLF logs with the truth beside them (``<stem>.truth.csv``)."""
 from __future__ import annotations
 
@@ -10,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .logs import BOOT_OFFSET_S
+from .logs import BOOT_OFFSET_S, gnss_rows
 from .sensors import SimData
 
 IMU_NODE = 10
+GNSS_NODE = 20
 IMU_PRIORITY = 20
 
 
@@ -38,7 +40,8 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
                       integrate: bool = True):
     """Yield python-can messages in time order: one RawIMU per IMU sample (timestamp = the sample time on the
     sensor's clock, integrals over the sample interval when ``integrate``), one MagneticFieldStrength2 per
-    magnetometer sample before the IMU sample it belongs to."""
+    magnetometer sample before the IMU sample it belongs to; one Fix2 (3-D fix, NED velocity, position) from
+    node ``GNSS_NODE`` per GNSS report of the simulation, when it arrives (its ``timestamp`` 0: no network time)."""
     import can
     import dronecan
 
@@ -46,13 +49,18 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
     rng = random.Random(seed)
     ahrs = dronecan.uavcan.equipment.ahrs
     mag_idx = dict(zip(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist(), range(sim.t_mag_s.size)))
-    tid_imu = tid_mag = tid_other = 0
+    tid_imu = tid_mag = tid_other = tid_gnss = 0
+    gnss = gnss_rows(sim)
     t0 = sim.t_imu_s[0]
     prev_frames = None
     for i in range(sim.t_imu_s.size):
         t = sim.t_imu_s[i]
         ts = 1_700_000_000.0 + (t - t0)  # the bus's wall clock
         dt = float(sim.t_imu_s[i] - sim.t_imu_s[i - 1]) if i else float(sim.t_imu_s[1] - sim.t_imu_s[0])
+        if i in gnss:
+            for fr in _fix2_frames(dronecan, gnss[i], tid_gnss):
+                yield _message(can, fr.message_id, fr.bytes, ts)
+            tid_gnss = (tid_gnss + 1) % 32
         if i in mag_idx:
             m = ahrs.MagneticFieldStrength2()
             m.sensor_id = 0
@@ -121,6 +129,24 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
                                                   transfer_priority=IMU_PRIORITY).to_frames():
                 yield _message(can, fr.message_id, fr.bytes, ts)
             tid_other = (tid_other + 1) % 32
+
+
+def _fix2_frames(dronecan, row, tid):
+    """The frames of one uavcan.equipment.gnss.Fix2 for a ``logs.gnss_rows`` row (3-D fix)."""
+    import math
+
+    lat, lng, alt, spd, cog_deg, vd = row
+    f = dronecan.uavcan.equipment.gnss.Fix2()
+    f.latitude_deg_1e8 = int(lat) * 10
+    f.longitude_deg_1e8 = int(lng) * 10
+    f.height_msl_mm = f.height_ellipsoid_mm = int(round(alt * 1000.0))
+    c = math.radians(cog_deg)
+    f.ned_velocity = [spd * math.cos(c), spd * math.sin(c), vd]
+    f.sats_used = 12
+    f.status = 3  # STATUS_3D_FIX
+    f.pdop = 1.5
+    return dronecan.transport.Transfer(transfer_id=tid, source_node_id=GNSS_NODE, payload=f,
+                                       transfer_priority=IMU_PRIORITY + 2).to_frames()
 
 
 def plain_messages(sim: SimData, faults: CanFaults | None = None, seed: int = 0):
