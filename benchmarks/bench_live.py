@@ -55,18 +55,21 @@ def main() -> int:
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--burst", type=int, default=1, help="messages sent back to back every --burst periods")
+    ap.add_argument("--attitude-rate", type=float, default=0.0,
+                    help="the service's ATTITUDE_QUATERNION rate, Hz (default: --rate, every sample answered)")
     ap.add_argument("--floor-rx", type=int, default=0, help=argparse.SUPPRESS)  # internal: the bare receiver
+    ap.add_argument("--floor-every", type=int, default=1, help=argparse.SUPPRESS)  # ... answering every k-th
     ap.add_argument("--no-floor", action="store_true", help="skip the bare-receiver floor measurement")
     args = ap.parse_args()
     if args.floor_rx:
-        return floor_receiver(args.floor_rx, args.seconds + 3)
+        return floor_receiver(args.floor_rx, args.seconds + 3, args.floor_every)
     p = load_params("xsens_mti")
     p.simulation.imu_rate_hz = p.simulation.mag_rate_hz = args.rate
     sim = simulate_sensors(make_trajectory("high-dynamic", args.seconds + 2, seed=3,
                                            imu_rate_hz=args.rate), p.simulation, seed=3)
     port = free_port()
     svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}",
-                            "--attitude-rate", str(args.rate), "--imu-rate", str(args.rate), "--duration",
+                            "--attitude-rate", str(args.attitude_rate or args.rate), "--imu-rate", str(args.rate), "--duration",
                             str(args.seconds + 8), "--status-interval", "0", "--declination-timeout", "0.2",
                             "--params", "xsens_mti"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     time.sleep(1.5)
@@ -129,15 +132,17 @@ def main() -> int:
           f"message ({(cpu1 - cpu0) / meas_wall * 100:.0f} % of one core)")
     print(summary)
     if not args.no_floor:
-        f = floor(args.rate, args.seconds, args.burst)
+        every = max(1, int(round(args.rate / (args.attitude_rate or args.rate))))
+        f = floor(args.rate, args.seconds, args.burst, every)
         own = (cpu1 - cpu0) / max(n - warm, 1) * 1e6 - f
-        print(f"floor, a bare Python receiver answering each datagram: {f:.1f} µs per datagram; the service's own "
+        print(f"floor, a bare Python receiver answering every {every}. datagram: {f:.1f} µs per datagram; the service's own "
               f"share: {own:.1f} µs per IMU message")
     return 0
 
 
-def floor_receiver(port: int, seconds: float) -> int:
-    """The floor's receiver: select + recvfrom until empty, one 60-byte answer per datagram; prints CPU µs each."""
+def floor_receiver(port: int, seconds: float, every: int = 1) -> int:
+    """The floor's receiver: select + recvfrom until empty, a 60-byte answer to every ``every``-th datagram; prints
+    CPU µs per datagram."""
     import select
 
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -153,17 +158,19 @@ def floor_receiver(port: int, seconds: float) -> int:
                 except BlockingIOError:
                     break
                 n += 1
-                s.sendto(d[:60], a)
+                if n % every == 0:
+                    s.sendto(d[:60], a)
         if c0 is None and n >= 1000:
             c0, n0 = time.process_time(), n
     print(f"{(time.process_time() - c0) / max(n - n0, 1) * 1e6:.2f}" if c0 is not None else "nan", flush=True)
     return 0
 
 
-def floor(rate: float, seconds: float, burst: int) -> float:
+def floor(rate: float, seconds: float, burst: int, every: int = 1) -> float:
     """CPU µs per datagram of the bare receiver, fed as the service is (same loop, same answers read)."""
     port = free_port()
-    rx = subprocess.Popen([sys.executable, __file__, "--floor-rx", str(port), "--seconds", str(seconds)],
+    rx = subprocess.Popen([sys.executable, __file__, "--floor-rx", str(port), "--seconds", str(seconds),
+                           "--floor-every", str(every)],
                           stdout=subprocess.PIPE, text=True)
     time.sleep(0.5)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -2,7 +2,7 @@
 """Log replay speed and memory: pymavlink's readers against the project's (``io.dataflash``, ``io.tlogfile``), in
 one run on the same files (not a test; prints figures).
 
-    python benchmarks/bench_replay.py [--seconds 600] [--big-gb 1.0] [--repeat 3]
+    python benchmarks/bench_replay.py [--seconds 600] [--big-gb 1.0] [--repeat 3] [--no-damage]
 
 1. **Decoding**, records per second: every record of the file through pymavlink (``DFReader.recv_msg`` /
    ``mavlogfile.recv_msg``) against the fast reader (scan + structured decode of every type for dataflash; the scan
@@ -13,6 +13,8 @@ one run on the same files (not a test; prints figures).
 3. **Memory**: a dataflash log of ``--big-gb`` GB (the simulated log's records repeated with shifted TimeUS) is
    replayed in a child process; peak anonymous memory (``RssAnon`` sampled every 5 ms: the file is mapped, its
    clean pages are the page cache's, not the process's) against the size of the sample and result arrays.
+4. **Damage** (unless ``--no-damage``), the cases of ``tests/test_readers.py`` through both readers: IMU samples
+   kept and time taken (a reader that runs over ``DAMAGE_TIMEOUT_S`` is stopped and says so).
 """
 from __future__ import annotations
 
@@ -150,6 +152,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=600.0, help="length of the simulated 400 Hz log (s)")
     ap.add_argument("--big-gb", type=float, default=1.0, help="size of the memory test's log (GB); 0 skips it")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-damage", action="store_true", help="skip section 4 (pymavlink takes ≈ 30 s there)")
     args = ap.parse_args()
     import numba
     import pymavlink
@@ -200,7 +203,65 @@ def main() -> int:
             print(f"  result arrays          {r['results'] / 1e9:.2f} GB (quaternions and per-sample info)")
             print(f"  peak anonymous memory  {r['peak'] / 1e9:.2f} GB above the warmed-up interpreter "
                   f"({r['peak'] / (r['arrays'] + r['results']):.2f}x the sample + result arrays)")
+        if not args.no_damage:
+            damage(Path(tmp))
     return 0
+
+
+DAMAGE_TIMEOUT_S = 120.0
+DAMAGE_CHILD = """
+import sys, time
+from mav_ahrs.io.mavlog import read_log
+t0 = time.perf_counter()
+log = read_log(sys.argv[1], reader=sys.argv[2])
+print(log.n_imu, time.perf_counter() - t0, log.corrupt_bytes)
+"""
+
+
+def damage(tmp: Path) -> None:
+    """Section 4: the damaged files of tests/test_readers.py, each reader in a child process (bounded)."""
+    hd_bin, hd_tlog = ROOT / "sitl_logs" / "high_dynamic.bin", ROOT / "sitl_logs" / "high_dynamic.tlog"
+    c33 = SHARED / "copter33_log171.bin"
+    cases = []
+    b = bytearray(hd_bin.read_bytes())
+    i = b.index(b"\xa3\x95", len(b) // 3)
+    b[i + 2] = 0xFE  # a type no FMT defines
+    cases.append(("one record's type byte set to an undefined type", hd_bin, bytes(b), ".bin"))
+    rng = np.random.default_rng(2)
+    d = hd_tlog.read_bytes()
+    cases.append(("1.2 MB of random bytes inserted mid-file", hd_tlog, d[: len(d) // 2] + rng.integers(
+        0, 256, 1_200_000, dtype=np.uint8).tobytes() + d[len(d) // 2:], ".tlog"))
+    if c33.exists():
+        b = bytearray(c33.read_bytes())
+        k = 0
+        while True:
+            k = b.index(b"\xa3\x95\x80", k)
+            if b[k + 5:k + 8] == b"IMU\x00"[: 3]:
+                break
+            k += 1
+        b[k + 4] = 0  # the IMU FMT's length byte
+        cases.append(("the IMU FMT's length byte zeroed", c33, bytes(b), ".bin"))
+    print("\n## 4. damaged logs: IMU samples kept (of the undamaged log's), seconds")
+    print(f"{'damage':50s} {'log':21s} {'pymavlink':>28s}   {'fast'}")
+    for label, src, data, suffix in cases:
+        f = tmp / f"damaged{suffix}"
+        f.write_bytes(data)
+        n0 = read_log(src).n_imu
+        row = []
+        for reader in ("pymavlink", "fast"):
+            try:
+                cp = subprocess.run([sys.executable, "-c", DAMAGE_CHILD, str(f), reader], capture_output=True,
+                                    text=True, cwd=ROOT, timeout=DAMAGE_TIMEOUT_S)
+                out = cp.stdout.split()
+                if cp.returncode != 0 or len(out) < 3:
+                    last = (cp.stderr.strip().splitlines() or ["?"])[-1]
+                    row.append("error: " + last.split(": ")[-1][:44])
+                else:
+                    n, sec, skipped = int(out[0]), float(out[1]), int(out[2])
+                    row.append(f"{n} of {n0}, {sec:.2f} s" + (f", {skipped} B skipped" if reader == "fast" else ""))
+            except subprocess.TimeoutExpired:
+                row.append(f"stopped after {DAMAGE_TIMEOUT_S:.0f} s")
+        print(f"{label:50s} {src.name:21s} {row[0]:>28s}   {row[1]}")
 
 
 if __name__ == "__main__":

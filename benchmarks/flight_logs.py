@@ -57,22 +57,39 @@ def read_reference(path, name):
     return _reference(name, rows, deg=True)
 
 
-def compass_vs_reference(log, params) -> float:
-    """RMS (deg) over C33_WINDOW of the tilt-compensated compass heading (eqs. 3-6 with our filter's tilt, plus the
-    session's declination) against the autopilot's yaw: how close any compass-only heading can get to ATT."""
-    from mav_ahrs.core.quat import quat_to_euler, wrap_pi
+def compass_vs_reference(log, params) -> tuple[tuple, tuple]:
+    """(RMS, mean) (deg) over C33_WINDOW of the tilt-compensated compass heading against the autopilot's yaw, the field
+    levelled (a) with our filter's tilt and (b) with ATT's own: how close any compass-only heading can get to ATT.
+    The magnetometer is in the IMU board's frame, so both tilts are the board's (the vehicle's ⊗ the trim, as
+    ``Estimator.set_trim``); the heading is yaw + declination − the levelled field's angle from north."""
+    from mav_ahrs.core.quat import quat_to_dcm, quat_to_euler, wrap_pi
 
     r = replay_log(log, params)
-    e = quat_to_euler(r.batch.q_nb)
-    m = log.mag_gauss
-    cr, sr, cp, sp = np.cos(e[:, 0]), np.sin(e[:, 0]), np.cos(e[:, 1]), np.sin(e[:, 1])
-    hx = m[:, 0] * cp + m[:, 1] * sr * sp + m[:, 2] * cr * sp
-    hy = m[:, 1] * cr - m[:, 2] * sr
-    psi_c = np.arctan2(-hy, hx) + r.declination_rad
     ref = log.autopilot
-    yaw_ref = np.interp(log.t_s, ref.t_s, np.unwrap(ref.euler_rad[:, 2]))
-    k = log.has_mag & (log.t_s >= C33_WINDOW[0]) & (log.t_s < C33_WINDOW[1])
-    return float(np.degrees(np.sqrt(np.mean(wrap_pi(psi_c[k] - yaw_ref[k]) ** 2))))
+    k = log.has_mag & (log.t_s >= C33_WINDOW[0]) & (log.t_s < C33_WINDOW[1]) & r.batch.valid
+    t, m = log.t_s[k], log.mag_gauss[k]
+    tx = log.param("AHRS_TRIM_X") or 0.0
+    ty = log.param("AHRS_TRIM_Y") or 0.0
+    q_trim = quat_from_euler(tx, ty, 0.0)
+    e_ref = np.column_stack([np.interp(t, ref.t_s, np.unwrap(ref.euler_rad[:, j])) for j in range(3)])
+    out = []
+    for q_vehicle in (r.batch.q_nb[k], quat_from_euler(*e_ref.T)):
+        q_board = quat_mul(q_vehicle, np.broadcast_to(q_trim, q_vehicle.shape))
+        mn = np.einsum("nij,nj->ni", quat_to_dcm(q_board), m)
+        psi_c = quat_to_euler(q_board)[:, 2] + r.declination_rad - np.arctan2(mn[:, 1], mn[:, 0])
+        d = np.degrees(wrap_pi(psi_c - e_ref[:, 2]))
+        out.append((float(np.sqrt(np.mean(d ** 2))), float(np.mean(d))))
+    return out[0], out[1]
+
+
+def ekf_body_field_mgauss(path) -> float:
+    """Largest |EKF2 MX/MY/MZ| (mGauss) over C33_WINDOW: the compass offsets Copter 3.3's EKF learned in flight."""
+    from mav_ahrs.io.dataflash import DataflashLog
+
+    f = DataflashLog(path, ["EKF2"])
+    t = f.field("EKF2", "TimeMS") * 1e-3
+    w = (t >= C33_WINDOW[0]) & (t < C33_WINDOW[1])
+    return float(max(np.abs(f.field("EKF2", c)[w]).max() for c in ("MX", "MY", "MZ")))
 
 
 def biquad(x, b, a):
@@ -120,7 +137,11 @@ def main() -> int:
     print(f"  copter33 vs ATT, 80-200 s, IMUs 0,1     {fmt(r33.rms_deg)}")
     print(f"  copter33 vs ATT, IMU 0                  {fmt(r33_0.rms_deg)}")
     print(f"  copter33 DCM (AHR2) vs ATT              {fmt(ahr2.rms_deg)}")
-    print(f"  copter33 compass heading vs ATT yaw     {compass_vs_reference(L33, p):.2f} RMS (tilt from our filter)")
+    ours, theirs = compass_vs_reference(L33, p)
+    print(f"  copter33 compass heading − ATT yaw      RMS {ours[0]:.2f}, mean {ours[1]:+.2f} levelled with our tilt; "
+          f"RMS {theirs[0]:.2f}, mean {theirs[1]:+.2f} with ATT's")
+    print(f"  copter33 EKF body-field states |MX,MY,MZ| ≤ {ekf_body_field_mgauss(c33):.0f} mGauss over 80-200 s "
+          f"(the field is ≈ 620)")
     r47 = replay_log(L47, p)
     print(f"  copter47 vs SIM, IMUs 0,1               {fmt(r47.vs_truth.rms_deg, 3)}")
     print(f"  copter47 vs SIM, IMU 0                  {fmt(replay_log(read_log(c47, 0), p).vs_truth.rms_deg, 3)}")

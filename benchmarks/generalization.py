@@ -16,7 +16,8 @@ Prints (RMS, deg; nothing here is tuned unless it says so):
 3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM).  The
    default's gyro ARW was picked from ARW_CHOICES on these two logs: held out, each log scored with the pick made on
    the other one.
-4. The simulator's committed logs against their truth (held out: no set was tuned on seeds 1001-1003).
+4. The simulator's committed logs against their truth (held out: no set was tuned on seeds 1001-1003); 4b. the
+   committed DroneCAN log with and without its GNSS frames, beside VQF.
 5. With ``--ablation``: each mechanism of the set switched off in turn, on BROAD, the two ArduPilot logs and the
    simulator; and (6.) BROAD decimated to 57 and 29 Hz with and without the rate-aware R, beside VQF.
 """
@@ -228,6 +229,30 @@ def section_sim(params, name):
         print(f"   {stem:14s} " + "   ".join(row))
 
 
+def section_can(params, name):
+    """The committed DroneCAN log (the aircraft scenario's 5 s straight 4 m/s² acceleration, 20 s): with its GNSS
+    node's Fix2 frames, without them, and VQF (no GNSS input) on the same samples, against the truth."""
+    import dataclasses
+
+    from mav_ahrs.broad import enu_to_ned
+    from mav_ahrs.core.quat import quat_to_euler
+    from mav_ahrs.io.can import read_can_log
+
+    log = read_can_log(ROOT / "sitl_logs" / "high_dynamic_dronecan.log")
+    print("4b. sitl_logs/high_dynamic_dronecan.log vs truth: yaw / pitch / roll RMS, deg (held out)")
+    for label, lg in (("with its Fix2 GNSS", log),
+                      ("without GNSS", dataclasses.replace(log, gnss=None, has_gnss=None, controls=[]))):
+        r = replay_log(lg, params).vs_truth.rms_deg
+        print(f"   {name} {label:22s} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+    mag = _hold(np.where(log.has_mag[:, None], log.mag_gauss * 100.0, np.nan))
+    q = enu_to_ned(vqf_quat(log.gyr_rad_s, log.acc_m_s2, mag, 1.0 / float(np.median(np.diff(log.t_s)))))
+    e, tr = quat_to_euler(q), log.truth
+    ref = np.column_stack([np.interp(log.t_s, tr.t_s, np.unwrap(tr.euler_rad[:, k])) for k in range(3)])
+    d = np.degrees(np.remainder(e - ref + np.pi, 2 * np.pi) - np.pi)
+    rms = np.sqrt(np.mean(d ** 2, axis=0))
+    print(f"   VQF (no GNSS input; declination 0)   {rms[2]:.3f} / {rms[1]:.3f} / {rms[0]:.3f}")
+
+
 ABLATION = [  # (label, changes): each mechanism of the default switched off (or, last, an option switched on)
     ("default", {}),
     ("rate-aware R off (R per sample)", {"options.r_reference_rate_hz": 0.0}),
@@ -321,6 +346,7 @@ def main(argv=None) -> int:
         print("1-2. BROAD: no trials under", shared / "data" / "broad")
     section_ardupilot(shared, params, a.params, not a.no_holdout, a.jobs)
     section_sim(params, a.params)
+    section_can(params, a.params)
     if a.ablation:
         section_ablation(paths, shared, params, a.jobs)
         if trials:

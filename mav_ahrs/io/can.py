@@ -65,7 +65,20 @@ class CanStats:
                 f"{self.reopened} reopens")
 
 
-class DroneCanDecoder:
+class _Decoder:
+    """What both decoders offer: ``events(msg)`` (what a frame completes: [] or [ImuSample]; DroneCAN also a GNSS
+    fix's [GnssSample], and at the first fix [GpsFix, GnssSample]) and ``feed(msg)`` (its IMU sample or None);
+    a decoder implements ``_transfer(msg)`` -> an event, a list of them, or None."""
+
+    def feed(self, msg) -> ImuSample | None:
+        return next((e for e in self.events(msg) if isinstance(e, ImuSample)), None)
+
+    def events(self, msg) -> list:
+        s = self._transfer(msg)
+        return [] if s is None else s if isinstance(s, list) else [s]
+
+
+class DroneCanDecoder(_Decoder):
     """Feed python-can messages, get ``ImuSample``s (magnetometer samples attached to the next IMU sample).
 
     ``node_id`` picks the source node (0 = the first node that sends RawIMU); other nodes' IMU/mag traffic is
@@ -92,17 +105,6 @@ class DroneCanDecoder:
                 del self.tm.active_transfers[k]
                 self.tm.active_transfer_timestamps.pop(k, None)
                 self.stats.drop("incomplete transfer")
-
-    def feed(self, msg) -> ImuSample | None:
-        """The IMU sample a frame completes, or None (other events, ``events``, are dropped here)."""
-        ev = self.events(msg)
-        return next((e for e in ev if isinstance(e, ImuSample)), None)
-
-    def events(self, msg) -> list:
-        """What a frame completes: [] or [ImuSample], or a GNSS fix's [GnssSample] (and, at the first fix,
-        [GpsFix, GnssSample])."""
-        s = self._transfer(msg)
-        return [] if s is None else s if isinstance(s, list) else [s]
 
     def _transfer(self, msg):
         st = self.stats
@@ -298,28 +300,12 @@ def load_plain_profile(path) -> PlainProfile:
     return PlainProfile(str(p), fields, frames, groups["gyro"], groups["accel"], groups["mag"], sample_frame, src, tf)
 
 
-class PlainDecoder:
+class PlainDecoder(_Decoder):
     def __init__(self, profile: PlainProfile):
         self.p = profile
         self.stats = CanStats()
         self.values: dict = {}
         self.mag_fresh = False
-
-    def events(self, msg) -> list:
-        """[ImuSample] or [] (a plain profile carries IMU and magnetometer frames only)."""
-        x = self.feed(msg)
-        return [] if x is None else [x]
-
-    def feed(self, msg) -> ImuSample | None:
-        """The IMU sample a frame completes, or None (other events, ``events``, are dropped here)."""
-        ev = self.events(msg)
-        return next((e for e in ev if isinstance(e, ImuSample)), None)
-
-    def events(self, msg) -> list:
-        """What a frame completes: [] or [ImuSample], or a GNSS fix's [GnssSample] (and, at the first fix,
-        [GpsFix, GnssSample])."""
-        s = self._transfer(msg)
-        return [] if s is None else s if isinstance(s, list) else [s]
 
     def _transfer(self, msg):
         st = self.stats
