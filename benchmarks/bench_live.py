@@ -8,7 +8,8 @@ A pymavlink "autopilot" in this process streams HIGHRES_IMU at --rate to ``mav-a
 the same socket.  Printed: samples sent / estimated (drops), latency from sending an IMU message to receiving its
 ATTITUDE_QUATERNION (matched by time_boot_ms), p50/p99/max, and the service's CPU time per message.
 
-Beside it, the machine's floor: a bare Python receiver (select + recvfrom, one 60-byte answer per datagram, nothing
+Then the same path in one process without the wake-ups (``in_process``: a datagram sent, ``pump()`` at once),
+and the machine's floor: a bare Python receiver (select + recvfrom, one 60-byte answer per datagram, nothing
 else) fed by the same sender loop at the same rate.  What it costs per datagram is the price of one wake-up, two
 system calls and an answer on this machine (≈ 64 µs on the 2-core Firecracker VM the project is developed on),
 which no work in the service can remove; the service's own share is the difference.  ``--burst K`` sends K
@@ -131,6 +132,7 @@ def main() -> int:
     print(f"service CPU (after the first {WARM_S:g} s): {(cpu1 - cpu0) / max(n - warm, 1) * 1e6:.1f} µs per IMU "
           f"message ({(cpu1 - cpu0) / meas_wall * 100:.0f} % of one core)")
     print(summary)
+    print(f"in one process, without the wake-ups: {in_process():.1f} µs per IMU message (every sample answered)")
     if not args.no_floor:
         every = max(1, int(round(args.rate / (args.attitude_rate or args.rate))))
         f = floor(args.rate, args.seconds, args.burst, every)
@@ -138,6 +140,47 @@ def main() -> int:
         print(f"floor, a bare Python receiver answering every {every}. datagram: {f:.1f} µs per datagram; the service's own "
               f"share: {own:.1f} µs per IMU message")
     return 0
+
+
+def in_process(n: int = 20000) -> float:
+    """The service's hot path without the wake-ups: a LiveService in this process, each HIGHRES_IMU datagram sent to
+    it and ``pump()`` called at once (receive → decode → session → estimator → ATTITUDE_QUATERNION to every sample,
+    NAMED_VALUE_FLOAT at 5 Hz); the answers are drained outside the timing.  Wall µs per message."""
+    from mav_ahrs.live.config import RunConfig
+    from mav_ahrs.live.service import LiveService
+
+    port = free_port()
+    cfg = RunConfig(master=f"udpin:127.0.0.1:{port}", attitude_rate_hz=1000.0, imu_rate_hz=1000.0,
+                    status_interval_s=0, declination_timeout_s=0.0)
+    svc = LiveService(cfg, load_params("xsens_mti"), log=lambda s: None)
+    svc.open()
+    mu = mavutil()
+    ap = mu.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
+    ap.mav.param_value_send(b"COMPASS_DEC", 0.2234, 9, 1, 0)
+    time.sleep(0.05)
+    svc.source.pump()
+    enc = mu.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    pk = [enc.highres_imu_encode(int(5e6 + i * 1000), 0.01, 0.02, -9.8, 0.001, 0.002, 0.003, 0.2, 0.01, 0.4,
+                                 1013.0, 0, 0, 25.0, 0x1FF, 0).pack(enc) for i in range(n)]
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    spent = 0.0
+    for i, b in enumerate(pk):
+        tx.sendto(b, ("127.0.0.1", port))
+        t0 = time.perf_counter()
+        svc.source.pump()
+        if i >= 2000:  # after the alignment
+            spent += time.perf_counter() - t0
+        while True:
+            try:
+                ap.port.recvfrom(65535)
+            except BlockingIOError:
+                break
+    got = svc.session.n.imu
+    svc.close()
+    if got != n:
+        raise SystemExit(f"in-process: {got} of {n} messages reached the session")
+    return spent / (n - 2000) * 1e6
 
 
 def floor_receiver(port: int, seconds: float, every: int = 1) -> int:
