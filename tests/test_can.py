@@ -335,7 +335,8 @@ def test_live_can_across_processes_with_sim_can():
 
     group = f"239.74.{random.randint(1, 254)}.{random.randint(1, 254)}"
     svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--can", f"udp_multicast:{group}",
-                            "--duration", "7", "--params", "xsens_mti", "--status-interval", "0"], cwd=ROOT,
+                            "--duration", "7", "--params", "xsens_mti", "--status-interval", "0",
+                            "--set", "environment.declination_deg=0"], cwd=ROOT,  # the WMM's at the fix instead
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(2.0)  # the bus is joined at open
@@ -352,3 +353,6 @@ def test_live_can_across_processes_with_sim_can():
     n = int(summary.split(" IMU samples")[0].split()[-1])
     att = int(summary.split(" ATTITUDE_QUATERNION")[0].split()[-1])
     assert n > 1500 and att > 300 and "CAN dronecan" in summary, summary
+    gnss = int(summary.split(" GNSS velocities")[0].split()[-1])  # sim-can's GNSS node (Fix2 at 5 Hz)
+    assert gnss > 50, summary
+    assert "declination 12." in out and "from WMM at the first GPS fix" in out, out[-2000:]
