@@ -104,7 +104,8 @@ class OptionsParams:
 @dataclass
 class EnvironmentParams:
     gravity_m_s2: float = GRAVITY_M_S2  # g in eqs. 1, 17, 25
-    declination_deg: float = 0.0  # magnetic declination, east positive; a log's COMPASS_DEC overrides it
+    declination_deg: float = 0.0  # magnetic declination, deg east positive; a log's COMPASS_DEC overrides it; with no
+    #                               autopilot (CAN) 0 means: the World Magnetic Model's at the first GNSS fix
     earth_rate: bool = False  # include ω_ie in F (eq. 10) and the propagation
     latitude_deg: float = 0.0  # for the earth rate only
 

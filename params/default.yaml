@@ -43,7 +43,7 @@ adaptive:                                 # §3.3.2 on the low-passed specific f
 
 environment:
   gravity_m_s2: 9.80665
-  declination_deg: 0.0                    # ArduPilot logs carry COMPASS_DEC (or AUTODEC + a GPS fix)
+  declination_deg: 0.0                    # ArduPilot: COMPASS_DEC (or AUTODEC + a GPS fix); CAN: 0 = the WMM at a GNSS fix
   earth_rate: false
   latitude_deg: 0.0
 
