@@ -262,6 +262,7 @@ ABLATION = [  # (label, changes): each mechanism of the default switched off (or
     ("bias / scale bounds off", {"sensor.gyro_bias_max_rad_s": 0.0, "sensor.gyro_scale_max": 0.0}),
     ("mag_reject off", {"options.mag_reject": False}),
     ("heading tilt from the accelerometer", {"options.heading_tilt": "accelerometer"}),
+    ("heading row off in high-acc (eq. 27)", {"options.heading_in_high_acc": False}),
     ("α of the raw force (alpha_lowpass off)", {"options.alpha_lowpass": False}),
     ("no low-pass (acc_lowpass_s 0)", {"options.acc_lowpass_s": 0.0, "options.alpha_lowpass": False}),
     ("rest_bias off", {"options.rest_bias": False}),

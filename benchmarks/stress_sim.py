@@ -7,7 +7,8 @@ data nobody tuned it on meets outside the shared files (prints a table; not a te
 Scenarios low-dynamic (cart), high-dynamic (aircraft, coordinated turns) and high-dynamic-ground (car); IMU at
 25 / 100 / 250 / 1000 Hz (the magnetometer at min(rate, 100 Hz)); the simulated gyro's ARW 2e-3 or 1e-2
 rad/s/√Hz; turn-on bias 0.1 or 1 °/s; GNSS velocity at 5 Hz or none.  RMS and max error (roll, pitch, yaw, deg)
-against the truth over the aligned samples, recoveries and bound hits; ``<<<`` marks a maximum above 10°.
+against the truth over the aligned samples, recoveries and bound hits; ``<<<`` marks a maximum above 10°.  Beside
+each row, VQF (its defaults; it takes no GNSS, so its figures are the same with and without) on the same samples.
 """
 from __future__ import annotations
 
@@ -49,7 +50,28 @@ def run(case):
         gv, hg = merge_onto_imu(d.t_imu_s, d.t_gnss_s, np.column_stack([d.t_gnss_s, d.vel_gnss_n_m_s]))
     r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, p, gnss=gv, has_gnss=hg)
     e = np.degrees(np.abs(wrap_pi(quat_to_euler(r.q_nb) - d.euler_true_rad)))[r.valid]
-    return case, np.sqrt(np.mean(e ** 2, axis=0)), e.max(axis=0), r.stats, bool(np.isfinite(r.q_nb).all())
+    return (case, np.sqrt(np.mean(e ** 2, axis=0)), e.max(axis=0), r.stats, bool(np.isfinite(r.q_nb).all()),
+            vqf_rms(d, mag, has, rate, r.valid))
+
+
+def vqf_rms(d, mag, has, rate, valid):
+    """VQF (its defaults, 9D; it takes no GNSS) on the same samples and rows: RMS roll, pitch, yaw (deg), or None
+    without the vqf package."""
+    try:
+        import vqf
+    except ImportError:
+        return None
+    from mav_ahrs.broad import enu_to_ned
+
+    held = np.where(has[:, None], mag, np.nan)
+    for i in range(1, held.shape[0]):  # VQF wants a magnetometer sample with every IMU sample: hold the last one
+        if not has[i]:
+            held[i] = held[i - 1]
+    held = np.nan_to_num(held, nan=0.0) * 100.0  # gauss -> µT
+    q = vqf.VQF(1.0 / rate).updateBatch(np.ascontiguousarray(d.gyr_rad_s), np.ascontiguousarray(d.acc_m_s2),
+                                        np.ascontiguousarray(held))["quat9D"]
+    e = np.degrees(np.abs(wrap_pi(quat_to_euler(enu_to_ned(q)) - d.euler_true_rad)))[valid]
+    return np.sqrt(np.mean(e ** 2, axis=0))
 
 
 def main(argv=None) -> int:
@@ -59,13 +81,15 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args(argv)
     cases = [(a.params, *c, a.seed) for c in itertools.product(SCENARIOS, RATES_HZ, ARW, BIAS_DEG_S, (True, False))]
-    print(f"# params {a.params}, seed {a.seed}: RMS roll / pitch / yaw, max (deg), recoveries, bound hits")
+    print(f"# params {a.params}, seed {a.seed}: RMS roll / pitch / yaw, max (deg), recoveries, bound hits | VQF (its "
+          f"defaults, no GNSS input) RMS roll / pitch / yaw on the same samples")
     with ProcessPoolExecutor(a.jobs) as ex:
-        for (_, scen, rate, arw, bias, gnss, _), rms, mx, st, finite in ex.map(run, cases):
+        for (_, scen, rate, arw, bias, gnss, _), rms, mx, st, finite, v in ex.map(run, cases):
             flag = "  <<<" if mx.max() > 10.0 or not finite else ""
+            peer = f"{v[0]:6.2f} {v[1]:6.2f} {v[2]:7.2f}" if v is not None else "   (no vqf)"
             print(f"{scen:20s} {rate:5.0f} Hz  ARW {arw:.0e}  bias {bias:3.1f}°/s  GNSS {'yes' if gnss else 'no ':3s}  "
                   f"{rms[0]:5.2f} {rms[1]:5.2f} {rms[2]:6.2f}  max {mx.max():5.1f}  "
-                  f"rec {st['recoveries']}  bnd {st['bounded']}{flag}")
+                  f"rec {st['recoveries']}  bnd {st['bounded']} | {peer}{flag}")
     return 0
 
 

@@ -74,6 +74,8 @@ class OptionsParams:
     """Named, documented departures from the paper (all off by default = the paper's filter)."""
 
     heading_tilt: str = "accelerometer"  # tilt that levels the field for ψ_c: accelerometer (eq. 2) | filter
+    heading_in_high_acc: bool = False  # with heading_tilt: filter, keep the heading row in high-acc mode (eq. 23's R,
+    #                                    not eq. 27's Th_L); the paper drops it because eq. 2's tilt is wrong then
     dynamic_scalar: str = "norm"  # α of §3.3.2: norm (eq. 25, | |f| − g |) | residual (|C f − (0, 0, −g)|)
     rest_bias: bool = False  # zero-rate updates of the gyro bias while at rest
     rest_gyro_rad_s: float = 0.03  # rest test: |ω − Ĝ_b| below this
@@ -437,6 +439,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.gs_max = s.gyro_scale_max
     o = p.options
     c.head_tilt = float(HEADING_TILT_SOURCES.index(o.heading_tilt))
+    c.head_hi = 1.0 if o.heading_in_high_acc else 0.0
     c.alpha_mode = float(DYNAMIC_SCALARS.index(o.dynamic_scalar))
     c.rest_bias = 1.0 if o.rest_bias else 0.0
     c.rest_gyr = o.rest_gyro_rad_s

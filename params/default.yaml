@@ -12,6 +12,8 @@
 #   1b and 3). In-sample on BROAD for these three values: 2.24 deg; held out: 2.38 deg.
 # - Noise is measured from the data when the start is still (noise_from_rest): it can raise Q and R, not lower them.
 # - Magnetic disturbance rejection, chi-square gating, recovery and bounded bias/scale are on.
+# - The heading row stays on in high-acc mode (heading_in_high_acc): the paper turns it off there because eq. 2's
+#   accelerometer tilt is wrong under acceleration; levelled with the filter's tilt the compass is still good.
 # Every key carries its unit in its name (see mav_ahrs/params.py for each key's meaning).
 base: paper                     # start from the code's built-in defaults (the paper's filter), not default.yaml
 strategy: liwang2013
@@ -60,6 +62,7 @@ timing:
 
 options:
   heading_tilt: filter                    # level the compass with the filter's tilt, not the raw accelerometer
+  heading_in_high_acc: true               # ... so the heading row stays on in high-acc mode (eq. 23's R, not Th_L)
   dynamic_scalar: residual                # α = |C f − (0, 0, −g)|
   acc_lowpass_s: 2.0                      # δf rows on C f low-passed in the navigation frame (as VQF; grid)
   alpha_lowpass: true                     # α of that low-passed force: rotation-induced accelerations average out

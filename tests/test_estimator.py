@@ -114,6 +114,7 @@ def test_tilt_is_limited_by_the_accelerometer_bias(mti):
 
 
 ALL_OPTIONS = {"options.rest_bias": True, "options.mag_reject": True, "options.acc_lowpass_s": 0.5,
+               "options.heading_in_high_acc": True,
                "options.gnss_accel": True, "options.heading_tilt": "filter", "options.dynamic_scalar": "residual",
                "adaptive.acc_gate_sigma": 5.0, "adaptive.heading_gate_sigma": 5.0, "options.gnss_gate_sigma": 5.0,
                "environment.earth_rate": True, "environment.latitude_deg": -35.0}

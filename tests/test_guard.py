@@ -194,3 +194,32 @@ def test_alpha_of_the_lowpassed_force_ignores_a_rotations_centripetal_accelerati
         assert abs(math.degrees(roll)) < 2.0 and abs(math.degrees(pitch)) < 2.0
     else:
         assert high > 0.9
+
+
+@pytest.mark.parametrize("keep", [True, False])
+def test_the_heading_row_stays_on_in_high_acc_mode_with_heading_in_high_acc(keep):
+    """The turntable of the test above (0.12 m off the axis: 7.7 m/s², so ‖f‖ − g > Th_acc and the recovery does not
+    count it) with α of the raw force (high-acc mode nearly every epoch) and a gyro z bias of 1.1 °/s the filter
+    does not know: with ``heading_in_high_acc`` the compass, levelled with the filter's tilt, keeps the yaw (and
+    the bias estimate moves towards the truth); with eq. 27's heading row off the yaw drifts with the bias."""
+    p = load_params("default").replace(**{"options.alpha_lowpass": False, "options.heading_in_high_acc": keep})
+    est = Estimator(p)
+    t = run(est, 0.0, 3.0)
+    w, r, rate, bias = 8.0, 0.12, 200.0, 0.02
+    modes = []
+    for k in range(int(20 * rate)):
+        tk = t + k / rate
+        yaw = w * (tk - t)
+        c, s = math.cos(yaw), math.sin(yaw)
+        m = np.array([c * FIELD_N[0] + s * FIELD_N[1], -s * FIELD_N[0] + c * FIELD_N[1], FIELD_N[2]])
+        est.update_mag(m)
+        est.update_imu(tk, (0.0, 0.0, w + bias), (-w * w * r, 0.0, -G))
+        modes.append(est.mode)
+    assert sum(mo == "high-acc" for mo in modes[int(5 * rate):]) / len(modes[int(5 * rate):]) > 0.9
+    yaw_err = math.degrees(abs(math.remainder(quat_to_euler(est.quaternion)[2] - w * (tk - t), 2 * math.pi)))
+    if keep:
+        assert yaw_err < 6.0, yaw_err
+        assert est.estimate().gyro_bias_rad_s[2] > 0.2 * bias
+    else:
+        assert yaw_err > 15.0, yaw_err
+    assert est.stats["recoveries"] == 0

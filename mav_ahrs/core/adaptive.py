@@ -32,7 +32,9 @@ def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
     non-acceleration bound √(σx²+σy²+σz²).  Returns the mode.
 
     liwang2013 (AKF_III): α ≤ √(σx²+σy²+σz²): R of eqs. 23–24; ≤ Th_acc: eq. 26 (+kα², +kα², +k(α/g)²);
-      above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS).
+      above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS); with option ``heading_in_high_acc`` and
+      ``heading_tilt: filter`` the heading row keeps eq. 23's compass variance there (the paper drops it because eq. 2's accelerometer tilt, which levels
+      the field, is wrong under acceleration; the filter's own tilt is not).
     wang2004 (AKF_I): the accelerometer rows switched off above Th_acc (R = Th_L), else eqs. 23–24; the heading row
       keeps the static compass variance whatever the dynamics ("heading not considered").
     munguia2011 (AKF_II): additive kα² on the accelerometer rows at every epoch (no bound, no cut-off); heading
@@ -50,6 +52,9 @@ def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
         if alpha > th:
             mode = MODE_HIGH_ACC
             out[0], out[1], out[2] = thl, thl, thl  # eq. 27
+            if co.head_hi != 0.0 and co.head_tilt != 0.0:  # option heading_in_high_acc (with heading_tilt:
+                # filter): an acceleration does not disturb the compass,
+                out[2] = rpsi0  # only eq. 2's levelling; levelled with the filter's tilt, eq. 23's variance
         elif alpha > alpha0:
             mode = MODE_LOW_ACC
             a2 = k * alpha * alpha  # eq. 26

@@ -114,6 +114,7 @@ COEF_FIELDS = [
     # heading row
     ("head_min_horiz", _F),  # minimum horizontal field fraction |H_h|/|H| for a heading update
     ("head_tilt", _F),  # tilt that levels the field: 0 accelerometer (eq. 2), 1 the filter's attitude
+    ("head_hi", _F),  # option heading_in_high_acc: 1 = the heading row stays on in high-acc mode (adaptive.py)
     # innovation gates, σ (0 = off)
     ("acc_gate", _F), ("head_gate", _F), ("gnss_gate", _F),
     # guard.py: recovery after this long rejected (s, 0 = off); bounds of Ĝ_b (rad/s) and Ĝ_s (0 = none)
