@@ -70,7 +70,8 @@ def main() -> int:
                                            imu_rate_hz=args.rate), p.simulation, seed=3)
     port = free_port()
     svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}",
-                            "--attitude-rate", str(args.attitude_rate or args.rate), "--imu-rate", str(args.rate), "--duration",
+                            "--attitude-rate", str(args.attitude_rate or args.rate), "--imu-rate", str(args.rate),
+                            "--duration",
                             str(args.seconds + 8), "--status-interval", "0", "--declination-timeout", "0.2",
                             "--params", "xsens_mti"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     time.sleep(1.5)
@@ -137,8 +138,8 @@ def main() -> int:
         every = max(1, int(round(args.rate / (args.attitude_rate or args.rate))))
         f = floor(args.rate, args.seconds, args.burst, every)
         own = (cpu1 - cpu0) / max(n - warm, 1) * 1e6 - f
-        print(f"floor, a bare Python receiver answering every {every}. datagram: {f:.1f} µs per datagram; the service's own "
-              f"share: {own:.1f} µs per IMU message")
+        print(f"floor, a bare Python receiver answering every {every}. datagram: {f:.1f} µs per datagram; the "
+              f"service's own share: {own:.1f} µs per IMU message")
     return 0
 
 

@@ -33,8 +33,8 @@ def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
 
     liwang2013 (AKF_III): α ≤ √(σx²+σy²+σz²): R of eqs. 23–24; ≤ Th_acc: eq. 26 (+kα², +kα², +k(α/g)²);
       above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS); with option ``heading_in_high_acc`` and
-      ``heading_tilt: filter`` the heading row keeps eq. 23's compass variance there (the paper drops it because eq. 2's accelerometer tilt, which levels
-      the field, is wrong under acceleration; the filter's own tilt is not).
+      ``heading_tilt: filter`` the heading row keeps eq. 23's compass variance there (the paper drops it because
+      eq. 2's accelerometer tilt, which levels the field, is wrong under acceleration; the filter's own is not).
     wang2004 (AKF_I): the accelerometer rows switched off above Th_acc (R = Th_L), else eqs. 23–24; the heading row
       keeps the static compass variance whatever the dynamics ("heading not considered").
     munguia2011 (AKF_II): additive kα² on the accelerometer rows at every epoch (no bound, no cut-off); heading

@@ -61,7 +61,8 @@ class CanStats:
     def describe(self) -> str:
         d = ", ".join(f"{v} {k}" for k, v in sorted(self.dropped.items())) or "none"
         return (f"{self.frames} CAN frames, {self.transfers} transfers, {self.imu} IMU, {self.mag} magnetometer "
-                f"and {self.gnss} GNSS samples; dropped: {d}; {self.error_frames} error frames, {self.bus_errors} bus errors, "
+                f"and {self.gnss} GNSS samples; dropped: {d}; {self.error_frames} error frames, "
+                f"{self.bus_errors} bus errors, "
                 f"{self.reopened} reopens")
 
 

@@ -52,7 +52,8 @@ PERSIST_EVERY_S = 10.0
 
 @njit
 def scan_packets(buf, n, ids, extras, final, out):
-    """CRC-checked packets in ``buf[:n]``: rows (start, total length, header length, msg id, 1) in ``out``.  Returns (rows, bytes skipped, resyncs, bytes consumed).  ``final``: the buffer is a whole
+    """CRC-checked packets in ``buf[:n]``: rows (start, total length, header length, msg id, 1) in ``out``.
+    Returns (rows, bytes skipped, resyncs, bytes consumed).  ``final``: the buffer is a whole
     datagram (an incomplete packet at its end is garbage); else it is kept for more bytes."""
     p = 0
     k = 0
