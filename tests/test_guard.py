@@ -31,6 +31,23 @@ def run(est, t0, seconds, rate=100.0, yaw_rate=0.0, mag_offset=None, gyr_bias=(0
     return t0 + n / rate
 
 
+def turntable(est, t0, w, r, rate, seconds=20.0, gyr_bias_z=0.0):
+    """The board ``r`` m off the axis of a level turntable at ``w`` rad/s for ``seconds``: a centripetal w²r towards
+    the axis (body −x), constant in the body and turning in the navigation frame; the gyro reads w + gyr_bias_z.
+    Returns (the mode of every epoch, the true yaw at the last one)."""
+    modes = []
+    yaw = 0.0
+    for k in range(int(seconds * rate)):
+        tk = t0 + k / rate
+        yaw = w * (tk - t0)
+        c, s = math.cos(yaw), math.sin(yaw)
+        m = np.array([c * FIELD_N[0] + s * FIELD_N[1], -s * FIELD_N[0] + c * FIELD_N[1], FIELD_N[2]])
+        est.update_mag(m)
+        est.update_imu(tk, (0.0, 0.0, w + gyr_bias_z), (-w * w * r, 0.0, -G))
+        modes.append(est.mode)
+    return modes, yaw
+
+
 def true_yaw(t, yaw_rate):
     return math.remainder(yaw_rate * t, 2 * math.pi)
 
@@ -175,17 +192,8 @@ def test_alpha_of_the_lowpassed_force_ignores_a_rotations_centripetal_accelerati
     keeps the δf rows; α of the raw force puts nearly every epoch in high-acc mode (eq. 27)."""
     p = load_params("default").replace(**{"options.alpha_lowpass": lowpassed})
     est = Estimator(p)
-    t = run(est, 0.0, 3.0)
-    w, r, rate = 8.0, 0.1, 200.0
-    modes = []
-    for k in range(int(20 * rate)):
-        tk = t + k / rate
-        yaw = w * (tk - t)
-        c, s = math.cos(yaw), math.sin(yaw)
-        m = np.array([c * FIELD_N[0] + s * FIELD_N[1], -s * FIELD_N[0] + c * FIELD_N[1], FIELD_N[2]])
-        est.update_mag(m)
-        est.update_imu(tk, (0.0, 0.0, w), (-w * w * r, 0.0, -G))  # specific force towards the axis (body −x)
-        modes.append(est.mode)
+    rate = 200.0
+    modes, _ = turntable(est, run(est, 0.0, 3.0), w=8.0, r=0.1, rate=rate)
     late = modes[int(5 * rate):]
     high = sum(mo == "high-acc" for mo in late) / len(late)
     if lowpassed:
@@ -204,19 +212,10 @@ def test_the_heading_row_stays_on_in_high_acc_mode_with_heading_in_high_acc(keep
     the bias estimate moves towards the truth); with eq. 27's heading row off the yaw drifts with the bias."""
     p = load_params("default").replace(**{"options.alpha_lowpass": False, "options.heading_in_high_acc": keep})
     est = Estimator(p)
-    t = run(est, 0.0, 3.0)
-    w, r, rate, bias = 8.0, 0.12, 200.0, 0.02
-    modes = []
-    for k in range(int(20 * rate)):
-        tk = t + k / rate
-        yaw = w * (tk - t)
-        c, s = math.cos(yaw), math.sin(yaw)
-        m = np.array([c * FIELD_N[0] + s * FIELD_N[1], -s * FIELD_N[0] + c * FIELD_N[1], FIELD_N[2]])
-        est.update_mag(m)
-        est.update_imu(tk, (0.0, 0.0, w + bias), (-w * w * r, 0.0, -G))
-        modes.append(est.mode)
+    w, rate, bias = 8.0, 200.0, 0.02
+    modes, yaw = turntable(est, run(est, 0.0, 3.0), w=w, r=0.12, rate=rate, gyr_bias_z=bias)
     assert sum(mo == "high-acc" for mo in modes[int(5 * rate):]) / len(modes[int(5 * rate):]) > 0.9
-    yaw_err = math.degrees(abs(math.remainder(quat_to_euler(est.quaternion)[2] - w * (tk - t), 2 * math.pi)))
+    yaw_err = math.degrees(abs(math.remainder(quat_to_euler(est.quaternion)[2] - yaw, 2 * math.pi)))
     if keep:
         assert yaw_err < 6.0, yaw_err
         assert est.estimate().gyro_bias_rad_s[2] > 0.2 * bias
