@@ -33,22 +33,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from mav_ahrs.broad import broad_rmse, find_trials, load_trial, ned_to_enu, run_mav_ahrs  # noqa: E402
+from mav_ahrs.broad import (broad_rmse, find_trials, load_trial, ned_to_enu, run_mav_ahrs, vqf_quat,  # noqa: E402
+                            vqf_quat_held)
 from mav_ahrs.params import load_params  # noqa: E402
 from mav_ahrs.pipeline import replay_log  # noqa: E402
 
 STREAM_TRIAL = "07_undisturbed_fast_rotation_B"
 C33_WINDOW = (80.0, 200.0)
-
-
-def vqf_quat(gyr, acc, mag_ut, rate_hz):
-    """VQF (its defaults) on samples: (N, 4) body -> ENU; magnetometer rows that are NaN are left out."""
-    import vqf
-
-    v = vqf.VQF(1.0 / rate_hz)
-    gyr, acc = np.ascontiguousarray(gyr, float), np.ascontiguousarray(acc, float)
-    mag = np.ascontiguousarray(np.nan_to_num(mag_ut, nan=0.0), float)
-    return v.updateBatch(gyr, acc, mag)["quat9D"]
 
 
 def fmt3(s) -> str:
@@ -160,19 +151,8 @@ def section_streams(trials, params):
                 continue
             r = replay_log(log, params)
             ours = broad_rmse(ned_to_enu(r.batch.q_nb), tr)
-            mag_ut = np.where(log.has_mag[:, None], log.mag_gauss * 100.0, np.nan)
-            mag_ut = _hold(mag_ut)
-            peer = broad_rmse(vqf_quat(log.gyr_rad_s, log.acc_m_s2, mag_ut, tr.rate_hz), tr)
+            peer = broad_rmse(vqf_quat_held(log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag, tr.rate_hz), tr)
             print(f"   {label:40s} mav-ahrs {fmt3(ours)}   VQF {fmt3(peer)}")
-
-
-def _hold(mag):
-    """Hold the last magnetometer sample (VQF wants one per IMU sample)."""
-    out = mag.copy()
-    for i in range(1, out.shape[0]):
-        if not np.isfinite(out[i]).all():
-            out[i] = out[i - 1]
-    return out
 
 
 def section_ardupilot(shared, params, name, holdout, jobs):
@@ -235,7 +215,7 @@ def section_can(params, name):
     import dataclasses
 
     from mav_ahrs.broad import enu_to_ned
-    from mav_ahrs.core.quat import quat_to_euler
+    from mav_ahrs.evaluate import score
     from mav_ahrs.io.can import read_can_log
 
     log = read_can_log(ROOT / "sitl_logs" / "high_dynamic_dronecan.log")
@@ -244,12 +224,9 @@ def section_can(params, name):
                       ("without GNSS", dataclasses.replace(log, gnss=None, has_gnss=None, controls=[]))):
         r = replay_log(lg, params).vs_truth.rms_deg
         print(f"   {name} {label:22s} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
-    mag = _hold(np.where(log.has_mag[:, None], log.mag_gauss * 100.0, np.nan))
-    q = enu_to_ned(vqf_quat(log.gyr_rad_s, log.acc_m_s2, mag, 1.0 / float(np.median(np.diff(log.t_s)))))
-    e, tr = quat_to_euler(q), log.truth
-    ref = np.column_stack([np.interp(log.t_s, tr.t_s, np.unwrap(tr.euler_rad[:, k])) for k in range(3)])
-    d = np.degrees(np.remainder(e - ref + np.pi, 2 * np.pi) - np.pi)
-    rms = np.sqrt(np.mean(d ** 2, axis=0))
+    q = enu_to_ned(vqf_quat_held(log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag,
+                                 1.0 / float(np.median(np.diff(log.t_s)))))
+    rms = score(log.t_s, q, np.ones(log.n_imu, bool), log.truth.name, log.truth.t_s, log.truth.euler_rad).rms_deg
     print(f"   VQF (no GNSS input; declination 0)   {rms[2]:.3f} / {rms[1]:.3f} / {rms[0]:.3f}")
 
 

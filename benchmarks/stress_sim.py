@@ -49,28 +49,26 @@ def run(case):
     if gnss and d.t_gnss_s is not None and d.t_gnss_s.size:
         gv, hg = merge_onto_imu(d.t_imu_s, d.t_gnss_s, np.column_stack([d.t_gnss_s, d.vel_gnss_n_m_s]))
     r = estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, p, gnss=gv, has_gnss=hg)
-    e = np.degrees(np.abs(wrap_pi(quat_to_euler(r.q_nb) - d.euler_true_rad)))[r.valid]
+    e = abs_error_deg(r.q_nb, d, r.valid)
     return (case, np.sqrt(np.mean(e ** 2, axis=0)), e.max(axis=0), r.stats, bool(np.isfinite(r.q_nb).all()),
             vqf_rms(d, mag, has, rate, r.valid))
+
+
+def abs_error_deg(q_nb, d, valid):
+    """|roll, pitch, yaw error| (deg) of body -> NED quaternions against the simulation's truth, on ``valid`` rows."""
+    return np.degrees(np.abs(wrap_pi(quat_to_euler(q_nb) - d.euler_true_rad)))[valid]
 
 
 def vqf_rms(d, mag, has, rate, valid):
     """VQF (its defaults, 9D; it takes no GNSS) on the same samples and rows: RMS roll, pitch, yaw (deg), or None
     without the vqf package."""
-    try:
-        import vqf
-    except ImportError:
-        return None
-    from mav_ahrs.broad import enu_to_ned
+    import importlib.util
 
-    held = np.where(has[:, None], mag, np.nan)
-    for i in range(1, held.shape[0]):  # VQF wants a magnetometer sample with every IMU sample: hold the last one
-        if not has[i]:
-            held[i] = held[i - 1]
-    held = np.nan_to_num(held, nan=0.0) * 100.0  # gauss -> µT
-    q = vqf.VQF(1.0 / rate).updateBatch(np.ascontiguousarray(d.gyr_rad_s), np.ascontiguousarray(d.acc_m_s2),
-                                        np.ascontiguousarray(held))["quat9D"]
-    e = np.degrees(np.abs(wrap_pi(quat_to_euler(enu_to_ned(q)) - d.euler_true_rad)))[valid]
+    if importlib.util.find_spec("vqf") is None:
+        return None
+    from mav_ahrs.broad import enu_to_ned, vqf_quat_held
+
+    e = abs_error_deg(enu_to_ned(vqf_quat_held(d.gyr_rad_s, d.acc_m_s2, mag, has, rate)), d, valid)
     return np.sqrt(np.mean(e ** 2, axis=0))
 
 

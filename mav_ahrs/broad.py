@@ -212,6 +212,33 @@ def run_peer(name: str, trial: Trial) -> np.ndarray:
     raise MavAhrsError(f"unknown peer '{name}' (one of {', '.join(PEERS)})")
 
 
+def hold_last(rows: np.ndarray) -> np.ndarray:
+    """Rows that are not finite take the previous row (VQF wants a magnetometer sample with every IMU sample); rows
+    before the first finite one stay NaN."""
+    out = np.array(rows, float, copy=True)
+    for i in range(1, out.shape[0]):
+        if not np.isfinite(out[i]).all():
+            out[i] = out[i - 1]
+    return out
+
+
+def vqf_quat(gyr_rad_s, acc_m_s2, mag_ut, rate_hz) -> np.ndarray:
+    """VQF (its defaults, 9D) on samples: (N, 4) body -> ENU; magnetometer rows that are NaN are left out (VQF skips
+    a zero field)."""
+    import vqf
+
+    gyr, acc = np.ascontiguousarray(gyr_rad_s, float), np.ascontiguousarray(acc_m_s2, float)
+    mag = np.ascontiguousarray(np.nan_to_num(mag_ut, nan=0.0), float)
+    return vqf.VQF(1.0 / rate_hz).updateBatch(gyr, acc, mag)["quat9D"]
+
+
+def vqf_quat_held(gyr_rad_s, acc_m_s2, mag_gauss, has_mag, rate_hz) -> np.ndarray:
+    """``vqf_quat`` on IMU rows whose magnetometer arrives on some rows only (``has_mag``; gauss): each IMU row gets
+    the latest magnetometer sample, as the estimator sees it."""
+    return vqf_quat(gyr_rad_s, acc_m_s2, hold_last(np.where(np.asarray(has_mag)[:, None], mag_gauss * 100.0,
+                                                            np.nan)), rate_hz)
+
+
 # NWU -> ENU: E = -W, N = N, U = U  => rotation of +90° about U
 Q_ENU_NWU = np.array([math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
 
