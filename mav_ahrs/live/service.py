@@ -294,12 +294,13 @@ class LiveService:
     def summary_line(self) -> str:
         n, sn = self.n, self.session.n
         st = self.est.stats
+        bad_packets, other_systems = self.wire_counts()
         sent = ", ".join(f"{v} {k}" for k, v in sorted(n.sent.items()))
         return (f"stopped ({self.stop_reason}): {sn.imu} IMU samples ({self.proto.imu_type or 'none'}), "
                 f"sent {sent or 'nothing'}; skipped {st['skipped_nonfinite']} non-finite, "
                 f"{st['skipped_saturated']} saturated, {st['skipped_time']} out-of-order samples; "
-                f"{self.wire_counts()[0]} bad packets, {n.bad_fields + self.session.vehicle.rejected} bad fields, "
-                f"{self.signing_summary()}, {self.wire_counts()[1]} from other "
+                f"{bad_packets} bad packets, {n.bad_fields + self.session.vehicle.rejected} bad fields, "
+                f"{self.signing_summary()}, {other_systems} from other "
                 f"systems; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
                 f"{st['imu_gaps']} IMU time jumps, "
                 f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used), "

@@ -126,12 +126,7 @@ class MavlinkSource:
         if svc.signing is not None:
             m.mav.signing.timestamp = svc.signing.outgoing_timestamp()
         svc.links[0] = m
-        from .wire import WireReader
-
-        old = self.reader
-        self.reader = WireReader(m, svc.signing)
-        self.reader.n = old.n  # the counters run on
-        self.reader.locked_addr, self.reader.locked_seen = old.locked_addr, old.locked_seen
+        self.reader.attach(m)
         svc.set_encoder(m.mav)
         svc.log(f"autopilot link {c.master} open again")
         if svc.proto.target_system:

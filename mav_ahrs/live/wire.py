@@ -227,20 +227,25 @@ class WireReader:
     def __init__(self, link, signing: SigningCheck | None = None):
         from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-        self.link = link
         self.signing = signing
         self.decoder = mavlink2.MAVLink(None)  # no key: signatures are checked here, before any state changes
         self.decoder.robust_parsing = True
         self.ids, self.extras = crc_table()
         self.extra_of = dict(zip(self.ids.tolist(), self.extras.tolist()))
-        self.udp = hasattr(link, "udp_server")
-        self.server = bool(getattr(link, "udp_server", False))
         self.n = WireCounters()
         self.rows = np.zeros((512, 5), dtype=np.int64)
-        self.pending = b""
         self.locked_addr = None
         self.locked_seen = 0.0
         self.fast = _fast_layouts()
+        self.attach(link)
+
+    def attach(self, link) -> None:
+        """Read from ``link`` (at start, and after the link was reopened): the counters and the reply lock carry
+        on; a stream's partial packet does not."""
+        self.link = link
+        self.udp = hasattr(link, "udp_server")
+        self.server = bool(getattr(link, "udp_server", False))
+        self.pending = b""
         if self.server:
             link.clients.clear()
 
