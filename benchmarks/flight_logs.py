@@ -156,14 +156,15 @@ def main() -> int:
     no_trim.controls = [(r, ev) for r, ev in L33.controls if getattr(ev, "name", "") not in ("AHRS_TRIM_X", "AHRS_TRIM_Y")]
     rows = [("default", {}), ("gnss_accel: false", {"options.gnss_accel": False}), ("AHRS_TRIM ignored", None),
             ("dynamic_scalar: norm", {"options.dynamic_scalar": "norm"}),
-            ("rest_bias: false", {"options.rest_bias": False}), ("heading_tilt: filter", {"options.heading_tilt": "filter"})]
+            ("rest_bias: false", {"options.rest_bias": False}),
+            ("no compass noise from the EKF", {"options.compass_noise_from_autopilot": False})]
     for name, change in rows:
         if change is None:
             a33, a47 = replay_log(no_trim, p, C33_WINDOW).vs_autopilot, r47.vs_truth
         else:
             q = p.replace(**change)
             a33, a47 = replay_log(L33, q, C33_WINDOW).vs_autopilot, replay_log(L47, q).vs_truth
-        print(f"  {name:24s} {fmt(a33.rms_deg)} | {fmt(a47.rms_deg, 3)}")
+        print(f"  {name:30s} {fmt(a33.rms_deg)} | {fmt(a47.rms_deg, 3)}")
 
     print("3. copter47 roll RMS, deg (logged gyro at 25 Hz)")
     fs = 25.0

@@ -240,6 +240,8 @@ ABLATION = [  # (label, changes): each mechanism of the default switched off (or
     ("mag_reject off", {"options.mag_reject": False}),
     ("heading tilt from the accelerometer", {"options.heading_tilt": "accelerometer"}),
     ("heading row off in high-acc (eq. 27)", {"options.heading_in_high_acc": False}),
+    ("heading σ per sample (heading_rate_aware off)", {"options.heading_rate_aware": False}),
+    ("no compass noise from the autopilot", {"options.compass_noise_from_autopilot": False}),
     ("α of the raw force (alpha_lowpass off)", {"options.alpha_lowpass": False}),
     ("no low-pass (acc_lowpass_s 0)", {"options.acc_lowpass_s": 0.0, "options.alpha_lowpass": False}),
     ("rest_bias off", {"options.rest_bias": False}),
@@ -277,7 +279,7 @@ def section_ablation(paths, shared, params, jobs):
             res = list(ex.map(_ablation_job, work))
         b = np.mean(res[:len(paths)]) if paths else float("nan")
         rest = "  ".join(f"{r[2]:.2f}/{r[1]:.2f}/{r[0]:.2f}" for r in res[len(paths):])
-        print(f"   {label:40s} {b:5.2f} | {rest}")
+        print(f"   {label:46s} {b:5.2f} | {rest}")
 
 
 def _decimated(tr, k):

@@ -107,6 +107,15 @@ class Estimator:
         """Use this magnetic declination (east positive) from now on, e.g. the autopilot's COMPASS_DEC."""
         self.coef.decl[0] = float(declination_rad)
 
+    def set_compass_noise(self, gauss: float) -> None:
+        """Per-axis magnetometer noise σ (gauss, e.g. the autopilot's EK3_MAG_M_NSE) for the heading row from now on:
+        σ_ψ = atan(σ / |H_h|) per magnetometer sample (``sensor.compass_noise_gauss``; 0 = compass_std_deg)."""
+        self.coef.mag_noise[0] = float(gauss)
+
+    @property
+    def compass_noise_gauss(self) -> float:
+        return float(self.coef.mag_noise[0])
+
     def set_trim(self, roll_rad: float, pitch_rad: float) -> None:
         """Board → vehicle trim (ArduPilot AHRS_TRIM_X/Y, rad).  The filter runs in the IMU board's frame; every
         output (``estimate``, batch ``q_nb``) is the vehicle body's attitude q_board ⊗ q_trim⁻¹, like ArduPilot's

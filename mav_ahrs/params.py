@@ -44,6 +44,9 @@ class SensorParams:
     gyro_scale_init: float = 0.005  # 1σ initial scale-factor error (dimensionless) -> P0
     acc_std_m_s2: list = field(default_factory=lambda: [0.02, 0.02, 0.02])  # per-sample σ of f^b x,y,z (eq. 24)
     compass_std_deg: float = 0.5  # σ of the compass heading (eq. 23)
+    compass_noise_gauss: float = 0.0  # per-axis magnetometer noise σ, gauss: when > 0 the heading row's σ is
+    #   atan(σ / |H_h|) per sample (H_h the sample's levelled horizontal field) instead of compass_std_deg; with
+    #   options.compass_noise_from_autopilot an autopilot's EK3_MAG_M_NSE (EK2_MAG_NOISE, EKF_MAG_NOISE) replaces it
     gyro_range_rad_s: float = 34.9  # |ω| at or above this is a saturated sample (2000 °/s)
     acc_range_m_s2: float = 156.9  # |f| at or above this is a saturated sample (16 g)
     mag_norm_min_gauss: float = 0.05  # magnetometer samples outside [min, max] are rejected
@@ -74,6 +77,10 @@ class OptionsParams:
     """Named, documented departures from the paper (all off by default = the paper's filter)."""
 
     heading_tilt: str = "accelerometer"  # tilt that levels the field for ψ_c: accelerometer (eq. 2) | filter
+    heading_rate_aware: bool = False  # with r_reference_rate_hz, the heading row's compass_std_deg is per sample at
+    #   the reference rate too (R × Δt_ref / Δt_mag; ratescale.py); not for a σ from compass_noise_gauss
+    compass_noise_from_autopilot: bool = False  # the autopilot's EKF magnetometer noise (vehicle.py) sets
+    #   sensor.compass_noise_gauss when the source carries it
     heading_in_high_acc: bool = False  # with heading_tilt: filter, keep the heading row in high-acc mode (eq. 23's R,
     #                                    not eq. 27's Th_L); the paper drops it because eq. 2's tilt is wrong then
     dynamic_scalar: str = "norm"  # α of §3.3.2: norm (eq. 25, | |f| − g |) | residual (|C f − (0, 0, −g)|)
@@ -210,6 +217,7 @@ RANGES = {
     "sensor.gyro_range_rad_s": (0.1, 1e3),
     "sensor.acc_range_m_s2": (10.0, 1e4),
     "sensor.mag_norm_max_gauss": (1e-3, 100.0),
+    "sensor.compass_noise_gauss": (0.0, 1.0),
     "adaptive.th_large": (1.0, 1e12),
     "adaptive.k": (0.0, 1e9),
     "adaptive.recovery_s": (0.0, 3600.0),
@@ -413,6 +421,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.th_acc = a.th_acc_m_s2
     c.th_l = a.th_large
     c.decl = e.declination_deg * d2r
+    c.mag_noise = s.compass_noise_gauss
     if e.earth_rate:
         omega = 7.292115e-5  # rad/s
         lat = e.latitude_deg * d2r
@@ -440,6 +449,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     o = p.options
     c.head_tilt = float(HEADING_TILT_SOURCES.index(o.heading_tilt))
     c.head_hi = 1.0 if o.heading_in_high_acc else 0.0
+    c.head_rate = 1.0 if o.heading_rate_aware else 0.0
     c.alpha_mode = float(DYNAMIC_SCALARS.index(o.dynamic_scalar))
     c.rest_bias = 1.0 if o.rest_bias else 0.0
     c.rest_gyr = o.rest_gyro_rad_s

@@ -109,6 +109,10 @@ class Session:
             self.est.set_trim(*t)
             self.log(f"vehicle trim roll {math.degrees(t[0]):.2f}°, pitch {math.degrees(t[1]):.2f}° from "
                      f"AHRS_TRIM_X/Y")
+        n = self.vehicle.compass_noise()
+        if n is not None and self.params.options.compass_noise_from_autopilot and n[0] != self.est.compass_noise_gauss:
+            self.est.set_compass_noise(n[0])
+            self.log(f"compass noise {n[0]:g} gauss from {n[1]}")
         for note in self.vehicle.notes:
             self.log(note)
         self.vehicle.notes.clear()

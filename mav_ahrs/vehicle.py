@@ -1,11 +1,15 @@
-"""What the autopilot tells us about the vehicle: declination and board→vehicle trim.
+"""What the autopilot tells us about the vehicle: declination, board→vehicle trim and its compass noise.
 
 One reader of ArduPilot's parameters, shared by the live link, telemetry logs and dataflash logs:
 
 * ``COMPASS_DEC`` (rad, east positive) is the declination;
 * with ``COMPASS_AUTODEC`` set and COMPASS_DEC 0 (ArduPilot logs 0 before its GPS fix), the declination comes from
   the World Magnetic Model at the first 3-D fix, as the autopilot does;
-* ``AHRS_TRIM_X`` / ``AHRS_TRIM_Y`` (rad) turn the IMU board's attitude into the vehicle's (ArduPilot's ATT).
+* ``AHRS_TRIM_X`` / ``AHRS_TRIM_Y`` (rad) turn the IMU board's attitude into the vehicle's (ArduPilot's ATT);
+* the magnetometer noise its EKF fuses the compass with (gauss per axis: ``EK3_MAG_M_NSE``, ``EK2_MAG_NOISE``, or
+  Copter 3.3's ``EKF_MAG_NOISE``; the one of ``AHRS_EKF_TYPE`` first) sizes the heading row with option
+  ``compass_noise_from_autopilot``: the vehicle's integrator set it for this airframe's motors and wiring.  The
+  session does not wait for it (an autopilot without that EKF has none); it applies when it arrives.
 
 A source with no autopilot to ask (a CAN bus: ``wmm_without_autopilot``) takes the WMM declination at its first 3-D
 fix as ArduPilot's default (COMPASS_AUTODEC 1) does, unless the params give a declination (non-zero
@@ -23,10 +27,15 @@ AUTODEC = "COMPASS_AUTODEC"
 TRIM_X = "AHRS_TRIM_X"
 TRIM_Y = "AHRS_TRIM_Y"
 ARDUPILOT_PARAMS = (DECLINATION, AUTODEC, TRIM_X, TRIM_Y)  # what the session waits for from an ArduPilot
+EKF_TYPE = "AHRS_EKF_TYPE"
+MAG_NOISE = {3: "EK3_MAG_M_NSE", 2: "EK2_MAG_NOISE", 1: "EKF_MAG_NOISE"}  # AHRS_EKF_TYPE -> its compass noise, gauss
+# every parameter the sources read and pass on; the live link asks for them in this order, and an autopilot answers
+# in order: the ones not waited for first, so that they are known when the gate opens
+VEHICLE_PARAMS = (EKF_TYPE, *MAG_NOISE.values()) + ARDUPILOT_PARAMS
 # the values ArduPilot itself accepts (COMPASS_DEC ±π rad; AHRS_TRIM_X/Y ±10°; AUTODEC 0/1): anything else in a
 # PARAM_VALUE or PARM record is a damaged or hostile value and is ignored (and counted)
 PARAM_RANGES = {DECLINATION: (-math.pi, math.pi), AUTODEC: (0.0, 1.0), TRIM_X: (-0.1746, 0.1746),
-                TRIM_Y: (-0.1746, 0.1746)}
+                TRIM_Y: (-0.1746, 0.1746), EKF_TYPE: (0.0, 11.0), **{n: (0.01, 0.5) for n in MAG_NOISE.values()}}
 
 
 def wmm_declination_rad(fix: GpsFix) -> float:
@@ -38,7 +47,8 @@ def wmm_declination_rad(fix: GpsFix) -> float:
 
 @dataclass
 class VehicleSettings:
-    """The autopilot's parameters seen so far and the first GPS fix; ``declination()`` / ``trim()`` resolve them."""
+    """The autopilot's parameters seen so far and the first GPS fix; ``declination()`` / ``trim()`` /
+    ``compass_noise()`` resolve them."""
 
     values: dict = field(default_factory=dict)  # parameter name -> value
     fix: GpsFix | None = None
@@ -48,11 +58,11 @@ class VehicleSettings:
     wmm_without_autopilot: bool = False  # no autopilot parameters will come: WMM at the first fix (module doc)
 
     def apply(self, ev) -> bool:
-        """Take a ParamValue or GpsFix; True if it changes the declination or the trim.  Non-finite and
+        """Take a ParamValue or GpsFix; True if it changes the declination, the trim or the compass noise.  Non-finite and
         out-of-range values (``PARAM_RANGES``; a fix off the globe) are ignored and counted in ``rejected``."""
-        before = (self.declination(), self.trim())
+        before = self._resolved()
         if isinstance(ev, ParamValue):
-            if ev.name not in ARDUPILOT_PARAMS:
+            if ev.name not in VEHICLE_PARAMS:
                 return False
             lo, hi = PARAM_RANGES[ev.name]
             if not (math.isfinite(ev.value) and lo <= ev.value <= hi):
@@ -77,7 +87,10 @@ class VehicleSettings:
                 self.wmm_rad = math.nan
                 self.notes.append(f"the WMM declination at the GPS fix could not be computed ({e}): "
                                   f"declination stays as it was")
-        return (self.declination(), self.trim()) != before
+        return self._resolved() != before
+
+    def _resolved(self):
+        return self.declination(), self.trim(), self.compass_noise()
 
     def _wants_wmm(self) -> bool:
         if self.wmm_without_autopilot and DECLINATION not in self.values and AUTODEC not in self.values:
@@ -100,6 +113,14 @@ class VehicleSettings:
             return self.wmm_rad, f"WMM at the first GPS fix {f.lat_deg:.4f}, {f.lon_deg:.4f} ({why})"
         if DECLINATION in self.values:
             return self.values[DECLINATION], "COMPASS_DEC"
+        return None
+
+    def compass_noise(self):
+        """(gauss, parameter name) of the EKF's magnetometer noise (``AHRS_EKF_TYPE``'s first), or None."""
+        first = MAG_NOISE.get(int(self.values.get(EKF_TYPE, 3.0)))
+        for name in (first, *MAG_NOISE.values()):
+            if name in self.values:
+                return self.values[name], name
         return None
 
     def trim(self):

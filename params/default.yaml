@@ -9,7 +9,12 @@
 #   the pick made on the other one (both pick 5e-3).
 # - acc_lowpass_s in {1, 2, 3}, acc_std in {0.2, 0.35, 0.59}, compass_std in {10.3, 16, 25} (27 points, at that
 #   ARW): the best point on the 8 BROAD trials, checked by leave-one-out (benchmarks/generalization.py, sections
-#   1b and 3). In-sample on BROAD for these three values: 2.24 deg; held out: 2.38 deg.
+#   1b and 3). In-sample on BROAD for these three values: 2.24 deg; held out: 2.29 deg.
+# - Both sigmas of R are per sample at 100 Hz (r_reference_rate_hz, heading_rate_aware): the corrections' time
+#   constants are in seconds whatever the rates, as VQF's are.
+# - An ArduPilot source gives its EKF's magnetometer noise (EK3_MAG_M_NSE; EKF_MAG_NOISE on Copter 3.3): the
+#   heading row's sigma is then atan(noise / horizontal field) per sample, as that EKF assumes
+#   (compass_noise_from_autopilot).  Its default, 0.05 gauss, is about 12 deg at a 0.23 gauss horizontal field.
 # - Noise is measured from the data when the start is still (noise_from_rest): it can raise Q and R, not lower them.
 # - Magnetic disturbance rejection, chi-square gating, recovery and bounded bias/scale are on.
 # - The heading row stays on in high-acc mode (heading_in_high_acc): the paper turns it off there because eq. 2's
@@ -27,7 +32,8 @@ sensor:
   gyro_bias_max_rad_s: 0.15               # |bias| bound, 8.6 deg/s: beyond any MEMS datasheet's turn-on bias
   gyro_scale_max: 0.05                    # |scale error| bound, 5 %
   acc_std_m_s2: [0.59, 0.59, 0.59]        # sigma of eq. 24 at 100 Hz (the grid's pick)
-  compass_std_deg: 25.0                   # sigma of eq. 23 per magnetometer sample (the grid's pick)
+  compass_std_deg: 16.0                   # sigma of eq. 23 per magnetometer sample at 100 Hz (the grid's pick)
+  compass_noise_gauss: 0.0                # 0: compass_std_deg; an autopilot's EK3_MAG_M_NSE replaces it (below)
   gyro_range_rad_s: 34.9                  # 2000 deg/s
   acc_range_m_s2: 156.9                   # 16 g
   mag_norm_min_gauss: 0.05
@@ -63,6 +69,8 @@ timing:
 options:
   heading_tilt: filter                    # level the compass with the filter's tilt, not the raw accelerometer
   heading_in_high_acc: true               # ... so the heading row stays on in high-acc mode (eq. 23's R, not Th_L)
+  heading_rate_aware: true                # compass_std_deg is per sample at r_reference_rate_hz too (a time constant)
+  compass_noise_from_autopilot: true      # ArduPilot's EKF magnetometer noise (gauss) sizes the heading row
   dynamic_scalar: residual                # α = |C f − (0, 0, −g)|
   acc_lowpass_s: 2.0                      # δf rows on C f low-passed in the navigation frame (as VQF; grid)
   alpha_lowpass: true                     # α of that low-passed force: rotation-induced accelerations average out

@@ -222,3 +222,52 @@ def test_r_from_innovations_matches_the_residual_and_is_bounded():
     assert rn == re == pytest.approx(0.01)  # the ceiling
     _, (rn, re) = run(1e-4)
     assert rn == re == 4e-4  # never below the sensor's own R
+
+
+def _heading_step(p, field_before=FIELD, field_after=None):
+    """Aligned heading north, then the field turns by 30° about the vertical: the yaw (rad) every 0.1 s over 10 s."""
+    est = Estimator(p)
+    t = feed(est, 0.0, 2.0, mag=field_before)
+    c, s = math.cos(math.radians(-30.0)), math.sin(math.radians(-30.0))
+    fx, fy, fz = field_after if field_after is not None else field_before
+    turned = (c * fx - s * fy, s * fx + c * fy, fz)
+    yaw = []
+    for _ in range(100):
+        t = feed(est, t, 0.1, mag=turned)
+        yaw.append(est.estimate().yaw_rad)
+    return np.array(yaw)
+
+
+def test_compass_noise_in_gauss_is_the_heading_sigma_over_the_horizontal_field():
+    """sensor.compass_noise_gauss σ: the heading row's σ is atan(σ / |H_h|) per sample (the same run as that
+    compass_std_deg), so a weaker horizontal field (a higher dip) trusts the compass less; 0 leaves compass_std_deg."""
+    strong, weak = FIELD, (0.125, 0.0, 0.43)
+    yaw_g = _heading_step(params(**{"sensor.compass_noise_gauss": 0.05}), strong)
+    yaw_d = _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.05 / 0.25))}), strong)
+    assert np.allclose(yaw_g, yaw_d, atol=1e-9)
+    assert abs(math.degrees(yaw_g[-1]) - 30.0) < 1.0  # converged on the turned field
+    yaw_w = _heading_step(params(**{"sensor.compass_noise_gauss": 0.05}), weak)
+    assert np.allclose(yaw_w, _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.4))}), weak),
+                       atol=1e-9)
+    assert yaw_w[5] < yaw_g[5]  # the weaker field pulls the yaw more slowly
+    est = Estimator(params(**{"sensor.compass_noise_gauss": 0.05}))
+    est.set_compass_noise(0.0)  # back to compass_std_deg
+    assert est.compass_noise_gauss == 0.0
+
+
+def test_heading_rate_aware_is_per_sample_at_the_reference_rate():
+    """options.heading_rate_aware (with r_reference_rate_hz 100): a compass σ at 100 Hz fused at 10 Hz is the
+    same run as a per-sample σ × √(10/100) (R × Δt_ref / Δt_mag); off, the σ is per magnetometer sample."""
+    base = {"options.r_reference_rate_hz": 100.0, "sensor.compass_std_deg": 20.0}
+
+    def run(**extra):
+        est = Estimator(params(**{**base, **extra}))
+        t = feed(est, 0.0, 2.0, mag_every=10)
+        c, s = math.cos(math.radians(-30.0)), math.sin(math.radians(-30.0))
+        feed(est, t, 5.0, mag=(c * FIELD[0], s * FIELD[0], FIELD[2]), mag_every=10)
+        return est.estimate().yaw_rad
+
+    aware = run(**{"options.heading_rate_aware": True})
+    # (not to 1e-9: the first heading epoch has no interval yet and takes the IMU step)
+    assert aware == pytest.approx(run(**{"sensor.compass_std_deg": 20.0 * math.sqrt(0.1)}), abs=0.01)
+    assert abs(aware) > abs(run()) + 0.05  # per sample at 10 Hz the same σ is 10× less information per second

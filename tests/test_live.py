@@ -161,19 +161,24 @@ def test_live_attitude_matches_truth_and_replay(tmp_path):
 def test_live_gnss_aided_matches_replay(tmp_path):
     """GPS_RAW_INT from the autopilot feeds the GNSS-compensated δf rows live (AHRS_GNSS = 1), and the recorded
     tlog replays to the same rows: a GNSS sample is used between the same two IMU samples in both.  The autopilot
-    has COMPASS_AUTODEC set: live and replay take the same WMM declination at the same sample."""
+    has COMPASS_AUTODEC set: live and replay take the same WMM declination at the same sample, and the same
+    EK3_MAG_M_NSE."""
     from conftest import run_cli
     from mav_ahrs.params import load_params
     from mav_ahrs.tune import params_yaml
 
     pf = tmp_path / "gnss.yaml"
     pf.write_text(params_yaml(load_params("xsens_mti").replace(**{"options.gnss_accel": True,
-                                                                   "options.gnss_latency_s": 0.1}), "gnss test"))
+                                                                   "options.gnss_latency_s": 0.1,
+                                                                   "options.compass_noise_from_autopilot": True}),
+                              "gnss test"))
     rc, out, err, lis = run_pair(tmp_path, scenario="high-dynamic", duration=30, speed=5.0, seed=6,
                                  run_args=("--params", pf), ap_args=("--autodec",))
     assert rc == 0, err
     # COMPASS_AUTODEC with COMPASS_DEC 0: the declination of the World Magnetic Model at the first fix, live too
     assert "from WMM at the first GPS fix" in out, out
+    # the autopilot's EKF3 magnetometer noise sizes the heading row, live and in the replay of the recording
+    assert "compass noise 0.05 gauss from EK3_MAG_M_NSE" in out, out
     used = int(out.split(" GNSS velocities (")[1].split(" used")[0])
     assert used > 100, out
     gnss = [m.value for m in lis.of("NAMED_VALUE_FLOAT") if m.name == "AHRS_GNSS"]

@@ -133,3 +133,25 @@ def test_progress_chunks_give_the_same_rows(monkeypatch):
     assert np.array_equal(plain.batch.q_nb, chunked.batch.q_nb)
     assert np.array_equal(plain.batch.info, chunked.batch.info, equal_nan=True)
     assert len(seen) > 10 and seen == sorted(seen) and seen[-1] == 1.0
+
+
+def test_the_autopilots_compass_noise_sizes_the_heading_row():
+    """compass_noise_from_autopilot: the EKF of AHRS_EKF_TYPE gives the magnetometer noise (gauss) the heading row
+    uses, whenever it arrives (the gate does not wait for it); a value ArduPilot would not accept is ignored and
+    counted; without the option the params' value stays."""
+    p = load_params("default")
+    assert p.options.compass_noise_from_autopilot
+    lines = []
+    s = Session(p, sinks=[Rows()], log=lines.append)
+    for name, v in (("EK3_MAG_M_NSE", 0.03), ("EK2_MAG_NOISE", 0.07)):
+        s.push(ParamValue(name, v))
+    assert s.est.compass_noise_gauss == pytest.approx(0.03)  # no AHRS_EKF_TYPE: EKF3's first
+    s.push(ParamValue("AHRS_EKF_TYPE", 2.0))
+    assert s.est.compass_noise_gauss == pytest.approx(0.07)
+    assert any("0.07 gauss from EK2_MAG_NOISE" in ln for ln in lines)
+    s.push(ParamValue("EK2_MAG_NOISE", 5.0))  # outside ArduPilot's 0.01-0.5
+    assert s.est.compass_noise_gauss == pytest.approx(0.07) and s.vehicle.rejected == 1
+    assert not s.gate_open  # still waiting for COMPASS_DEC and the trim
+    off = Session(p.replace(**{"options.compass_noise_from_autopilot": False}), sinks=[Rows()])
+    off.push(ParamValue("EKF_MAG_NOISE", 0.05))
+    assert off.est.compass_noise_gauss == 0.0

@@ -28,8 +28,13 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     magnetometer sample plus declination, wrapped to (−π, π]; h = −e_2 (eq. 20: δψ = −Ψ_D).
 
     The field is levelled with the accelerometer's tilt (eq. 2, the paper) or, with ``heading_tilt: filter``, the
-    filter's own.  ``dt_mag`` is the interval since the previous magnetometer sample (s).  Skipped when too little of the field is horizontal (near a magnetic pole, or pitch ±90° with the
-    field along the body's x axis, eq. 6 is meaningless), while ``mag_reject`` sees a disturbance, or beyond
+    filter's own.  ``dt_mag`` is the interval since the previous magnetometer sample (s).  R is eq. 23's (or eq.
+    26's) variance from compass_std_deg, per sample at the reference rate with ``heading_rate_aware``
+    (ratescale.py); with ``compass_noise_gauss`` σ its σ_ψ = atan(σ / |H_h|) replaces compass_std_deg's part: the
+    heading error a per-axis field noise σ makes on the horizontal field H_h that gives the heading (eq. 6).
+
+    Skipped when too little of the field is horizontal (near a magnetic pole, or pitch ±90° with the field along
+    the body's x axis, eq. 6 is meaningless), while ``mag_reject`` sees a disturbance, or beyond
     ``heading_gate_sigma`` (a χ² test; sustained, it leads to the yaw recovery of guard.py)."""
     mx, my, mz = st.mag[0], st.mag[1], st.mag[2]
     if co.head_tilt != 0.0:
@@ -47,11 +52,17 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     psi_hat = math.atan2(C[1, 0], C[0, 0])
     dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
     st.head_res = dpsi
+    r_psi = st.R[2]
+    if co.mag_noise > 0.0 and r_psi < co.th_l:  # σ in gauss: the heading σ on this sample's horizontal field
+        sp = math.atan(co.mag_noise / math.sqrt(hx * hx + hy * hy))
+        r_psi += sp * sp - co.spsi2
+    elif co.head_rate != 0.0 and co.r_ref_dt > 0.0 and r_psi < co.th_l:  # per sample at the reference rate
+        r_psi *= co.r_ref_dt / dt_mag
     gate = co.head_gate
-    if gate > 0.0 and dpsi * dpsi > gate * gate * (st.P[2, 2] + st.R[2]):  # χ², 1 degree of freedom
+    if gate > 0.0 and dpsi * dpsi > gate * gate * (st.P[2, 2] + r_psi):  # χ², 1 degree of freedom
         st.n_gated += 1.0
         heading_gated(st, co, dpsi, dt_mag)
         return
     st.head_rej_t = 0.0
-    scalar_update(st.P, x, st.work, 2, -1.0, dpsi, st.R[2])
+    scalar_update(st.P, x, st.work, 2, -1.0, dpsi, r_psi)
     st.n_head_upd += 1.0

@@ -6,9 +6,12 @@ accelerometer 3× more at 285 Hz than at 100 Hz and 4× less at 25 Hz.  With thi
 values *at the reference rate*, and each epoch uses R · (Δt_ref / Δt) — the discrete form of one measurement-noise
 spectral density, R_c = R Δt_ref (Gelb 1974, §4.3: R_k = R_c / Δt for a sampled continuous measurement).  The δf
 rows scale with the IMU step, so the tilt correction's time constant in s is the same at 4 Hz telemetry and at
-400 Hz.  Eq. 27's Th_L is not scaled.  The heading row is not scaled: a compass's errors are slow disturbances
-(motor currents, soft iron, tilt), not white noise, and on the training data (README "The default") the scaled
-row measured worse.
+400 Hz.  Eq. 27's Th_L is not scaled.  With option ``heading_rate_aware`` the heading row's compass_std_deg is
+per sample at the reference rate too, R × Δt_ref / Δt_mag over the magnetometer interval (``mag_interval``;
+heading.py applies it): the heading's time constant is then in seconds as well (BROAD's magnetometer runs at
+286 Hz, an ArduPilot log's at 10 Hz).  On BROAD, leave-one-out over the default's grid, it measured 2.29° against
+2.38° per sample.  A σ from ``compass_noise_gauss`` (an autopilot's EKF noise) is per sample as that EKF fuses it
+and is not scaled.
 """
 from __future__ import annotations
 

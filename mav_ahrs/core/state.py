@@ -103,6 +103,7 @@ COEF_FIELDS = [
     ("th_l", _F),  # Th_L, R in high-acceleration mode (eq. 27)
     ("alpha_mode", _F),  # α: 0 | |f| − g | (eq. 25), 1 |C f − (0, 0, −g)|
     ("decl", _F),  # magnetic declination, rad (east positive)
+    ("mag_noise", _F),  # magnetometer noise per axis, gauss: heading σ = atan(mag_noise / |H_h|) (0 = compass_std)
     ("wie", _F, 3),  # earth rate in NED, rad/s (zero when disabled)
     # initial alignment and P0
     ("align_win", _F), ("align_bias", _F), ("align_gyr_std", _F), ("align_acc_std", _F),  # s, 0/1, rad/s, m/s²
@@ -115,6 +116,7 @@ COEF_FIELDS = [
     ("head_min_horiz", _F),  # minimum horizontal field fraction |H_h|/|H| for a heading update
     ("head_tilt", _F),  # tilt that levels the field: 0 accelerometer (eq. 2), 1 the filter's attitude
     ("head_hi", _F),  # option heading_in_high_acc: 1 = the heading row stays on in high-acc mode (adaptive.py)
+    ("head_rate", _F),  # option heading_rate_aware: 1 = the heading R scales with the magnetometer interval
     # innovation gates, σ (0 = off)
     ("acc_gate", _F), ("head_gate", _F), ("gnss_gate", _F),
     # guard.py: recovery after this long rejected (s, 0 = off); bounds of Ĝ_b (rad/s) and Ĝ_s (0 = none)

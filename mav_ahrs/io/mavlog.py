@@ -23,7 +23,7 @@ from ..core.quat import wrap_pi
 from ..errors import LogError
 from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of,
                        angle_spikes, time_spikes)
-from ..vehicle import ARDUPILOT_PARAMS
+from ..vehicle import VEHICLE_PARAMS
 from .dataflash import FORMAT_TYPES
 from .mavmsg import HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg
 
@@ -210,7 +210,7 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
             elif kind == "SIM":
                 sim.append((_time_s(m), m.Roll, m.Pitch, m.Yaw))
             elif kind == "PARM":
-                if str(m.Name) in ARDUPILOT_PARAMS:
+                if str(m.Name) in VEHICLE_PARAMS:
                     t_parm = _time_s(m) if hasattr(m, "TimeUS") or hasattr(m, "TimeMS") else -math.inf
                     controls.append((t_parm, ParamValue(str(m.Name), float(m.Value))))
             elif kind == "GPS" and getattr(m, "I", 0) == 0 and getattr(m, "Status", 0) >= 3:
@@ -331,7 +331,7 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
                     if have_fix:
                         continue  # the first fix is the one COMPASS_AUTODEC uses
                     have_fix = True
-                elif isinstance(ev, ParamValue) and ev.name not in ARDUPILOT_PARAMS:
+                elif isinstance(ev, ParamValue) and ev.name not in VEHICLE_PARAMS:
                     continue
                 arrivals.append((seen, ev))
     chosen = next((k for k in prefer if rows.get(k)), None)
@@ -505,7 +505,7 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
         t = _df_time_s(c)
         for k, (nm, v) in enumerate(zip(c["Name"], c["Value"])):
             all_params.setdefault(nm, float(v))
-            if nm in ARDUPILOT_PARAMS:
+            if nm in VEHICLE_PARAMS:
                 controls.append((float(t[k]) if t is not None else -math.inf, ParamValue(nm, float(v))))
     gnss = np.zeros((0, 5))
     c = df.columns("GPS")
@@ -632,7 +632,7 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
         name = pid.split(b"\x00", 1)[0].decode(errors="ignore")
         if math.isfinite(v):
             all_params.setdefault(name, float(v))
-        if name in ARDUPILOT_PARAMS and math.isfinite(v):
+        if name in VEHICLE_PARAMS and math.isfinite(v):
             events.append((int(o), ParamValue(name, float(v))))
     gp = f.messages("GPS_RAW_INT")
     have_fix = False

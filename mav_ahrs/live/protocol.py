@@ -3,7 +3,7 @@ who it is on the link.  MAVLink numbers appear here once, by name."""
 from __future__ import annotations
 
 from ..io.mavmsg import IMU_MSG_IDS
-from ..vehicle import ARDUPILOT_PARAMS
+from ..vehicle import VEHICLE_PARAMS
 
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_DATA_STREAM_RAW_SENSORS = 1
@@ -53,7 +53,7 @@ class AutopilotProtocol:
         if self.want_gnss:
             mav.command_long_send(ts, tc, MAV_CMD_SET_MESSAGE_INTERVAL, 0, MSG_ID_GPS_RAW_INT, GNSS_INTERVAL_US,
                                   0, 0, 0, 0, 0)
-        for pname in ARDUPILOT_PARAMS:
+        for pname in VEHICLE_PARAMS:
             mav.param_request_read_send(ts, tc, pname.encode(), -1)
         self.last_request_wall = now
         self.requests += 1

@@ -2,8 +2,8 @@
 
 It sends HEARTBEAT (1 Hz), ATTITUDE (its own Mahony estimate, 10 Hz), SIMSTATE (the truth, 10 Hz, as SITL does),
 and the IMU messages it was asked for (MAV_CMD_SET_MESSAGE_INTERVAL, answered with COMMAND_ACK, or
-REQUEST_DATA_STREAM for RAW_SENSORS); PARAM_VALUE for PARAM_REQUEST_READ of COMPASS_DEC, COMPASS_AUTODEC and
-AHRS_TRIM_X/Y.  With a trim, ATTITUDE and SIMSTATE are the vehicle's attitude (board ⊗ trim⁻¹), as ArduPilot's.  Units as ArduPilot
+REQUEST_DATA_STREAM for RAW_SENSORS); PARAM_VALUE for PARAM_REQUEST_READ of COMPASS_DEC, COMPASS_AUTODEC,
+AHRS_TRIM_X/Y, and AHRS_EKF_TYPE / EK3_MAG_M_NSE at ArduPilot's defaults (3, 0.05 gauss).  With a trim, ATTITUDE and SIMSTATE are the vehicle's attitude (board ⊗ trim⁻¹), as ArduPilot's.  Units as ArduPilot
 sends them: HIGHRES_IMU in SI and gauss, SCALED_IMU*/RAW_IMU in mG, mrad/s, mgauss.
 
 Faults for tests: a silent link, a reboot (time_boot_ms restarts, streams must be asked for again), garbage bytes,
@@ -70,7 +70,8 @@ class SimAutopilot:
         # the parameters it answers (rad for the angles), in index order
         self.params = {"COMPASS_DEC": 0.0 if autodec else float(sim.declination_rad),
                        "COMPASS_AUTODEC": 1.0 if autodec else 0.0,
-                       "AHRS_TRIM_X": self.trim_rad[0], "AHRS_TRIM_Y": self.trim_rad[1]}
+                       "AHRS_TRIM_X": self.trim_rad[0], "AHRS_TRIM_Y": self.trim_rad[1],
+                       "AHRS_EKF_TYPE": 3.0, "EK3_MAG_M_NSE": 0.05}
         q_trim_inv = quat_conj(quat_from_euler(self.trim_rad[0], self.trim_rad[1], 0.0))
         q_ap = autopilot_estimate(sim)
         self.euler_ap = quat_to_euler(quat_mul(q_ap, q_trim_inv))  # the vehicle's attitude, as ArduPilot's ATTITUDE
