@@ -193,7 +193,7 @@ def cmd_replay(args) -> int:
     counts = ", ".join(f"{L.MODE_NAMES[m]} {int((modes == m).sum())}"
                        for m in (L.MODE_NON_ACC, L.MODE_LOW_ACC, L.MODE_HIGH_ACC))
     print(f"strategy {params.strategy}; declination {math.degrees(res.declination_rad):.2f}° "
-          f"({res.declination_source}); modes: {counts}")
+          f"({res.declination_source}); heading σ {res.heading_sigma()}; modes: {counts}")
     for n in res.notes:
         print(f"  note: {n}")
     from .io.phases import describe

@@ -25,11 +25,21 @@ class ReplayResult:
     batch: BatchResult
     declination_rad: float
     declination_source: str
+    compass_noise_source: str = "params"
+    compass_noise_gauss: float = 0.0  # the magnetometer noise the heading row used at the end (0: compass_std_deg)
     vs_truth: Score | None = None
     vs_autopilot: Score | None = None
     autopilot_vs_truth: Score | None = None
     notes: list = field(default_factory=list)
     segment: np.ndarray | None = None  # boot segment of each IMU row
+
+    def heading_sigma(self) -> str:
+        """What sized the heading row, for the replay summary."""
+        if self.compass_noise_gauss > 0.0:
+            return f"from {self.compass_noise_gauss:g} gauss ({self.compass_noise_source})"
+        o = self.params.options
+        at = f" per sample at {o.r_reference_rate_hz:g} Hz" if o.heading_rate_aware and o.r_reference_rate_hz else ""
+        return f"{self.params.sensor.compass_std_deg:g}°{at} (params compass_std_deg)"
 
     @property
     def primary(self) -> Score | None:
@@ -67,7 +77,9 @@ def score_segments(batch: BatchResult, seg: np.ndarray, ref: Reference, window=(
 def replay_log(log: SensorLog, params: Params, window=(None, None), progress=None) -> ReplayResult:
     batch, seg, ses = run_session(log, params, progress)
     r = ReplayResult(log=log, params=params, batch=batch, declination_rad=ses.est.declination_rad,
-                     declination_source=ses.declination_source, notes=list(log.notes), segment=seg)
+                     declination_source=ses.declination_source, compass_noise_source=ses.compass_noise_source,
+                     compass_noise_gauss=ses.est.compass_noise_gauss,
+                     notes=list(log.notes), segment=seg)
     valid = batch.valid
     if log.truth is not None:
         r.vs_truth = score_segments(batch, seg, log.truth, window)

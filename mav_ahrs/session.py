@@ -64,6 +64,7 @@ class Session:
         self.segment = 0
         self.ap_att: AutopilotAttitude | None = None
         self.declination_source = "params environment.declination_deg"
+        self.compass_noise_source = "params"  # where the heading row's σ came from (vehicle.py)
 
     # ------------------------------------------------------------------ the vehicle gate
     def start_clock(self, now: float) -> None:
@@ -112,6 +113,7 @@ class Session:
         n = self.vehicle.compass_noise()
         if n is not None and self.params.options.compass_noise_from_autopilot and n[0] != self.est.compass_noise_gauss:
             self.est.set_compass_noise(n[0])
+            self.compass_noise_source = n[1]
             self.log(f"compass noise {n[0]:g} gauss from {n[1]}")
         for note in self.vehicle.notes:
             self.log(note)

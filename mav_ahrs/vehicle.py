@@ -7,7 +7,7 @@ One reader of ArduPilot's parameters, shared by the live link, telemetry logs an
   the World Magnetic Model at the first 3-D fix, as the autopilot does;
 * ``AHRS_TRIM_X`` / ``AHRS_TRIM_Y`` (rad) turn the IMU board's attitude into the vehicle's (ArduPilot's ATT);
 * the magnetometer noise its EKF fuses the compass with (gauss per axis: ``EK3_MAG_M_NSE``, ``EK2_MAG_NOISE``, or
-  Copter 3.3's ``EKF_MAG_NOISE``; the one of ``AHRS_EKF_TYPE`` first) sizes the heading row with option
+  Copter 3.3's ``EKF_MAG_NOISE``, the one of ``AHRS_EKF_TYPE`` first; PX4's ``EKF2_MAG_NOISE``) sizes the heading row with option
   ``compass_noise_from_autopilot``: the vehicle's integrator set it for this airframe's motors and wiring.  The
   session does not wait for it (an autopilot without that EKF has none); it applies when it arrives.
 
@@ -29,13 +29,15 @@ TRIM_Y = "AHRS_TRIM_Y"
 ARDUPILOT_PARAMS = (DECLINATION, AUTODEC, TRIM_X, TRIM_Y)  # what the session waits for from an ArduPilot
 EKF_TYPE = "AHRS_EKF_TYPE"
 MAG_NOISE = {3: "EK3_MAG_M_NSE", 2: "EK2_MAG_NOISE", 1: "EKF_MAG_NOISE"}  # AHRS_EKF_TYPE -> its compass noise, gauss
+PX4_MAG_NOISE = "EKF2_MAG_NOISE"  # PX4's EKF2: the same quantity (gauss per axis); a PX4 has no AHRS_EKF_TYPE
 # every parameter the sources read and pass on; the live link asks for them in this order, and an autopilot answers
 # in order: the ones not waited for first, so that they are known when the gate opens
-VEHICLE_PARAMS = (EKF_TYPE, *MAG_NOISE.values()) + ARDUPILOT_PARAMS
+VEHICLE_PARAMS = (EKF_TYPE, *MAG_NOISE.values(), PX4_MAG_NOISE) + ARDUPILOT_PARAMS
 # the values ArduPilot itself accepts (COMPASS_DEC ±π rad; AHRS_TRIM_X/Y ±10°; AUTODEC 0/1): anything else in a
 # PARAM_VALUE or PARM record is a damaged or hostile value and is ignored (and counted)
 PARAM_RANGES = {DECLINATION: (-math.pi, math.pi), AUTODEC: (0.0, 1.0), TRIM_X: (-0.1746, 0.1746),
-                TRIM_Y: (-0.1746, 0.1746), EKF_TYPE: (0.0, 11.0), **{n: (0.01, 0.5) for n in MAG_NOISE.values()}}
+                TRIM_Y: (-0.1746, 0.1746), EKF_TYPE: (0.0, 11.0),
+                **{n: (0.01, 0.5) for n in (*MAG_NOISE.values(), PX4_MAG_NOISE)}}  # ArduPilot's range; PX4's 0.001-1
 
 
 def wmm_declination_rad(fix: GpsFix) -> float:
@@ -118,7 +120,7 @@ class VehicleSettings:
     def compass_noise(self):
         """(gauss, parameter name) of the EKF's magnetometer noise (``AHRS_EKF_TYPE``'s first), or None."""
         first = MAG_NOISE.get(int(self.values.get(EKF_TYPE, 3.0)))
-        for name in (first, *MAG_NOISE.values()):
+        for name in (first, *MAG_NOISE.values(), PX4_MAG_NOISE):
             if name in self.values:
                 return self.values[name], name
         return None

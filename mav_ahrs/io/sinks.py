@@ -94,6 +94,8 @@ def summary_dict(result) -> dict:
         "strategy": result.params.strategy,
         "declination_deg": round(math.degrees(result.declination_rad), 4),
         "declination_source": result.declination_source,
+        "heading_sigma": result.heading_sigma(),
+        "compass_noise_gauss": result.compass_noise_gauss,
         "samples": b.stats,
         "reboots": int(result.segment[-1]) if result.segment is not None and result.segment.size else 0,
         "mode_counts": counts,

@@ -8,8 +8,8 @@
 * GNSS velocity: ``vehicle_gps_position`` or ``sensor_gps`` (``vel_n/e/d_m_s`` with a 3-D fix and
   ``vel_ned_valid``).
 * Reference: PX4's own estimate ``vehicle_attitude`` (``q``: Hamilton, scalar first, body FRD → NED, as ours).
-* Declination: ``EKF2_MAG_DECL`` (deg) becomes COMPASS_DEC (rad) for the session; no autopilot gate (PX4 logs
-  carry their parameters in the header).
+* Declination: ``EKF2_MAG_DECL`` (deg) becomes COMPASS_DEC (rad) for the session, and ``EKF2_MAG_NOISE`` (gauss)
+  the compass noise (vehicle.py); no autopilot gate (PX4 logs carry their parameters in the header).
 * ``time_s`` is the ULog timestamp (µs since boot) in seconds; multi-instance topics use instance 0 (``--imu N``
   picks ``vehicle_imu`` instance N).
 """
@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import LogError
 from ..samples import ParamValue, Reference, SensorLog, merge_onto_imu
-from ..vehicle import DECLINATION
+from ..vehicle import DECLINATION, PX4_MAG_NOISE
 
 ULOG_SUFFIXES = (".ulg",)
 
@@ -117,6 +117,9 @@ def read_ulog(path, imu_instance: int = 0) -> SensorLog:
     decl = u.initial_parameters.get("EKF2_MAG_DECL")
     if decl is not None and math.isfinite(decl):
         controls.append((0, ParamValue(DECLINATION, math.radians(float(decl)))))
+    mag_noise = u.initial_parameters.get(PX4_MAG_NOISE)
+    if mag_noise is not None and math.isfinite(mag_noise):
+        controls.append((0, ParamValue(PX4_MAG_NOISE, float(mag_noise))))
     log = SensorLog(path=str(path), kind="ulog", imu_source=imu_src, mag_source=mag_src, t_s=t, gyr_rad_s=gyr,
                     acc_m_s2=acc, mag_gauss=mag_rows, has_mag=has, gnss=gnss_rows, has_gnss=has_gnss,
                     controls=controls, truth=truth, autopilot=autopilot, autopilot_params=False, notes=notes)
