@@ -183,6 +183,7 @@ class Session:
             self._open(timed_out=False)
         self.est.reset()
         self.last_imu_t = None
+        self.ap_att = None  # the autopilot's clock restarts with it: its ATTITUDE going back is this reboot too
         self.segment += 1
         for s in self.sinks:
             getattr(s, "on_reboot", lambda: None)()

@@ -416,25 +416,35 @@ def test_config_file_and_flag_override(tmp_path):
 
 
 def test_tcp_link_and_losing_it():
-    """--master tcp:HOST:PORT to an autopilot listening on TCP; when it goes away the service reports it, keeps
-    trying and stops cleanly at the end of its duration."""
+    """--master tcp:HOST:PORT to an autopilot listening on TCP; when it goes away the service reports it and keeps
+    trying; when an autopilot listens there again (rebooted: its time starts over) the service reconnects, re-aligns
+    and streams again; it stops cleanly at the end of its duration."""
     port, out_port = free_port(), free_port()
-    lis = Listener(out_port, 12)
+    lis = Listener(out_port, 17)
     lis.start()
-    ap = spawn("sim-autopilot", "--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16,
-               "--speed", 4)
+    ap_args = ("--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16, "--speed", 4)
+    ap = spawn("sim-autopilot", *ap_args)
     time.sleep(1.0)
-    svc = spawn("run", "--master", f"tcp:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}", "--duration", 9,
-                "--status-interval", 0, "--params", "xsens_mti")
+    svc = spawn("run", "--master", f"tcp:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}", "--duration",
+                14, "--status-interval", 0, "--params", "xsens_mti")
+    ap2 = None
     try:
         finish(ap, timeout=40)
+        time.sleep(2.0)  # the service finds the link gone and keeps reconnecting
+        ap2 = spawn("sim-autopilot", *ap_args)
+        finish(ap2, timeout=40)
         rc, out, err = finish(svc, timeout=40)
     finally:
-        for p in (ap, svc):
-            if p.poll() is None:
+        for p in (ap, ap2, svc):
+            if p is not None and p.poll() is None:
                 p.kill()
-    lis.join(timeout=15)
+    lis.join(timeout=20)
     assert rc == 0, err
     assert "Traceback" not in err + out
-    assert "lost" in out and "stopped (duration 9 s)" in out
-    assert len(lis.of("ATTITUDE_QUATERNION")) > 100
+    assert "lost" in out and "open again" in out and "stopped (duration 14 s)" in out, out
+    assert "reboot detected" in out and " 1 reboots" in out, out  # its IMU and ATTITUDE times: one reboot
+    att = lis.of("ATTITUDE_QUATERNION")
+    tb = np.array([m.time_boot_ms for m in att]) * 1e-3
+    back = np.flatnonzero(np.diff(tb) < -1.0)
+    assert back.size == 1, tb  # the second autopilot's time starts over
+    assert back[0] > 100 and tb.size - back[0] > 100  # streaming before the loss and after the reconnect

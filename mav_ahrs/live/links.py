@@ -52,8 +52,11 @@ def check_link_string(conn: str, role: str) -> None:
     raise MavAhrsError(f"{role} {conn}: not a connection string mav-ahrs knows (forms: {forms})")
 
 
-def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_unsigned: bool):
-    """Open a pymavlink connection; failures become one-line errors (exit 2)."""
+def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_unsigned: bool, retries: int = 2):
+    """Open a pymavlink connection; failures become one-line errors (exit 2).  A TCP client tries ``retries``
+    times, 1 s apart (1: once, without waiting).  pymavlink's own reconnect (``autoreconnect``) is off: it would
+    block the service's loop for seconds inside a read or a write; the service reopens a lost link itself
+    (``live/sources.py``)."""
     check_link_string(conn, role)
     from ..io.mavconn import mavutil
     from .wire import exclusive_bind_check
@@ -68,7 +71,7 @@ def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_
     try:
         with contextlib.redirect_stdout(io.StringIO()):  # pymavlink prints "... sleeping" between its retries
             m = mavutil().mavlink_connection(conn, source_system=GCS_SYSTEM_ID, source_component=component_id,
-                                           robust_parsing=True, autoreconnect=True, retries=2)
+                                           robust_parsing=True, autoreconnect=False, retries=retries)
     except ImportError as e:
         raise MavAhrsError(f"{role} {conn}: {e}: install pyserial for serial links (pip install pyserial)") from None
     except (OSError, ValueError) as e:
@@ -81,6 +84,8 @@ def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_
         raise MavAhrsError(f"cannot open {role} {conn}: {reason}: {hint}") from None
     except Exception as e:  # serial.SerialException and friends
         raise MavAhrsError(f"cannot open {role} {conn}: {e}: check the device and permissions") from None
+    if hasattr(m, "destination_addr"):  # a TCP client: pymavlink prints (on stdout) each write to a closed peer;
+        m.handle_disconnect = lambda: None  # the service's reader sees the loss on its next read and reopens
     if key is not None:
         m.setup_signing(key, sign_outgoing=True,
                         allow_unsigned_callback=(lambda mav, msg_id: True) if allow_unsigned else None)

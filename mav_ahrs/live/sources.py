@@ -32,6 +32,7 @@ class MavlinkSource:
         self.last_imu_wall = 0.0
         self.last_msg_wall = None
         self.reader = WireReader(self.link, svc.signing)
+        self.down = None  # the error that closed the link, while it could not be reopened yet
 
     @property
     def link(self):
@@ -52,6 +53,9 @@ class MavlinkSource:
 
     def pump(self) -> None:
         """Wait (up to SELECT_TIMEOUT_S) for data, then handle what is waiting: one wake-up per burst."""
+        if self.down is not None:  # lost, and not open again yet: try again (reopen waits REOPEN_DELAY_S)
+            self.reopen(self.down)
+            return
         try:
             if self.link.select(SELECT_TIMEOUT_S):  # a stream's buffer holds at most an incomplete packet
                 for msg, addr in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system):
@@ -107,20 +111,24 @@ class MavlinkSource:
                 session.push(ev, now)
 
     def reopen(self, err) -> None:
-        """Report a lost autopilot link and try to open it again (at most twice a second); never raise."""
+        """Report a lost autopilot link and try to open it again (at most twice a second; ``pump`` calls again
+        while it stays down); never raise."""
         svc, c = self.svc, self.svc.cfg
-        svc.n.link_errors += 1
-        if svc.n.link_errors == 1 or svc.n.link_errors % 20 == 0:
-            svc.log(f"autopilot link {c.master} lost ({err}); reconnecting")
+        if self.down is None:  # a new loss (not the next attempt after one)
+            svc.n.link_errors += 1
+            if svc.n.link_errors <= 10 or svc.n.link_errors % 100 == 0:  # a flapping link: not every loss
+                svc.log(f"autopilot link {c.master} lost ({err}); reconnecting")
+            self.down = err
+            try:
+                self.link.close()
+            except Exception:
+                pass
         time.sleep(REOPEN_DELAY_S)
         try:
-            self.link.close()
-        except Exception:
-            pass
-        try:
-            m = open_link(c.master, "--master", c.component_id, svc.key, c.allow_unsigned)
+            m = open_link(c.master, "--master", c.component_id, svc.key, c.allow_unsigned, retries=1)
         except MavAhrsError:
             return
+        self.down = None
         m.mav.srcSystem = self.link.mav.srcSystem
         m.mav.srcComponent = c.component_id
         if svc.signing is not None:

@@ -244,6 +244,7 @@ class WireReader:
         on; a stream's partial packet does not."""
         self.link = link
         self.udp = hasattr(link, "udp_server")
+        self.tcp = hasattr(link, "destination_addr") and not self.udp  # pymavlink's mavtcp: a TCP client
         self.server = bool(getattr(link, "udp_server", False))
         self.pending = b""
         if self.server:
@@ -263,6 +264,17 @@ class WireReader:
                 if not self.server and getattr(self.link, "broadcast", False):
                     self.link.last_address = addr
                 yield data, addr, True
+        elif self.tcp:  # the socket itself: pymavlink's recv says nothing of an EOF but a print, and returns b""
+            sock = self.link.port
+            if sock is None:
+                raise EOFError("TCP socket closed")
+            try:
+                data = sock.recv(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            if not data:  # readable and empty: the peer closed
+                raise EOFError("EOF on TCP socket")
+            yield data, None, False
         else:
             data = self.link.recv(4096)
             if data:
@@ -390,6 +402,8 @@ def exclusive_bind_check(conn: str) -> str | None:
     except ValueError:
         return None
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcpin" else socket.SOCK_DGRAM)
+    if kind == "tcpin":  # TCP: SO_REUSEADDR still refuses a port someone listens on, and ignores TIME_WAIT (a
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # server that just restarted)
     try:
         s.bind((host or "0.0.0.0", port_n))
     except OSError as e:
