@@ -7,8 +7,8 @@ One reader of ArduPilot's parameters, shared by the live link, telemetry logs an
   the World Magnetic Model at the first 3-D fix, as the autopilot does;
 * ``AHRS_TRIM_X`` / ``AHRS_TRIM_Y`` (rad) turn the IMU board's attitude into the vehicle's (ArduPilot's ATT);
 * the magnetometer noise its EKF fuses the compass with (gauss per axis: ``EK3_MAG_M_NSE``, ``EK2_MAG_NOISE``, or
-  Copter 3.3's ``EKF_MAG_NOISE``, the one of ``AHRS_EKF_TYPE`` first; PX4's ``EKF2_MAG_NOISE``) sizes the heading row with option
-  ``compass_noise_from_autopilot``: the vehicle's integrator set it for this airframe's motors and wiring.  The
+  Copter 3.3's ``EKF_MAG_NOISE``, the one of ``AHRS_EKF_TYPE`` first; PX4's ``EKF2_MAG_NOISE``) sizes the heading
+  row with option ``compass_noise_from_autopilot``: the vehicle's integrator set it for this airframe's motors and wiring.  The
   session does not wait for it (an autopilot without that EKF has none); it applies when it arrives.
 
 A source with no autopilot to ask (a CAN bus: ``wmm_without_autopilot``) takes the WMM declination at its first 3-D
@@ -60,8 +60,8 @@ class VehicleSettings:
     wmm_without_autopilot: bool = False  # no autopilot parameters will come: WMM at the first fix (module doc)
 
     def apply(self, ev) -> bool:
-        """Take a ParamValue or GpsFix; True if it changes the declination, the trim or the compass noise.  Non-finite and
-        out-of-range values (``PARAM_RANGES``; a fix off the globe) are ignored and counted in ``rejected``."""
+        """Take a ParamValue or GpsFix; True if it changes the declination, the trim or the compass noise.
+        Non-finite and out-of-range values (``PARAM_RANGES``; a fix off the globe) are ignored and counted in ``rejected``."""
         before = self._resolved()
         if isinstance(ev, ParamValue):
             if ev.name not in VEHICLE_PARAMS:

@@ -3,7 +3,8 @@
 It sends HEARTBEAT (1 Hz), ATTITUDE (its own Mahony estimate, 10 Hz), SIMSTATE (the truth, 10 Hz, as SITL does),
 and the IMU messages it was asked for (MAV_CMD_SET_MESSAGE_INTERVAL, answered with COMMAND_ACK, or
 REQUEST_DATA_STREAM for RAW_SENSORS); PARAM_VALUE for PARAM_REQUEST_READ of COMPASS_DEC, COMPASS_AUTODEC,
-AHRS_TRIM_X/Y, and AHRS_EKF_TYPE / EK3_MAG_M_NSE at ArduPilot's defaults (3, 0.05 gauss).  With a trim, ATTITUDE and SIMSTATE are the vehicle's attitude (board ⊗ trim⁻¹), as ArduPilot's.  Units as ArduPilot
+AHRS_TRIM_X/Y, and AHRS_EKF_TYPE / EK3_MAG_M_NSE at ArduPilot's defaults (3, 0.05 gauss).  With a trim, ATTITUDE
+and SIMSTATE are the vehicle's attitude (board ⊗ trim⁻¹), as ArduPilot's.  Units as ArduPilot
 sends them: HIGHRES_IMU in SI and gauss, SCALED_IMU*/RAW_IMU in mG, mrad/s, mgauss.
 
 Faults for tests: a silent link, a reboot (time_boot_ms restarts, streams must be asked for again), garbage bytes,
