@@ -197,12 +197,15 @@ def test_faults_silence_garbage_other_systems_nan(tmp_path):
     rc, out, err, lis = run_pair(tmp_path, scenario="low-dynamic", duration=40, speed=4.0, seed=6,
                                  run_s=10 + 5 + 4,
                                  ap_args=("--silence-at", 12, "--silence-for", 20, "--garbage-every", 50,
-                                          "--other-system-every", 40, "--nan-every", 60, "--bad-fields-every", 45))
+                                          "--other-system-every", 40, "--nan-every", 60, "--bad-fields-every", 45),
+                                 run_args=("--set", "options.compass_noise_from_autopilot=true"))
     assert rc == 0, err
     assert "Traceback" not in err
-    # ATTITUDE yaw inf / roll 1e30, COMPASS_DEC NaN / 1e30, AHRS_TRIM_X 3 rad, a GPS fix off the globe: ignored
-    # and counted; the genuine COMPASS_DEC (12.8°) and no trim stand
+    # ATTITUDE yaw inf / roll 1e30, COMPASS_DEC NaN / 1e30, AHRS_TRIM_X 3 rad, EK3_MAG_M_NSE 1e30, AHRS_EKF_TYPE
+    # NaN, a GPS fix off the globe: ignored and counted; the genuine COMPASS_DEC (12.8°), EK3_MAG_M_NSE (0.05 gauss)
+    # and no trim stand
     assert "declination 12.80° from COMPASS_DEC" in out and "vehicle trim" not in out
+    assert "compass noise 0.05 gauss from EK3_MAG_M_NSE" in out and "compass noise 1e+30" not in out, out
     bad_fields = int(out.strip().splitlines()[-1].split(" bad fields")[0].split()[-1])
     assert bad_fields > 20, out.strip().splitlines()[-1]
     summary = out.strip().splitlines()[-1]

@@ -35,7 +35,8 @@ class Faults:
     other_system_every: int = 0  # every N IMU samples: an IMU message from system 77
     nan_every: int = 0  # every N IMU samples: an IMU message with NaN fields (HIGHRES_IMU only)
     bad_fields_every: int = 0  # every N IMU samples: valid packets with hostile fields (ATTITUDE yaw inf / roll
-    # 1e30, PARAM_VALUE COMPASS_DEC NaN / 1e30, AHRS_TRIM_X 3 rad, GPS_RAW_INT off the globe at 900 m/s)
+    # 1e30, PARAM_VALUE COMPASS_DEC NaN / 1e30, AHRS_TRIM_X 3 rad, EK3_MAG_M_NSE 1e30, AHRS_EKF_TYPE NaN, GPS_RAW_INT
+    # off the globe at 900 m/s)
 
 
 @dataclass
@@ -179,6 +180,8 @@ class SimAutopilot:
             self._send(m.param_value_encode(b"COMPASS_DEC", nan, 9, 0, 9))
             self._send(m.param_value_encode(b"COMPASS_DEC", 1e30, 9, 0, 9))
             self._send(m.param_value_encode(b"AHRS_TRIM_X", 3.0, 9, 0, 9))
+            self._send(m.param_value_encode(b"EK3_MAG_M_NSE", 1e30, 9, 0, 9))
+            self._send(m.param_value_encode(b"AHRS_EKF_TYPE", nan, 9, 0, 9))
             self._send(m.gps_raw_int_encode(tb * 1000, 3, 2_000_000_000, 2_100_000_000, 0, 100, 100, 65000, 1000,
                                             10))
             self._count("BAD_FIELDS")
