@@ -224,16 +224,17 @@ def test_r_from_innovations_matches_the_residual_and_is_bounded():
     assert rn == re == 4e-4  # never below the sensor's own R
 
 
-def _heading_step(p, field_before=FIELD, field_after=None):
-    """Aligned heading north, then the field turns by 30° about the vertical: the yaw (rad) every 0.1 s over 10 s."""
+def _heading_step(p, field_before=FIELD, field_after=None, mag_every=10):
+    """Aligned heading north, then the field turns by 30° about the vertical: the yaw (rad) every 0.1 s over 10 s
+    (IMU at 100 Hz, the magnetometer every ``mag_every``-th sample)."""
     est = Estimator(p)
-    t = feed(est, 0.0, 2.0, mag=field_before)
+    t = feed(est, 0.0, 2.0, mag=field_before, mag_every=mag_every)
     c, s = math.cos(math.radians(-30.0)), math.sin(math.radians(-30.0))
     fx, fy, fz = field_after if field_after is not None else field_before
     turned = (c * fx - s * fy, s * fx + c * fy, fz)
     yaw = []
     for _ in range(100):
-        t = feed(est, t, 0.1, mag=turned)
+        t = feed(est, t, 0.1, mag=turned, mag_every=mag_every)
         yaw.append(est.estimate().yaw_rad)
     return np.array(yaw)
 
@@ -245,11 +246,16 @@ def test_compass_noise_in_gauss_is_the_heading_sigma_over_the_horizontal_field()
     yaw_g = _heading_step(params(**{"sensor.compass_noise_gauss": 0.05}), strong)
     yaw_d = _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.05 / 0.25))}), strong)
     assert np.allclose(yaw_g, yaw_d, atol=1e-9)
-    assert abs(math.degrees(yaw_g[-1]) - 30.0) < 1.0  # converged on the turned field
+    assert abs(math.degrees(yaw_g[-1]) - 30.0) < 4.0  # most of the way to the turned field in 10 s at 10 Hz
     yaw_w = _heading_step(params(**{"sensor.compass_noise_gauss": 0.05}), weak)
     assert np.allclose(yaw_w, _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.4))}), weak),
                        atol=1e-9)
     assert yaw_w[5] < yaw_g[5]  # the weaker field pulls the yaw more slowly
+    # faster than the EKF's 14 Hz (a 100 Hz magnetometer here), the σ is per 70 ms: R × 7 per sample
+    yaw_f = _heading_step(params(**{"sensor.compass_noise_gauss": 0.05}), strong, mag_every=1)
+    yaw_f7 = _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.2)) * math.sqrt(7.0)}),
+                           strong, mag_every=1)
+    assert np.allclose(yaw_f, yaw_f7, atol=1e-9)
     est = Estimator(params(**{"sensor.compass_noise_gauss": 0.05}))
     est.set_compass_noise(0.0)  # back to compass_std_deg
     assert est.compass_noise_gauss == 0.0
@@ -268,6 +274,5 @@ def test_heading_rate_aware_is_per_sample_at_the_reference_rate():
         return est.estimate().yaw_rad
 
     aware = run(**{"options.heading_rate_aware": True})
-    # (not to 1e-9: the first heading epoch has no interval yet and takes the IMU step)
-    assert aware == pytest.approx(run(**{"sensor.compass_std_deg": 20.0 * math.sqrt(0.1)}), abs=0.01)
+    assert aware == pytest.approx(run(**{"sensor.compass_std_deg": 20.0 * math.sqrt(0.1)}), abs=1e-9)
     assert abs(aware) > abs(run()) + 0.05  # per sample at 10 Hz the same σ is 10× less information per second

@@ -74,6 +74,7 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
         st.al_gyr[i] += w[i]
         st.al_gyr2[i] += w[i] * w[i]
     if st.mag_pending != 0.0:
+        st.t_mag_prev = t  # the first heading epoch after alignment measures its interval from here (ratescale.py)
         st.al_nmag += 1.0
         for i in range(3):
             st.al_mlast[i] = st.mag[i]

@@ -35,8 +35,8 @@ def scale_accel_r(st, co):
 
 @njit
 def mag_interval(st):
-    """The IMU-clock interval since the previous magnetometer epoch (s, capped to [IMU step, 1 s]; the IMU step for
-    the first one); moves the interval's start to now."""
+    """The IMU-clock interval since the previous magnetometer epoch (s, capped to [IMU step, 1 s]; the alignment's
+    magnetometer samples count as epochs; the IMU step when there was none); moves the interval's start to now."""
     t = st.t_last
     dtm = st.dt_last
     if math.isfinite(st.t_mag_prev):
