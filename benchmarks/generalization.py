@@ -163,8 +163,8 @@ def section_ardupilot(shared, params, name, holdout, jobs):
     if not (c33.exists() and c47.exists()):
         print("3. ArduPilot logs: not found under", logs)
         return
-    L33, L47 = read_log(c33, (0, 1)), read_log(c47, (0, 1))
-    print("3. ArduPilot logs, IMUs 0,1: yaw / pitch / roll RMS, deg")
+    L33, L47 = read_log(c33), read_log(c47)  # --imu auto: copter33 0,1 (EKF1 blends them), copter47 0 (EKF3 core)
+    print("3. ArduPilot logs (--imu auto: the autopilot's own IMUs): yaw / pitch / roll RMS, deg")
     a = replay_log(L33, params, C33_WINDOW).vs_autopilot.rms_deg
     b = replay_log(L47, params).vs_truth
     ekf = replay_log(L47, params).autopilot_vs_truth.rms_deg
@@ -257,7 +257,7 @@ def _ablation_job(args):
     if kind == "broad":
         tr = load_trial(path)
         return broad_rmse(run_mav_ahrs(tr, params), tr).total_deg
-    log = read_log(path, (0, 1)) if kind != "sim" else read_log(path)
+    log = read_log(path)  # --imu auto, as the commands
     if kind == "c33":
         return tuple(replay_log(log, params, C33_WINDOW).vs_autopilot.rms_deg)
     return tuple(replay_log(log, params).vs_truth.rms_deg)

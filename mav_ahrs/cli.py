@@ -565,8 +565,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--params", default=None, help="params YAML or shipped name (default: params/default.yaml)")
         p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",
                        help="change one parameter on top of --params (repeatable), e.g. --set adaptive.k=2")
-        p.add_argument("--imu", default="0", help="IMU instance to use (default 0); a comma list (0,1) averages "
-                                                  "several, sample by sample (dataflash logs)")
+        p.add_argument("--imu", default="auto", help="IMU instance to use; a comma list (0,1) averages several, "
+                                                     "sample by sample (dataflash logs); auto (default): on a "
+                                                     "dataflash log the IMU(s) the autopilot's own estimator uses "
+                                                     "(EKF1: 0,1 blended; EKF2/3: its primary core's), else 0")
         p.add_argument("--mag", type=int, default=0, help="magnetometer instance to use (default 0)")
         p.add_argument("--start", type=float, default=None, help="score from this log time (s)")
         p.add_argument("--end", type=float, default=None, help="score up to this log time (s)")
@@ -727,7 +729,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the TPE sampler")
     p.add_argument("--options", action="store_true", help="also search the options (departures from the paper)")
     p.add_argument("--jobs", type=int, default=1, help="processes working on the study")
-    p.add_argument("--imu", default="0", help="IMU instance(s), as for compare")
+    p.add_argument("--imu", default="auto", help="IMU instance(s), as for compare (default auto)")
     p.add_argument("--mag", type=int, default=0, help="magnetometer instance (dataflash logs)")
     p.add_argument("--storage", default=None, help="Optuna storage to keep and resume the study: "
                                                    "sqlite:///study.db, any database URL, or journal:FILE")

@@ -56,7 +56,7 @@ class Dataset:
     windows: list = None  # per log: (start, end) s from ``LOG@start:end``, or None for the command's --start/--end
 
 
-def load_dataset(paths, imu_instance=0, mag_instance=0, reference="truth") -> Dataset:
+def load_dataset(paths, imu_instance="auto", mag_instance=0, reference="truth") -> Dataset:
     from .broad import find_trials, load_trial
     from .io.mavlog import read_log
 
@@ -206,7 +206,7 @@ def _storage(url):
     return url
 
 
-def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, jobs: int = 1, imu=0, mag=0,
+def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, jobs: int = 1, imu="auto", mag=0,
            log=None, reference="truth", window=(None, None), storage=None, study_name=None, base_name="default"):
     """Tune with Optuna (TPE, seeded).  ``budget`` trials are added to the study ``study_name`` in ``storage``
     (a new in-memory study without one); the base set is its first trial.  ``jobs`` > 1 runs that many processes

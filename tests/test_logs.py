@@ -146,7 +146,7 @@ def test_copter47_imu_instance_is_selectable():
 
 
 def test_copter33_timems_and_imu2_mag2():
-    a = read_log(shared_log("copter33_log171.bin"))
+    a = read_log(shared_log("copter33_log171.bin"), imu_instance=0)
     b = read_log(shared_log("copter33_log171.bin"), imu_instance=1, mag_instance=1)
     assert a.imu_source == "IMU" and b.imu_source == "IMU instance 1"
     assert a.n_imu == b.n_imu == 11916 and a.n_mag > 2000 and b.n_mag > 2000
@@ -189,6 +189,19 @@ def test_imu_instances_are_averaged_sample_by_sample():
     assert ab.imu_source == "IMU instances 0, 1 averaged" and ab.n_imu == a.n_imu
     assert np.allclose(ab.gyr_rad_s, (a.gyr_rad_s + b.gyr_rad_s) / 2) and np.allclose(ab.acc_m_s2,
                                                                                     (a.acc_m_s2 + b.acc_m_s2) / 2)
+    # the default, --imu auto: the IMUs the autopilot's estimator uses (Copter 3.3's EKF1 blends 0 and 1)
+    auto = read_log(shared_log("copter33_log171.bin"))
+    assert auto.imu_source == "IMU instances 0, 1 averaged (--imu auto: EKF1 blends IMUs 0 and 1)"
+    assert np.array_equal(auto.gyr_rad_s, ab.gyr_rad_s)
+    c47 = read_log(shared_log("sitl_copter47_guided.bin"))
+    assert c47.imu_source == "IMU (--imu auto: EKF3's primary core runs on IMU 0)"
+    from mav_ahrs.io.mavlog import auto_imu_instances
+
+    ek3 = {"AHRS_EKF_TYPE": 3.0, "EK3_IMU_MASK": 6.0, "EK3_PRIMARY": 1.0}  # cores on IMUs 1 and 2, the second primary
+    assert auto_imu_instances(ek3, [0, 1, 2])[0] == (2,)
+    assert auto_imu_instances({"AHRS_EKF_TYPE": 2.0}, [0, 1])[0] == (0,)  # EK2_IMU_MASK's default 3, primary 0
+    assert auto_imu_instances({"AHRS_EKF_TYPE": 0.0}, [1, 2])[0] == (1,)  # DCM: the first IMU in the log
+    assert auto_imu_instances({}, [0])[0] == (0,)
     cp = run_cli("compare", shared_log("sitl_plane_vtol.tlog"), "--imu", "0,1")
     assert cp.returncode == 2 and "dataflash" in cp.stderr and len(cp.stderr.strip().splitlines()) == 1
     cp = run_cli("compare", shared_log("copter33_log171.bin"), "--imu", "zero")

@@ -82,6 +82,33 @@ def _count_corrupt(text: str) -> int:
     return n
 
 
+AUTO_IMU = "auto"  # the IMU(s) the autopilot's own estimator runs on (``auto_imu_instances``)
+
+
+def is_auto_imu(imu_instance) -> bool:
+    return isinstance(imu_instance, str) and imu_instance.strip().lower() == AUTO_IMU
+
+
+def auto_imu_instances(params: dict, available) -> tuple[tuple, str]:
+    """``--imu auto`` on a dataflash log: the IMU(s) the estimator behind ATT runs on, by the autopilot's parameters,
+    and why.  EKF2 / EKF3 (AHRS_EKF_TYPE 2 / 3): one core per IMU of EKn_IMU_MASK, ATT from the primary core
+    (EKn_PRIMARY, an index into the mask's IMUs).  Copter ≤ 3.4's EKF1 blends its first two IMUs, so both are
+    averaged.  DCM, SITL and logs without parameters: the first IMU in the log."""
+    avail = sorted(int(i) for i in available)
+    est = _estimator_of(params)
+    if est == "EKF1" and 0 in avail and 1 in avail:
+        return (0, 1), "EKF1 blends IMUs 0 and 1"
+    if est in ("EKF2", "EKF3"):
+        pre = "EK3_" if est == "EKF3" else "EK2_"
+        mask = int(params.get(pre + "IMU_MASK", 3))
+        lanes = [i for i in range(8) if mask >> i & 1 and i in avail]
+        if lanes:
+            k = min(max(int(params.get(pre + "PRIMARY", 0)), 0), len(lanes) - 1)
+            return (lanes[k],), f"{est}'s primary core runs on IMU {lanes[k]}"
+    first = avail[0] if avail else 0
+    return (first,), f"{est or 'no estimator parameters'}: IMU {first}"
+
+
 def imu_instances(imu_instance) -> tuple:
     """An instance number, a sequence of them, or a text like ``"0,1"`` -> a tuple of distinct instances."""
     if isinstance(imu_instance, str):
@@ -100,12 +127,14 @@ def imu_instances(imu_instance) -> tuple:
 READERS = ("fast", "pymavlink")
 
 
-def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, progress=None,
+def read_log(path: str | os.PathLike, imu_instance=AUTO_IMU, mag_instance: int = 0, progress=None,
              reader: str = "fast") -> SensorLog:
     """Read a .bin or .tlog file; ``imu_instance`` / ``mag_instance`` pick the sensor where several are logged
     (instance field I, or IMU2/MAG2 for instance 1 in old logs, SCALED_IMU2 for 1 in tlogs).  Several IMU
     instances (``(0, 1)`` or ``"0,1"``, dataflash only) are averaged sample by sample at their common timestamps:
     independent sensors' noise and vibration partly cancel (ArduPilot's EKF1 blends its IMUs the same way).
+    ``"auto"`` (the default): on a dataflash log the IMU(s) the autopilot's own estimator uses
+    (``auto_imu_instances``), elsewhere instance 0.
 
     ``reader``: ``fast`` (the project's compiled readers, ``io.dataflash`` / ``io.tlogfile``: resync on damage)
     or ``pymavlink`` (DFReader / mavlogfile, the reference); both give the same arrays on an undamaged log."""
@@ -113,7 +142,8 @@ def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, pro
     _check_file(path)
     if reader not in READERS:
         raise LogError(f"reader {reader!r}: choose one of {', '.join(READERS)}")
-    instances = imu_instances(imu_instance)
+    auto = is_auto_imu(imu_instance)
+    instances = (0, 1, 2) if auto and path.suffix.lower() == ".bin" else (0,) if auto else imu_instances(imu_instance)
     if path.suffix.lower() == ".ulg":
         from .ulog import read_ulog
 
@@ -132,13 +162,13 @@ def read_log(path: str | os.PathLike, imu_instance=0, mag_instance: int = 0, pro
     dataflash = path.suffix.lower() == ".bin"
     try:
         if reader == "fast":
-            log = (_fast_dataflash(path, instances, mag_instance) if dataflash else
+            log = (_fast_dataflash(path, instances, mag_instance, auto) if dataflash else
                    _fast_tlog(path, instances[0]))
             if progress is not None:
                 progress(1.0)
         else:
             with _captured_output() as captured:
-                log = (_read_dataflash(path, instances, mag_instance, progress) if dataflash else
+                log = (_read_dataflash(path, instances, mag_instance, progress, auto) if dataflash else
                        _read_tlog(path, instances[0], progress))
             log.corrupt_bytes += _count_corrupt(captured.text)
     except LogError:
@@ -172,7 +202,7 @@ def _time_s(m) -> float:
     return m.TimeMS * 1e-3
 
 
-def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -> SensorLog:
+def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress, auto: bool = False) -> SensorLog:
     from pymavlink import DFReader
 
     r = DFReader.DFReader_binary(str(path), zero_time_base=False)
@@ -182,6 +212,7 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
     imu_rows = {i: [] for i in instances}
     mag, att, sim, gnss = [], [], [], []
     controls = []  # (time s, ParamValue | GpsFix): placed on the IMU rows by time
+    all_params = {}
     fix = None
     count = 0
     while True:
@@ -210,6 +241,7 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
             elif kind == "SIM":
                 sim.append((_time_s(m), m.Roll, m.Pitch, m.Yaw))
             elif kind == "PARM":
+                all_params.setdefault(str(m.Name), float(m.Value))
                 if str(m.Name) in VEHICLE_PARAMS:
                     t_parm = _time_s(m) if hasattr(m, "TimeUS") or hasattr(m, "TimeMS") else -math.inf
                     controls.append((t_parm, ParamValue(str(m.Name), float(m.Value))))
@@ -225,7 +257,22 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress) -
         except AttributeError:
             continue  # a record whose format lacks the fields (corrupt FMT)
     imu_rows = {i: np.asarray(r, dtype=float).reshape(-1, 7) for i, r in imu_rows.items()}
-    return _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
+    instances, why = _resolve_auto(instances, imu_rows, all_params, auto)
+    log = _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
+    _label_auto(log, why)
+    return log
+
+
+def _resolve_auto(instances, imu_rows, params, auto):
+    """``--imu auto``: the instances the autopilot's estimator uses among those in the log (else as asked)."""
+    if not auto:
+        return instances, ""
+    return auto_imu_instances(params, [i for i, r in imu_rows.items() if len(r)])
+
+
+def _label_auto(log, why: str) -> None:
+    if why:
+        log.imu_source += f" (--imu auto: {why})"
 
 
 def _dataflash_log(path, instances, mag_instance, imu_rows: dict, mag, att, sim, gnss, controls) -> SensorLog:
@@ -461,7 +508,7 @@ def _average_imu_arrays(rows: dict, instances: tuple) -> np.ndarray:
     return out
 
 
-def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLog:
+def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool = False) -> SensorLog:
     from .dataflash import DataflashLog
 
     df = DataflashLog(path, DATAFLASH_TYPES)
@@ -527,7 +574,9 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int) -> SensorLo
             gnss = np.column_stack([tg, tg, [v * math.cos(a) for v, a in zip(spd, cog)],
                                     [v * math.sin(a) for v, a in zip(spd, cog)], c["VZ"][idx].astype(np.float64)])
             gnss = _drop_time_spikes(gnss, spikes)
+    instances, why = _resolve_auto(instances, imu_rows, all_params, auto)
     log = _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
+    _label_auto(log, why)
     log.corrupt_bytes = int(df.skipped_bytes)
     log.resyncs = 0
     log.meta = _dataflash_meta(df, all_params)
