@@ -46,7 +46,7 @@ class SensorParams:
     compass_std_deg: float = 0.5  # σ of the compass heading (eq. 23)
     compass_noise_gauss: float = 0.0  # per-axis magnetometer noise σ, gauss: when > 0 the heading row's σ is
     #   atan(σ / |H_h|) per sample (H_h the sample's levelled horizontal field) instead of compass_std_deg; with
-    #   options.compass_noise_from_autopilot an autopilot's EK3_MAG_M_NSE (EK2_MAG_NOISE, EKF_MAG_NOISE) replaces it
+    #   options.compass_noise_from_autopilot an autopilot's EK3_MAG_M_NSE (EK2_MAG_M_NSE, EKF_MAG_NOISE) replaces it
     gyro_range_rad_s: float = 34.9  # |ω| at or above this is a saturated sample (2000 °/s)
     acc_range_m_s2: float = 156.9  # |f| at or above this is a saturated sample (16 g)
     mag_norm_min_gauss: float = 0.05  # magnetometer samples outside [min, max] are rejected

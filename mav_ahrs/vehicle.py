@@ -6,7 +6,7 @@ One reader of ArduPilot's parameters, shared by the live link, telemetry logs an
 * with ``COMPASS_AUTODEC`` set and COMPASS_DEC 0 (ArduPilot logs 0 before its GPS fix), the declination comes from
   the World Magnetic Model at the first 3-D fix, as the autopilot does;
 * ``AHRS_TRIM_X`` / ``AHRS_TRIM_Y`` (rad) turn the IMU board's attitude into the vehicle's (ArduPilot's ATT);
-* the magnetometer noise its EKF fuses the compass with (gauss per axis: ``EK3_MAG_M_NSE``, ``EK2_MAG_NOISE``, or
+* the magnetometer noise its EKF fuses the compass with (gauss per axis: ``EK3_MAG_M_NSE``, ``EK2_MAG_M_NSE``, or
   Copter 3.3's ``EKF_MAG_NOISE``, the one of ``AHRS_EKF_TYPE`` first; PX4's ``EKF2_MAG_NOISE``) sizes the heading
   row with option ``compass_noise_from_autopilot``: the vehicle's integrator set it for this airframe's motors and wiring.  The
   session does not wait for it (an autopilot without that EKF has none); it applies when it arrives.
@@ -28,7 +28,7 @@ TRIM_X = "AHRS_TRIM_X"
 TRIM_Y = "AHRS_TRIM_Y"
 ARDUPILOT_PARAMS = (DECLINATION, AUTODEC, TRIM_X, TRIM_Y)  # what the session waits for from an ArduPilot
 EKF_TYPE = "AHRS_EKF_TYPE"
-MAG_NOISE = {3: "EK3_MAG_M_NSE", 2: "EK2_MAG_NOISE", 1: "EKF_MAG_NOISE"}  # AHRS_EKF_TYPE -> its compass noise, gauss
+MAG_NOISE = {3: "EK3_MAG_M_NSE", 2: "EK2_MAG_M_NSE", 1: "EKF_MAG_NOISE"}  # AHRS_EKF_TYPE -> its compass noise, gauss
 PX4_MAG_NOISE = "EKF2_MAG_NOISE"  # PX4's EKF2: the same quantity (gauss per axis); a PX4 has no AHRS_EKF_TYPE
 # every parameter the sources read and pass on; the live link asks for them in this order, and an autopilot answers
 # in order: the ones not waited for first, so that they are known when the gate opens

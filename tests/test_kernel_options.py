@@ -251,11 +251,11 @@ def test_compass_noise_in_gauss_is_the_heading_sigma_over_the_horizontal_field()
     assert np.allclose(yaw_w, _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.4))}), weak),
                        atol=1e-9)
     assert yaw_w[5] < yaw_g[5]  # the weaker field pulls the yaw more slowly
-    # faster than the EKF's 14 Hz (a 100 Hz magnetometer here), the σ is per 70 ms: R × 7 per sample
+    # the σ is per sample at the EKF's nominal 10 Hz: at 100 Hz (every IMU sample here) R × 10 per sample
     yaw_f = _heading_step(params(**{"sensor.compass_noise_gauss": 0.05}), strong, mag_every=1)
-    yaw_f7 = _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.2)) * math.sqrt(7.0)}),
-                           strong, mag_every=1)
-    assert np.allclose(yaw_f, yaw_f7, atol=1e-9)
+    yaw_f10 = _heading_step(params(**{"sensor.compass_std_deg": math.degrees(math.atan(0.2)) * math.sqrt(10.0)}),
+                            strong, mag_every=1)
+    assert np.allclose(yaw_f, yaw_f10, atol=1e-9)
     est = Estimator(params(**{"sensor.compass_noise_gauss": 0.05}))
     est.set_compass_noise(0.0)  # back to compass_std_deg
     assert est.compass_noise_gauss == 0.0

@@ -143,13 +143,13 @@ def test_the_autopilots_compass_noise_sizes_the_heading_row():
     assert p.options.compass_noise_from_autopilot
     lines = []
     s = Session(p, sinks=[Rows()], log=lines.append)
-    for name, v in (("EK3_MAG_M_NSE", 0.03), ("EK2_MAG_NOISE", 0.07)):
+    for name, v in (("EK3_MAG_M_NSE", 0.03), ("EK2_MAG_M_NSE", 0.07)):
         s.push(ParamValue(name, v))
     assert s.est.compass_noise_gauss == pytest.approx(0.03)  # no AHRS_EKF_TYPE: EKF3's first
     s.push(ParamValue("AHRS_EKF_TYPE", 2.0))
     assert s.est.compass_noise_gauss == pytest.approx(0.07)
-    assert any("0.07 gauss from EK2_MAG_NOISE" in ln for ln in lines)
-    s.push(ParamValue("EK2_MAG_NOISE", 5.0))  # outside ArduPilot's 0.01-0.5
+    assert any("0.07 gauss from EK2_MAG_M_NSE" in ln for ln in lines)
+    s.push(ParamValue("EK2_MAG_M_NSE", 5.0))  # outside ArduPilot's 0.01-0.5
     assert s.est.compass_noise_gauss == pytest.approx(0.07) and s.vehicle.rejected == 1
     assert not s.gate_open  # still waiting for COMPASS_DEC and the trim
     off = Session(p.replace(**{"options.compass_noise_from_autopilot": False}), sinks=[Rows()])

@@ -9,9 +9,9 @@ from .guard import heading_gated
 from .kalman import scalar_update
 from .magrej import magnetic_disturbance
 
-# ArduPilot's EKF2/EKF3 take a compass sample at most every 70 ms ("do not accept new compass data faster than 14Hz",
-# NavEKF3_core::readMagData): its magnetometer noise is per sample at that rate at most
-EKF_MAG_INTERVAL_S = 0.07
+# ArduPilot's EKF fuses the compass at a nominal 10 Hz (NavEKF2/3_core::readMagData: "do not accept new compass data
+# faster than 14Hz (nominal rate is 10Hz)"): its magnetometer noise is a per-sample value at that rate
+EKF_MAG_INTERVAL_S = 0.1
 
 
 @njit
@@ -36,8 +36,9 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     26's) variance from compass_std_deg, per sample at the reference rate with ``heading_rate_aware``
     (ratescale.py); with ``compass_noise_gauss`` σ its σ_ψ = atan(σ / |H_h|) replaces compass_std_deg's part: the
     heading error a per-axis field noise σ makes on the horizontal field H_h that gives the heading (eq. 6), per
-    sample up to the EKF's 14 Hz (``EKF_MAG_INTERVAL_S``) and scaled as the rate-aware R above it, so that a
-    faster magnetometer gives the heading no more weight per second than the autopilot's EKF does.
+    sample at the EKF's nominal 10 Hz (``EKF_MAG_INTERVAL_S``) and scaled with the magnetometer interval as the
+    rate-aware R is: the heading has the weight per second the autopilot's EKF gives it, whether the log or link
+    carries the compass at 4 Hz (telemetry) or 75 Hz.
 
     Skipped when too little of the field is horizontal (near a magnetic pole, or pitch ±90° with the field along
     the body's x axis, eq. 6 is meaningless), while ``mag_reject`` sees a disturbance, or beyond
@@ -61,7 +62,7 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     r_psi = st.R[2]
     if co.mag_noise > 0.0 and r_psi < co.th_l:  # σ in gauss: the heading σ on this sample's horizontal field
         sp = math.atan(co.mag_noise / math.sqrt(hx * hx + hy * hy))
-        r_psi += sp * sp * max(1.0, EKF_MAG_INTERVAL_S / dt_mag) - co.spsi2
+        r_psi += sp * sp * (EKF_MAG_INTERVAL_S / dt_mag) - co.spsi2
     elif co.head_rate != 0.0 and co.r_ref_dt > 0.0 and r_psi < co.th_l:  # per sample at the reference rate
         r_psi *= co.r_ref_dt / dt_mag
     gate = co.head_gate
