@@ -193,6 +193,26 @@ def _optimize_worker(storage_url, study_name, objective, n_trials, seed):
         pass
 
 
+def _catch_sigint(state):
+    """Ctrl-C during a search: remember it (``state["stop"]``) and raise KeyboardInterrupt as Python does.  The flag
+    stops the study at the next trial even when the KeyboardInterrupt was raised inside code that swallows it (a
+    ``__del__``, a callback: "Exception ignored in ..."), which once left a search running after SIGINT.  Returns the
+    function that puts the previous handler back."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.getsignal(signal.SIGINT)
+
+    def on_sigint(signum, frame):
+        state["stop"] = True
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+    return lambda: signal.signal(signal.SIGINT, previous)
+
+
 def _storage(url):
     """An Optuna storage from a URL: ``sqlite:///study.db`` (any RDB URL), or ``journal:PATH`` for a journal
     file (safe for many processes on one machine or a shared file system)."""
@@ -238,9 +258,11 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
             + (f", resuming after {done_before} trials (best {study.best_value:.4f})" if done_before and
                _has_best(study) else "") + f"; {budget} more trials")
         objective = _Objective(paths, base, keys, imu, mag, reference, window)
-        state = {"best": study.best_value if _has_best(study) else math.inf, "n": 0}
+        state = {"best": study.best_value if _has_best(study) else math.inf, "n": 0, "stop": False}
 
         def report(st, trial):
+            if state["stop"] and jobs == 1:  # Ctrl-C came while a library swallowed its KeyboardInterrupt
+                st.stop()
             state["n"] += 1
             if trial.value is not None and trial.value < state["best"]:
                 state["best"] = trial.value
@@ -248,6 +270,7 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
                 log(f"tune: trial {trial.number} ({state['n']}/{budget}) cost {trial.value:.4f}  {what}")
 
         interrupted = False
+        restore = _catch_sigint(state)
         try:
             if jobs > 1:
                 import multiprocessing as mp
@@ -267,6 +290,8 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
                             report(study, t)
                     if not alive:
                         break
+                    if state["stop"]:
+                        raise KeyboardInterrupt
                     time.sleep(0.5)
                 for p in procs:
                     p.join()
@@ -278,6 +303,9 @@ def search(paths, base: Params, budget: int = 200, seed: int = 0, keys=None, job
                 for p in procs:  # a terminal's Ctrl-C reached them too; a signal to this process alone did not
                     p.terminate()
                     p.join(10)
+        finally:
+            restore()
+        interrupted = interrupted or state["stop"]
         if not _has_best(study):
             raise MavAhrsError("tune: no trial finished" + (" before the interrupt" if interrupted else ""))
         return study, interrupted
