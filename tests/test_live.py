@@ -423,17 +423,17 @@ def test_tcp_link_and_losing_it():
     trying; when an autopilot listens there again (rebooted: its time starts over) the service reconnects, re-aligns
     and streams again; it stops cleanly at the end of its duration."""
     port, out_port = free_port(), free_port()
-    lis = Listener(out_port, 17)
+    lis = Listener(out_port, 12)
     lis.start()
-    ap_args = ("--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16, "--speed", 4)
+    ap_args = ("--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16, "--speed", 8)
     ap = spawn("sim-autopilot", *ap_args)
     time.sleep(1.0)
     svc = spawn("run", "--master", f"tcp:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}", "--duration",
-                14, "--status-interval", 0, "--params", "xsens_mti")
+                9, "--status-interval", 0, "--params", "xsens_mti")
     ap2 = None
     try:
         finish(ap, timeout=40)
-        time.sleep(2.0)  # the service finds the link gone and keeps reconnecting
+        time.sleep(1.5)  # the service finds the link gone and keeps reconnecting
         ap2 = spawn("sim-autopilot", *ap_args)
         finish(ap2, timeout=40)
         rc, out, err = finish(svc, timeout=40)
@@ -444,7 +444,7 @@ def test_tcp_link_and_losing_it():
     lis.join(timeout=20)
     assert rc == 0, err
     assert "Traceback" not in err + out
-    assert "lost" in out and "open again" in out and "stopped (duration 14 s)" in out, out
+    assert "lost" in out and "open again" in out and "stopped (duration 9 s)" in out, out
     assert "reboot detected" in out and " 1 reboots" in out, out  # its IMU and ATTITUDE times: one reboot
     att = lis.of("ATTITUDE_QUATERNION")
     tb = np.array([m.time_boot_ms for m in att]) * 1e-3
