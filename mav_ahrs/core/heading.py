@@ -8,10 +8,7 @@ from .compass import accel_tilt, level_field
 from .guard import heading_gated
 from .kalman import scalar_update
 from .magrej import magnetic_disturbance
-
-# ArduPilot's EKF fuses the compass at a nominal 10 Hz (NavEKF2/3_core::readMagData: "do not accept new compass data
-# faster than 14Hz (nominal rate is 10Hz)"): its magnetometer noise is a per-sample value at that rate
-EKF_MAG_INTERVAL_S = 0.1
+from .ratescale import heading_r
 
 
 @njit
@@ -36,7 +33,7 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     26's) variance from compass_std_deg, per sample at the reference rate with ``heading_rate_aware``
     (ratescale.py); with ``compass_noise_gauss`` σ its σ_ψ = atan(σ / |H_h|) replaces compass_std_deg's part: the
     heading error a per-axis field noise σ makes on the horizontal field H_h that gives the heading (eq. 6), per
-    sample at the EKF's nominal 10 Hz (``EKF_MAG_INTERVAL_S``) and scaled with the magnetometer interval as the
+    sample at the EKF's nominal 10 Hz (``ratescale.EKF_MAG_INTERVAL_S``) and scaled with the magnetometer interval as the
     rate-aware R is: the heading has the weight per second the autopilot's EKF gives it, whether the log or link
     carries the compass at 4 Hz (telemetry) or 75 Hz.
 
@@ -51,7 +48,8 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
         pitch, roll = accel_tilt(ax, ay, az)  # eq. 2
     hx, hy = level_field(pitch, roll, mx, my, mz)  # eqs. 3, 5
     hnorm = math.sqrt(mx * mx + my * my + mz * mz)
-    if not math.sqrt(hx * hx + hy * hy) > co.head_min_horiz * hnorm:
+    h_horiz = math.sqrt(hx * hx + hy * hy)
+    if not h_horiz > co.head_min_horiz * hnorm:
         return
     if co.mag_reject != 0.0 and magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
         return
@@ -59,12 +57,7 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     psi_hat = math.atan2(C[1, 0], C[0, 0])
     dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
     st.head_res = dpsi
-    r_psi = st.R[2]
-    if co.mag_noise > 0.0 and r_psi < co.th_l:  # σ in gauss: the heading σ on this sample's horizontal field
-        sp = math.atan(co.mag_noise / math.sqrt(hx * hx + hy * hy))
-        r_psi += sp * sp * (EKF_MAG_INTERVAL_S / dt_mag) - co.spsi2
-    elif co.head_rate != 0.0 and co.r_ref_dt > 0.0 and r_psi < co.th_l:  # per sample at the reference rate
-        r_psi *= co.r_ref_dt / dt_mag
+    r_psi = heading_r(st, co, h_horiz, dt_mag)
     gate = co.head_gate
     if gate > 0.0 and dpsi * dpsi > gate * gate * (st.P[2, 2] + r_psi):  # χ², 1 degree of freedom
         st.n_gated += 1.0
