@@ -28,7 +28,8 @@ TRIM_X = "AHRS_TRIM_X"
 TRIM_Y = "AHRS_TRIM_Y"
 ARDUPILOT_PARAMS = (DECLINATION, AUTODEC, TRIM_X, TRIM_Y)  # what the session waits for from an ArduPilot
 EKF_TYPE = "AHRS_EKF_TYPE"
-MAG_NOISE = {3: "EK3_MAG_M_NSE", 2: "EK2_MAG_M_NSE", 1: "EKF_MAG_NOISE"}  # AHRS_EKF_TYPE -> its compass noise, gauss
+EKF_TYPES = {0: "DCM", 2: "EKF2", 3: "EKF3", 10: "SITL", 11: "external"}  # AHRS_EKF_TYPE: the estimator behind ATT
+MAG_NOISE = {"EKF3": "EK3_MAG_M_NSE", "EKF2": "EK2_MAG_M_NSE", "EKF1": "EKF_MAG_NOISE"}  # its compass noise, gauss
 PX4_MAG_NOISE = "EKF2_MAG_NOISE"  # PX4's EKF2: the same quantity (gauss per axis); a PX4 has no AHRS_EKF_TYPE
 # every parameter the sources read and pass on; the live link asks for them in this order, and an autopilot answers
 # in order: the ones not waited for first, so that they are known when the gate opens
@@ -38,6 +39,19 @@ VEHICLE_PARAMS = (EKF_TYPE, *MAG_NOISE.values(), PX4_MAG_NOISE) + ARDUPILOT_PARA
 PARAM_RANGES = {DECLINATION: (-math.pi, math.pi), AUTODEC: (0.0, 1.0), TRIM_X: (-0.1746, 0.1746),
                 TRIM_Y: (-0.1746, 0.1746), EKF_TYPE: (0.0, 11.0),
                 **{n: (0.01, 0.5) for n in (*MAG_NOISE.values(), PX4_MAG_NOISE)}}  # ArduPilot's range; PX4's 0.001-1
+
+
+def estimator_of(params: dict) -> str:
+    """The estimator ATT / ATTITUDE comes from, by the autopilot's parameters (ArduPilot): "DCM", "EKF1"…"EKF3",
+    "SITL", "external", or "" when the parameters do not say."""
+    if EKF_TYPE in params:
+        v = params[EKF_TYPE]
+        return EKF_TYPES.get(int(v), f"type {v:g}")
+    if "AHRS_EKF_USE" in params:  # 3.2: EKF1 or DCM
+        return "EKF1" if params["AHRS_EKF_USE"] else "DCM"
+    if any(k.startswith("EKF_") and k not in ("EKF_ACTION", "EKF_CHECK_THRESH") for k in params):
+        return "EKF1"  # 3.3-3.4 Copter: EKF1 always (parameters EKF_*)
+    return ""
 
 
 def wmm_declination_rad(fix: GpsFix) -> float:
@@ -118,8 +132,8 @@ class VehicleSettings:
         return None
 
     def compass_noise(self):
-        """(gauss, parameter name) of the EKF's magnetometer noise (``AHRS_EKF_TYPE``'s first), or None."""
-        first = MAG_NOISE.get(int(self.values.get(EKF_TYPE, 3.0)))
+        """(gauss, parameter name) of the EKF's magnetometer noise (the running EKF's first), or None."""
+        first = MAG_NOISE.get(estimator_of(self.values))
         for name in (first, *MAG_NOISE.values(), PX4_MAG_NOISE):
             if name in self.values:
                 return self.values[name], name

@@ -23,7 +23,7 @@ from ..core.quat import wrap_pi
 from ..errors import LogError
 from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of,
                        angle_spikes, time_spikes)
-from ..vehicle import VEHICLE_PARAMS
+from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash import FORMAT_TYPES
 from .mavmsg import HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg
 
@@ -95,7 +95,7 @@ def auto_imu_instances(params: dict, available) -> tuple[tuple, str]:
     (EKn_PRIMARY, an index into the mask's IMUs).  Copter ≤ 3.4's EKF1 blends its first two IMUs, so both are
     averaged.  DCM, SITL and logs without parameters: the first IMU in the log."""
     avail = sorted(int(i) for i in available)
-    est = _estimator_of(params)
+    est = estimator_of(params)
     if est == "EKF1" and 0 in avail and 1 in avail:
         return (0, 1), "EKF1 blends IMUs 0 and 1"
     if est in ("EKF2", "EKF3"):
@@ -405,8 +405,6 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
 DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS", "AHR2", "MSG", "VER",
                    "EV")
 _FIRMWARE_RE = re.compile(r"^((?:Ardu|APM:)\w+|ArduPilot|PX4\w*|Rover|Blimp|AP_Periph)\s+V?\d[\w.\-]*")
-# AHRS_EKF_TYPE values (ArduPilot): the estimator whose attitude ATT logs
-EKF_TYPES = {0: "DCM", 2: "EKF2", 3: "EKF3", 10: "SITL", 11: "external"}
 
 
 def _vehicle_of(firmware: str) -> str:
@@ -428,20 +426,8 @@ def _dataflash_meta(df, params: dict) -> dict:
     frame = next((str(m)[7:].strip() for m in msgs if str(m).startswith("Frame: ")), "")
     vehicle = _vehicle_of(meta["firmware"]) if meta["firmware"] else ""
     meta["vehicle"] = f"{vehicle} {frame}".strip()
-    meta["autopilot_estimator"] = _estimator_of(params)
+    meta["autopilot_estimator"] = estimator_of(params)
     return meta
-
-
-def _estimator_of(params: dict) -> str:
-    """The estimator ATT / ATTITUDE comes from, by the autopilot's parameters (ArduPilot)."""
-    if "AHRS_EKF_TYPE" in params:
-        v = params["AHRS_EKF_TYPE"]
-        return EKF_TYPES.get(int(v), f"type {v:g}")
-    if "AHRS_EKF_USE" in params:  # 3.2: EKF1 or DCM
-        return "EKF1" if params["AHRS_EKF_USE"] else "DCM"
-    if any(k.startswith("EKF_") and k not in ("EKF_ACTION", "EKF_CHECK_THRESH") for k in params):
-        return "EKF1"  # 3.3-3.4 Copter: EKF1 always (parameters EKF_*)
-    return ""
 
 
 def _df_time_s(c) -> np.ndarray | None:
@@ -702,7 +688,7 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
     log.corrupt_bytes = int(f.skipped_bytes)
     log.resyncs = int(f.resyncs)
     log.meta = _tlog_meta(f)
-    log.meta["autopilot_estimator"] = _estimator_of(all_params)
+    log.meta["autopilot_estimator"] = estimator_of(all_params)
     hb = f.messages("HEARTBEAT")
     if hb.size and imu_a.shape[0]:
         from .phases import MAV_MODE_FLAG_SAFETY_ARMED, intervals
