@@ -13,6 +13,7 @@ from pathlib import Path
 from .core import state as L
 from .errors import EXIT_INTERRUPTED, MavAhrsError
 from .params import load_params
+from .sim.faults import FAULTS
 
 STRATEGY_ORDER = ("liwang2013", "wang2004", "munguia2011", "fixed")
 STRATEGY_LABEL = {"liwang2013": "liwang2013 (AKF_III)", "wang2004": "wang2004 (AKF_I)",
@@ -140,8 +141,11 @@ def cmd_simulate(args) -> int:
         raise MavAhrsError(f"--out {out}: a CAN log needs --format dronecan or --format plain")
     if suffix not in CAN_LOG_SUFFIXES and args.format is not None:
         raise MavAhrsError(f"--format {args.format} is for CAN logs (.log/.asc/.blf); {out} is a {suffix} log")
+    from .sim.faults import apply_faults, parse_faults
+
+    faults = parse_faults(args.fault)
     traj = make_trajectory(args.scenario, args.duration, seed=args.seed, imu_rate_hz=sp.imu_rate_hz)
-    sim = simulate_sensors(traj, sp, seed=args.seed)
+    sim = apply_faults(simulate_sensors(traj, sp, seed=args.seed), faults)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         if suffix == ".bin":
@@ -155,8 +159,10 @@ def cmd_simulate(args) -> int:
             print(f"wrote {n} CAN frames ({args.format}) and the truth in {out.with_suffix('.truth.csv')}")
     except OSError as e:
         raise MavAhrsError(f"cannot write {out}: {e.strerror}: choose a writable path") from None
-    print(f"wrote {out}: {args.scenario}, {sim.t_imu_s.size} IMU samples at {sp.imu_rate_hz:g} Hz, "
-          f"{sim.t_mag_s.size} magnetometer samples, seed {args.seed}")
+    rate = (sim.t_imu_s.size - 1) / max(sim.t_imu_s[-1] - sim.t_imu_s[0], 1e-9)
+    with_faults = f", faults {', '.join(f'{n}@{t:g}s' for n, t in faults)}" if faults else ""
+    print(f"wrote {out}: {args.scenario}, {sim.t_imu_s.size} IMU samples at {rate:.4g} Hz, "
+          f"{sim.t_mag_s.size} magnetometer samples, seed {args.seed}{with_faults}")
     return 0
 
 
@@ -196,6 +202,11 @@ def cmd_replay(args) -> int:
           f"({res.declination_source}); heading σ {res.heading_sigma()}; modes: {counts}")
     for n in res.notes:
         print(f"  note: {n}")
+    st = b.stats
+    print(f"  faults seen: {st['skipped_spike']} spikes skipped, {st['imu_gaps']} IMU gaps, "
+          f"{st['gnss_updates']} of {st['gnss']} GNSS velocities used ({st['gnss_rejected']} rejected, "
+          f"{st['gnss_distrusted']} distrust episodes), {st['mag_rejected']} compass samples rejected, "
+          f"{st['recoveries']} recoveries, {st['reinit']} re-initialisations, {st['p_repairs']} P repairs")
     from .io.phases import describe
 
     sc = res.primary
@@ -336,9 +347,11 @@ def cmd_sim_autopilot(args) -> int:
     if args.rate:
         p.simulation.imu_rate_hz = args.rate
         p.simulation.mag_rate_hz = min(p.simulation.mag_rate_hz, args.rate)
-    sim = simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed,
-                                           imu_rate_hz=p.simulation.imu_rate_hz), p.simulation,
-                           seed=args.seed)
+    from .sim.faults import apply_faults, parse_faults
+
+    sim = apply_faults(simulate_sensors(make_trajectory(args.scenario, args.duration, seed=args.seed,
+                                                        imu_rate_hz=p.simulation.imu_rate_hz), p.simulation,
+                                        seed=args.seed), parse_faults(args.fault))
     key = signing_key(passphrase=args.signing_passphrase or "")
     conn = open_link(args.out, "--out", 1, key, True)
     faults = Faults(silence_at_s=args.silence_at, silence_for_s=args.silence_for, reboot_at_s=args.reboot_at,
@@ -584,7 +597,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "(the reference, 30-50x slower)")
 
     p = sub.add_parser("simulate", help="write a simulated ArduPilot log (.bin or .tlog) with the truth inside")
-    p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic"),
+    p.add_argument("--fault", action="append", default=None, metavar="NAME[@SECONDS]",
+                   help="edit a fault in (repeatable or a comma list): " + ", ".join(FAULTS) + " (docs/robustness.md)")
+    p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic", "multirotor"),
                    help="the simulated motion (README Simulator)")
     p.add_argument("--out", required=True, help="output FILE.bin or FILE.tlog")
     p.add_argument("--seed", type=int, default=0, help="random seed of the trajectory and the sensor errors")
@@ -661,7 +676,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sim-autopilot", help="stream the simulator's IMU as ArduPilot would (for demos and tests)")
     p.add_argument("--out", required=True, help="link to the service, e.g. udpout:127.0.0.1:14550")
-    p.add_argument("--scenario", default="low-dynamic", choices=("stationary", "low-dynamic", "high-dynamic"),
+    p.add_argument("--fault", action="append", default=None, metavar="NAME[@SECONDS]",
+                   help="edit a sensor fault in, as simulate --fault: " + ", ".join(FAULTS))
+    p.add_argument("--scenario", default="low-dynamic", choices=("stationary", "low-dynamic", "high-dynamic",
+                                                                 "multirotor"),
                    help="the simulated motion")
     p.add_argument("--seed", type=int, default=0, help="random seed of the simulation")
     p.add_argument("--duration", type=float, default=None, help="seconds of simulated data (default per scenario)")

@@ -35,6 +35,8 @@ STATS_FIELDS = {
     "heading_updates": "n_head_upd", "gated": "n_gated", "rest_updates": "n_rest_upd", "mag_rejected": "n_mag_rej",
     "recoveries": "n_recover", "bounded": "n_bounded",
     "gnss": "n_gnss", "skipped_gnss": "skip_gnss", "gnss_updates": "n_gnss_upd",
+    "gnss_rejected": "n_gnss_rej", "gnss_distrusted": "n_gnss_distrust",  # pairs rejected; distrust episodes
+    "skipped_spike": "skip_spike", "reinit": "n_reinit", "p_repairs": "n_p_repair",
 }
 
 
@@ -55,6 +57,8 @@ class Estimate:
     mag_disturbed: bool = False  # magnetic disturbance detected (option mag_reject)
     gnss_aided: bool = False  # the δf rows are GNSS-aided (option gnss_accel)
     recoveries: int = 0  # re-initialisations from the sensors so far (guard.py, adaptive.recovery_s)
+    gnss_state: int = 0  # 1 GNSS-aided, 0 not, −1 GNSS rejected in the last CAUSE_WINDOW_S (gated or distrusted)
+    cause: str = ""  # the likely cause we can see of a disagreement with the autopilot (``likely_cause``)
 
     @property
     def euler_rad(self) -> np.ndarray:
@@ -80,6 +84,30 @@ class Estimate:
     @property
     def heading_std_rad(self) -> float:
         return math.sqrt(max(self.p_diag[2], 0.0))
+
+    @property
+    def tilt_std_rad(self) -> float:
+        """1σ of the tilt error: √(P_NN + P_EE) (the RMS of the 2-D tilt error Ψ_N, Ψ_E)."""
+        return math.sqrt(max(self.p_diag[0] + self.p_diag[1], 0.0))
+
+
+CAUSE_WINDOW_S = 10.0  # an event this recent (IMU time) is a likely cause of a disagreement
+
+
+def likely_cause(v: dict, coef) -> str:
+    """What we can see that explains an attitude unlike the autopilot's, ≤ 20 characters (a STATUSTEXT has 50):
+    an IMU gap, GNSS rejected (gated or distrusted), the compass disturbed, vibration or clipping (saturated or
+    spiking samples) in the last CAUSE_WINDOW_S; "" when nothing is."""
+    t = v["t_last"][0]
+    if t - v["t_gap"][0] < CAUSE_WINDOW_S:
+        return "IMU gap"
+    if coef["gnss"] != 0.0 and (v["gnss_bad"][0] != 0.0 or t - v["t_gnss_rej"][0] < CAUSE_WINDOW_S):
+        return "GNSS rejected"
+    if v["mag_dist"][0] != 0.0:
+        return "compass disturbed"
+    if t - v["t_badsample"][0] < CAUSE_WINDOW_S:
+        return "vibration/clipping"
+    return ""
 
 
 class Estimator:
@@ -143,11 +171,12 @@ class Estimator:
         return bool(akf.process_mag(self._ks, self._kc, float(mag_gauss[0]), float(mag_gauss[1]),
                                     float(mag_gauss[2])))
 
-    def update_gnss(self, t_s: float, vel_ned_m_s) -> bool:
-        """A GNSS velocity (NED, m/s; v_D may be NaN) that arrived at IMU time ``t_s`` (option gnss_accel; without
-        it the sample is counted and ignored).  Returns False if it was rejected (non-finite, out of order)."""
+    def update_gnss(self, t_s: float, vel_ned_m_s, speed_acc_m_s: float = float("nan")) -> bool:
+        """A GNSS velocity (NED, m/s; v_D may be NaN) that arrived at IMU time ``t_s``, with the receiver's speed
+        accuracy (m/s; NaN when the source has none) (option gnss_accel; without it the sample is counted and
+        ignored).  Returns False if it was rejected (non-finite, out of order)."""
         return bool(akf.process_gnss(self._ks, self._kc, float(t_s), float(vel_ned_m_s[0]),
-                                     float(vel_ned_m_s[1]), float(vel_ned_m_s[2])))
+                                     float(vel_ned_m_s[1]), float(vel_ned_m_s[2]), float(speed_acc_m_s)))
 
     def update_imu(self, t_s: float, gyr_rad_s, acc_m_s2) -> int:
         """One IMU sample: time (s, the sensor's own clock), body rate (rad/s), specific force (m/s²).
@@ -216,7 +245,19 @@ class Estimator:
             mag_disturbed=self.magnetic_disturbance_detected,
             gnss_aided=self.gnss_aided,
             recoveries=int(self.v["n_recover"][0]),
+            gnss_state=self.gnss_state,
+            cause=likely_cause(self.v, self._kc[0]),
         )
+
+    @property
+    def gnss_state(self) -> int:
+        """1 GNSS-aided, 0 not, −1 rejected: a pair gated or GNSS distrusted in the last CAUSE_WINDOW_S."""
+        co = self._kc[0]
+        if co["gnss"] == 0.0:
+            return 0
+        if self.v["gnss_bad"][0] != 0.0 or self.v["t_last"][0] - self.v["t_gnss_rej"][0] < CAUSE_WINDOW_S:
+            return -1
+        return 1 if self.gnss_aided else 0
 
     def run_rows(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info) -> None:
         """Batch over rows lo..hi of contiguous arrays into ``out_q`` / ``out_info`` (the vehicle attitude, trim of
@@ -247,7 +288,7 @@ class BatchResult:
     def valid(self) -> np.ndarray:
         """Rows that are real filter outputs: sample accepted and filter aligned."""
         st = self.status
-        return (st == L.ST_OK) | (st == L.ST_ALIGNED) | (st == L.ST_GAP)
+        return (st == L.ST_OK) | (st == L.ST_ALIGNED) | (st == L.ST_GAP)  # not ST_HELD, ST_REINIT
 
     @property
     def mode(self) -> np.ndarray:
@@ -287,7 +328,7 @@ def estimate_batch(t_s, gyr_rad_s, acc_m_s2, mag_gauss=None, has_mag=None, param
         gv = np.zeros((n, 4))
         hg = np.zeros(n, dtype=np.bool_)
     else:
-        gv = np.ascontiguousarray(gnss, dtype=np.float64).reshape(n, 4)
+        gv = np.ascontiguousarray(gnss, dtype=np.float64).reshape(n, -1)  # 4 columns, or 5 with the speed accuracy
         hg = (np.isfinite(gv[:, :3]).all(axis=1) if has_gnss is None
               else np.ascontiguousarray(has_gnss, dtype=np.bool_).reshape(n))
     est = estimator if estimator is not None else Estimator(params)

@@ -55,6 +55,9 @@ class SensorParams:
     gyro_scale_max: float = 0.0  # |Ĝ_s| per axis is kept below this (0 = unbounded, the paper)
     trim_roll_deg: float = 0.0  # IMU board -> vehicle body trim (ArduPilot AHRS_TRIM_X); outputs are the vehicle's
     trim_pitch_deg: float = 0.0  # ... and AHRS_TRIM_Y; a log's AHRS_TRIM_X/Y override both
+    spike_gyro_rad_s: float = 0.0  # a gyro sample this far (|Δω|, rad/s) from the last one and straight back is a
+    #   single-sample spike, skipped (core/spike.py; 0 = off, the paper)
+    spike_acc_m_s2: float = 0.0  # likewise for the accelerometer, |Δf| m/s² (0 = off)
 
 
 @dataclass
@@ -101,6 +104,12 @@ class OptionsParams:
     gnss_timeout_s: float = 1.0  # without a GNSS update for this long, back to the paper's per-sample δf rows, s
     gnss_gate_sigma: float = 0.0  # innovation gate on the GNSS-compensated rows, σ (0 = off)
     gnss_max_pair_s: float = 2.0  # GNSS velocities further apart than this are not differenced, s
+    gnss_nis_window_s: float = 2.0  # window of the pairs' d² per degree of freedom (core/gnss.py), s
+    gnss_nis_max: float = 0.0  # GNSS distrusted while that window exceeds this (1 = consistent; 0 = never)
+    gnss_resume_s: float = 3.0  # distrusted GNSS is used again after this long below half the limit, s
+    gnss_max_speed_acc_m_s: float = 0.0  # samples whose receiver speed accuracy is worse are not used, m/s (0 = off)
+    heading_corrects_tilt: bool = False  # with heading_tilt: filter, true lets the heading row's full h correct the tilt
+    #   too; false: the tilt is a consider state of that row (Schmidt), a magnetic error cannot tilt the attitude
     noise_from_rest: bool = False  # measure gyro ARW and accelerometer σ in a still alignment window (core/noise.py)
     noise_arw_bounds_rad_s_sqrt_hz: list = field(default_factory=lambda: [3e-5, 0.05])  # [floor, ceiling] of the ARW
     noise_acc_std_bounds_m_s2: list = field(default_factory=lambda: [0.005, 0.5])  # [floor, ceiling] of the acc σ
@@ -133,7 +142,8 @@ class InitParams:
 
 @dataclass
 class TimingParams:
-    max_dt_s: float = 0.25  # IMU steps longer than this are gaps: attitude held, covariance grown
+    max_dt_s: float = 0.25  # IMU steps longer than this are gaps: the mean rate, the covariance grown
+    gap_rate_std_rad_s: float = 0.3  # σ of the unknown change of rate over a gap, rad/s (core/covariance.py)
 
 
 @dataclass
@@ -468,6 +478,17 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.gnss_timeout = o.gnss_timeout_s
     c.gnss_gate = o.gnss_gate_sigma
     c.gnss_max_dt = o.gnss_max_pair_s
+    c.gnss_nis_tau = o.gnss_nis_window_s
+    c.gnss_nis_max = o.gnss_nis_max
+    c.gnss_resume_s = o.gnss_resume_s
+    c.gnss_sacc_max = o.gnss_max_speed_acc_m_s
+    c.head_tilt_upd = 1.0 if o.heading_corrects_tilt else 0.0
+    c.gap_rate_std = p.timing.gap_rate_std_rad_s
+    c.p_att_min = (0.01 * d2r) ** 2  # covariance.py: floor of the attitude variances, (0.01°)²
+    c.p_tilt_max = (0.5 * math.pi) ** 2
+    c.p_head_max = math.pi ** 2
+    c.spike_gyr = s.spike_gyro_rad_s
+    c.spike_acc = s.spike_acc_m_s2
     c.noise_from_rest = 1.0 if o.noise_from_rest else 0.0
     c.arw_min, c.arw_max = o.noise_arw_bounds_rad_s_sqrt_hz
     c.acc_std_min, c.acc_std_max = o.noise_acc_std_bounds_m_s2

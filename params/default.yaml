@@ -40,6 +40,8 @@ sensor:
   mag_norm_max_gauss: 5.0
   trim_roll_deg: 0.0                      # a log's / the autopilot's AHRS_TRIM_X/Y replace these
   trim_pitch_deg: 0.0
+  spike_gyro_rad_s: 10.0                  # a 10 rad/s jump that comes straight back is a spike (core/spike.py)
+  spike_acc_m_s2: 80.0                    # ... an 8 g jump and back
 
 adaptive:                                 # §3.3.2 on the low-passed specific force (options.alpha_lowpass)
   k: 1.0                                  # eq. 26
@@ -65,9 +67,11 @@ init:
 
 timing:
   max_dt_s: 0.5                           # telemetry logs stream IMU at only ~4 Hz
+  gap_rate_std_rad_s: 0.3                 # the rate change nobody saw over a gap (core/covariance.py)
 
 options:
   heading_tilt: filter                    # level the compass with the filter's tilt, not the raw accelerometer
+  heading_corrects_tilt: false            # the heading row's full h, the tilt a consider state (core/heading.py)
   heading_in_high_acc: true               # ... so the heading row stays on in high-acc mode (eq. 23's R, not Th_L)
   heading_rate_aware: true                # compass_std_deg is per sample at r_reference_rate_hz too (a time constant)
   compass_noise_from_autopilot: true      # ArduPilot's EKF magnetometer noise (gauss) sizes the heading row
@@ -91,8 +95,12 @@ options:
   gnss_latency_s: 0.2
   gnss_acc_std_m_s2: 0.5
   gnss_timeout_s: 1.0
-  gnss_gate_sigma: 0.0
+  gnss_gate_sigma: 10.0                   # gross-error gate of the GNSS pair on its full S (docs/robustness.md)
   gnss_max_pair_s: 2.0
+  gnss_nis_window_s: 2.0
+  gnss_nis_max: 0.0                       # off: distrusting GNSS hands an aircraft's tilt to the accelerometer
+  gnss_resume_s: 3.0
+  gnss_max_speed_acc_m_s: 1.0             # receiver speed accuracy worse than this: not used (ArduPilot's check)
 
 simulation:                               # an ArduPilot-SITL-like sensor for `simulate` with this set
   imu_rate_hz: 50.0

@@ -153,9 +153,11 @@ def test_live_attitude_matches_truth_and_replay(tmp_path):
     hb = [m for m in lis.of("HEARTBEAT") if m.get_srcComponent() == 191]
     assert hb and hb[0].type == 18 and hb[0].autopilot == 8
     # the simulated autopilot's Mahony filter is far off in the turns: the second-opinion warning fires
-    warn = [m for m in lis.of("STATUSTEXT") if "off autopilot" in m.text]
+    warn = [m for m in lis.of("STATUSTEXT") if "off autopilot" in m.text or " deg off AP: " in m.text]
     assert 1 <= len(warn) <= 60 / 5 / 10 + 2  # rate-limited (10 s wall interval)
-    assert all(len(m.text) <= 50 and m.text.endswith("deg off autopilot") for m in warn)  # whole in STATUSTEXT
+    # whole in STATUSTEXT; with the likely cause when one is seen ("... deg off AP: GNSS rejected")
+    assert all(len(m.text) <= 50 and (m.text.endswith("deg off autopilot") or " deg off AP: " in m.text)
+               for m in warn)
 
 
 def test_live_gnss_aided_matches_replay(tmp_path):

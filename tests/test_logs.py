@@ -220,7 +220,9 @@ def test_copter33_stays_with_arducopters_ekf():
     """The real Copter 3.3 flight, Loiter 80-200 s, default params (not tuned on this log), IMUs 0 and 1 averaged:
     behaviour, not a figure (the figures are in benchmarks/generalization.py): the estimate never leaves the
     neighbourhood of ArduPilot's EKF (ATT) — no sample beyond 10° roll/pitch or 20° yaw — every quaternion is finite
-    and unit, and the GNSS acceleration is what keeps the tilt of the accelerating multirotor."""
+    and unit, and the GNSS acceleration is what keeps the tilt of the accelerating multirotor.  The flight ends in a
+    crash at 239 s (ATT rolls through 137° to 177° and stays inverted): there the GNSS pairs stop agreeing with the
+    IMU (rejected) and the tilt recovers from the accelerometer; no recovery before it."""
     from mav_ahrs.params import load_params
     from mav_ahrs.pipeline import replay
 
@@ -229,7 +231,10 @@ def test_copter33_stays_with_arducopters_ekf():
     assert s.n > 1000 and np.all(s.max_deg[:2] < 10.0) and s.max_deg[2] < 20.0, (s.rms_deg, s.max_deg)
     q = r.batch.q_nb[r.batch.valid]
     assert np.isfinite(q).all() and np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
-    assert r.batch.stats["gnss_updates"] > 500 and r.batch.stats["recoveries"] == 0
+    from mav_ahrs.core.state import I_RECOV
+
+    rec = r.batch.info[:, I_RECOV]
+    assert r.batch.stats["gnss_updates"] > 500 and (rec[r.batch.t_s < 238.0] == 0).all()
     r0 = replay(shared_log("copter33_log171.bin"), load_params("default").replace(**{"options.gnss_accel": False}),
                 imu_instance=(0, 1), window=(80, 200))
     assert r0.vs_autopilot.rms_deg[0] > 1.3 * s.rms_deg[0]

@@ -56,7 +56,11 @@ def accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm):
         else:
             st.acc_rej_t = 0.0
     gate = co.acc_gate
-    if gate > 0.0 and accel_mahalanobis2(st, co, x, zn, ze) > gate * gate:
+    d2 = accel_mahalanobis2(st, co, x, zn, ze)
+    if st.mode != MODE_HIGH_ACC:
+        st.nis_acc += d2
+        st.nis_dof += 2.0
+    if gate > 0.0 and d2 > gate * gate:
         st.n_gated += 1.0
         if st.mode != MODE_HIGH_ACC:
             accel_rejected(st, co, ax, ay, az)

@@ -30,19 +30,25 @@ from .heading import heading_row
 from .kalman import W_C, W_X
 from .lowpass import lowpass_residual, lowpass_rotate
 from .noise import use_params_noise
-from .predict import add_process_noise, predict, quat_rotate_nav
+from .predict import predict, quat_rotate_nav
 from .quat import quat_to_dcm_into
 from .guard import bound_states
 from .ratescale import mag_interval, scale_accel_r
 from .rest import rest_update
-from .state import (I_ALPHA, I_GB, I_MODE, I_PDIAG, I_RECOV, I_STATUS, MODE_ALIGN, ST_GAP, ST_OK, ST_SKIP_NONFINITE,
-                    ST_SKIP_SATURATED, ST_SKIP_TIME)
+from .covariance import condition, finite, gap_step
+from .spike import came_back, hold, jump, remember
+from .state import (I_ALPHA, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN, ST_GAP,
+                    ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME)
 
 
 @njit
 def reset_state(state, coef):
     """Back to 'not aligned': identity attitude, zero bias/scale, initial P, cleared accumulators (not counters)."""
-    st, co = state[0], coef[0]
+    _reset(state[0], coef[0])
+
+
+@njit
+def _reset(st, co):
     q = st.q
     q[0], q[1], q[2], q[3] = 1.0, 0.0, 0.0, 0.0
     for i in range(3):
@@ -71,6 +77,14 @@ def reset_state(state, coef):
     st.f_ref = co.g
     st.acc_rej_t = 0.0
     st.head_rej_t = 0.0
+    st.gnss_nis = 0.0
+    st.gnss_bad = 0.0
+    st.gnss_bad_t0 = math.nan
+    st.t_gnss_rej = -math.inf
+    st.t_gap = -math.inf
+    st.t_badsample = -math.inf
+    st.have_raw = 0.0
+    st.sp_hold = 0.0
 
 
 @njit
@@ -101,7 +115,10 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     if co.r_innov != 0.0:
         rn0, re0 = innovation_r(st, co, rn0, re0)
     st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, st.alpha0, co, st.R)  # eqs. 23, 26, 27
+    st.Rs[0], st.Rs[1] = rn0, re0  # the sensor part of the δf rows' R (the χ² test's residual noise, guard.py)
     st.alpha = alpha
+    st.nis_acc = 0.0
+    st.nis_dof = 0.0
     if co.r_ref_dt > 0.0:
         scale_accel_r(st, co)
 
@@ -132,15 +149,17 @@ def correct(st, co, x):
         st.gb[i] += x[3 + i]
         st.gs[i] += x[6 + i]
     bound_states(st, co)
+    condition(st, co)
 
 
 # --------------------------------------------------------------------------------------------- per-sample entry
 
 
 @njit
-def process_gnss(state, coef, t, vn, ve, vd):
-    """Queue one GNSS velocity (NED, m/s) that arrived at IMU time ``t`` (option gnss_accel, ``gnss.py``)."""
-    return _process_gnss(state[0], coef[0], t, vn, ve, vd)
+def process_gnss(state, coef, t, vn, ve, vd, sacc):
+    """Queue one GNSS velocity (NED, m/s) that arrived at IMU time ``t`` with the receiver's speed accuracy ``sacc``
+    (m/s, NaN: none) (option gnss_accel, ``gnss.py``)."""
+    return _process_gnss(state[0], coef[0], t, vn, ve, vd, sacc)
 
 
 @njit
@@ -176,6 +195,7 @@ def _process_imu(st, co, t, gx, gy, gz, ax, ay, az):
     ar = co.acc_range
     if abs(gx) >= gr or abs(gy) >= gr or abs(gz) >= gr or abs(ax) >= ar or abs(ay) >= ar or abs(az) >= ar:
         st.skip_saturated += 1.0
+        st.t_badsample = st.t_last
         return ST_SKIP_SATURATED
     if ax == 0.0 and ay == 0.0 and az == 0.0:
         st.skip_saturated += 1.0  # a dead accelerometer: no specific force at all
@@ -183,24 +203,54 @@ def _process_imu(st, co, t, gx, gy, gz, ax, ay, az):
     if st.have_t != 0.0 and t <= st.t_last:
         st.skip_time += 1.0
         return ST_SKIP_TIME
+    if co.spike_gyr > 0.0 or co.spike_acc > 0.0:  # spike.py
+        if st.sp_hold != 0.0:
+            if t <= st.sp_t:
+                st.skip_time += 1.0
+                return ST_SKIP_TIME
+            st.sp_hold = 0.0
+            kind = came_back(st, co, gx, gy, gz, ax, ay, az)
+            if kind != 0:
+                st.skip_spike += 1.0
+                st.t_badsample = st.t_last
+            if kind == 0:
+                _accept(st, co, st.sp_t, st.sp_g[0], st.sp_g[1], st.sp_g[2], st.sp_a[0], st.sp_a[1], st.sp_a[2])
+            elif kind == 2:  # the accelerometer alone spiked: the rate is used, the force before it stands in
+                _accept(st, co, st.sp_t, st.sp_g[0], st.sp_g[1], st.sp_g[2], st.raw_a[0], st.raw_a[1], st.raw_a[2])
+        if st.aligned != 0.0 and jump(st, co, gx, gy, gz, ax, ay, az):
+            hold(st, t, gx, gy, gz, ax, ay, az)
+            return ST_HELD
+    return _accept(st, co, t, gx, gy, gz, ax, ay, az)
+
+
+@njit
+def _accept(st, co, t, gx, gy, gz, ax, ay, az):
+    """One sample that passed every check: the alignment, or the time update and the measurement update."""
     st.n_imu += 1.0
     st.have_t = 1.0
     t_prev = st.t_last
     st.t_last = t
+    remember(st, gx, gy, gz, ax, ay, az)
     if st.aligned == 0.0:
         return align_step(st, co, t, gx, gy, gz, ax, ay, az)
     dt = t - t_prev
     st.dt_last = min(dt, co.max_dt)
+    status = ST_OK
     if dt > co.max_dt:
-        # too long to integrate one rate over: hold the attitude, grow the covariance, count the gap
+        # too long to integrate one rate over: the mean rate, the covariance grown by the gap (covariance.py)
         st.imu_gaps += 1.0
+        st.t_gap = t
         reset_gnss_history(st)
-        add_process_noise(st, dt, co)
-        measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
-        return ST_GAP
-    predict(st, co, gx, gy, gz, dt)
+        gap_step(st, co, gx, gy, gz, dt)
+        status = ST_GAP
+    else:
+        predict(st, co, gx, gy, gz, dt)
     measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
-    return ST_OK
+    if not finite(st):  # never emitted: a new alignment from the sensors (covariance.py)
+        _reset(st, co)
+        st.n_reinit += 1.0
+        return ST_REINIT
+    return status
 
 
 @njit
@@ -221,11 +271,12 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
     st, co = state[0], coef[0]
     q, P, gb = st.q, st.P, st.gb
     n = t.shape[0]
+    wide = gnss.shape[1] > 4  # a fifth column: the receiver's speed accuracy, m/s
     for i in range(n):
         if has_mag[i]:
             _process_mag(st, co, mag[i, 0], mag[i, 1], mag[i, 2])
         if has_gnss[i]:
-            _process_gnss(st, co, gnss[i, 0], gnss[i, 1], gnss[i, 2], gnss[i, 3])
+            _process_gnss(st, co, gnss[i, 0], gnss[i, 1], gnss[i, 2], gnss[i, 3], gnss[i, 4] if wide else math.nan)
         status = _process_imu(st, co, t[i], gyr[i, 0], gyr[i, 1], gyr[i, 2], acc[i, 0], acc[i, 1], acc[i, 2])
         out_q[i, 0] = q[0]
         out_q[i, 1] = q[1]
@@ -239,3 +290,8 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
         for k in range(9):
             out_info[i, I_PDIAG + k] = P[k, k]
         out_info[i, I_RECOV] = st.n_recover
+        out_info[i, I_POFF] = P[0, 1]
+        out_info[i, I_POFF + 1] = P[0, 2]
+        out_info[i, I_POFF + 2] = P[1, 2]
+        out_info[i, I_NIS] = st.nis_acc
+        out_info[i, I_NDOF] = st.nis_dof

@@ -5,6 +5,20 @@ accelerometer reads ≈ (0, 0, −T/m) at any tilt.  With two GNSS velocities v0
 latency) the mean acceleration is a = (v1 − v0)/(τ1 − τ0); the mean specific force over the very same interval,
 f̄^n = [∫ C_b^{nc} f^b dt]_{τ0}^{τ1} / (τ1 − τ0), comes from a ring of the running integral; f̄^n − a =
 (0, 0, −g) + the attitude error.  While aided these rows replace the per-sample rows of ``accel.py``.
+
+GNSS that can fail (a glitching receiver, spoofing, multipath):
+* **Per pair**: the two rows are tested together on d² = νᵀ S⁻¹ ν with the full 2×2 S = H P Hᵀ + R
+  (``gnss_gate_sigma``, χ²₂), and a pair whose mean acceleration is beyond GNSS_MAX_ACC_M_S2 is not physics.  A
+  rejected pair does not advance the pair's first sample: one bad velocity is then skipped, the next pair spans
+  the good sample before it and the one after; when that pair is rejected too, the pair moves on.
+* **Over time**: the pairs' d² per degree of freedom, windowed (``gnss_nis_window_s``), must stay near its
+  expectation 1.  Beyond ``gnss_nis_max`` GNSS is distrusted (a ramp too slow for any one pair's gate, a
+  receiver that drifts): its rows stop, the accelerometer rows with their adaptive R take over, and the pairs are
+  still tested; once the window is back below half the limit for ``gnss_resume_s`` GNSS is used again.
+* **The receiver's own word**: a sample whose reported speed accuracy (GPS_RAW_INT vel_acc, dataflash GPA SAcc,
+  ULog s_variance_m_s, DroneCAN Fix2's velocity covariance) is worse than ``gnss_max_speed_acc_m_s`` is not used
+  (ArduPilot's GPS speed-accuracy check, 1 m/s).
+All of it is counted: gnss_rejected (pairs), gnss_distrusted (episodes).
 """
 from __future__ import annotations
 
@@ -80,7 +94,7 @@ def gnss_rows(st, co, x, fn, fe, fd):
     ring_push(st, st.t_last)
     if st.gnss_pend != 0.0 and st.gnss_t <= st.t_last:
         gnss_update(st, co, x)
-    return st.t_last - st.gnss_t_used < co.gnss_timeout
+    return st.gnss_bad == 0.0 and st.t_last - st.gnss_t_used < co.gnss_timeout
 
 
 @njit
@@ -89,6 +103,10 @@ def gnss_update(st, co, x):
     than ``gnss_max_pair_s``, or older than the ring, is not used (the second sample then starts the next pair)."""
     st.gnss_pend = 0.0
     tau1 = st.gnss_t
+    if co.gnss_sacc_max > 0.0 and st.gnss_sacc > co.gnss_sacc_max:
+        st.t_gnss_rej = st.t_last
+        st.n_gnss_rej += 1.0  # the receiver says its velocity is poor: not used, and not a pair's first sample
+        return
     if st.gnss_have_prev != 0.0:
         tau0 = st.gnss_t_prev
         span = tau1 - tau0
@@ -97,51 +115,102 @@ def gnss_update(st, co, x):
             if ok0:
                 ok1, b0, b1, b2 = ring_interp(st, tau1)
                 if ok1:
-                    _pair_update(st, co, x, span, b0 - a0, b1 - a1, b2 - a2)
-                    st.gnss_t_used = st.t_last
+                    if _pair_update(st, co, x, span, b0 - a0, b1 - a1, b2 - a2):
+                        st.gnss_streak = 0.0
+                    else:
+                        st.gnss_streak += 1.0
+                        if st.gnss_streak == 1.0:
+                            return  # a rejected pair: keep its first sample for the next one (once: a second
+                            # rejection in a row says the first sample, or the situation, was the problem)
     gnss_shift(st)
 
 
 @njit
+def _att_form(P, a0, a1, a2, b0, b1, b2):
+    """a P_ΨΨ bᵀ for two rows over the attitude errors."""
+    return (a0 * (P[0, 0] * b0 + P[0, 1] * b1 + P[0, 2] * b2) + a1 * (P[1, 0] * b0 + P[1, 1] * b1 + P[1, 2] * b2)
+            + a2 * (P[2, 0] * b0 + P[2, 1] * b1 + P[2, 2] * b2))
+
+
+@njit
 def _pair_update(st, co, x, span, d0, d1, d2):
+    """Test and use one pair; False when it was rejected (module docstring)."""
     P = st.P
-    g = co.g
     an = (st.gnss_v[0] - st.gnss_v_prev[0]) / span
     ae = (st.gnss_v[1] - st.gnss_v_prev[1]) / span
     if an * an + ae * ae > GNSS_MAX_ACC_M_S2 * GNSS_MAX_ACC_M_S2:
         st.skip_gnss += 1.0
-        return
+        st.n_gnss_rej += 1.0
+        st.t_gnss_rej = st.t_last
+        return False
     fbn = d0 / span
     fbe = d1 / span
     fbd = d2 / span
     zn = -(fbn - an)
     ze = -(fbe - ae)
-    r = co.gnss_r
-    gate = co.gnss_gate
-    if gate > 0.0 and (abs(zn) > gate * math.sqrt(g * g * P[1, 1] + r)
-                       or abs(ze) > gate * math.sqrt(g * g * P[0, 0] + r)):
-        st.n_gated += 1.0
-        return
+    # R: the velocity-difference noise, and the discretisation of ∫ C f dt at the IMU step: over one step of Δt
+    # the specific force turns by |ω| Δt, so the rectangle rule misses about |f| |ω| Δt / 2 of its mean (0.4 m/s²
+    # in a 0.3 rad/s turn at 4 Hz telemetry, nothing at 400 Hz)
+    w2 = st.w[0] * st.w[0] + st.w[1] * st.w[1] + st.w[2] * st.w[2]
+    e_int = co.g * math.sqrt(w2) * st.dt_last * 0.5
+    r = co.gnss_r + e_int * e_int
     # z = −(f^n × Ψ) (from C_b^{nc} = (I − [Ψ×]) C_b^n): h_N = [0, f_D, −f_E], h_E = [−f_D, 0, f_N];
     # with f = (0, 0, −g) these are eq. 20's rows, and a horizontal acceleration makes Ψ_D observable
+    nu_n = zn - (fbd * x[1] - fbe * x[2])
+    nu_e = ze - (-fbd * x[0] + fbn * x[2])
+    snn = _att_form(P, 0.0, fbd, -fbe, 0.0, fbd, -fbe) + r
+    see = _att_form(P, -fbd, 0.0, fbn, -fbd, 0.0, fbn) + r
+    sne = _att_form(P, 0.0, fbd, -fbe, -fbd, 0.0, fbn)
+    det = snn * see - sne * sne
+    d2m = (see * nu_n * nu_n - 2.0 * sne * nu_n * nu_e + snn * nu_e * nu_e) / det if det > 0.0 else 0.0
+    st.nis_acc += d2m
+    st.nis_dof += 2.0
+    gate = co.gnss_gate
+    if gate > 0.0 and d2m > gate * gate:
+        st.n_gated += 1.0
+        st.n_gnss_rej += 1.0
+        st.t_gnss_rej = st.t_last
+        return False
+    # the window of d² per degree of freedom: trust, distrust, resume
+    a = min(span / co.gnss_nis_tau, 1.0) if co.gnss_nis_tau > 0.0 else 1.0
+    st.gnss_nis += a * (0.5 * d2m - st.gnss_nis)
+    if co.gnss_nis_max > 0.0:
+        if st.gnss_bad == 0.0 and st.gnss_nis > co.gnss_nis_max:
+            st.gnss_bad = 1.0
+            st.n_gnss_distrust += 1.0
+        if st.gnss_bad != 0.0:
+            if st.gnss_nis < 0.5 * co.gnss_nis_max:
+                if not math.isfinite(st.gnss_bad_t0):
+                    st.gnss_bad_t0 = st.t_last
+                if st.t_last - st.gnss_bad_t0 >= co.gnss_resume_s:
+                    st.gnss_bad = 0.0
+                    st.gnss_bad_t0 = math.nan
+            else:
+                st.gnss_bad_t0 = math.nan
+        if st.gnss_bad != 0.0:
+            return True  # consistent pair by pair, so it moves on; but not used while distrusted
     scalar_update2(P, x, st.work, 1, fbd, 2, -fbe, zn, r)
     scalar_update2(P, x, st.work, 0, -fbd, 2, fbn, ze, r)
     st.n_gnss_upd += 1.0
+    st.gnss_t_used = st.t_last
+    return True
 
 
 @njit
 def gnss_shift(st):
     """The pending GNSS sample becomes the first of the next pair."""
     st.gnss_t_prev = st.gnss_t
+    st.gnss_sacc_prev = st.gnss_sacc
     for i in range(3):
         st.gnss_v_prev[i] = st.gnss_v[i]
     st.gnss_have_prev = 1.0
 
 
 @njit
-def process_gnss(st, co, t, vn, ve, vd):
-    """Queue one GNSS velocity (NED, m/s; ``vd`` may be NaN) that arrived at IMU time ``t`` (s).  It is valid at
-    t − latency and used once the IMU clock passes that time.  Returns 1 if accepted, 0 if rejected."""
+def process_gnss(st, co, t, vn, ve, vd, sacc):
+    """Queue one GNSS velocity (NED, m/s; ``vd`` may be NaN) that arrived at IMU time ``t`` (s), with the receiver's
+    speed accuracy ``sacc`` (m/s, NaN when the source has none).  It is valid at t − latency and used once the IMU
+    clock passes that time.  Returns 1 if accepted, 0 if rejected."""
     if not (math.isfinite(t) and math.isfinite(vn) and math.isfinite(ve)):
         st.skip_gnss += 1.0
         return 0
@@ -151,7 +220,8 @@ def process_gnss(st, co, t, vn, ve, vd):
             st.skip_gnss += 1.0
             return 0
         # the previous one was never used (the IMU clock did not pass it): it becomes the pair's first sample
-        gnss_shift(st)
+        if not (co.gnss_sacc_max > 0.0 and st.gnss_sacc > co.gnss_sacc_max):
+            gnss_shift(st)
     elif st.gnss_have_prev != 0.0 and tau <= st.gnss_t_prev:
         st.skip_gnss += 1.0
         return 0
@@ -159,6 +229,7 @@ def process_gnss(st, co, t, vn, ve, vd):
     st.gnss_v[0] = vn
     st.gnss_v[1] = ve
     st.gnss_v[2] = vd if math.isfinite(vd) else 0.0
+    st.gnss_sacc = sacc if math.isfinite(sacc) else 0.0
     st.gnss_pend = 1.0
     st.n_gnss += 1.0
     return 1

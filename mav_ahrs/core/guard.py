@@ -1,8 +1,13 @@
 """Bounded states and recovery (not in the paper): what keeps the filter from diverging on data it was not tuned on.
 
-* **Innovation gates** (χ² tests): the δf pair is gated on its Mahalanobis distance d² = ν_N²/S_N + ν_E²/S_E
-  (2 degrees of freedom; ``acc_gate_sigma`` = √χ², 3.7 ↔ p = 0.001) and the heading row on ν²/S (1 degree;
-  ``heading_gate_sigma``), with S = h P⁻ hᵀ + R.  A gated row is counted and leaves the state alone.
+* **Innovation gates** (χ² tests): the δf pair is gated on its Mahalanobis distance d² = νᵀ S⁻¹ ν on the full
+  2×2 S = H P⁻ Hᵀ + R (2 degrees of freedom; ``acc_gate_sigma`` = √χ², 3.7 ↔ p = 0.001 for white residuals) and
+  the heading row on ν²/S (1 degree; ``heading_gate_sigma``, S with the row's full h).  With ``acc_lowpass_s`` τ
+  the residual is low-passed: its white sensor noise alone would be only Δt/(2τ + Δt) of the R the update
+  assumes, so the δf gate is a test against the update's R (which stands for the slow, unmodelled accelerations
+  that pass the low-pass), not a p = 0.001 test of sensor noise.  Gating on the low-passed noise alone was
+  measured: BROAD in-sample 2.24 → 2.44°, the translation and magnet trials gated into recoveries.  A gated row is
+  counted and leaves the state alone.
 * **Recovery** (``recovery_s``, as x-io Fusion's recovery trigger): when the δf rows have been rejected for
   ``recovery_s`` of IMU time — gated, or held off in high-acc mode although |f| ≈ g (then it is the filter's tilt that
   disagrees, not an acceleration) — roll and pitch re-initialise from the accelerometer and their covariance from
@@ -16,18 +21,28 @@ import math
 
 from ._jit import njit
 from .compass import accel_tilt
+from .covariance import clip_state
 from .predict import quat_rotate_nav
 from .quat import euler_to_quat_into
 
 
 @njit
 def accel_mahalanobis2(st, co, x, zn, ze):
-    """d² of the δf pair's innovation ν = z − h x (eqs. 17/20: h_N = −g e_1, h_E = g e_0)."""
+    """d² = νᵀ S⁻¹ ν of the δf pair's innovation ν = z − H x (eqs. 17/20: h_N = −g e_1, h_E = g e_0), S on the full
+    attitude block with the residual's own noise (module docstring)."""
     g = co.g
     P, R = st.P, st.R
     nu_n = zn + g * x[1]
     nu_e = ze - g * x[0]
-    return nu_n * nu_n / (g * g * P[1, 1] + R[0]) + nu_e * nu_e / (g * g * P[0, 0] + R[1])
+    rn, re = R[0], R[1]
+    g2 = g * g
+    snn = g2 * P[1, 1] + rn
+    see = g2 * P[0, 0] + re
+    sne = -g2 * P[1, 0]
+    det = snn * see - sne * sne
+    if not det > 0.0:
+        return 0.0
+    return (see * nu_n * nu_n - 2.0 * sne * nu_n * nu_e + snn * nu_e * nu_e) / det
 
 
 @njit
@@ -76,15 +91,12 @@ def heading_gated(st, co, dpsi, dt_mag):
 
 @njit
 def bound_states(st, co):
-    """Keep Ĝ_b and Ĝ_s inside their physical limits; count the epochs that needed it."""
+    """Keep Ĝ_b and Ĝ_s inside their physical limits, P consistent with the move (covariance.clip_state); count
+    the epochs that needed it."""
     hit = False
-    bmax, smax = co.gb_max, co.gs_max
     for i in range(3):
-        if bmax > 0.0 and abs(st.gb[i]) > bmax:
-            st.gb[i] = math.copysign(bmax, st.gb[i])
-            hit = True
-        if smax > 0.0 and abs(st.gs[i]) > smax:
-            st.gs[i] = math.copysign(smax, st.gs[i])
-            hit = True
+        st.gb[i], h1 = clip_state(st, i, st.gb[i], co.gb_max, 3 + i)
+        st.gs[i], h2 = clip_state(st, i, st.gs[i], co.gs_max, 6 + i)
+        hit = hit or h1 or h2
     if hit:
         st.n_bounded += 1.0

@@ -6,7 +6,7 @@ import math
 from ._jit import njit
 from .compass import accel_tilt, level_field
 from .guard import heading_gated
-from .kalman import scalar_update
+from .kalman import scalar_update, scalar_update_att
 from .magrej import magnetic_disturbance
 from .ratescale import heading_r
 
@@ -27,6 +27,13 @@ def wrap_angle(a):
 def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     """δψ = ψ̂ − ψ_c (eq. 18): ψ̂ from C_b^{nc}, ψ_c the tilt-compensated compass heading of the pending
     magnetometer sample plus declination, wrapped to (−π, π]; h = −e_2 (eq. 20: δψ = −Ψ_D).
+
+    Levelled with the filter's own tilt (``heading_tilt: filter``) the residual depends on the tilt error too:
+    ψ̂ − ψ_c is the bearing of the field in n_c, m^{nc} = C_b^{nc} m^b = (I − [Ψ×]) m^n, less the declination,
+    and linearised δψ = −Ψ_D + (m_D / |m_h|²)(m_N Ψ_N + m_E Ψ_E), i.e. h = (m_D m_N/|m_h|², m_D m_E/|m_h|², −1)
+    (tan(dip) along the field's horizontal direction: 2.1 at 65° dip).  That row is used in full: S, the χ² test
+    and the cross-covariances carry the tilt's share; with ``heading_corrects_tilt: false`` the tilt is a consider
+    state (its gain zeroed, kalman.scalar_update_att), so a magnetic error can never tilt the attitude.
 
     The field is levelled with the accelerometer's tilt (eq. 2, the paper) or, with ``heading_tilt: filter``, the
     filter's own.  ``dt_mag`` is the interval since the previous magnetometer sample (s).  R is eq. 23's (or eq.
@@ -58,11 +65,31 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
     st.head_res = dpsi
     r_psi = heading_r(st, co, h_horiz, dt_mag)
+    P = st.P
+    h0 = h1 = 0.0
+    if co.head_tilt != 0.0:  # the full row (docstring): the field in n_c
+        mn = C[0, 0] * mx + C[0, 1] * my + C[0, 2] * mz
+        me = C[1, 0] * mx + C[1, 1] * my + C[1, 2] * mz
+        md = C[2, 0] * mx + C[2, 1] * my + C[2, 2] * mz
+        mh2 = mn * mn + me * me
+        h0 = md * mn / mh2
+        h1 = md * me / mh2
+    # S = h P hᵀ + R on the full attitude block (h2 = −1)
+    hph = (h0 * h0 * P[0, 0] + h1 * h1 * P[1, 1] + P[2, 2] + 2.0 * h0 * h1 * P[0, 1] - 2.0 * h0 * P[0, 2]
+           - 2.0 * h1 * P[1, 2])
+    nu = dpsi - (h0 * x[0] + h1 * x[1] - x[2])
+    S = hph + r_psi
+    d2 = nu * nu / S
+    st.nis_acc += d2
+    st.nis_dof += 1.0
     gate = co.head_gate
-    if gate > 0.0 and dpsi * dpsi > gate * gate * (st.P[2, 2] + r_psi):  # χ², 1 degree of freedom
+    if gate > 0.0 and d2 > gate * gate:  # χ², 1 degree of freedom
         st.n_gated += 1.0
         heading_gated(st, co, dpsi, dt_mag)
         return
     st.head_rej_t = 0.0
-    scalar_update(st.P, x, st.work, 2, -1.0, dpsi, r_psi)
+    if co.head_tilt != 0.0:
+        scalar_update_att(P, x, st.work, h0, h1, -1.0, dpsi, r_psi, co.head_tilt_upd == 0.0)
+    else:
+        scalar_update(P, x, st.work, 2, -1.0, dpsi, r_psi)
     st.n_head_upd += 1.0

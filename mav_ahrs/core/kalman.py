@@ -79,3 +79,33 @@ def scalar_update2(P, x, W, j1, c1, j2, c2, z, r):
         u[i] = c1 * (P[i, j1] - K[i] * b1) + c2 * (P[i, j2] - K[i] * b2)
     joseph(P, b, K, u, r)
     return innov / math.sqrt(S)
+
+
+@njit
+def scalar_update_att(P, x, W, h0, h1, h2, z, r, consider_tilt):
+    """``scalar_update`` with a row over the attitude errors, h = (h0, h1, h2, 0, …) (the heading row levelled
+    with the filter's tilt, eq. 18 linearised in full).  With ``consider_tilt`` Ψ_N and Ψ_E are consider states
+    (Schmidt): their gain is zeroed, so the row corrects yaw (and the states correlated with it) but never the
+    tilt, while S and the cross-covariances still carry the tilt's share of the residual.  The Joseph form
+    P ← P − K bᵀ − b Kᵀ + S K Kᵀ (b = P hᵀ) holds for any gain, so P stays the covariance of what was done."""
+    n = 9
+    b = W[W_B]
+    K = W[W_K]
+    u = W[W_U]
+    for i in range(n):
+        b[i] = h0 * P[i, 0] + h1 * P[i, 1] + h2 * P[i, 2]
+    hb = h0 * b[0] + h1 * b[1] + h2 * b[2]
+    S = hb + r
+    inv = 1.0 / S
+    for i in range(n):
+        K[i] = b[i] * inv
+    if consider_tilt:
+        K[0] = 0.0
+        K[1] = 0.0
+    innov = z - (h0 * x[0] + h1 * x[1] + h2 * x[2])
+    for i in range(n):
+        x[i] += K[i] * innov
+    for i in range(n):
+        u[i] = b[i] - K[i] * hb
+    joseph(P, b, K, u, r)
+    return innov / math.sqrt(S)

@@ -23,10 +23,11 @@ def hamilton(aw, ax, ay, az, bw, bx, by, bz):
 
 @njit
 def quat_normalize(q):
-    """Normalise in place, with a positive scalar part (q and -q are the same rotation)."""
+    """Normalise in place, with a positive scalar part (q and -q are the same rotation).  A zero or non-finite q
+    becomes NaN, never a plausible attitude: the kernel then re-initialises from the sensors (covariance.py)."""
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if not (n > 1e-12) or not math.isfinite(n):
-        q[0], q[1], q[2], q[3] = 1.0, 0.0, 0.0, 0.0
+        q[0], q[1], q[2], q[3] = math.nan, math.nan, math.nan, math.nan
         return
     if q[0] < 0.0:
         n = -n

@@ -33,6 +33,9 @@ ST_GAP = 3  # accepted, but the time step was too long to integrate: attitude he
 ST_SKIP_NONFINITE = -1
 ST_SKIP_SATURATED = -2
 ST_SKIP_TIME = -3
+ST_HELD = 4  # accepted but held one sample by the spike test (spike.py): its output comes with the next sample's
+ST_SKIP_SPIKE = -4  # a single-sample spike (spike.py): skipped
+ST_REINIT = 5  # the state or P went non-finite: re-initialised from the sensors (covariance.py), nothing emitted
 
 RING_N = 512  # option gnss_accel: ring entries (t, ∫C f dt N, E, D), one at most every RING_DT_S
 RING_DT_S = 0.01
@@ -84,6 +87,19 @@ STATE_FIELDS = [
     ("n_gnss", _F), ("skip_gnss", _F), ("n_gnss_upd", _F), ("gnss_pend", _F), ("gnss_t", _F), ("gnss_v", _F, 3),
     ("gnss_have_prev", _F), ("gnss_t_prev", _F), ("gnss_v_prev", _F, 3),
     ("gnss_t_used", _F),  # IMU time of the last GNSS-compensated update, s
+    # gnss.py: trust in GNSS (windowed d² of the pairs, rejected since), counters
+    ("gnss_nis", _F), ("gnss_bad", _F), ("gnss_bad_t0", _F), ("n_gnss_rej", _F), ("n_gnss_distrust", _F),
+    ("gnss_streak", _F),  # pairs rejected in a row
+    ("gnss_sacc", _F), ("gnss_sacc_prev", _F),  # the receiver's speed accuracy of the pending / previous sample, m/s
+    # the epoch's innovations: Σ d² and its degrees of freedom (consistency.py's NIS); the δf rows' sensor part of R
+    ("nis_acc", _F), ("nis_dof", _F), ("Rs", _F, 2),
+    # covariance.py: re-initialisations after a non-finite state, P repairs (floors, ceilings, not PD)
+    ("n_reinit", _F), ("n_p_repair", _F), ("n_epoch", _F),
+    # what the pilot is told (estimator.likely_cause): IMU time of the last GNSS rejection, IMU gap, bad sample, s
+    ("t_gnss_rej", _F), ("t_gap", _F), ("t_badsample", _F),
+    # spike.py: the last accepted raw sample and a held suspect
+    ("raw_g", _F, 3), ("raw_a", _F, 3), ("have_raw", _F), ("sp_hold", _F), ("sp_t", _F), ("sp_g", _F, 3),
+    ("sp_a", _F, 3), ("skip_spike", _F),
 ]
 STATE_DTYPE = np.dtype(STATE_FIELDS, align=True)
 
@@ -139,6 +155,13 @@ COEF_FIELDS = [
     # option gnss_accel
     ("gnss", _F), ("gnss_lag", _F), ("gnss_r", _F), ("gnss_timeout", _F), ("gnss_max_dt", _F),  # 0/1, s,
     #                                                                              (m/s²)², s, s
+    ("gnss_nis_tau", _F), ("gnss_nis_max", _F), ("gnss_resume_s", _F), ("gnss_sacc_max", _F),  # s, d²/dof, s, m/s
+    # heading row: 1 = it may correct the tilt too (full gain); 0 = the tilt is a consider state (Schmidt)
+    ("head_tilt_upd", _F),
+    # covariance.py: the unknown rate over an IMU gap (rad/s); variance floors and ceilings
+    ("gap_rate_std", _F), ("p_att_min", _F), ("p_tilt_max", _F), ("p_head_max", _F),  # rad/s, rad², rad², rad²
+    # spike.py: a jump this large and straight back is a spike (0 = off)
+    ("spike_gyr", _F), ("spike_acc", _F),  # rad/s, m/s²
 ]
 COEF_DTYPE = np.dtype(COEF_FIELDS, align=True)
 
@@ -149,7 +172,10 @@ I_ALPHA = 2
 I_GB = 3  # 3..5 gyro bias estimate, rad/s
 I_PDIAG = 6  # 6..14 diag(P)
 I_RECOV = 15  # recoveries so far (guard.py)
-N_INFO = 16
+I_POFF = 16  # 16..18 P_NE, P_ND, P_ED (the attitude block's cross terms)
+I_NIS = 19  # Σ d² of the epoch's innovations (used or gated)
+I_NDOF = 20  # ... and their degrees of freedom
+N_INFO = 21
 
 
 def new_state() -> np.recarray:

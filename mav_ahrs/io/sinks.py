@@ -14,8 +14,8 @@ from ..errors import MavAhrsError
 
 MODE_IDS = {name: code for code, name in L.MODE_NAMES.items()}
 CSV_COLUMNS = ["time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha",
-               "gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s", "heading_std_deg", "status",
-               "recoveries"]
+               "gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s", "heading_std_deg", "tilt_std_deg",
+               "status", "recoveries"]
 
 
 def _open_out(path):
@@ -37,20 +37,22 @@ class CsvSink:
         self.w.writerow(CSV_COLUMNS)
         self.rows = 0
 
-    def write(self, t_s, q, euler_rad, mode: int, alpha, gb, heading_var, status: int, recoveries: int) -> None:
+    def write(self, t_s, q, euler_rad, mode: int, alpha, gb, heading_var, tilt_var, status: int,
+              recoveries: int) -> None:
+        """``heading_var`` P_DD, ``tilt_var`` P_NN + P_EE (rad²): written as 1σ in degrees."""
         w_, x, y, z = (float(v) for v in q)
         roll, pitch, yaw = (math.degrees(float(v)) for v in euler_rad)
         self.w.writerow([f"{t_s:.6f}", f"{w_:.8f}", f"{x:.8f}", f"{y:.8f}", f"{z:.8f}", f"{roll:.4f}",
                          f"{pitch:.4f}", f"{yaw:.4f}", L.MODE_NAMES[int(mode)], f"{alpha:.5f}", f"{gb[0]:.7f}",
                          f"{gb[1]:.7f}", f"{gb[2]:.7f}", f"{math.degrees(math.sqrt(max(heading_var, 0.0))):.4f}",
-                         int(status), int(recoveries)])
+                         f"{math.degrees(math.sqrt(max(tilt_var, 0.0))):.4f}", int(status), int(recoveries)])
         self.rows += 1
 
     def on_estimate(self, e, status: int) -> None:
         if not e.aligned:
             return  # no attitude row before the alignment has finished (its yaw may not have seen a compass)
         self.write(e.time_s, e.q_nb, e.euler_rad, MODE_IDS[e.mode], e.alpha_m_s2,
-                   e.gyro_bias_rad_s, e.p_diag[2], status, e.recoveries)
+                   e.gyro_bias_rad_s, e.p_diag[2], e.p_diag[0] + e.p_diag[1], status, e.recoveries)
 
     def close(self) -> None:
         self.f.close()
@@ -67,7 +69,7 @@ def write_csv(result, path) -> int:
         for k, i in enumerate(rows):
             inf = b.info[i]
             sink.write(b.t_s[i], b.q_nb[i], euler[k], inf[L.I_MODE], inf[L.I_ALPHA], inf[L.I_GB:L.I_GB + 3],
-                       inf[L.I_PDIAG + 2], inf[L.I_STATUS], inf[L.I_RECOV])
+                       inf[L.I_PDIAG + 2], inf[L.I_PDIAG] + inf[L.I_PDIAG + 1], inf[L.I_STATUS], inf[L.I_RECOV])
     finally:
         sink.close()
     return sink.rows

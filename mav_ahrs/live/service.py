@@ -303,7 +303,8 @@ class LiveService:
                 f"{self.signing_summary()}, {other_systems} from other "
                 f"systems; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
                 f"{st['imu_gaps']} IMU time jumps, "
-                f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used), "
+                f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used, "
+                f"{st['gnss_rejected']} rejected), {st['skipped_spike']} spikes, {st['reinit']} re-initialisations, "
                 f"{self.proto.requests} stream requests, {n.warnings} warnings"
                 + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))
 

@@ -3,10 +3,11 @@
 NAMED_VALUE_FLOAT names (at ``telemetry_rate_hz``, see README):
   AHRS_MODE  adaptive mode (-1 align, 0 non-acc, 1 low-acc, 2 high-acc)     AHRS_ALPHA dynamic scalar α, m/s²
   AHRS_GBX/Y/Z gyro bias estimate, rad/s                                       AHRS_HSTD  heading 1σ, deg
+  AHRS_TSTD  tilt 1σ, deg (√(P_NN + P_EE): the RMS of the 2-D tilt error)
   AHRS_DATT  attitude difference to the autopilot's ATTITUDE, deg (total)    AHRS_DYAW  its yaw part, deg
   AHRS_SKIP  IMU samples the estimator skipped (non-finite, saturated, time order)
   AHRS_GAPS  link gaps so far (the link silent for longer than silence_report_s)
-  AHRS_GNSS  1 while the δf rows are GNSS-aided (option gnss_accel), else 0
+  AHRS_GNSS  1 while the δf rows are GNSS-aided (option gnss_accel), 0 not, −1 GNSS rejected in the last 10 s
   AHRS_RECOV re-initialisations from the sensors so far (adaptive.recovery_s)
   AHRS_SIGRJ incoming packets refused by the signing check (bad signature, replayed, too old, unsigned)
 Both our attitude and the autopilot's are the vehicle's (trim applied), so AHRS_DATT compares like with like.
@@ -76,9 +77,10 @@ class TelemetrySink:
         values = [("AHRS_MODE", float(MODE_IDS[e.mode])), ("AHRS_ALPHA", e.alpha_m_s2),
                   ("AHRS_GBX", float(e.gyro_bias_rad_s[0])), ("AHRS_GBY", float(e.gyro_bias_rad_s[1])),
                   ("AHRS_GBZ", float(e.gyro_bias_rad_s[2])), ("AHRS_HSTD", math.degrees(e.heading_std_rad)),
+                  ("AHRS_TSTD", math.degrees(e.tilt_std_rad)),
                   ("AHRS_DATT", total), ("AHRS_DYAW", dyaw),
                   ("AHRS_SKIP", float(self.session.n.rejected)), ("AHRS_GAPS", float(self.counters.link_gaps)),
-                  ("AHRS_GNSS", 1.0 if e.gnss_aided else 0.0), ("AHRS_RECOV", float(e.recoveries))]
+                  ("AHRS_GNSS", float(e.gnss_state)), ("AHRS_RECOV", float(e.recoveries))]
         if self.signing_rejected is not None:
             values.append(("AHRS_SIGRJ", float(self.signing_rejected())))
         for name, v in values:
@@ -88,5 +90,7 @@ class TelemetrySink:
                 and now - self.last_warn_wall >= self.cfg.warn_interval_s):
             self.last_warn_wall = now
             self.counters.warnings += 1
-            text = f"mav-ahrs: attitude {total:.1f} deg off autopilot"  # <= 50 characters (STATUSTEXT)
+            # <= 50 characters (STATUSTEXT), with the likely cause we can see
+            text = (f"mav-ahrs: {total:.0f} deg off AP: {e.cause}" if e.cause
+                    else f"mav-ahrs: attitude {total:.1f} deg off autopilot")
             self.send(m.statustext_encode(MAV_SEVERITY_WARNING, text.encode()[:STATUSTEXT_LEN]))

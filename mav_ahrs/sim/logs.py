@@ -128,7 +128,9 @@ def gnss_rows(sim: SimData) -> dict:
         return out
     for t, v in zip(sim.t_gnss_s, sim.vel_gnss_n_m_s):
         i = int(np.searchsorted(sim.t_imu_s, t))
-        out[i] = _geodetic(sim.pos_n_m[min(i, sim.t_imu_s.size - 1)]) + (
+        k = min(i, sim.t_imu_s.size - 1)
+        pos = sim.pos_n_m[k] if sim.gnss_pos_offset_m is None else sim.pos_n_m[k] + sim.gnss_pos_offset_m[k]
+        out[i] = _geodetic(pos) + (
             float(math.hypot(v[0], v[1])), float(math.degrees(math.atan2(v[1], v[0])) % 360.0), float(v[2]))
     return out
 

@@ -28,6 +28,7 @@ class SimData:
     pos_n_m: np.ndarray  # (N, 3)
     t_gnss_s: np.ndarray = None  # (K,) GNSS report times (on IMU sample instants)
     vel_gnss_n_m_s: np.ndarray = None  # (K, 3) reported velocity NED: the truth latency earlier, plus noise
+    gnss_pos_offset_m: np.ndarray = None  # (N, 3) error of the reported GNSS position (a glitch, faults.py)
 
 
 def _quantise(x: np.ndarray, step: float) -> np.ndarray:

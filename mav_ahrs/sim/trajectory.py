@@ -15,6 +15,10 @@ Scenarios (durations are defaults; ``duration_s`` overrides):
   i.e. a land vehicle): 10 s still, bursts of ±3 m/s² (2-3 s), flat turns of 15-25 °/s at up to 8 m/s
   (centripetal ≤ 3.5 m/s²), ±2° body roll/pitch.  Unlike the aircraft the vehicle does not bank, so the
   accelerometer's tilt (eq. 2) is off by a/g ≤ 0.35 rad only while an acceleration lasts, not for a whole turn.
+* ``multirotor`` — 120 s copter: 10 s on the ground, take-off, dashes of ±3 m/s² north and east (the thrust
+  tilts the airframe 15-20°, so the accelerometer reads ≈ (0, 0, −T/m) at any tilt), yaw spins at 60 °/s
+  (30-33 s, 75-78 s) and a roll flip (360° in 0.8 s, peak ≈ 12 rad/s) at 55 s; the attitude follows the thrust
+  direction a^n − g^n with the yaw profile, the flip added about the body x axis.
 """
 from __future__ import annotations
 
@@ -25,10 +29,11 @@ import math
 import numpy as np
 
 from ..conventions import GRAVITY_M_S2
-from ..core.quat import quat_from_euler
+from ..core.quat import quat_from_euler, quat_mul, quat_to_euler
 
-SCENARIOS = ("stationary", "low-dynamic", "high-dynamic", "high-dynamic-ground")
-DEFAULT_DURATION_S = {"stationary": 60.0, "low-dynamic": 120.0, "high-dynamic": 120.0, "high-dynamic-ground": 120.0}
+SCENARIOS = ("stationary", "low-dynamic", "high-dynamic", "high-dynamic-ground", "multirotor")
+DEFAULT_DURATION_S = {"stationary": 60.0, "low-dynamic": 120.0, "high-dynamic": 120.0, "high-dynamic-ground": 120.0,
+                      "multirotor": 120.0}
 FINE_HZ = 1000.0  # the truth's grid unless an IMU rate needs a finer one (``fine_grid_hz``)
 
 
@@ -94,6 +99,8 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
     g = GRAVITY_M_S2
     yaw0 = rng.uniform(-np.pi, np.pi)
 
+    if scenario == "multirotor":
+        return _multirotor(t, dur, yaw0, fine)
     if scenario == "stationary":
         roll = np.full_like(t, 1.5 * d2r)
         pitch = np.full_like(t, -2.0 * d2r)
@@ -156,5 +163,44 @@ def make_trajectory(scenario: str, duration_s: float | None = None, seed: int = 
             pitch = extra_pitch
     q = quat_from_euler(roll, pitch, yaw)
     e = np.stack([roll, pitch, np.angle(np.exp(1j * yaw))], axis=-1)
+    pos = np.cumsum(vel, axis=0) / fine
+    return Trajectory(t_s=t, q_nb=q, euler_rad=e, acc_n_m_s2=acc, vel_n_m_s=vel, pos_n_m=pos, fine_hz=fine)
+
+
+MULTIROTOR_FLIP_S = (55.0, 55.8)  # the roll flip (start, end), s
+MULTIROTOR_SPINS_S = ((30.0, 33.0), (75.0, 78.0))  # 60 °/s yaw spins
+
+
+def _multirotor(t, dur, yaw0, fine) -> Trajectory:
+    """The ``multirotor`` scenario: acceleration profile in NED, thrust-aligned attitude, a flip (module docstring)."""
+    g = GRAVITY_M_S2
+    d2r = np.pi / 180.0
+    an_segs = [(14, 16, 3.0), (20, 22, -3.0), (40, 41.5, -3.0), (46, 47.5, 3.0), (62, 64, 2.5), (68, 70, -2.5),
+               (84, 85, 3.0), (85, 86, -3.0), (92, 93, -3.0), (93, 94, 3.0)]
+    ae_segs = [(24, 26, 3.0), (27, 29, -3.0), (62, 64, -2.0), (68, 70, 2.0), (100, 101.5, 3.0), (106, 107.5, -3.0)]
+    ad_segs = [(10, 11, -1.5), (11.5, 12.5, 1.5), (110, 111, 1.0), (112, 113, -1.0)]  # climb out, descend
+    cut = [s for s in an_segs if s[1] < dur], [s for s in ae_segs if s[1] < dur], [s for s in ad_segs if s[1] < dur]
+    acc = np.stack([_smooth(_piecewise(t, c), 0.3, fine) for c in cut], axis=-1)
+    vel = np.cumsum(acc, axis=0) / fine
+    acc = np.gradient(vel, 1.0 / fine, axis=0)
+    spins = [(a, b, 60.0 * d2r * (1 if k % 2 == 0 else -1)) for k, (a, b) in enumerate(MULTIROTOR_SPINS_S) if b < dur]
+    psidot = _smooth(_piecewise(t, spins + [(88, 96, 10.0 * d2r)]), 0.15, fine)
+    yaw = yaw0 + np.cumsum(psidot) / fine
+    # body z (down) along −(a − g^n): the thrust; roll/pitch of that axis in the yawed frame
+    f = acc - np.array([0.0, 0.0, g])
+    z = -f / np.linalg.norm(f, axis=1, keepdims=True)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    zx = cy * z[:, 0] + sy * z[:, 1]
+    zy = -sy * z[:, 0] + cy * z[:, 1]
+    roll = np.arcsin(np.clip(-zy, -1.0, 1.0))
+    pitch = np.arctan2(zx, z[:, 2])
+    q = quat_from_euler(roll, pitch, yaw)
+    a, b = MULTIROTOR_FLIP_S
+    if b < dur:  # a flip about the body x axis: a smooth 2π of extra roll
+        prof = _smooth(_piecewise(t, [(a, b, 1.0)]), 0.2, fine)
+        ang = 2.0 * np.pi * np.cumsum(prof) / max(np.sum(prof), 1.0)
+        qf = np.stack([np.cos(ang / 2), np.sin(ang / 2), np.zeros_like(ang), np.zeros_like(ang)], axis=-1)
+        q = quat_mul(q, qf)
+    e = quat_to_euler(q)
     pos = np.cumsum(vel, axis=0) / fine
     return Trajectory(t_s=t, q_nb=q, euler_rad=e, acc_n_m_s2=acc, vel_n_m_s=vel, pos_n_m=pos, fine_hz=fine)

@@ -1,0 +1,161 @@
+"""A covariance that tells the truth (not in the paper): what P must do where the paper's model does not reach.
+
+* **IMU gaps** (``gap_step``).  A step longer than ``timing.max_dt_s`` has no rate to integrate.  The attitude
+  turns by the mean of the corrected rates before and after the gap (a spin that went on is carried through) and
+  P's attitude block grows by what could have happened in it: per body axis σ² = ((ω_after − ω_before)/2 · Δt)²
+  + (``timing.gap_rate_std_rad_s`` · Δt)², rotated into the navigation frame (C diag(σ²) Cᵀ).  A rate that changed
+  over the gap widens it; the documented gap noise covers a change nobody saw.  The first rows after the gap are
+  then accepted instead of gated, and σ covers the error.
+* **Bounds of the estimates** (``bound_states``): a bias or scale clipped to its physical limit moved by δ without
+  a measurement, so its variance grows by δ² and its cross terms stay as they were (P stays positive definite).
+* **Floors and ceilings** (``condition``): the attitude variances stay in [``p_att_min``, ceilings of π²/4 for the
+  tilt and π² for the heading]; gyro bias and scale variances within [1e-14, the larger of P0 and
+  their bound²]; a cross term never beyond
+  the product of its standard deviations, and every 64 epochs a Cholesky test: a P that is not positive
+  definite is re-initialised from P0 (counted, ``p_repairs``).
+* **Non-finite state** (``finite``): a NaN or inf in q, Ĝ_b, Ĝ_s or P re-initialises the filter from the sensors
+  (a new alignment), is counted (``reinit``) and is never emitted: the epoch's status is ``ST_REINIT``.
+"""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+from .kalman import W_C
+from .predict import add_process_noise, quat_rotate_body
+from .quat import quat_to_dcm_into
+
+P_GB_MIN = 1e-14  # (rad/s)²: a bias variance floor (1e-7 rad/s, far below any gyro's instability)
+P_GS_MIN = 1e-14
+CHOLESKY_EVERY = 64  # epochs between positive-definiteness tests
+
+
+@njit
+def gap_step(st, co, gx, gy, gz, dt):
+    """An IMU step of ``dt`` s longer than max_dt: turn by the mean rate, grow P by the gap's uncertainty."""
+    gb, gs, P = st.gb, st.gs, st.P
+    wa0 = (gx - gb[0]) / (1.0 + gs[0])
+    wa1 = (gy - gb[1]) / (1.0 + gs[1])
+    wa2 = (gz - gb[2]) / (1.0 + gs[2])
+    wb0, wb1, wb2 = st.w[0], st.w[1], st.w[2]
+    quat_rotate_body(st.q, 0.5 * (wa0 + wb0) * dt, 0.5 * (wa1 + wb1) * dt, 0.5 * (wa2 + wb2) * dt)
+    st.w[0], st.w[1], st.w[2] = wa0, wa1, wa2
+    sg = co.gap_rate_std * dt
+    s0 = (0.5 * (wa0 - wb0) * dt) ** 2 + sg * sg
+    s1 = (0.5 * (wa1 - wb1) * dt) ** 2 + sg * sg
+    s2 = (0.5 * (wa2 - wb2) * dt) ** 2 + sg * sg
+    C = st.work[W_C:W_C + 3, 0:3]
+    quat_to_dcm_into(st.q, C)
+    for i in range(3):
+        for j in range(3):
+            P[i, j] += C[i, 0] * C[j, 0] * s0 + C[i, 1] * C[j, 1] * s1 + C[i, 2] * C[j, 2] * s2
+    add_process_noise(st, dt, co)
+    st.alp_set = 0.0  # the low-passed force no longer describes the attitude
+
+
+@njit
+def clip_state(st, i, v, vmax, k):
+    """Clip estimate ``v`` (P index ``k``) to ±vmax; returns the clipped value and grows P[k, k] by the move²."""
+    if vmax > 0.0 and abs(v) > vmax:
+        c = math.copysign(vmax, v)
+        d = v - c
+        st.P[k, k] += d * d
+        return c, True
+    return v, False
+
+
+@njit
+def condition(st, co):
+    """Floors and ceilings of P's variances, cross terms within their bounds, symmetry; a periodic Cholesky test."""
+    P = st.P
+    repaired = False
+    for i in range(9):
+        if i < 2:
+            lo, hi = co.p_att_min, co.p_tilt_max
+        elif i == 2:
+            lo, hi = co.p_att_min, co.p_head_max
+        elif i < 6:
+            lo, hi = P_GB_MIN, max(co.p0_bias2, co.gb_max * co.gb_max)
+        else:
+            lo, hi = P_GS_MIN, max(co.p0_scale2, co.gs_max * co.gs_max)
+        v = P[i, i]
+        if v < lo or v > hi:
+            nv = min(max(v, lo), hi)
+            if v > 0.0 and nv < v:  # a ceiling: scale the row and column so the correlations stay
+                f = math.sqrt(nv / v)
+                for j in range(9):
+                    P[i, j] *= f
+                    P[j, i] *= f
+            P[i, i] = nv
+            repaired = True
+    for i in range(9):
+        for j in range(i + 1, 9):
+            m = 0.5 * (P[i, j] + P[j, i])
+            lim = math.sqrt(P[i, i] * P[j, j]) * 0.999999
+            if m > lim:
+                m = lim
+                repaired = True
+            elif m < -lim:
+                m = -lim
+                repaired = True
+            P[i, j] = m
+            P[j, i] = m
+    st.n_epoch += 1.0
+    if st.n_epoch >= CHOLESKY_EVERY:
+        st.n_epoch = 0.0
+        if not positive_definite(P, st.work):
+            from_p0(st, co)
+            repaired = True
+    if repaired:
+        st.n_p_repair += 1.0
+
+
+@njit
+def positive_definite(P, W):
+    """Cholesky of the 9×9 P in the work rows 0..8 (overwritten, the epoch is over); False if it fails."""
+    L = W[0:9, 0:9]
+    for j in range(9):
+        s = P[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, 9):
+            s = P[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    return True
+
+
+@njit
+def from_p0(st, co):
+    """P ← P0 (a repair of last resort)."""
+    P = st.P
+    for i in range(9):
+        for j in range(9):
+            P[i, j] = 0.0
+    P[0, 0] = co.p0_tilt2
+    P[1, 1] = co.p0_tilt2
+    P[2, 2] = co.p0_head2
+    for i in range(3, 6):
+        P[i, i] = co.p0_bias2
+    for i in range(6, 9):
+        P[i, i] = co.p0_scale2
+
+
+@njit
+def finite(st):
+    """Are q, Ĝ_b, Ĝ_s and P's diagonal finite (a NaN anywhere in P reaches its diagonal within an epoch)?"""
+    for i in range(4):
+        if not math.isfinite(st.q[i]):
+            return False
+    for i in range(3):
+        if not (math.isfinite(st.gb[i]) and math.isfinite(st.gs[i])):
+            return False
+    for i in range(9):
+        if not math.isfinite(st.P[i, i]):
+            return False
+    return True

@@ -1,0 +1,77 @@
+"""Single-sample spikes (not in the paper): a sample that jumps and comes straight back is not physics.
+
+A gyro sample whose rate differs from the last accepted one by more than ``sensor.spike_gyro_rad_s`` (or an
+accelerometer sample by more than ``spike_acc_m_s2``) is held, not used.  The next sample decides:
+* back within half that jump of the sample before — the held one was a spike, counted (``skipped_spike``): a gyro
+  spike skips the sample (the next step integrates over both intervals); an accelerometer spike alone keeps the
+  sample's rate and replaces its specific force by the one before (a tap must not cost the gyro integration);
+* anything else — the rate really changed (a flip's onset, an impact that lasted): the held sample is used first,
+  then the new one, one sample late.
+A real rotation therefore always passes; only an out-and-back of one sample is removed.  A 30 rad/s spike on a
+gyro at rest is 30 rad/s of angular acceleration × Δt: at 400 Hz 12 000 rad/s², physically impossible one sample
+later, and it would have turned the attitude by 30 Δt rad (4° at 400 Hz, 69° at 25 Hz).
+"""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+
+
+@njit
+def jump(st, co, gx, gy, gz, ax, ay, az):
+    """Does this sample jump beyond the thresholds from the last accepted one?  (False before the first.)"""
+    if st.have_raw == 0.0:
+        return False
+    if co.spike_gyr > 0.0:
+        d0, d1, d2 = gx - st.raw_g[0], gy - st.raw_g[1], gz - st.raw_g[2]
+        if d0 * d0 + d1 * d1 + d2 * d2 > co.spike_gyr * co.spike_gyr:
+            return True
+    if co.spike_acc > 0.0:
+        d0, d1, d2 = ax - st.raw_a[0], ay - st.raw_a[1], az - st.raw_a[2]
+        if d0 * d0 + d1 * d1 + d2 * d2 > co.spike_acc * co.spike_acc:
+            return True
+    return False
+
+
+@njit
+def came_back(st, co, gx, gy, gz, ax, ay, az):
+    """With a sample held: 0 when this one is not back near the sample before the held one (the held one is real),
+    1 when the held one was a gyro spike (or both), 2 when only its accelerometer spiked."""
+    gyro_spike = False
+    if co.spike_gyr > 0.0:
+        dh = math.sqrt((st.sp_g[0] - st.raw_g[0]) ** 2 + (st.sp_g[1] - st.raw_g[1]) ** 2
+                       + (st.sp_g[2] - st.raw_g[2]) ** 2)
+        gyro_spike = dh > co.spike_gyr
+    back = True
+    if co.spike_gyr > 0.0:
+        dh = math.sqrt((st.sp_g[0] - st.raw_g[0]) ** 2 + (st.sp_g[1] - st.raw_g[1]) ** 2
+                       + (st.sp_g[2] - st.raw_g[2]) ** 2)
+        dn = math.sqrt((gx - st.raw_g[0]) ** 2 + (gy - st.raw_g[1]) ** 2 + (gz - st.raw_g[2]) ** 2)
+        if dh > co.spike_gyr and dn > 0.5 * dh:
+            back = False
+    if co.spike_acc > 0.0:
+        dh = math.sqrt((st.sp_a[0] - st.raw_a[0]) ** 2 + (st.sp_a[1] - st.raw_a[1]) ** 2
+                       + (st.sp_a[2] - st.raw_a[2]) ** 2)
+        dn = math.sqrt((ax - st.raw_a[0]) ** 2 + (ay - st.raw_a[1]) ** 2 + (az - st.raw_a[2]) ** 2)
+        if dh > co.spike_acc and dn > 0.5 * dh:
+            back = False
+    if not back:
+        return 0
+    return 1 if gyro_spike else 2
+
+
+@njit
+def hold(st, t, gx, gy, gz, ax, ay, az):
+    st.sp_hold = 1.0
+    st.sp_t = t
+    st.sp_g[0], st.sp_g[1], st.sp_g[2] = gx, gy, gz
+    st.sp_a[0], st.sp_a[1], st.sp_a[2] = ax, ay, az
+
+
+@njit
+def remember(st, gx, gy, gz, ax, ay, az):
+    """The last accepted raw sample."""
+    st.raw_g[0], st.raw_g[1], st.raw_g[2] = gx, gy, gz
+    st.raw_a[0], st.raw_a[1], st.raw_a[2] = ax, ay, az
+    st.have_raw = 1.0

@@ -1,0 +1,224 @@
+"""Issue 20: a filter that stays honest under GNSS, IMU and compass faults.
+
+Behaviour per fault on the simulator with truth (mav_ahrs/sim/faults.py): bounded error, a recovery, σ covering
+the error; the kernel's covariance rules (the heading row's Jacobian against finite differences, clipping, floors,
+a non-finite state).  Figures are in benchmarks/consistency.py, not here; the bounds below are loose multiples of
+what the default measured on seeds it was never tuned on (none of its values were picked on the simulator).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mav_ahrs.core import state as L
+from mav_ahrs.core.quat import quat_from_euler, quat_to_dcm
+from mav_ahrs.estimator import Estimator
+from mav_ahrs.params import load_params
+from mav_ahrs.sim.consistency import consistency, psi_error, run_sim, simulate_case
+from mav_ahrs.sim.faults import parse_faults
+
+SEED = 4  # not a seed any value was chosen on
+
+
+def _case(faults=(), scenario="multirotor", duration=60.0, rate=None):
+    p = load_params("default")
+    sim = simulate_case(p, scenario, faults, seed=SEED, duration_s=duration, rate_hz=rate)
+    return sim, run_sim(p, sim)
+
+
+def _errors(r, sim):
+    e = np.degrees(psi_error(r.q_nb, sim.q_true))
+    return np.hypot(e[:, 0], e[:, 1]), np.abs(e[:, 2])
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return _case()
+
+
+def test_a_gnss_velocity_3_m_s_off_barely_moves_the_tilt(clean):
+    sim0, r0 = clean
+    sim, r = _case((("gps-spike", 40.0),))
+    assert r.stats["gnss_rejected"] >= 1
+    t0, _ = _errors(r0, sim0)
+    t1, _ = _errors(r, sim)
+    win = r.valid & (r.t_s > sim.t_imu_s[0] + 40.0) & (r.t_s < sim.t_imu_s[0] + 55.0)
+    assert np.abs(t1 - t0)[win].max() < 0.5
+
+
+def test_a_position_glitch_leaves_the_attitude_alone(clean):
+    sim0, r0 = clean
+    sim, r = _case((("gps-step", 40.0),))
+    assert np.abs(np.degrees(psi_error(r.q_nb, sim.q_true)) - np.degrees(psi_error(r0.q_nb, sim0.q_true))).max() < 1e-9
+
+
+def test_an_imu_gap_in_a_60_deg_s_spin_is_covered_by_sigma_and_recovers():
+    """1 s without IMU samples inside the multirotor's 60 °/s yaw spin, and one at the spin's end (the rate
+    changed over the gap): the heading error stays within 2.5 reported σ and falls below 5° within 10 s."""
+    for at in (31.0, 32.5):
+        sim, r = _case((("imu-gap", at),))
+        assert r.stats["imu_gaps"] == 1
+        _, head = _errors(r, sim)
+        sd = np.degrees(np.sqrt(r.info[:, L.I_PDIAG + 2]))
+        t0 = sim.t_imu_s[0] + at + 1.0
+        after = r.valid & (r.t_s >= t0) & (r.t_s < t0 + 20.0)
+        assert (head[after] <= 2.5 * sd[after] + 0.2).all(), (at, (head[after] / sd[after]).max())
+        late = r.valid & (r.t_s >= t0 + 10.0) & (r.t_s < t0 + 20.0)
+        assert head[late].max() < 5.0, at
+
+
+def test_a_30_rad_s_gyro_spike_is_skipped(clean):
+    sim0, r0 = clean
+    sim, r = _case((("gyro-spike", 40.0),))
+    assert r.stats["skipped_spike"] == 1
+    d = np.degrees(np.linalg.norm(psi_error(r.q_nb, r0.q_nb[:, :]), axis=1))
+    assert d[r.valid & r0.valid].max() < 0.5
+
+
+def test_an_accelerometer_spike_keeps_the_gyro():
+    sim, r = _case((("acc-spike", 40.0),), duration=50.0)
+    assert r.stats["skipped_spike"] == 1
+    tilt, _ = _errors(r, sim)
+    assert tilt[r.valid].max() < 3.0
+
+
+def test_a_real_flip_passes_the_spike_test():
+    """The multirotor's flip (≈ 12 rad/s in 0.8 s) logged at 25 Hz: no sample is taken for a spike, and the tilt
+    comes back within a few seconds."""
+    sim, r = _case((("log25", 0.0),), duration=70.0, rate=1000.0)
+    assert r.stats["skipped_spike"] == 0
+    tilt, _ = _errors(r, sim)
+    t = r.t_s - sim.t_imu_s[0]
+    assert tilt[r.valid & (t > 62.0) & (t < 70.0)].max() < 5.0
+
+
+def test_sigma_covers_the_error_on_clean_flights(clean):
+    sim, r = clean
+    c = consistency(r, sim)
+    assert 0.9 <= c.within(2, "tilt") and 0.9 <= c.within(2, "head")
+    assert np.isfinite(c.nees).all() and np.isfinite(c.nis)
+
+
+# ------------------------------------------------------------------------------------------------- the kernel
+
+
+def _aligned(params=None, yaw_deg=30.0, tilt_deg=(3.0, -2.0)):
+    """An estimator aligned at rest at the given attitude, with the simulator's field (dip 65°)."""
+    p = params or load_params("default").replace(**{"options.mag_reject": False, "options.noise_from_rest": False})
+    est = Estimator(p)
+    q = quat_from_euler(math.radians(tilt_deg[0]), math.radians(tilt_deg[1]), math.radians(yaw_deg))
+    C = quat_to_dcm(q)
+    dip = math.radians(65.0)
+    m_n = 0.5 * np.array([math.cos(dip), 0.0, math.sin(dip)])
+    f_b = C.T @ np.array([0.0, 0.0, -9.80665])
+    m_b = C.T @ m_n
+    for i in range(150):
+        est.update_mag(m_b)
+        est.update_imu(i * 0.01, (0.0, 0.0, 0.0), f_b)
+    assert est.aligned
+    return est, m_b
+
+
+def test_heading_row_jacobian_matches_finite_differences():
+    """δψ levelled with the filter's tilt, as a function of a rotation Ψ of the attitude (C ← (I − [Ψ×]) C):
+    the kernel's row h = (m_D m_N/|m_h|², m_D m_E/|m_h|², −1) is its derivative."""
+    from mav_ahrs.core.compass import level_field
+    from mav_ahrs.core.predict import quat_rotate_nav
+
+    est, m_b = _aligned()
+    q0 = est.st.q.copy()
+
+    def dpsi(q):
+        C = quat_to_dcm(q)
+        pitch = math.asin(-C[2, 0])
+        roll = math.atan2(C[2, 1], C[2, 2])
+        hx, hy = level_field(pitch, roll, *m_b)
+        psi_c = math.atan2(-hy, hx)
+        psi_hat = math.atan2(C[1, 0], C[0, 0])
+        return math.remainder(psi_hat - psi_c, 2 * math.pi)
+
+    eps = 1e-6
+    fd = []
+    for k in range(3):
+        v = np.zeros(3)
+        v[k] = eps
+        qp, qm = q0.copy(), q0.copy()
+        quat_rotate_nav(qp, *(-v))  # C_b^{nc} = (I − [Ψ×]) C_b^n: the computed frame is rotated by −Ψ
+        quat_rotate_nav(qm, *v)
+        fd.append((dpsi(qp) - dpsi(qm)) / (2 * eps))
+    C = quat_to_dcm(q0)
+    m = C @ m_b
+    mh2 = m[0] ** 2 + m[1] ** 2
+    h = np.array([m[2] * m[0] / mh2, m[2] * m[1] / mh2, -1.0])
+    assert np.allclose(fd, h, atol=1e-5), (fd, h)
+    assert abs(h[0]) > 2.0  # tan(65°) along the field's horizontal direction: the term the row used to drop
+
+
+def test_a_clipped_bias_grows_its_variance():
+    p = load_params("default").replace(**{"options.mag_reject": False, "options.noise_from_rest": False})
+    est, _ = _aligned(p)
+    st = est.st
+    before = float(st.P[5, 5])
+    st.gb[2] = 0.5  # beyond gyro_bias_max_rad_s (0.15)
+    est.update_imu(10.0, (0.0, 0.0, 0.0), (0.0, 0.0, -9.80665))
+    assert abs(st.gb[2]) <= p.sensor.gyro_bias_max_rad_s + 1e-12
+    # grown by the move (0.35 rad/s)², up to the ceiling: the bound² (a bias inside ±0.15 rad/s)
+    assert st.P[5, 5] >= 0.99 * min(before + 0.35 ** 2, p.sensor.gyro_bias_max_rad_s ** 2)
+    assert st.P[5, 5] > 100 * before
+    assert est.stats["bounded"] >= 1
+
+
+def test_p_stays_symmetric_positive_definite_within_its_floors_and_ceilings():
+    sim, r = _case(duration=40.0)
+    est = Estimator(load_params("default"))
+    from mav_ahrs.estimator import estimate_batch
+    from mav_ahrs.samples import merge_onto_imu
+
+    mag, has = merge_onto_imu(sim.t_imu_s, sim.t_mag_s, sim.mag_gauss)
+    estimate_batch(sim.t_imu_s, sim.gyr_rad_s, sim.acc_m_s2, mag, has, estimator=est)
+    P = est.st.P
+    assert np.allclose(P, P.T)
+    assert np.linalg.eigvalsh(P).min() > 0.0
+    assert (r.info[r.valid, L.I_PDIAG + 2] <= math.pi ** 2).all()
+    assert (r.info[r.valid, L.I_PDIAG:L.I_PDIAG + 3] >= (0.01 * math.pi / 180) ** 2 * 0.999).all()
+
+
+def test_a_non_finite_state_reinitialises_and_is_never_emitted():
+    est, m_b = _aligned()
+    est.st.P[0, 0] = math.nan  # as a numeric failure would leave it
+    status = est.update_imu(10.0, (0.0, 0.0, 0.0), (0.0, 0.0, -9.80665))
+    assert status == L.ST_REINIT and est.stats["reinit"] == 1
+    assert not est.aligned  # a new alignment from the sensors: nothing is sent until it is done
+    e = est.estimate()
+    assert not e.aligned
+    for i in range(150):
+        est.update_mag(m_b)
+        est.update_imu(10.01 + i * 0.01, (0.0, 0.0, 0.0), quat_to_dcm(est.st.q).T @ (0, 0, -9.80665))
+    assert est.aligned and np.isfinite(est.quaternion).all()
+    assert abs(np.linalg.norm(est.quaternion) - 1.0) < 1e-12
+
+
+def test_the_likely_cause_is_named():
+    from mav_ahrs.estimator import likely_cause
+
+    sim, r = _case((("imu-gap", 31.0),), duration=40.0)
+    est = Estimator(load_params("default"))
+    from mav_ahrs.samples import merge_onto_imu
+    from mav_ahrs.estimator import estimate_batch
+
+    mag, has = merge_onto_imu(sim.t_imu_s, sim.t_mag_s, sim.mag_gauss)
+    n = int(np.searchsorted(sim.t_imu_s, sim.t_imu_s[0] + 33.0))
+    estimate_batch(sim.t_imu_s[:n], sim.gyr_rad_s[:n], sim.acc_m_s2[:n], mag[:n], has[:n], estimator=est)
+    assert likely_cause(est.v, est._kc[0]) == "IMU gap"
+    assert est.estimate().cause == "IMU gap"
+
+
+def test_fault_specs_are_checked():
+    from mav_ahrs.errors import MavAhrsError
+
+    assert parse_faults(["gps-spike@12,imu-gap"]) == [("gps-spike", 12.0), ("imu-gap", 31.0)]
+    for bad in ("gps-glitch", "gps-spike@x", "imu-gap@-1"):
+        with pytest.raises(MavAhrsError):
+            parse_faults([bad])
