@@ -30,7 +30,7 @@ from mav_ahrs.sim.consistency import consistency, psi_error, run_sim, simulate_c
 
 CASES = [
     ("multirotor", ()), ("multirotor", (("gps-spike", 40.0),)), ("multirotor", (("gps-step", 40.0),)),
-    ("multirotor", (("gps-ramp", 40.0),)), ("multirotor", (("gps-loss", 40.0),)),
+    ("multirotor", (("gps-ramp", 40.0),)), ("multirotor", (("gps-loss", 40.0),)), ("multirotor", (("gps-poor", 40.0),)),
     ("multirotor", (("imu-gap", 31.0),)), ("multirotor", (("imu-gap", 76.5),)),
     ("multirotor", (("gyro-spike", 40.0),)), ("multirotor", (("acc-spike", 40.0),)),
     ("multirotor", (("mag-throttle", 0.0),)), ("multirotor", (("mag-anomaly", 45.0),)),

@@ -43,6 +43,8 @@ class GnssSample:
 
     vel_ned_m_s: tuple
     t_s: float | None = None
+    speed_acc_m_s: float = float("nan")  # the receiver's speed accuracy (GPS_RAW_INT vel_acc, GPA SAcc, Fix2
+    #                                        velocity covariance, ULog s_variance_m_s); NaN: not given
 
 
 @dataclass
@@ -121,7 +123,7 @@ class SensorLog:
     acc_m_s2: np.ndarray
     mag_gauss: np.ndarray
     has_mag: np.ndarray
-    gnss: np.ndarray | None = None  # (N, 4): IMU-clock time s, v_N, v_E, v_D m/s
+    gnss: np.ndarray | None = None  # (N, 5): IMU-clock time s, v_N, v_E, v_D m/s, speed accuracy m/s (NaN: none)
     has_gnss: np.ndarray | None = None
     controls: list = field(default_factory=list)  # [(row, ParamValue | GpsFix)], rows ascending
     truth: Reference | None = None
@@ -167,7 +169,8 @@ class SensorLog:
                 nxt = next(ctl, None)
             if gnss_ok and self.has_gnss[i]:
                 g = self.gnss[i]
-                yield GnssSample((float(g[1]), float(g[2]), float(g[3])), float(g[0]))
+                yield GnssSample((float(g[1]), float(g[2]), float(g[3])), float(g[0]),
+                                 float(g[4]) if g.shape[0] > 4 else float("nan"))
             mag = tuple(float(v) for v in self.mag_gauss[i]) if self.has_mag[i] else None
             yield ImuSample(float(self.t_s[i]), tuple(float(v) for v in self.gyr_rad_s[i]),
                             tuple(float(v) for v in self.acc_m_s2[i]), mag)

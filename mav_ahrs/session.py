@@ -159,7 +159,7 @@ class Session:
     def _feed(self, ev) -> None:
         est = self.est
         if isinstance(ev, GnssSample):
-            est.update_gnss(ev.t_s, ev.vel_ned_m_s)
+            est.update_gnss(ev.t_s, ev.vel_ned_m_s, ev.speed_acc_m_s)
             return
         if ev.mag_gauss is not None:
             est.update_mag(ev.mag_gauss)
@@ -242,7 +242,7 @@ class Session:
                     self._open_rows(r, timed_out=False)
                 if has_g[r]:  # it arrived before the sample that shows the reboot: it goes to the old state
                     g = self._gnss[r]
-                    self.est.update_gnss(g[0], g[1:4])
+                    self.est.update_gnss(g[0], g[1:4], g[4] if g.shape[0] > 4 else float("nan"))
                     has_g[r] = False
                 self.reboot(f"IMU time back to {t[r]:.3f} s")
             i = r

@@ -222,3 +222,24 @@ def test_fault_specs_are_checked():
     for bad in ("gps-glitch", "gps-spike@x", "imu-gap@-1"):
         with pytest.raises(MavAhrsError):
             parse_faults([bad])
+
+
+@pytest.mark.parametrize("suffix", [".tlog", ".bin"])
+def test_the_receivers_own_speed_accuracy_is_read_and_used(tmp_path, suffix):
+    """GPS_RAW_INT vel_acc (tlog) and GPA SAcc (dataflash) reach the kernel: while the receiver reports 3 m/s
+    (``gps-poor``: 15 s at 5 Hz) its velocities are not used; the healthy 0.3 m/s ones are."""
+    from mav_ahrs.io.mavlog import read_log
+    from mav_ahrs.pipeline import replay_log
+    from mav_ahrs.sim.logs import write_dataflash, write_tlog
+
+    p = load_params("default")
+    sim = simulate_case(p, "multirotor", (("gps-poor", 20.0),), seed=SEED, duration_s=45.0)
+    path = tmp_path / f"poor{suffix}"
+    (write_tlog if suffix == ".tlog" else write_dataflash)(sim, path)
+    log = read_log(path)
+    sacc = log.gnss[log.has_gnss, 4]
+    assert np.isclose(sacc, 3.0).sum() == 75 and np.isclose(sacc, 0.3).sum() > 100
+    st = replay_log(log, p).batch.stats
+    assert st["gnss_rejected"] >= 75
+    off = replay_log(log, p.replace(**{"options.gnss_max_speed_acc_m_s": 0.0}))
+    assert off.batch.stats["gnss_rejected"] < st["gnss_rejected"]  # the gate alone lets some noisy ones in

@@ -27,6 +27,19 @@ MAG2_DTID = 1002
 MAG_DTID = 1001
 FIX2_DTID = 1063
 FIX2_STATUS_3D = 3
+def fix2_speed_accuracy(p) -> float:
+    """A Fix2's speed accuracy, m/s: √ of the mean of its velocity covariance's diagonal (1, 3 or 9 values: a
+    scalar, the diagonal, or the full matrix), NaN when it is empty or not finite."""
+    try:
+        c = [float(x) for x in p.velocity_covariance]
+    except (AttributeError, TypeError):
+        return math.nan
+    d = c if len(c) in (1, 3) else (c[0], c[4], c[8]) if len(c) == 9 else ()
+    if not d or not all(math.isfinite(x) and x >= 0 for x in d):
+        return math.nan
+    return math.sqrt(sum(d) / len(d))
+
+
 MAX_GNSS_SPEED_M_S = 200.0  # a Fix2 velocity above this is not physics (a damaged or hostile value): dropped
 TRANSFER_TIMEOUT_S = 1.0  # partial transfers older than this are dropped (missing frames)
 
@@ -192,7 +205,7 @@ class DroneCanDecoder(_Decoder):
             st.drop("bad GNSS velocity")
             return None
         st.gnss += 1
-        out = [GnssSample(v, None)]
+        out = [GnssSample(v, None, fix2_speed_accuracy(p))]
         if not self.fix_sent:
             lat, lon = int(p.latitude_deg_1e8) * 1e-8, int(p.longitude_deg_1e8) * 1e-8
             alt = int(p.height_msl_mm) * 1e-3
@@ -402,7 +415,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
         raise LogError(f"CAN log {path} is empty (0 bytes): nothing to replay")
     dec = make_decoder(profile, node_id)
     imu, mag_rows, mag = [], [], []
-    gnss_rows, gnss, controls = [], [], []
+    gnss_rows, gnss, controls = [], [], []  # gnss: (IMU time, v_N, v_E, v_D, speed accuracy)
     bad_lines = 0
     try:
         reader = can.LogReader(str(path))
@@ -421,7 +434,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
                 if isinstance(s, GnssSample):
                     if imu:  # stamped with the latest IMU time (module doc), before the next IMU row
                         gnss_rows.append(len(imu))
-                        gnss.append((imu[-1][0],) + tuple(s.vel_ned_m_s))
+                        gnss.append((imu[-1][0],) + tuple(s.vel_ned_m_s) + (s.speed_acc_m_s,))
                     continue
                 if isinstance(s, GpsFix):
                     controls.append((len(imu), s))
@@ -452,10 +465,10 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     g_arr, has_g = None, None
     if gnss_rows:
         keep = np.array(gnss_rows) < t.size
-        g_arr = np.full((t.size, 4), np.nan)
+        g_arr = np.full((t.size, 5), np.nan)
         has_g = np.zeros(t.size, dtype=bool)
         rows_g = np.array(gnss_rows)[keep]
-        g_arr[rows_g] = np.array(gnss, dtype=float).reshape(-1, 4)[keep]  # the last one of a row wins
+        g_arr[rows_g] = np.array(gnss, dtype=float).reshape(-1, 5)[keep]  # the last one of a row wins
         has_g[rows_g] = True
     truth = None
     tc = Path(truth_csv) if truth_csv else path.with_suffix(".truth.csv")

@@ -25,7 +25,8 @@ from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, mer
                        angle_spikes, time_spikes)
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash import FORMAT_TYPES
-from .mavmsg import HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg
+from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg,
+                     speed_accuracy)
 
 
 def _check_file(path: Path) -> None:
@@ -208,9 +209,10 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress, a
     r = DFReader.DFReader_binary(str(path), zero_time_base=False)
     imu_names = {"IMU"} | {f"IMU{i + 1}" for i in instances if i > 0}
     mag_names = {"MAG"} | ({f"MAG{mag_instance + 1}"} if mag_instance > 0 else set())
-    types = sorted(imu_names | mag_names | {"ATT", "SIM", "PARM", "GPS"})
+    types = sorted(imu_names | mag_names | {"ATT", "SIM", "PARM", "GPS", "GPA"})
     imu_rows = {i: [] for i in instances}
     mag, att, sim, gnss = [], [], [], []
+    gpa = {}  # TimeUS -> SAcc m/s
     controls = []  # (time s, ParamValue | GpsFix): placed on the IMU rows by time
     all_params = {}
     fix = None
@@ -245,6 +247,8 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress, a
                 if str(m.Name) in VEHICLE_PARAMS:
                     t_parm = _time_s(m) if hasattr(m, "TimeUS") or hasattr(m, "TimeMS") else -math.inf
                     controls.append((t_parm, ParamValue(str(m.Name), float(m.Value))))
+            elif kind == "GPA" and getattr(m, "I", 0) == 0 and hasattr(m, "SAcc") and hasattr(m, "TimeUS"):
+                gpa[int(m.TimeUS)] = float(m.SAcc)
             elif kind == "GPS" and getattr(m, "I", 0) == 0 and getattr(m, "Status", 0) >= 3:
                 # boot time: TimeUS, or T (ms) in old logs, where TimeMS is the GPS week time
                 t_gps = m.TimeUS * 1e-6 if hasattr(m, "TimeUS") else (m.T * 1e-3 if hasattr(m, "T") else None)
@@ -253,9 +257,11 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress, a
                     controls.append((t_gps if t_gps is not None else -math.inf, fix))
                 if t_gps is not None:
                     cog = math.radians(m.GCrs)
-                    gnss.append((t_gps, t_gps, m.Spd * math.cos(cog), m.Spd * math.sin(cog), m.VZ))
+                    gnss.append((t_gps, t_gps, m.Spd * math.cos(cog), m.Spd * math.sin(cog), m.VZ,
+                                 int(m.TimeUS) if hasattr(m, "TimeUS") else -1))
         except AttributeError:
             continue  # a record whose format lacks the fields (corrupt FMT)
+    gnss = [g[:5] + (gpa.get(g[5], math.nan),) for g in gnss]  # a GPA carries its GPS record's TimeUS
     imu_rows = {i: np.asarray(r, dtype=float).reshape(-1, 7) for i, r in imu_rows.items()}
     instances, why = _resolve_auto(instances, imu_rows, all_params, auto)
     log = _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
@@ -315,13 +321,13 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
 
 
 def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, deg, gnss=()) -> SensorLog:
-    """``gnss`` rows: (time to merge on, IMU-clock time, v_N, v_E, v_D)."""
+    """``gnss`` rows: (time to merge on, IMU-clock time, v_N, v_E, v_D, speed accuracy m/s or NaN)."""
     imu_a = np.asarray(imu, dtype=float).reshape(-1, 7)
     mag_a = np.asarray(mag, dtype=float).reshape(-1, 4)
-    gnss_a = np.asarray(gnss, dtype=float).reshape(-1, 5)
+    gnss_a = np.asarray(gnss, dtype=float).reshape(-1, 6)
     t = imu_a[:, 0]
     mag_rows, has = merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
-    gnss_rows, has_gnss = merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:5])
+    gnss_rows, has_gnss = merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:6])
     return SensorLog(
         path=str(path), kind=kind, imu_source=imu_src, mag_source=mag_src, t_s=t,
         gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
@@ -402,8 +408,8 @@ def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
 
 # ------------------------------------------------------------------------------------------------------ fast readers
 
-DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS", "AHR2", "MSG", "VER",
-                   "EV")
+DATAFLASH_TYPES = ("IMU", "IMU2", "IMU3", "MAG", "MAG2", "MAG3", "ATT", "SIM", "PARM", "GPS", "GPA", "AHR2", "MSG",
+                   "VER", "EV")
 _FIRMWARE_RE = re.compile(r"^((?:Ardu|APM:)\w+|ArduPilot|PX4\w*|Rover|Blimp|AP_Periph)\s+V?\d[\w.\-]*")
 
 
@@ -540,7 +546,7 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool 
             all_params.setdefault(nm, float(v))
             if nm in VEHICLE_PARAMS:
                 controls.append((float(t[k]) if t is not None else -math.inf, ParamValue(nm, float(v))))
-    gnss = np.zeros((0, 5))
+    gnss = np.zeros((0, 6))
     c = df.columns("GPS")
     if c and all(k in c for k in ("Status", "Lat", "Lng", "Spd", "GCrs", "VZ")):
         ok = c["Status"] >= 3
@@ -557,8 +563,20 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool 
             tg = t_gps[idx].astype(np.float64)
             cog = [math.radians(x) for x in c["GCrs"][idx].tolist()]  # math, as the pymavlink path: same bits
             spd = c["Spd"][idx].tolist()
+            sacc = np.full(idx.size, np.nan)
+            ca = df.columns("GPA")
+            if ca and "SAcc" in ca and "TimeUS" in ca and "TimeUS" in c:  # a GPA carries its GPS record's TimeUS
+                ia = np.flatnonzero(ca["I"] == 0) if "I" in ca else np.arange(ca["TimeUS"].size)
+                ta = ca["TimeUS"][ia]
+                order = np.argsort(ta, kind="stable")
+                ta = ta[order]
+                if ta.size:
+                    k = np.clip(np.searchsorted(ta, c["TimeUS"][idx]), 0, ta.size - 1)
+                    hit = ta[k] == c["TimeUS"][idx]
+                    sacc = np.where(hit, ca["SAcc"][ia][order][k].astype(np.float64), np.nan)
             gnss = np.column_stack([tg, tg, [v * math.cos(a) for v, a in zip(spd, cog)],
-                                    [v * math.sin(a) for v, a in zip(spd, cog)], c["VZ"][idx].astype(np.float64)])
+                                    [v * math.sin(a) for v, a in zip(spd, cog)], c["VZ"][idx].astype(np.float64),
+                                    sacc])
             gnss = _drop_time_spikes(gnss, spikes)
     instances, why = _resolve_auto(instances, imu_rows, all_params, auto)
     log = _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
@@ -671,8 +689,9 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
             events.append((int(o), ParamValue(name, float(v))))
     gp = f.messages("GPS_RAW_INT")
     have_fix = False
-    for o, fix_type, lat, lon, alt, vel, cog in zip(f.offsets("GPS_RAW_INT"), *(gp[k2].tolist() for k2 in (
-            "fix_type", "lat", "lon", "alt", "vel", "cog"))):
+    vel_acc = gp["vel_acc"].tolist() if gp.dtype.names and "vel_acc" in gp.dtype.names else [0] * gp.shape[0]
+    for o, fix_type, lat, lon, alt, vel, cog, vacc in zip(f.offsets("GPS_RAW_INT"), *(gp[k2].tolist() for k2 in (
+            "fix_type", "lat", "lon", "alt", "vel", "cog")), vel_acc):
         if fix_type < 3:
             continue
         if (lat or lon) and not have_fix:
@@ -680,7 +699,8 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
             events.append((int(o), GpsFix(lat * 1e-7, lon * 1e-7, alt * 1e-3)))
         if vel != 65535 and cog != 65535:
             v, c = vel * 0.01, math.radians(cog * 0.01)
-            events.append((int(o), GnssSample((v * math.cos(c), v * math.sin(c), math.nan))))
+            events.append((int(o), GnssSample((v * math.cos(c), v * math.sin(c), math.nan), None,
+                                              speed_accuracy(vacc))))
     events.sort(key=lambda e: e[0])
     seen = np.searchsorted(imu_ofs, np.array([e[0] for e in events], dtype=np.int64))
     log = _tlog_log(path, chosen, imu_a, mag_rows, has, [(r, ev) for r, (_, ev) in zip(seen.tolist(), events)],
@@ -713,13 +733,13 @@ def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog
     parameters and fixes become ``controls``."""
     n = imu_a.shape[0]
     t = imu_a[:, 0]
-    gnss_rows = np.full((n, 4), np.nan)
+    gnss_rows = np.full((n, 5), np.nan)
     has_gnss = np.zeros(n, dtype=bool)
     controls = []
     for r, ev in placed:
         if isinstance(ev, GnssSample):
             if 0 < r < n:
-                gnss_rows[r] = (t[r - 1],) + ev.vel_ned_m_s
+                gnss_rows[r] = (t[r - 1],) + ev.vel_ned_m_s + (ev.speed_acc_m_s,)
                 has_gnss[r] = True
         else:
             controls.append((r, ev))

@@ -58,6 +58,15 @@ def gnss_velocity_from_msg(msg):
 
 
 MAX_GNSS_SPEED_CM_S = 20000  # 200 m/s: a GPS_RAW_INT vel above this (and not 65535, unknown) is not used
+
+
+def speed_accuracy(vel_acc_mm_s) -> float:
+    """GPS_RAW_INT ``vel_acc`` (mm/s, a MAVLink 2 extension; 0 or absent: unknown) -> m/s, NaN when unknown."""
+    try:
+        v = float(vel_acc_mm_s)
+    except (TypeError, ValueError):
+        return math.nan
+    return v * 1e-3 if math.isfinite(v) and v > 0 else math.nan
 _ANGLE_SLACK = 1e-3  # rad beyond ±π (roll, yaw) and ±π/2 (pitch) still taken as rounding
 
 
@@ -100,7 +109,8 @@ def events_from_msg(msg) -> list:
             out.append(GpsFix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3))
         v = gnss_velocity_from_msg(msg)
         if v is not None:
-            out.append(GnssSample(v))  # stamped by the session with the IMU clock at arrival
+            out.append(GnssSample(v, None, speed_accuracy(getattr(msg, "vel_acc", 0))))  # stamped by the session
+            #                                                                              with the IMU clock
         return out
     if kind == "ATTITUDE":
         vals = (msg.roll, msg.pitch, msg.yaw)

@@ -93,13 +93,15 @@ def read_ulog(path, imu_instance: int = 0) -> SensorLog:
     gps = _topic(u, "vehicle_gps_position")
     if gps is None:
         gps = _topic(u, "sensor_gps")
-    gnss_rows, has_gnss = np.full((t.size, 4), np.nan), np.zeros(t.size, dtype=bool)
+    gnss_rows, has_gnss = np.full((t.size, 5), np.nan), np.zeros(t.size, dtype=bool)
     if gps is not None and "vel_n_m_s" in gps:
         ok = (np.asarray(gps["fix_type"]) >= 3) & (np.asarray(gps.get("vel_ned_valid", np.ones(1)), bool)
                                                     if "vel_ned_valid" in gps else True)
         tg = np.asarray(gps["timestamp"], float)[ok] * 1e-6
+        sacc = (np.asarray(gps["s_variance_m_s"], float)[ok] if "s_variance_m_s" in gps
+                else np.full(tg.size, np.nan))  # PX4's speed accuracy (named a variance, a 1σ in m/s)
         v = np.column_stack([tg] + [np.asarray(gps[k], float)[ok] for k in ("vel_n_m_s", "vel_e_m_s",
-                                                                               "vel_d_m_s")])
+                                                                               "vel_d_m_s")] + [sacc])
         gnss_rows, has_gnss = merge_onto_imu(t, tg, v)
     truth = None
     att = _topic(u, "vehicle_attitude")

@@ -135,7 +135,7 @@ def _fix2_frames(dronecan, row, tid):
     """The frames of one uavcan.equipment.gnss.Fix2 for a ``logs.gnss_rows`` row (3-D fix)."""
     import math
 
-    lat, lng, alt, spd, cog_deg, vd = row
+    lat, lng, alt, spd, cog_deg, vd, _ = row  # no velocity covariance: the committed CAN logs' frames stay
     f = dronecan.uavcan.equipment.gnss.Fix2()
     f.latitude_deg_1e8 = int(lat) * 10
     f.longitude_deg_1e8 = int(lng) * 10

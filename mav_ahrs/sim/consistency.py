@@ -43,7 +43,10 @@ def run_sim(p: Params, sim: SimData) -> BatchResult:
     mag, has = merge_onto_imu(sim.t_imu_s, sim.t_mag_s, sim.mag_gauss)
     gv = hg = None
     if sim.t_gnss_s is not None and sim.t_gnss_s.size:
-        gv, hg = merge_onto_imu(sim.t_imu_s, sim.t_gnss_s, np.column_stack([sim.t_gnss_s, sim.vel_gnss_n_m_s]))
+        from .logs import GNSS_SACC_M_S
+
+        sacc = sim.sacc_gnss_m_s if sim.sacc_gnss_m_s is not None else np.full(sim.t_gnss_s.size, GNSS_SACC_M_S)
+        gv, hg = merge_onto_imu(sim.t_imu_s, sim.t_gnss_s, np.column_stack([sim.t_gnss_s, sim.vel_gnss_n_m_s, sacc]))
     p = p.replace(**{"environment.declination_deg": float(np.degrees(sim.declination_rad))})
     return estimate_batch(sim.t_imu_s, sim.gyr_rad_s, sim.acc_m_s2, mag, has, p, gnss=gv, has_gnss=hg)
 

@@ -10,6 +10,8 @@ GNSS (the glitches are ArduPilot SITL's ``SIM_GPS_GLITCH_*`` kinds):
                  Doppler velocity is untouched).
 * ``gps-ramp``   a velocity error that grows to 3 m/s north over 3 s from T, holds 10 s, then is gone.
 * ``gps-loss``   no GNSS reports for 20 s from T.
+* ``gps-poor``   for 15 s from T the receiver reports a speed accuracy of 3 m/s and its velocity carries 1 m/s of
+                 noise (multipath, jamming; receivers report pessimistically): the accuracy it reports says so.
 IMU:
 * ``imu-gap``    1 s without IMU or magnetometer samples from T (default 31 s: inside the multirotor's yaw spin).
 * ``gyro-spike`` one in-range gyro sample of 30 rad/s (x) at T (default 40 s).
@@ -36,14 +38,15 @@ from ..core.quat import quat_to_dcm
 from ..errors import MavAhrsError
 from .sensors import SimData
 
-FAULTS = ("gps-spike", "gps-step", "gps-ramp", "gps-loss", "imu-gap", "gyro-spike", "acc-spike", "log25",
+FAULTS = ("gps-spike", "gps-step", "gps-ramp", "gps-loss", "gps-poor", "imu-gap", "gyro-spike", "acc-spike", "log25",
           "mag-throttle", "mag-anomaly")
-DEFAULT_AT_S = {"gps-spike": 40.0, "gps-step": 40.0, "gps-ramp": 40.0, "gps-loss": 40.0, "imu-gap": 31.0,
+DEFAULT_AT_S = {"gps-spike": 40.0, "gps-step": 40.0, "gps-ramp": 40.0, "gps-loss": 40.0, "gps-poor": 40.0, "imu-gap": 31.0,
                 "gyro-spike": 40.0, "acc-spike": 40.0, "log25": 0.0, "mag-throttle": 0.0, "mag-anomaly": 45.0}
 GPS_SPIKE_M_S = 3.0
 GPS_STEP_M = 20.0
 GPS_RAMP_M_S, GPS_RAMP_S, GPS_RAMP_HOLD_S = 3.0, 3.0, 10.0
 GPS_LOSS_S = 20.0
+GPS_POOR_SACC_M_S, GPS_POOR_NOISE_M_S, GPS_POOR_S = 3.0, 1.0, 15.0
 IMU_GAP_S = 1.0
 GYRO_SPIKE_RAD_S = 30.0
 ACC_SPIKE_M_S2 = 120.0
@@ -117,7 +120,19 @@ def _gps_ramp(sim, t):
 def _gps_loss(sim, t):
     _gnss_index(sim, t)
     keep = (sim.t_gnss_s < t) | (sim.t_gnss_s >= t + GPS_LOSS_S)
-    return _copy(sim, t_gnss_s=sim.t_gnss_s[keep], vel_gnss_n_m_s=sim.vel_gnss_n_m_s[keep])
+    sacc = None if sim.sacc_gnss_m_s is None else sim.sacc_gnss_m_s[keep]
+    return _copy(sim, t_gnss_s=sim.t_gnss_s[keep], vel_gnss_n_m_s=sim.vel_gnss_n_m_s[keep], sacc_gnss_m_s=sacc)
+
+
+def _gps_poor(sim, t):
+    from .logs import GNSS_SACC_M_S
+
+    _gnss_index(sim, t)
+    on = (sim.t_gnss_s >= t) & (sim.t_gnss_s < t + GPS_POOR_S)
+    sacc = np.where(on, GPS_POOR_SACC_M_S, GNSS_SACC_M_S if sim.sacc_gnss_m_s is None else sim.sacc_gnss_m_s)
+    rng = np.random.default_rng(0x9005)
+    v = sim.vel_gnss_n_m_s + np.where(on[:, None], rng.normal(0.0, GPS_POOR_NOISE_M_S, sim.vel_gnss_n_m_s.shape), 0.0)
+    return _copy(sim, vel_gnss_n_m_s=v, sacc_gnss_m_s=sacc)
 
 
 def _imu_gap(sim, t):
@@ -197,7 +212,8 @@ def _log25(sim, t0):
     if sim.t_gnss_s is not None and sim.t_gnss_s.size:
         gi = np.minimum(np.searchsorted(tk, sim.t_gnss_s), tk.size - 1)
         _, first = np.unique(gi, return_index=True)
-        out = _copy(out, t_gnss_s=tk[gi[first]], vel_gnss_n_m_s=sim.vel_gnss_n_m_s[first])
+        sacc = None if sim.sacc_gnss_m_s is None else sim.sacc_gnss_m_s[first]
+        out = _copy(out, t_gnss_s=tk[gi[first]], vel_gnss_n_m_s=sim.vel_gnss_n_m_s[first], sacc_gnss_m_s=sacc)
     return out
 
 
@@ -226,6 +242,6 @@ def _mag_anomaly(sim, t):
     return _copy(sim, mag_gauss=m)
 
 
-_APPLY = {"gps-spike": _gps_spike, "gps-step": _gps_step, "gps-ramp": _gps_ramp, "gps-loss": _gps_loss,
+_APPLY = {"gps-spike": _gps_spike, "gps-step": _gps_step, "gps-ramp": _gps_ramp, "gps-loss": _gps_loss, "gps-poor": _gps_poor,
           "imu-gap": _imu_gap, "gyro-spike": _gyro_spike, "acc-spike": _acc_spike, "log25": _log25,
           "mag-throttle": _mag_throttle, "mag-anomaly": _mag_anomaly}

@@ -40,6 +40,7 @@ AP_FORMATS = {
             "s#GGGGGGGGG-s", "F-CCCCCCCCC-F"),
     "GPS": ("QBBIHBcLLeffffB", "TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw,U",
             "s#-s-S-DUmnhnh-", "F--C-0BGGB000--"),
+    "GPA": ("QBCCCCBIH", "TimeUS,I,VDop,HAcc,VAcc,SAcc,VV,SMS,Delta", "s#-mmnn-ss", "F-BBBB-CC"),
     "ATT": ("QffffffB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,AEKF", "sddddhh-", "F000000-"),
     "SIM": ("QccCfLLffff", "TimeUS,Roll,Pitch,Yaw,Alt,Lat,Lng,Q1,Q2,Q3,Q4", "sddhmDU----", "FBBB0GG0000"),
 }
@@ -121,17 +122,23 @@ def _geodetic(p_ned_m) -> tuple:
     return lat, lng, float(584.0 - p_ned_m[2])
 
 
+GNSS_SACC_M_S = 0.3  # the speed accuracy a healthy simulated receiver reports (a u-blox M8 in the open: 0.2-0.5)
+
+
 def gnss_rows(sim: SimData) -> dict:
-    """IMU index -> (lat 1e-7 deg, lng 1e-7 deg, alt m, ground speed m/s, course deg, v_D m/s) of each GNSS report."""
+    """IMU index -> (lat 1e-7 deg, lng 1e-7 deg, alt m, ground speed m/s, course deg, v_D m/s, speed accuracy m/s)
+    of each GNSS report."""
     out = {}
     if sim.t_gnss_s is None:
         return out
-    for t, v in zip(sim.t_gnss_s, sim.vel_gnss_n_m_s):
+    sacc = sim.sacc_gnss_m_s if sim.sacc_gnss_m_s is not None else np.full(sim.t_gnss_s.size, GNSS_SACC_M_S)
+    for t, v, sa in zip(sim.t_gnss_s, sim.vel_gnss_n_m_s, sacc):
         i = int(np.searchsorted(sim.t_imu_s, t))
         k = min(i, sim.t_imu_s.size - 1)
         pos = sim.pos_n_m[k] if sim.gnss_pos_offset_m is None else sim.pos_n_m[k] + sim.gnss_pos_offset_m[k]
         out[i] = _geodetic(pos) + (
-            float(math.hypot(v[0], v[1])), float(math.degrees(math.atan2(v[1], v[0])) % 360.0), float(v[2]))
+            float(math.hypot(v[0], v[1])), float(math.degrees(math.atan2(v[1], v[0])) % 360.0), float(v[2]),
+            float(sa))
     return out
 
 
@@ -167,10 +174,11 @@ def write_dataflash(sim: SimData, path: str | Path, att_rate_hz: float = 10.0) -
         for i in range(sim.t_imu_s.size):
             tu = int(t_us[i])
             if i in gnss:
-                lat, lng, alt, spd, cog_deg, vd = gnss[i]
+                lat, lng, alt, spd, cog_deg, vd, sacc = gnss[i]
                 gms = (GPS_WEEK_MS0 + tu // 1000) % WEEK_MS
                 w.write("GPS", tu, 0, 3, gms, GPS_WEEK, 12, 80, lat, lng, int(round(alt * 100.0)), spd, cog_deg, vd,
                         0.0, 1)
+                w.write("GPA", tu, 0, 120, 150, 250, int(round(min(sacc, 600.0) * 100.0)), 1, gms, 200)
             if i in mag_idx:
                 m = np.clip(np.round(next(mag_iter) * 1000.0), -32768, 32767).astype(int)  # gauss -> milligauss
                 w.write("MAG", tu, 0, int(m[0]), int(m[1]), int(m[2]), 0, 0, 0, 0, 0, 0, 1, tu // 1000)
@@ -241,6 +249,7 @@ def write_tlog(sim: SimData, path: str | Path, imu_message: str = "HIGHRES_IMU",
 
 def gps_raw_int(m, t_boot_s: float, row):
     """GPS_RAW_INT for one GNSS report ``row`` of ``gnss_rows`` (3D fix; vel cm/s, cog cdeg; time_usec from boot)."""
-    lat, lng, alt, spd, cog_deg, _ = row
+    lat, lng, alt, spd, cog_deg, _, sacc = row
     return m.MAVLink_gps_raw_int_message(int(round(t_boot_s * 1e6)), 3, lat, lng, int(round(alt * 1000.0)), 100, 100,
-                                         int(round(spd * 100.0)), int(round(cog_deg * 100.0)) % 36000, 12)
+                                         int(round(spd * 100.0)), int(round(cog_deg * 100.0)) % 36000, 12,
+                                         vel_acc=int(round(min(sacc, 4e6) * 1000.0)))

@@ -29,6 +29,7 @@ class SimData:
     t_gnss_s: np.ndarray = None  # (K,) GNSS report times (on IMU sample instants)
     vel_gnss_n_m_s: np.ndarray = None  # (K, 3) reported velocity NED: the truth latency earlier, plus noise
     gnss_pos_offset_m: np.ndarray = None  # (N, 3) error of the reported GNSS position (a glitch, faults.py)
+    sacc_gnss_m_s: np.ndarray = None  # (K,) the speed accuracy the receiver reports (None: GNSS_SACC_M_S)
 
 
 def _quantise(x: np.ndarray, step: float) -> np.ndarray:
