@@ -22,6 +22,7 @@ import numpy as np
 from .core import akf
 from .core import state as L
 from .core._jit import kernel_view
+from .core.cause import CAUSE_GNSS, cause_text
 from .core.state import COEF_DTYPE, STATE_DTYPE, new_state
 from .core.quat import quat_conj, quat_from_euler, quat_mul, quat_to_euler
 from .params import Params, derive_coefficients
@@ -32,7 +33,7 @@ STATS_FIELDS = {
     "imu": "n_imu", "mag": "n_mag", "skipped_nonfinite": "skip_nonfinite", "skipped_saturated": "skip_saturated",
     "skipped_time": "skip_time", "skipped_mag": "skip_mag",
     "imu_gaps": "imu_gaps",  # IMU steps longer than timing.max_dt_s (not link gaps)
-    "heading_updates": "n_head_upd", "gated": "n_gated", "rest_updates": "n_rest_upd", "mag_rejected": "n_mag_rej",
+    "heading_updates": "n_head_upd", "gated": "n_gated", "rest_updates": "n_rest_upd", "mag_rejected": "n_mag_rej", "mag_deweighted": "n_mag_soft",
     "recoveries": "n_recover", "bounded": "n_bounded",
     "gnss": "n_gnss", "skipped_gnss": "skip_gnss", "gnss_updates": "n_gnss_upd",
     "gnss_rejected": "n_gnss_rej", "gnss_distrusted": "n_gnss_distrust",  # pairs rejected; distrust episodes
@@ -58,7 +59,7 @@ class Estimate:
     gnss_aided: bool = False  # the δf rows are GNSS-aided (option gnss_accel)
     recoveries: int = 0  # re-initialisations from the sensors so far (guard.py, adaptive.recovery_s)
     gnss_state: int = 0  # 1 GNSS-aided, 0 not, −1 GNSS rejected in the last CAUSE_WINDOW_S (gated or distrusted)
-    cause: str = ""  # the likely cause we can see of a disagreement with the autopilot (``likely_cause``)
+    cause: str = ""  # the likely cause we can see of a disagreement with the autopilot (``core.cause``)
 
     @property
     def euler_rad(self) -> np.ndarray:
@@ -89,25 +90,6 @@ class Estimate:
     def tilt_std_rad(self) -> float:
         """1σ of the tilt error: √(P_NN + P_EE) (the RMS of the 2-D tilt error Ψ_N, Ψ_E)."""
         return math.sqrt(max(self.p_diag[0] + self.p_diag[1], 0.0))
-
-
-CAUSE_WINDOW_S = 10.0  # an event this recent (IMU time) is a likely cause of a disagreement
-
-
-def likely_cause(v: dict, coef) -> str:
-    """What we can see that explains an attitude unlike the autopilot's, ≤ 20 characters (a STATUSTEXT has 50):
-    an IMU gap, GNSS rejected (gated or distrusted), the compass disturbed, vibration or clipping (saturated or
-    spiking samples) in the last CAUSE_WINDOW_S; "" when nothing is."""
-    t = v["t_last"][0]
-    if t - v["t_gap"][0] < CAUSE_WINDOW_S:
-        return "IMU gap"
-    if coef["gnss"] != 0.0 and (v["gnss_bad"][0] != 0.0 or t - v["t_gnss_rej"][0] < CAUSE_WINDOW_S):
-        return "GNSS rejected"
-    if v["mag_dist"][0] != 0.0:
-        return "compass disturbed"
-    if t - v["t_badsample"][0] < CAUSE_WINDOW_S:
-        return "vibration/clipping"
-    return ""
 
 
 class Estimator:
@@ -246,8 +228,14 @@ class Estimator:
             gnss_aided=self.gnss_aided,
             recoveries=int(self.v["n_recover"][0]),
             gnss_state=self.gnss_state,
-            cause=likely_cause(self.v, self._kc[0]),
+            cause=cause_text(self.cause_bits),
         )
+
+    @property
+    def cause_bits(self) -> int:
+        """``core.cause`` bits: what we can see that explains a disagreement with the autopilot (IMU gap, GNSS
+        rejected, compass disturbed, vibration/clipping in the last CAUSE_WINDOW_S)."""
+        return int(akf.likely_cause_bits(self._ks, self._kc))
 
     @property
     def gnss_state(self) -> int:
@@ -255,7 +243,7 @@ class Estimator:
         co = self._kc[0]
         if co["gnss"] == 0.0:
             return 0
-        if self.v["gnss_bad"][0] != 0.0 or self.v["t_last"][0] - self.v["t_gnss_rej"][0] < CAUSE_WINDOW_S:
+        if self.cause_bits & CAUSE_GNSS:
             return -1
         return 1 if self.gnss_aided else 0
 

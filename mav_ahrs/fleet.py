@@ -9,7 +9,8 @@ cluster, into a results table (one row per log), an events table and a summary p
   one-line reason in ``error``.
 * **Events** (``EVENT_COLUMNS``): the intervals where mav-ahrs and the autopilot (the truth where the log has no
   autopilot estimate) disagree by more than ``threshold_deg`` on some axis for at least ``min_event_s``; gaps
-  shorter than ``merge_gap_s`` are closed.  Each is where one of the two estimators went wrong.
+  shorter than ``merge_gap_s`` are closed.  Each is where one of the two estimators went wrong; ``cause`` names
+  what we could see over it (IMU gap, GNSS rejected, compass disturbed, vibration/clipping: ``core/cause.py``).
 * Work runs in ``concurrent.futures`` processes (``jobs``) or, given a scheduler address, on an existing
   ``dask.distributed`` cluster (the workers need mav-ahrs installed).  Each log is read on the worker that
   evaluates it; only the rows travel back.
@@ -36,7 +37,7 @@ RESULT_COLUMNS = (
     "corrupt_bytes", "events", "seconds",
 )
 EVENT_COLUMNS = ("log", "reference", "segment", "start_s", "end_s", "duration_s", "peak_deg", "peak_axis",
-                 "rms_deg", "mav_ahrs_vs_truth_deg", "autopilot_vs_truth_deg", "wrong")
+                 "rms_deg", "mav_ahrs_vs_truth_deg", "autopilot_vs_truth_deg", "wrong", "cause")
 AXES = ("roll", "pitch", "yaw")
 
 
@@ -136,6 +137,18 @@ def disagreement_events(sc, log_name: str, threshold_deg: float, min_event_s: fl
     return out
 
 
+def _name_causes(events: list, b) -> None:
+    """Each event's ``cause``: the likely causes we could see (``core.cause``) over its span, as the live
+    STATUSTEXT names them."""
+    from .core.cause import cause_text
+    from .core.state import I_CAUSE
+
+    for ev in events:
+        m = b.valid & (b.t_s >= ev["start_s"]) & (b.t_s <= ev["end_s"])
+        bits = int(np.bitwise_or.reduce(b.info[m, I_CAUSE].astype(np.int64))) if m.any() else 0
+        ev["cause"] = cause_text(bits, max_len=50)
+
+
 def _worst_rms(sc, t0: float, t1: float) -> float:
     """RMS over [t0, t1] of a Score's per-sample worst-axis error (NaN without samples there)."""
     m = (sc.t_s >= t0) & (sc.t_s <= t1)
@@ -203,6 +216,7 @@ def evaluate_log(path, params, threshold_deg: float = 10.0, min_event_s: float =
                        gyro_bias_z_deg_s=float(gb[2]))
         against = res.vs_autopilot if res.vs_autopilot is not None else res.vs_truth
         events = disagreement_events(against, str(path), threshold_deg, min_event_s, merge_gap_s)
+        _name_causes(events, b)
         if against is res.vs_autopilot and res.vs_truth is not None and res.autopilot_vs_truth is not None:
             for ev in events:  # the truth says which of the two went wrong
                 ours = _worst_rms(res.vs_truth, ev["start_s"], ev["end_s"])

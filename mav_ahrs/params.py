@@ -58,6 +58,8 @@ class SensorParams:
     spike_gyro_rad_s: float = 0.0  # a gyro sample this far (|Δω|, rad/s) from the last one and straight back is a
     #   single-sample spike, skipped (core/spike.py; 0 = off, the paper)
     spike_acc_m_s2: float = 0.0  # likewise for the accelerometer, |Δf| m/s² (0 = off)
+    gyro_rotation_noise: float = 0.0  # 1σ of each step's rotation |ω| Δt, as a fraction of it (core/predict.py;
+    #   0 = off, the paper)
 
 
 @dataclass
@@ -96,6 +98,8 @@ class OptionsParams:
     mag_norm_tol: float = 0.1  # relative norm deviation that counts as disturbed
     mag_dip_tol_deg: float = 10.0  # dip deviation that counts as disturbed
     mag_new_field_s: float = 20.0  # a steady disturbed field becomes the new reference after this long
+    mag_soft_max_deg: float = 0.0  # a steady shifted field that could move the heading by at most this is used,
+    #   de-weighted by that error (core/magrej.py; 0 = off: rejected until mag_new_field_s)
     acc_lowpass_s: float = 0.0  # low-pass C f^b in the navigation frame for the δf rows, s (0 = off, the paper)
     alpha_lowpass: bool = False  # with acc_lowpass_s: α (eq. 25) of the low-passed force the δf rows use
     gnss_accel: bool = False  # with GNSS velocity: δf rows against the measured acceleration instead of f = −g
@@ -470,6 +474,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.mag_norm_thr = o.mag_norm_tol
     c.mag_dip_thr = o.mag_dip_tol_deg * d2r
     c.mag_new_field = o.mag_new_field_s
+    c.mag_soft_max = o.mag_soft_max_deg * d2r
     c.acc_lp = o.acc_lowpass_s
     c.alpha_lp = 1.0 if o.alpha_lowpass else 0.0
     c.gnss = 1.0 if o.gnss_accel else 0.0
@@ -489,6 +494,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.p_head_max = math.pi ** 2
     c.spike_gyr = s.spike_gyro_rad_s
     c.spike_acc = s.spike_acc_m_s2
+    c.rot_noise = s.gyro_rotation_noise
     c.noise_from_rest = 1.0 if o.noise_from_rest else 0.0
     c.arw_min, c.arw_max = o.noise_arw_bounds_rad_s_sqrt_hz
     c.acc_std_min, c.acc_std_max = o.noise_acc_std_bounds_m_s2

@@ -201,8 +201,6 @@ def test_a_non_finite_state_reinitialises_and_is_never_emitted():
 
 
 def test_the_likely_cause_is_named():
-    from mav_ahrs.estimator import likely_cause
-
     sim, r = _case((("imu-gap", 31.0),), duration=40.0)
     est = Estimator(load_params("default"))
     from mav_ahrs.samples import merge_onto_imu
@@ -211,8 +209,11 @@ def test_the_likely_cause_is_named():
     mag, has = merge_onto_imu(sim.t_imu_s, sim.t_mag_s, sim.mag_gauss)
     n = int(np.searchsorted(sim.t_imu_s, sim.t_imu_s[0] + 33.0))
     estimate_batch(sim.t_imu_s[:n], sim.gyr_rad_s[:n], sim.acc_m_s2[:n], mag[:n], has[:n], estimator=est)
-    assert likely_cause(est.v, est._kc[0]) == "IMU gap"
     assert est.estimate().cause == "IMU gap"
+    from mav_ahrs.core.cause import CAUSE_GAP, CAUSE_GNSS, cause_text
+
+    assert cause_text(CAUSE_GAP | CAUSE_GNSS) == "IMU gap, GNSS rejected"
+    assert len(f"mav-ahrs: 180 deg off AP: {cause_text(15)}") <= 50
 
 
 def test_fault_specs_are_checked():

@@ -59,7 +59,7 @@ def reboot_log():
     lg.gnss = np.concatenate([a.gnss[:n], g2])
     lg.has_gnss = np.concatenate([a.has_gnss[:n]] * 2)
     lg.has_gnss[n] = True  # a GNSS velocity arriving just before the sample that shows the reboot
-    lg.gnss[n] = (a.t_s[n - 1], 1.0, 0.0, 0.0)
+    lg.gnss[n] = (a.t_s[n - 1], 1.0, 0.0, 0.0, np.nan)
     lg.controls = list(a.controls) + [(1500, ParamValue("AHRS_TRIM_X", 0.05)), (n + 700, ParamValue("AHRS_TRIM_Y",
                                                                                                     -0.03))]
     return lg

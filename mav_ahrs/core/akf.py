@@ -35,9 +35,10 @@ from .quat import quat_to_dcm_into
 from .guard import bound_states
 from .ratescale import mag_interval, scale_accel_r
 from .rest import rest_update
+from .cause import cause_bits
 from .covariance import condition, finite, gap_step
 from .spike import came_back, hold, jump, remember
-from .state import (I_ALPHA, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN, ST_GAP,
+from .state import (I_ALPHA, I_CAUSE, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN, ST_GAP,
                     ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME)
 
 
@@ -66,6 +67,8 @@ def _reset(st, co):
     st.rest_t0 = math.nan
     st.rest = 0.0
     st.mag_ref_norm = 0.0
+    st.mag_ref0_norm = 0.0
+    st.mag_soft_var = 0.0
     st.mag_ok_t0 = -math.inf
     st.mag_dist = 0.0
     st.alp_set = 0.0
@@ -153,6 +156,12 @@ def correct(st, co, x):
 
 
 # --------------------------------------------------------------------------------------------- per-sample entry
+
+
+@njit
+def likely_cause_bits(state, coef):
+    """``cause.py``'s bits for the state as it is now."""
+    return cause_bits(state[0], coef[0])
 
 
 @njit
@@ -295,3 +304,4 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
         out_info[i, I_POFF + 2] = P[1, 2]
         out_info[i, I_NIS] = st.nis_acc
         out_info[i, I_NDOF] = st.nis_dof
+        out_info[i, I_CAUSE] = cause_bits(st, co)

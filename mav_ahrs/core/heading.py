@@ -65,6 +65,8 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
     st.head_res = dpsi
     r_psi = heading_r(st, co, h_horiz, dt_mag)
+    if co.mag_reject != 0.0:
+        r_psi += st.mag_soft_var  # a steady field shift's possible heading error (magrej.py, mag_soft_max_deg)
     P = st.P
     h0 = h1 = 0.0
     if co.head_tilt != 0.0:  # the full row (docstring): the field in n_c

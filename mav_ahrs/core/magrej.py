@@ -7,6 +7,18 @@ import math
 from ._jit import njit
 
 MAG_SETTLE_S = 1.0  # s within tolerance after a disturbance before the heading row is used again
+MAG_STEADY_S = 2.0  # option mag_soft: a shifted field steady this long is used, de-weighted
+
+
+@njit
+def field_shift_rad(st, hnorm, dip, h_horiz):
+    """The heading error a field shift could cause, rad: |ΔH| / |H_h| with |ΔH|² ≈ Δnorm² + (norm Δdip)² against
+    the first reference (the field before anything shifted it: on the ground, motors off)."""
+    if st.mag_ref0_norm <= 0.0 or h_horiz <= 0.0:
+        return 0.0
+    dn = hnorm - st.mag_ref0_norm
+    dd = st.mag_ref0_norm * (dip - st.mag_ref0_dip)
+    return math.sqrt(dn * dn + dd * dd) / h_horiz
 
 
 @njit
@@ -16,14 +28,26 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     heading row is used again (a body-fixed magnet passes the test by chance at some orientations).  A *steady* new
     field — one that stays within half the tolerance of its own mean since it appeared, for ``mag_new_field`` s (a
     magnet moved, a new room) — becomes the reference; a field that keeps changing (a magnet on the sensor) never
-    does.  ``mag_ok_t0`` starts at −∞ (reset_state): no settling before the first disturbance."""
+    does.  ``mag_ok_t0`` starts at −∞ (reset_state): no settling before the first disturbance.
+
+    Option ``mag_soft_max_deg`` (multirotors: the motor current shifts the field in flight, steadily while the
+    throttle is steady): a disturbed field whose candidate has been steady for MAG_STEADY_S and whose shift from
+    the first reference would move the heading by at most that angle is *used*, with that shift's heading error
+    added to the row's variance (``st.mag_soft_var``, rad²) — and so is an accepted new field that is still
+    shifted from the first one.  A field that keeps changing, or one shifted further (a magnet), is rejected as
+    before."""
     hd = C[2, 0] * mx + C[2, 1] * my + C[2, 2] * mz
     dip = math.asin(max(-1.0, min(1.0, hd / hnorm)))
     t = st.t_last
+    st.mag_soft_var = 0.0
     if st.mag_ref_norm <= 0.0:
         st.mag_ref_norm = hnorm
         st.mag_ref_dip = dip
+        st.mag_ref0_norm = hnorm
+        st.mag_ref0_dip = dip
         return False
+    h_horiz = hnorm * math.cos(dip)
+    shift = field_shift_rad(st, hnorm, dip, h_horiz) if co.mag_soft_max > 0.0 else 0.0
     ref = st.mag_ref_norm
     disturbed = (abs(hnorm - ref) > co.mag_norm_thr * ref
                  or abs(dip - st.mag_ref_dip) > co.mag_dip_thr)
@@ -45,6 +69,11 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
                 st.mag_ref_dip = st.mag_cand[1]
                 st.mag_dist = 0.0
                 st.mag_ok_t0 = -math.inf
+                st.mag_soft_var = shift * shift
+                return False
+            if co.mag_soft_max > 0.0 and t - st.mag_dist_t0 >= MAG_STEADY_S and shift <= co.mag_soft_max:
+                st.mag_soft_var = shift * shift  # steady and moderate (motor current): used, de-weighted
+                st.n_mag_soft += 1.0
                 return False
         st.n_mag_rej += 1.0
         return True
@@ -57,4 +86,5 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     # follow slow changes of an undisturbed field
     st.mag_ref_norm += 0.001 * (hnorm - ref)
     st.mag_ref_dip += 0.001 * (dip - st.mag_ref_dip)
+    st.mag_soft_var = shift * shift  # a shift from the first field, accepted earlier, still bounds the heading
     return False

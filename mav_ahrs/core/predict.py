@@ -1,6 +1,8 @@
 """Time update: attitude propagation and P ← Φ P Φᵀ + Q (eqs. 7, 10, 22)."""
 from __future__ import annotations
 
+import math
+
 from ._jit import njit
 from .kalman import W_C, W_M, W_T
 from .quat import hamilton, quat_normalize, quat_to_dcm_into, rotvec_quat
@@ -30,6 +32,10 @@ def predict(st, co, gx, gy, gz, dt):
     navigation side: q ← q{−ω_ie dt} ⊗ q).  Covariance: P ← Φ P Φᵀ + Q with Φ = I + F dt (eq. 10),
       Φ[Ψ,Ψ] = I − [ω_in×] dt,  Φ[Ψ,G_b] = −C_b^{nc} dt,  Φ[Ψ,G_s] = −C_b^{nc} diag(G), G = ω̃ dt (eq. 10's G),
     and Q = diag(ARW² dt I₃, RRW² dt I₃, SFS² dt I₃) (eq. 22; C Q_a Cᵀ = Q_a for an isotropic ARW).
+    Not in the paper: with ``sensor.gyro_rotation_noise`` k each step's rotation |ω| dt is uncertain by k |ω| dt
+    (1σ, every axis): the point-sampling error of logged rates (a 25 Hz log samples a 1 kHz gyro; the rectangle
+    rule misses the rate's change within the step), gyro misalignment and g-sensitivity — nothing at rest or in
+    vibration, most in a fast manoeuvre at a low rate, where it lets the rows pull the tilt back within seconds.
     Only the first block row/column of P changes, which the code exploits (≈ 150 multiply-adds).
     """
     q, P, gb, gs, W = st.q, st.P, st.gb, st.gs, st.work
@@ -93,6 +99,10 @@ def predict(st, co, gx, gy, gz, dt):
             P[i, j] = m
             P[j, i] = m
     add_process_noise(st, dt, co)
+    if co.rot_noise > 0.0:  # the step's rotation is known only to a fraction (sensor.gyro_rotation_noise)
+        s = co.rot_noise * math.sqrt(wx * wx + wy * wy + wz * wz) * dt
+        for i in range(3):
+            P[i, i] += s * s
 
 
 @njit

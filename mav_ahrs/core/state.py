@@ -80,6 +80,8 @@ STATE_FIELDS = [
     ("mag_ref_norm", _F), ("mag_ref_dip", _F), ("mag_dist", _F), ("mag_dist_t0", _F), ("n_mag_rej", _F),
     ("mag_cand", _F, 2), ("mag_cand_n", _F),  # candidate new field: mean norm (gauss) and dip (rad), samples
     ("mag_ok_t0", _F),  # start of the undisturbed stretch after a disturbance, s (nan: disturbed now)
+    ("mag_ref0_norm", _F), ("mag_ref0_dip", _F), ("mag_soft_var", _F), ("n_mag_soft", _F),  # the first field;
+    #   the epoch's extra heading variance (rad²); samples used de-weighted
     # option acc_lowpass_s (lowpass.py): low-passed C f^b in n_c, m/s²
     ("alp", _F, 3), ("alp_set", _F),
     # option gnss_accel (gnss.py): ∫ C_b^{nc} f^b dt (m/s, in n_c), its ring, the pending and previous GNSS velocity
@@ -142,6 +144,7 @@ COEF_FIELDS = [
     #                                                           m/s², s, (rad/s)²
     # option mag_reject
     ("mag_reject", _F), ("mag_norm_thr", _F), ("mag_dip_thr", _F), ("mag_new_field", _F),  # 0/1, 1, rad, s
+    ("mag_soft_max", _F),  # rad (0 = off)
     # option acc_lowpass_s
     ("acc_lp", _F),  # time constant, s (0 = off)
     ("alpha_lp", _F),  # 1: α from the low-passed force (option alpha_lowpass)
@@ -162,6 +165,7 @@ COEF_FIELDS = [
     ("gap_rate_std", _F), ("p_att_min", _F), ("p_tilt_max", _F), ("p_head_max", _F),  # rad/s, rad², rad², rad²
     # spike.py: a jump this large and straight back is a spike (0 = off)
     ("spike_gyr", _F), ("spike_acc", _F),  # rad/s, m/s²
+    ("rot_noise", _F),  # predict.py: 1σ of each step's rotation as a fraction of it
 ]
 COEF_DTYPE = np.dtype(COEF_FIELDS, align=True)
 
@@ -175,7 +179,8 @@ I_RECOV = 15  # recoveries so far (guard.py)
 I_POFF = 16  # 16..18 P_NE, P_ND, P_ED (the attitude block's cross terms)
 I_NIS = 19  # Σ d² of the epoch's innovations (used or gated)
 I_NDOF = 20  # ... and their degrees of freedom
-N_INFO = 21
+I_CAUSE = 21  # cause.py's bits: what we can see that explains a disagreement with the autopilot
+N_INFO = 22
 
 
 def new_state() -> np.recarray:

@@ -22,7 +22,7 @@ IMU:
                  not integrated.  Replaces the IMU rate (the simulation must run at 1 kHz: ``--rate 1000``).
 Magnetometer:
 * ``mag-throttle`` a body-fixed field from the motor current, proportional to the throttle (|f^b| / g beyond
-                 hover, 0.6 at hover): (0.03, 0.01, 0.08) gauss per unit throttle — steady while the throttle is.
+                 hover, 0.6 at hover): (0.05, 0.02, 0.12) gauss per unit throttle (+12 % on the norm at hover) — steady while the throttle is.
 * ``mag-anomaly`` a local anomaly (steel, a power line) for 10 s from T (default 45 s): 0.25 gauss added to the
                  earth field in NED, rotating with position.
 """
@@ -50,7 +50,7 @@ GPS_POOR_SACC_M_S, GPS_POOR_NOISE_M_S, GPS_POOR_S = 3.0, 1.0, 15.0
 IMU_GAP_S = 1.0
 GYRO_SPIKE_RAD_S = 30.0
 ACC_SPIKE_M_S2 = 120.0
-MAG_THROTTLE_GAUSS = np.array([0.03, 0.01, 0.08])  # per unit throttle
+MAG_THROTTLE_GAUSS = np.array([0.05, 0.02, 0.12])  # per unit throttle
 MAG_ANOMALY_GAUSS, MAG_ANOMALY_S = 0.25, 10.0
 
 

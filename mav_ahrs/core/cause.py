@@ -1,0 +1,41 @@
+"""What we can see that explains an attitude unlike the autopilot's (not in the paper): a bit per likely cause,
+from the kernel's own state, for the live STATUSTEXT (``estimator.likely_cause``) and the fleet's events
+(``state.I_CAUSE`` per batch row) alike."""
+from __future__ import annotations
+
+from ._jit import njit
+
+CAUSE_WINDOW_S = 10.0  # an event this recent (IMU time) is a likely cause
+CAUSE_GAP = 1  # an IMU gap (a step longer than timing.max_dt_s)
+CAUSE_GNSS = 2  # GNSS rejected: a pair gated, a receiver that reports a poor speed accuracy, GNSS distrusted
+CAUSE_MAG = 4  # the compass disturbed (option mag_reject)
+CAUSE_VIBE = 8  # vibration or clipping: saturated or spiking samples
+CAUSE_NAMES = ((CAUSE_GAP, "IMU gap"), (CAUSE_GNSS, "GNSS rejected"), (CAUSE_MAG, "compass disturbed"),
+               (CAUSE_VIBE, "vibration/clipping"))  # most telling first
+
+
+@njit
+def cause_bits(st, co):
+    t = st.t_last
+    b = 0
+    if t - st.t_gap < CAUSE_WINDOW_S:
+        b |= CAUSE_GAP
+    if co.gnss != 0.0 and (st.gnss_bad != 0.0 or t - st.t_gnss_rej < CAUSE_WINDOW_S):
+        b |= CAUSE_GNSS
+    if st.mag_dist != 0.0:
+        b |= CAUSE_MAG
+    if t - st.t_badsample < CAUSE_WINDOW_S:
+        b |= CAUSE_VIBE
+    return b
+
+
+def cause_text(bits: int, max_len: int = 30) -> str:
+    """The causes of ``bits``, most telling first, joined with ', ' within ``max_len`` characters."""
+    out = ""
+    for bit, name in CAUSE_NAMES:
+        if bits & bit:
+            cand = name if not out else f"{out}, {name}"
+            if len(cand) > max_len:
+                break
+            out = cand
+    return out
