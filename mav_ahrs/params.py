@@ -147,7 +147,8 @@ class InitParams:
 @dataclass
 class TimingParams:
     max_dt_s: float = 0.25  # IMU steps longer than this are gaps: the mean rate, the covariance grown
-    gap_rate_std_rad_s: float = 0.3  # σ of the unknown change of rate over a gap, rad/s (core/covariance.py)
+    gap_rate_walk_rad_s_sqrt_s: float = 0.5  # random-walk intensity of the unknown rate over a gap, rad/s/√s
+    #   (core/covariance.py: a 1 s gap grows the attitude σ by 8°)
 
 
 @dataclass
@@ -488,7 +489,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.gnss_resume_s = o.gnss_resume_s
     c.gnss_sacc_max = o.gnss_max_speed_acc_m_s
     c.head_tilt_upd = 1.0 if o.heading_corrects_tilt else 0.0
-    c.gap_rate_std = p.timing.gap_rate_std_rad_s
+    c.gap_rate_walk = p.timing.gap_rate_walk_rad_s_sqrt_s
     c.p_att_min = (0.01 * d2r) ** 2  # covariance.py: floor of the attitude variances, (0.01°)²
     c.p_tilt_max = (0.5 * math.pi) ** 2
     c.p_head_max = math.pi ** 2

@@ -67,7 +67,7 @@ init:
 
 timing:
   max_dt_s: 0.5                           # telemetry logs stream IMU at only ~4 Hz
-  gap_rate_std_rad_s: 0.3                 # the rate change nobody saw over a gap (core/covariance.py)
+  gap_rate_walk_rad_s_sqrt_s: 0.5         # the rate change nobody saw over a gap (core/covariance.py)
 
 options:
   heading_tilt: filter                    # level the compass with the filter's tilt, not the raw accelerometer

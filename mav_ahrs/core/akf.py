@@ -77,6 +77,7 @@ def _reset(st, co):
     st.gnss_have_prev = 0.0
     st.gnss_t_used = -math.inf
     st.t_mag_prev = math.nan
+    st.dt_nom = 0.0
     st.f_ref = co.g
     st.acc_rej_t = 0.0
     st.head_rej_t = 0.0
@@ -246,13 +247,19 @@ def _accept(st, co, t, gx, gy, gz, ax, ay, az):
     st.dt_last = min(dt, co.max_dt)
     status = ST_OK
     if dt > co.max_dt:
-        # too long to integrate one rate over: the mean rate, the covariance grown by the gap (covariance.py)
+        # too long to integrate one rate over: the mean rate, the covariance grown by the gap (covariance.py).
+        # The sample after it is one sample, not the gap's worth of data: the rate-aware R and every other per-step
+        # quantity of this epoch use the last normal step, and the next compass interval starts afresh
+        if st.dt_nom > 0.0:
+            st.dt_last = st.dt_nom
+        st.t_mag_prev = math.nan
         st.imu_gaps += 1.0
         st.t_gap = t
         reset_gnss_history(st)
         gap_step(st, co, gx, gy, gz, dt)
         status = ST_GAP
     else:
+        st.dt_nom = dt
         predict(st, co, gx, gy, gz, dt)
     measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
     if not finite(st):  # never emitted: a new alignment from the sensors (covariance.py)

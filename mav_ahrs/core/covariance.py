@@ -2,10 +2,12 @@
 
 * **IMU gaps** (``gap_step``).  A step longer than ``timing.max_dt_s`` has no rate to integrate.  The attitude
   turns by the mean of the corrected rates before and after the gap (a spin that went on is carried through) and
-  P's attitude block grows by what could have happened in it: per body axis σ² = ((ω_after − ω_before)/2 · Δt)²
-  + (``timing.gap_rate_std_rad_s`` · Δt)², rotated into the navigation frame (C diag(σ²) Cᵀ).  A rate that changed
-  over the gap widens it; the documented gap noise covers a change nobody saw.  The first rows after the gap are
-  then accepted instead of gated, and σ covers the error.
+  P's attitude block grows by what could have happened in it, per body axis over a gap of T:
+  σ² = (Δω T)²/12 + q² T³/12, rotated into the navigation frame (C diag(σ²) Cᵀ).  The first term is a rate that
+  stepped from ω_before to ω_after at an unknown instant (the mean-rate rule is then off by up to |Δω| T/2,
+  uniformly); the second a rate that wandered between the two known ends as a random walk of intensity
+  q = ``timing.gap_rate_walk_rad_s_sqrt_s`` (the integral of a Brownian bridge).  1 s at q = 0.5 rad/s/√s is 8°.
+  The first rows after the gap are then accepted instead of gated, and σ covers the error.
 * **Bounds of the estimates** (``bound_states``): a bias or scale clipped to its physical limit moved by δ without
   a measurement, so its variance grows by δ² and its cross terms stay as they were (P stays positive definite).
 * **Floors and ceilings** (``condition``): the attitude variances stay in [``p_att_min``, ceilings of π²/4 for the
@@ -40,10 +42,10 @@ def gap_step(st, co, gx, gy, gz, dt):
     wb0, wb1, wb2 = st.w[0], st.w[1], st.w[2]
     quat_rotate_body(st.q, 0.5 * (wa0 + wb0) * dt, 0.5 * (wa1 + wb1) * dt, 0.5 * (wa2 + wb2) * dt)
     st.w[0], st.w[1], st.w[2] = wa0, wa1, wa2
-    sg = co.gap_rate_std * dt
-    s0 = (0.5 * (wa0 - wb0) * dt) ** 2 + sg * sg
-    s1 = (0.5 * (wa1 - wb1) * dt) ** 2 + sg * sg
-    s2 = (0.5 * (wa2 - wb2) * dt) ** 2 + sg * sg
+    walk = co.gap_rate_walk * co.gap_rate_walk * dt * dt * dt / 12.0
+    s0 = ((wa0 - wb0) * dt) ** 2 / 12.0 + walk
+    s1 = ((wa1 - wb1) * dt) ** 2 / 12.0 + walk
+    s2 = ((wa2 - wb2) * dt) ** 2 / 12.0 + walk
     C = st.work[W_C:W_C + 3, 0:3]
     quat_to_dcm_into(st.q, C)
     for i in range(3):

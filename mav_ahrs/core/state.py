@@ -48,7 +48,8 @@ STATE_FIELDS = [
     ("work", _F, (N_WORK, 9)),  # scratch of the hot path (no allocation): not state, reset needs nothing
     # time and the epoch's outputs
     ("aligned", _F), ("have_t", _F), ("t_last", _F),  # time of the last accepted IMU sample, s
-    ("dt_last", _F),  # the last IMU step (capped at max_dt_s), s
+    ("dt_last", _F),  # the last IMU step (capped at max_dt_s; after a gap the last normal one), s
+    ("dt_nom", _F),  # the last normal IMU step, s
     ("alpha", _F), ("mode", _F),  # dynamic scalar α (m/s²) and adaptive mode of the epoch
     ("R", _F, 3),  # R diagonal (δf_N, δf_E, δψ) used at the last epoch
     # the sensor noise in use (noise.py): the params' values, or measured at rest (option noise_from_rest)
@@ -161,8 +162,8 @@ COEF_FIELDS = [
     ("gnss_nis_tau", _F), ("gnss_nis_max", _F), ("gnss_resume_s", _F), ("gnss_sacc_max", _F),  # s, d²/dof, s, m/s
     # heading row: 1 = it may correct the tilt too (full gain); 0 = the tilt is a consider state (Schmidt)
     ("head_tilt_upd", _F),
-    # covariance.py: the unknown rate over an IMU gap (rad/s); variance floors and ceilings
-    ("gap_rate_std", _F), ("p_att_min", _F), ("p_tilt_max", _F), ("p_head_max", _F),  # rad/s, rad², rad², rad²
+    # covariance.py: the random walk of the unknown rate over an IMU gap (rad/s/√s); variance floors and ceilings
+    ("gap_rate_walk", _F), ("p_att_min", _F), ("p_tilt_max", _F), ("p_head_max", _F),  # rad/s, rad², rad², rad²
     # spike.py: a jump this large and straight back is a spike (0 = off)
     ("spike_gyr", _F), ("spike_acc", _F),  # rad/s, m/s²
     ("rot_noise", _F),  # predict.py: 1σ of each step's rotation as a fraction of it
