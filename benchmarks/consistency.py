@@ -35,6 +35,8 @@ CASES = [
     ("multirotor", (("gyro-spike", 40.0),)), ("multirotor", (("acc-spike", 40.0),)),
     ("multirotor", (("mag-throttle", 0.0),)), ("multirotor", (("mag-anomaly", 45.0),)),
     ("multirotor", (("log25", 0.0),)),
+    ("multirotor", (("log25", 0.0), ("gps-spike", 30.0), ("gps-ramp", 60.0), ("gps-spike", 90.0),
+                    ("gps-spike", 100.0))),  # repeated glitches with vibration, 25 Hz: the real flight
     ("high-dynamic", ()), ("high-dynamic", (("gps-spike", 40.0),)), ("high-dynamic", (("gps-ramp", 60.0),)),
     ("high-dynamic", (("imu-gap", 20.0),)), ("high-dynamic", (("gyro-spike", 40.0),)),
     ("low-dynamic", ()), ("low-dynamic", (("imu-gap", 50.0),)),
