@@ -146,7 +146,7 @@ def test_live_attitude_matches_truth_and_replay(tmp_path):
     assert (rms_live < 1.0).all(), rms_live  # the paper's high-dynamic claim holds live too
     # telemetry
     names = {m.name for m in lis.of("NAMED_VALUE_FLOAT")}
-    assert {"AHRS_MODE", "AHRS_ALPHA", "AHRS_GBX", "AHRS_GBY", "AHRS_GBZ", "AHRS_HSTD", "AHRS_DATT",
+    assert {"AHRS_MODE", "AHRS_ALPHA", "AHRS_GBX", "AHRS_GBY", "AHRS_GBZ", "AHRS_HSTD", "AHRS_TSTD", "AHRS_DATT",
             "AHRS_DYAW"} <= names
     modes = {m.value for m in lis.of("NAMED_VALUE_FLOAT") if m.name == "AHRS_MODE"}
     assert {0.0, 2.0} <= modes
