@@ -244,3 +244,19 @@ def test_the_receivers_own_speed_accuracy_is_read_and_used(tmp_path, suffix):
     assert st["gnss_rejected"] >= 75
     off = replay_log(log, p.replace(**{"options.gnss_max_speed_acc_m_s": 0.0}))
     assert off.batch.stats["gnss_rejected"] < st["gnss_rejected"]  # the gate alone lets some noisy ones in
+
+
+def test_the_off_by_default_options_do_what_they_say():
+    """gnss_nis_max distrusts a GNSS whose windowed d² stays high (a noisy receiver whose reported accuracy is not
+    used here); mag_soft_max_deg uses
+    a steady motor-current field shift de-weighted instead of rejecting it (docs/robustness.md has why both are
+    off by default)."""
+    p = load_params("default").replace(**{"options.gnss_max_speed_acc_m_s": 0.0})
+    sim = simulate_case(p, "multirotor", (("gps-poor", 30.0),), seed=SEED, duration_s=60.0)
+    assert run_sim(p, sim).stats["gnss_distrusted"] == 0
+    assert run_sim(p.replace(**{"options.gnss_nis_max": 3.0}), sim).stats["gnss_distrusted"] >= 1
+    sim = simulate_case(p, "multirotor", (("mag-throttle", 0.0),), seed=SEED, duration_s=60.0)
+    r0 = run_sim(p, sim)
+    r1 = run_sim(p.replace(**{"options.mag_soft_max_deg": 25.0}), sim)
+    assert r0.stats["mag_deweighted"] == 0 and r1.stats["mag_deweighted"] > 50
+    assert r1.stats["mag_rejected"] < r0.stats["mag_rejected"]
