@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
+from .align import init_covariance
 from .kalman import W_C
 from .predict import add_process_noise, quat_rotate_body
 from .quat import quat_to_dcm_into
@@ -106,7 +107,7 @@ def condition(st, co):
     if st.n_epoch >= CHOLESKY_EVERY:
         st.n_epoch = 0.0
         if not positive_definite(P, st.work):
-            from_p0(st, co)
+            init_covariance(P, co)  # P0: the repair of last resort
             repaired = True
     if repaired:
         st.n_p_repair += 1.0
@@ -130,22 +131,6 @@ def positive_definite(P, W):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / d
     return True
-
-
-@njit
-def from_p0(st, co):
-    """P ← P0 (a repair of last resort)."""
-    P = st.P
-    for i in range(9):
-        for j in range(9):
-            P[i, j] = 0.0
-    P[0, 0] = co.p0_tilt2
-    P[1, 1] = co.p0_tilt2
-    P[2, 2] = co.p0_head2
-    for i in range(3, 6):
-        P[i, i] = co.p0_bias2
-    for i in range(6, 9):
-        P[i, i] = co.p0_scale2
 
 
 @njit

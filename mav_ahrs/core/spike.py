@@ -19,44 +19,32 @@ from ._jit import njit
 
 
 @njit
+def _dist(x0, x1, x2, ref):
+    """|x − ref| of a 3-vector given as scalars."""
+    return math.sqrt((x0 - ref[0]) ** 2 + (x1 - ref[1]) ** 2 + (x2 - ref[2]) ** 2)
+
+
+@njit
 def jump(st, co, gx, gy, gz, ax, ay, az):
     """Does this sample jump beyond the thresholds from the last accepted one?  (False before the first.)"""
     if st.have_raw == 0.0:
         return False
-    if co.spike_gyr > 0.0:
-        d0, d1, d2 = gx - st.raw_g[0], gy - st.raw_g[1], gz - st.raw_g[2]
-        if d0 * d0 + d1 * d1 + d2 * d2 > co.spike_gyr * co.spike_gyr:
-            return True
-    if co.spike_acc > 0.0:
-        d0, d1, d2 = ax - st.raw_a[0], ay - st.raw_a[1], az - st.raw_a[2]
-        if d0 * d0 + d1 * d1 + d2 * d2 > co.spike_acc * co.spike_acc:
-            return True
-    return False
+    if co.spike_gyr > 0.0 and _dist(gx, gy, gz, st.raw_g) > co.spike_gyr:
+        return True
+    return co.spike_acc > 0.0 and _dist(ax, ay, az, st.raw_a) > co.spike_acc
 
 
 @njit
 def came_back(st, co, gx, gy, gz, ax, ay, az):
     """With a sample held: 0 when this one is not back near the sample before the held one (the held one is real),
     1 when the held one was a gyro spike (or both), 2 when only its accelerometer spiked."""
-    gyro_spike = False
-    if co.spike_gyr > 0.0:
-        dh = math.sqrt((st.sp_g[0] - st.raw_g[0]) ** 2 + (st.sp_g[1] - st.raw_g[1]) ** 2
-                       + (st.sp_g[2] - st.raw_g[2]) ** 2)
-        gyro_spike = dh > co.spike_gyr
-    back = True
-    if co.spike_gyr > 0.0:
-        dh = math.sqrt((st.sp_g[0] - st.raw_g[0]) ** 2 + (st.sp_g[1] - st.raw_g[1]) ** 2
-                       + (st.sp_g[2] - st.raw_g[2]) ** 2)
-        dn = math.sqrt((gx - st.raw_g[0]) ** 2 + (gy - st.raw_g[1]) ** 2 + (gz - st.raw_g[2]) ** 2)
-        if dh > co.spike_gyr and dn > 0.5 * dh:
-            back = False
-    if co.spike_acc > 0.0:
-        dh = math.sqrt((st.sp_a[0] - st.raw_a[0]) ** 2 + (st.sp_a[1] - st.raw_a[1]) ** 2
-                       + (st.sp_a[2] - st.raw_a[2]) ** 2)
-        dn = math.sqrt((ax - st.raw_a[0]) ** 2 + (ay - st.raw_a[1]) ** 2 + (az - st.raw_a[2]) ** 2)
-        if dh > co.spike_acc and dn > 0.5 * dh:
-            back = False
-    if not back:
+    dhg = _dist(st.sp_g[0], st.sp_g[1], st.sp_g[2], st.raw_g)  # the held sample's jumps
+    dha = _dist(st.sp_a[0], st.sp_a[1], st.sp_a[2], st.raw_a)
+    gyro_spike = co.spike_gyr > 0.0 and dhg > co.spike_gyr
+    acc_spike = co.spike_acc > 0.0 and dha > co.spike_acc
+    if gyro_spike and _dist(gx, gy, gz, st.raw_g) > 0.5 * dhg:
+        return 0
+    if acc_spike and _dist(ax, ay, az, st.raw_a) > 0.5 * dha:
         return 0
     return 1 if gyro_spike else 2
 
