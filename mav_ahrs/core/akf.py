@@ -8,7 +8,9 @@ name) that numba compiles; without numba the same functions run as plain Python.
   accel.py     δf_N, δf_E rows (eqs. 12, 17, 20)     heading.py   δψ row (eqs. 2–6, 18, 20)
   kalman.py    scalar updates, Joseph form           align.py     initial alignment, P0
   options, not in the paper: rest.py (rest_bias), magrej.py (mag_reject), lowpass.py (acc_lowpass_s),
-  gnss.py (gnss_accel).
+  gnss.py (gnss_accel); and what keeps it honest on data nobody tuned it on: guard.py (gates, recovery, bounds),
+  covariance.py (IMU gaps, clipping, floors and ceilings, a non-finite state), spike.py (single-sample spikes),
+  cause.py (the likely cause of a disagreement with the autopilot).
 
 Error state X = [Ψ_N Ψ_E Ψ_D, G_bx G_by G_bz, G_sx G_sy G_sz] (eq. 9):
   Ψ  rotation vector from the true n frame to the computed n_c frame, rad (C_b^{nc} = (I − [Ψ×]) C_b^n, eq. 16);
@@ -119,7 +121,6 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     if co.r_innov != 0.0:
         rn0, re0 = innovation_r(st, co, rn0, re0)
     st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, st.alpha0, co, st.R)  # eqs. 23, 26, 27
-    st.Rs[0], st.Rs[1] = rn0, re0  # the sensor part of the δf rows' R (the χ² test's residual noise, guard.py)
     st.alpha = alpha
     st.nis_acc = 0.0
     st.nis_dof = 0.0

@@ -27,7 +27,7 @@ EKF_MAG_INTERVAL_S = 0.1
 
 @njit
 def scale_accel_r(st, co):
-    """R[0], R[1] (δf rows) × Δt_ref / Δt for the epoch's IMU step (and their sensor part st.Rs with them)."""
+    """R[0], R[1] (δf rows) × Δt_ref / Δt for the epoch's IMU step."""
     if st.mode == MODE_HIGH_ACC:
         return
     dt = st.dt_last
@@ -35,8 +35,6 @@ def scale_accel_r(st, co):
         s = co.r_ref_dt / dt
         st.R[0] *= s
         st.R[1] *= s
-        st.Rs[0] *= s
-        st.Rs[1] *= s
 
 
 @njit

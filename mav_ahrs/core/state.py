@@ -94,8 +94,8 @@ STATE_FIELDS = [
     ("gnss_nis", _F), ("gnss_bad", _F), ("gnss_bad_t0", _F), ("n_gnss_rej", _F), ("n_gnss_distrust", _F),
     ("gnss_streak", _F),  # pairs rejected in a row
     ("gnss_sacc", _F), ("gnss_sacc_prev", _F),  # the receiver's speed accuracy of the pending / previous sample, m/s
-    # the epoch's innovations: Σ d² and its degrees of freedom (consistency.py's NIS); the δf rows' sensor part of R
-    ("nis_acc", _F), ("nis_dof", _F), ("Rs", _F, 2),
+    # the epoch's innovations: Σ d² and its degrees of freedom (sim/consistency.py's NIS)
+    ("nis_acc", _F), ("nis_dof", _F),
     # covariance.py: re-initialisations after a non-finite state, P repairs (floors, ceilings, not PD)
     ("n_reinit", _F), ("n_p_repair", _F), ("n_epoch", _F),
     # what the pilot is told (estimator.likely_cause): IMU time of the last GNSS rejection, IMU gap, bad sample, s
