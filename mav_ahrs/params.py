@@ -60,6 +60,9 @@ class SensorParams:
     spike_acc_m_s2: float = 0.0  # likewise for the accelerometer, |Δf| m/s² (0 = off)
     gyro_rotation_noise: float = 0.0  # 1σ of each step's rotation |ω| Δt, as a fraction of it (core/predict.py;
     #   0 = off, the paper)
+    gyro_notch_min_ratio: float = 0.0  # a gyro line this many times the median of the spectrum's power is
+    #   vibration, notched (core/notch.py; 0 = off, the paper)
+    gyro_notch_max_rate_hz: float = 200.0  # ... looked for at IMU rates up to this (logged, aliased data)
 
 
 @dataclass
@@ -496,6 +499,8 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.spike_gyr = s.spike_gyro_rad_s
     c.spike_acc = s.spike_acc_m_s2
     c.rot_noise = s.gyro_rotation_noise
+    c.notch_ratio = s.gyro_notch_min_ratio
+    c.notch_max_rate = s.gyro_notch_max_rate_hz
     c.noise_from_rest = 1.0 if o.noise_from_rest else 0.0
     c.arw_min, c.arw_max = o.noise_arw_bounds_rad_s_sqrt_hz
     c.acc_std_min, c.acc_std_max = o.noise_acc_std_bounds_m_s2

@@ -42,6 +42,8 @@ sensor:
   trim_pitch_deg: 0.0
   spike_gyro_rad_s: 10.0                  # a 10 rad/s jump that comes straight back is a spike (core/spike.py)
   spike_acc_m_s2: 80.0                    # ... an 8 g jump and back
+  gyro_notch_min_ratio: 1.0e+4            # a gyro line 40 dB above the median of its spectrum is vibration: notched
+  gyro_notch_max_rate_hz: 200.0           # ... looked for in logged / streamed data up to 200 Hz (core/notch.py)
 
 adaptive:                                 # §3.3.2 on the low-passed specific force (options.alpha_lowpass)
   k: 1.0                                  # eq. 26

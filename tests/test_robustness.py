@@ -260,3 +260,29 @@ def test_the_off_by_default_options_do_what_they_say():
     r1 = run_sim(p.replace(**{"options.mag_soft_max_deg": 25.0}), sim)
     assert r0.stats["mag_deweighted"] == 0 and r1.stats["mag_deweighted"] > 50
     assert r1.stats["mag_rejected"] < r0.stats["mag_rejected"]
+
+
+def test_a_vibration_line_in_the_gyro_is_notched_and_motion_is_not():
+    """A 0.5 rad/s line at 7.3 Hz on a 25 Hz gyro at rest (aliased motor vibration, as ArduPilot SITL's logs
+    carry) is notched: the attitude no longer oscillates with it.  The multirotor's own motion (its spins, dashes
+    and flip, at 25 Hz) sets no notch."""
+    p = load_params("default").replace(**{"options.mag_reject": False, "options.noise_from_rest": False})
+    n = 25 * 40
+    t = np.arange(n) / 25.0
+    gyr = np.zeros((n, 3))
+    gyr[:, 0] = 0.5 * np.sin(2 * np.pi * 7.3 * t)
+    acc = np.tile([0.0, 0.0, -9.80665], (n, 1))
+    mag = np.tile([0.21, 0.0, 0.45], (n, 1))
+    from mav_ahrs.estimator import estimate_batch
+
+    def roll_swing(params):
+        r = estimate_batch(t, gyr, acc, mag, None, params)
+        late = r.valid & (t > 20.0)
+        return np.degrees(np.ptp(r.euler_rad[late, 0])), r.stats["notches"]
+
+    swing_off, n_off = roll_swing(p.replace(**{"sensor.gyro_notch_min_ratio": 0.0}))
+    swing_on, n_on = roll_swing(p)
+    assert n_off == 0 and n_on >= 1
+    assert swing_on < 0.3 * swing_off, (swing_on, swing_off)
+    sim = simulate_case(load_params("default"), "multirotor", (), seed=SEED, rate_hz=25.0)
+    assert run_sim(load_params("default"), sim).stats["notches"] == 0

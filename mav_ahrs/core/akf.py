@@ -39,6 +39,7 @@ from .ratescale import mag_interval, scale_accel_r
 from .rest import rest_update
 from .cause import cause_bits
 from .covariance import condition, finite, gap_step
+from .notch import notch_push, notch_reset
 from .spike import came_back, hold, jump, remember
 from .state import (I_ALPHA, I_CAUSE, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN, ST_GAP,
                     ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME)
@@ -91,6 +92,7 @@ def _reset(st, co):
     st.t_badsample = -math.inf
     st.have_raw = 0.0
     st.sp_hold = 0.0
+    notch_reset(st)
 
 
 @njit
@@ -254,6 +256,7 @@ def _accept(st, co, t, gx, gy, gz, ax, ay, az):
         if st.dt_nom > 0.0:
             st.dt_last = st.dt_nom
         st.t_mag_prev = math.nan
+        st.nt_count = 0.0  # the notch's ring no longer spans contiguous samples
         st.imu_gaps += 1.0
         st.t_gap = t
         reset_gnss_history(st)
@@ -261,6 +264,8 @@ def _accept(st, co, t, gx, gy, gz, ax, ay, az):
         status = ST_GAP
     else:
         st.dt_nom = dt
+        if co.notch_ratio > 0.0:  # a vibration line in the gyro (notch.py)
+            gx, gy, gz = notch_push(st, co, gx, gy, gz)
         predict(st, co, gx, gy, gz, dt)
     measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
     if not finite(st):  # never emitted: a new alignment from the sensors (covariance.py)

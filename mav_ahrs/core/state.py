@@ -103,6 +103,10 @@ STATE_FIELDS = [
     # spike.py: the last accepted raw sample and a held suspect
     ("raw_g", _F, 3), ("raw_a", _F, 3), ("have_raw", _F), ("sp_hold", _F), ("sp_t", _F), ("sp_g", _F, 3),
     ("sp_a", _F, 3), ("skip_spike", _F),
+    # notch.py: the ring of raw rates, the bins' power (scratch), each axis's notch (Hz, 0 = none), its biquad
+    ("nt_ring", _F, (128, 3)), ("nt_head", _F), ("nt_count", _F), ("nt_since", _F), ("nt_pow", _F, 64),
+    ("nt_f", _F, 3), ("nt_coef", _F, (3, 5)), ("nt_mem", _F, (3, 4)), ("n_notch", _F),
+    ("nt_win", _F, 128), ("nt_x", _F, 128),  # the Hann window; the windowed axis (scratch)
 ]
 STATE_DTYPE = np.dtype(STATE_FIELDS, align=True)
 
@@ -167,6 +171,7 @@ COEF_FIELDS = [
     # spike.py: a jump this large and straight back is a spike (0 = off)
     ("spike_gyr", _F), ("spike_acc", _F),  # rad/s, m/s²
     ("rot_noise", _F),  # predict.py: 1σ of each step's rotation as a fraction of it
+    ("notch_ratio", _F), ("notch_max_rate", _F),  # notch.py: a line this many times the median bin (0 = off); Hz
 ]
 COEF_DTYPE = np.dtype(COEF_FIELDS, align=True)
 

@@ -1,0 +1,145 @@
+"""Option ``sensor.gyro_notch_min_ratio``: a notch on a vibration line in the gyro (not in the paper).
+
+A logged or streamed gyro at 25-100 Hz carries the motors' vibration aliased down to a few hertz: ArduPilot
+Copter 4.7 SITL's 25 Hz IMU log has a line at 7.3 Hz on x, 0.38 rad/s RMS, standing about 46 dB above the median of
+its spectrum.  Integrated, a line of amplitude A at f is an attitude oscillation of A/(2πf) — 0.67° there — that the
+airframe does not have.  ArduPilot's harmonic notch removes the motor line from the raw gyro on board; this does
+the same for the samples we get, with the line found from the data:
+
+* every NOTCH_HOP samples (once NOTCH_N are held, IMU rate ≤ ``gyro_notch_max_rate_hz``), each axis's power is
+  evaluated on the bins k fs/NOTCH_N (Goertzel over a Hann-windowed ring of the raw rates) between NOTCH_FMIN_HZ and
+  0.45 fs;
+* a bin whose power is more than ``gyro_notch_min_ratio`` times the median bin's is a vibration line: that axis
+  gets a second-order notch there (RBJ, Q = NOTCH_Q); one below a quarter of the ratio releases it.  A vehicle's
+  own motion is broadband: over the real Copter 3.3 flight (49 Hz) the strongest bin of any 128-sample window
+  stands at most 1374× (31 dB) above the median, 99 % of windows below 1069×; the Copter 4.7 SITL line stands
+  38 000× (46 dB) in the median window.  The default, 10⁴ (40 dB), sits between the two with a margin of 7× and 4×:
+  it was chosen looking at these two logs, so copter47's roll with it is an in-sample figure.
+The rates fed to the filter are the notched ones; the spike test and the alignment see the raw samples.
+"""
+from __future__ import annotations
+
+import math
+
+from ._jit import njit
+
+NOTCH_N = 128  # ring of raw rates per axis (5 s at 25 Hz)
+NOTCH_HOP = 32  # samples between evaluations
+NOTCH_FMIN_HZ = 2.0  # below this a line is motion (a multirotor's attitude loop, a pendulum)
+NOTCH_Q = 2.0
+
+
+@njit
+def notch_push(st, co, gx, gy, gz):
+    """Record a raw rate; every NOTCH_HOP samples look for lines.  Returns the notched (gx, gy, gz)."""
+    k = int(st.nt_head)
+    st.nt_ring[k, 0], st.nt_ring[k, 1], st.nt_ring[k, 2] = gx, gy, gz
+    st.nt_head = float((k + 1) % NOTCH_N)
+    st.nt_count = min(st.nt_count + 1.0, float(NOTCH_N))
+    st.nt_since += 1.0
+    dt = st.dt_nom
+    if st.nt_count >= NOTCH_N and st.nt_since >= NOTCH_HOP and dt > 0.0 and 1.0 / dt <= co.notch_max_rate:
+        st.nt_since = 0.0
+        for axis in range(3):
+            _detect(st, co, axis, 1.0 / dt)
+    return _apply(st, 0, gx), _apply(st, 1, gy), _apply(st, 2, gz)
+
+
+@njit
+def _detect(st, co, axis, fs):
+    """The strongest bin against the median bin on one axis; set or release that axis's notch."""
+    head = int(st.nt_head)
+    mean = 0.0
+    for i in range(NOTCH_N):
+        mean += st.nt_ring[i, axis]
+    mean /= NOTCH_N
+    kmin = max(int(math.ceil(NOTCH_FMIN_HZ * NOTCH_N / fs)), 1)
+    kmax = int(0.45 * NOTCH_N)
+    nb = kmax - kmin + 1
+    if nb < 8:
+        return
+    pw = st.nt_pow
+    xw = st.nt_x
+    for i in range(NOTCH_N):  # oldest first, demeaned, Hann-windowed
+        xw[i] = (st.nt_ring[(head + i) % NOTCH_N, axis] - mean) * st.nt_win[i]
+    best = 0.0
+    kbest = kmin
+    for kk in range(nb):
+        k = kmin + kk
+        c = 2.0 * math.cos(2.0 * math.pi * k / NOTCH_N)
+        s1 = 0.0
+        s2 = 0.0
+        for i in range(NOTCH_N):  # Goertzel
+            s0 = xw[i] + c * s1 - s2
+            s2 = s1
+            s1 = s0
+        p = s1 * s1 + s2 * s2 - c * s1 * s2
+        pw[kk] = p
+        if p > best:
+            best = p
+            kbest = k
+    # the median bin (insertion sort of nb ≤ 64 values, in place: pw is scratch)
+    for i in range(1, nb):
+        v = pw[i]
+        j = i - 1
+        while j >= 0 and pw[j] > v:
+            pw[j + 1] = pw[j]
+            j -= 1
+        pw[j + 1] = v
+    med = pw[nb // 2]
+    if not med > 0.0:
+        return
+    ratio = best / med
+    if ratio > co.notch_ratio:
+        f0 = kbest * fs / NOTCH_N
+        if st.nt_f[axis] != f0:
+            _design(st, axis, f0, fs)
+    elif ratio < 0.25 * co.notch_ratio and st.nt_f[axis] > 0.0:
+        st.nt_f[axis] = 0.0
+
+
+@njit
+def _design(st, axis, f0, fs):
+    """RBJ notch biquad at f0 (Hz), normalised a0 = 1; the filter's memory is kept."""
+    w0 = 2.0 * math.pi * f0 / fs
+    alpha = math.sin(w0) / (2.0 * NOTCH_Q)
+    a0 = 1.0 + alpha
+    c = st.nt_coef[axis]
+    c[0] = 1.0 / a0  # b0
+    c[1] = -2.0 * math.cos(w0) / a0  # b1
+    c[2] = 1.0 / a0  # b2
+    c[3] = -2.0 * math.cos(w0) / a0  # a1
+    c[4] = (1.0 - alpha) / a0  # a2
+    if st.nt_f[axis] == 0.0:  # a fresh notch starts from the current rate (no step)
+        m = st.nt_mem[axis]
+        x = st.nt_ring[(int(st.nt_head) - 1) % NOTCH_N, axis]
+        m[0], m[1], m[2], m[3] = x, x, x, x
+    st.nt_f[axis] = f0
+    st.n_notch += 1.0
+
+
+@njit
+def _apply(st, axis, x):
+    if st.nt_f[axis] <= 0.0:
+        m = st.nt_mem[axis]
+        m[0], m[1], m[2], m[3] = x, m[0], x, m[2]  # keep the memory current for a later notch
+        return x
+    c = st.nt_coef[axis]
+    m = st.nt_mem[axis]  # x1, x2, y1, y2
+    y = c[0] * x + c[1] * m[0] + c[2] * m[1] - c[3] * m[2] - c[4] * m[3]
+    m[1] = m[0]
+    m[0] = x
+    m[3] = m[2]
+    m[2] = y
+    return y
+
+
+@njit
+def notch_reset(st):
+    for i in range(NOTCH_N):
+        st.nt_win[i] = 0.5 - 0.5 * math.cos(2.0 * math.pi * i / (NOTCH_N - 1))
+    st.nt_head = 0.0
+    st.nt_count = 0.0
+    st.nt_since = 0.0
+    for a in range(3):
+        st.nt_f[a] = 0.0
