@@ -169,7 +169,7 @@ class Estimator:
         st = akf.process_imu(self._ks, self._kc, float(t_s),
                              float(gyr_rad_s[0]), float(gyr_rad_s[1]), float(gyr_rad_s[2]),
                              float(acc_m_s2[0]), float(acc_m_s2[1]), float(acc_m_s2[2]))
-        if st >= 0:
+        if st >= 0 and st != L.ST_HELD and st != L.ST_REINIT:
             self.time_s = float(t_s)
         return st
 

@@ -167,6 +167,8 @@ class Session:
         if st < 0:
             self.n.rejected += 1
             return
+        if st == L.ST_HELD or st == L.ST_REINIT:  # nothing new to emit: held by the spike test (its estimate
+            return  # comes with the next sample's), or re-initialised from the sensors
         if self.sinks:  # the public estimate is built only when a sink will use it (``due(t_s)``, default always)
             t = est.time_s
             due = [s for s in self.sinks if getattr(s, "due", None) is None or s.due(t)]

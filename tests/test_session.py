@@ -37,7 +37,7 @@ def both_paths(log, params):
     sink = Rows()
     slow = Session(params, expect=expect, sinks=[sink])
     drive_events(slow, log.events())
-    ok = b.status >= 0
+    ok = (b.status >= 0) & (b.status != L.ST_HELD) & (b.status != L.ST_REINIT)  # what a live sink is given
     a = np.column_stack([b.t_s[ok], b.q_nb[ok], b.status[ok], b.alpha[ok], b.gyro_bias[ok], b.info[ok][:, L.I_PDIAG:L.I_PDIAG + 9]])
     return a, np.array(sink.rows), fast, slow, seg, sink
 
@@ -65,10 +65,29 @@ def reboot_log():
     return lg
 
 
+def spike_gap_log():
+    """The committed high-dynamic log with a 30 rad/s gyro spike, a real rate step (held, then used) and a 1 s IMU
+    gap: the spike test's held samples and the gap path, in both paths."""
+    a = read_log(ROOT / "sitl_logs" / "high_dynamic.bin")
+    lg = copy.copy(a)
+    g = a.gyr_rad_s.copy()
+    g[5000, 0] = 30.0  # out and back
+    g[6000:6003, 2] += 12.0  # a step that lasts: held one sample, then used
+    keep = np.ones(a.n_imu, dtype=bool)
+    keep[7000:7100] = False
+    for f in ("t_s", "acc_m_s2", "mag_gauss", "has_mag", "gnss", "has_gnss"):
+        setattr(lg, f, getattr(a, f)[keep])
+    lg.gyr_rad_s = g[keep]
+    lg.controls = [(r - (100 if r >= 7100 else 0), c) for r, c in a.controls]
+    return lg
+
+
 @pytest.mark.parametrize("name", ["high_dynamic.bin", "high_dynamic.tlog", "high_dynamic_dronecan.log", "reboot",
-                                  "copter33"])
+                                  "copter33", "spike_gap"])
 def test_batch_equals_events_one_at_a_time(name):
-    if name == "reboot":
+    if name == "spike_gap":
+        log, p = spike_gap_log(), load_params("default")
+    elif name == "reboot":
         log, p = reboot_log(), load_params("xsens_mti").replace(**{"options.gnss_accel": True})
     elif name == "copter33":  # trim, COMPASS_AUTODEC (the fix 34 s in), GNSS, an IMU gap, a saturated sample
         log, p = read_log(shared_log("copter33_log171.bin"), imu_instance=(0, 1)), load_params("default")
@@ -89,6 +108,9 @@ def test_batch_equals_events_one_at_a_time(name):
         assert fast.est.trim_rad == (0.05, -0.03)
     if name == "copter33":
         assert "WMM" in fast.declination_source and fast.est.trim_rad != (0.0, 0.0)
+    if name == "spike_gap":
+        st = fast.est.stats
+        assert st["skipped_spike"] == 1 and st["imu_gaps"] == 1  # the step's onset and end were held, then used
 
 
 def test_gate_holds_samples_until_the_vehicle_is_known():
