@@ -17,9 +17,10 @@ IMU:
 * ``gyro-spike`` one in-range gyro sample of 30 rad/s (x) at T (default 40 s).
 * ``acc-spike``  one in-range accelerometer sample of 120 m/s² (z) at T.
 * ``log25``      the IMU logged at 25 Hz as ArduPilot's logger does: the sensor sampled at 1 kHz with motor
-                 vibration (accelerometer ±3 m/s², gyro ±0.15 rad/s at 140-180 Hz), low-passed at 20 Hz
-                 (INS_GYRO_FILTER / INS_ACCEL_FILTER) and then every 40th sample taken — instantaneous, aliased,
-                 not integrated.  Replaces the IMU rate (the simulation must run at 1 kHz: ``--rate 1000``).
+                 vibration (accelerometer ±3 m/s², gyro ±0.15 rad/s at 140-180 Hz, and a propeller's 32.3 Hz
+                 imbalance of 0.8 rad/s on roll), low-passed at 20 Hz (INS_GYRO_FILTER / INS_ACCEL_FILTER) and
+                 then every 40th sample taken — instantaneous, aliased (the 32.3 Hz line lands at 7.3 Hz, as in
+                 ArduPilot SITL's 25 Hz logs), not integrated.  Replaces the IMU rate (the simulation must run at 1 kHz: ``--rate 1000``).
 Magnetometer:
 * ``mag-throttle`` a body-fixed field from the motor current, proportional to the throttle (|f^b| / g beyond
                  hover, 0.6 at hover): (0.05, 0.02, 0.12) gauss per unit throttle (+12 % on the norm at hover) — steady while the throttle is.
@@ -195,6 +196,9 @@ def _log25(sim, t0):
         ph = 2 * np.pi * (f0 * tt + 2.0 * np.sin(2 * np.pi * tt / 7.0)) + rng.uniform(0, 6, 3)[:, None]
         acc += (a_acc * np.array([0.5, 0.5, 1.0])[:, None] * np.sin(ph)).T
         gyr += (a_gyr * np.sin(ph + 1.0)).T
+    # a propeller's once-per-revolution imbalance at 32.3 Hz, steady, on the roll axis: inside the 20 Hz filter's
+    # skirt (gain 0.36) and aliased by the 25 Hz samples to a 7.3 Hz line, as ArduPilot SITL's 25 Hz logs show
+    gyr[:, 0] += 0.8 * np.sin(2 * np.pi * 32.3 * tt + 0.3 * np.sin(2 * np.pi * tt / 11.0))
     acc = _lowpass(acc, 20.0, fs)
     gyr = _lowpass(gyr, 20.0, fs)
     keep = np.zeros(n, dtype=bool)
