@@ -198,9 +198,11 @@ class Estimator:
 
     @property
     def gnss_aided(self) -> bool:
-        """The δf rows use the GNSS-velocity acceleration (option gnss_accel and a recent GNSS update)."""
+        """The δf rows use the GNSS-velocity acceleration (option gnss_accel, a recent GNSS update, GNSS not
+        distrusted): the kernel's own rule (``gnss.gnss_rows``)."""
         co = self._kc[0]
-        return bool(co["gnss"] != 0.0 and self.v["t_last"][0] - self.v["gnss_t_used"][0] < co["gnss_timeout"])
+        return bool(co["gnss"] != 0.0 and self.v["gnss_bad"][0] == 0.0
+                    and self.v["t_last"][0] - self.v["gnss_t_used"][0] < co["gnss_timeout"])
 
     @property
     def quaternion(self) -> np.ndarray:
@@ -214,6 +216,7 @@ class Estimator:
 
     def estimate(self) -> Estimate:
         """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics."""
+        bits = self.cause_bits
         return Estimate(
             time_s=self.time_s,
             q_nb=self.vehicle_quaternion(self.v["q"][0]),
@@ -228,8 +231,8 @@ class Estimator:
             mag_disturbed=self.magnetic_disturbance_detected,
             gnss_aided=self.gnss_aided,
             recoveries=int(self.v["n_recover"][0]),
-            gnss_state=self.gnss_state,
-            cause=cause_text(self.cause_bits),
+            gnss_state=self._gnss_state(bits),
+            cause=cause_text(bits),
         )
 
     @property
@@ -241,10 +244,12 @@ class Estimator:
     @property
     def gnss_state(self) -> int:
         """1 GNSS-aided, 0 not, −1 rejected: a pair gated or GNSS distrusted in the last CAUSE_WINDOW_S."""
-        co = self._kc[0]
-        if co["gnss"] == 0.0:
+        return self._gnss_state(self.cause_bits)
+
+    def _gnss_state(self, cause_bits: int) -> int:
+        if self._kc[0]["gnss"] == 0.0:
             return 0
-        if self.cause_bits & CAUSE_GNSS:
+        if cause_bits & CAUSE_GNSS:
             return -1
         return 1 if self.gnss_aided else 0
 

@@ -10,11 +10,10 @@
   The first rows after the gap are then accepted instead of gated, and σ covers the error.
 * **Bounds of the estimates** (``bound_states``): a bias or scale clipped to its physical limit moved by δ without
   a measurement, so its variance grows by δ² and its cross terms stay as they were (P stays positive definite).
-* **Floors and ceilings** (``condition``): the attitude variances stay in [``p_att_min``, ceilings of π²/4 for the
-  tilt and π² for the heading]; gyro bias and scale variances within [1e-14, the larger of P0 and
-  their bound²]; a cross term never beyond
-  the product of its standard deviations, and every 64 epochs a Cholesky test: a P that is not positive
-  definite is re-initialised from P0 (counted, ``p_repairs``).
+* **Floors and ceilings** (``condition``): every epoch the attitude variances stay in [``p_att_min``, ceilings
+  of π²/4 for the tilt and π² for the heading], gyro bias and scale variances within [1e-14, the larger of P0
+  and their bound²]; every 64 epochs a cross term is kept within the product of its standard deviations and a
+  Cholesky test runs: a P that is not positive definite is re-initialised from P0 (counted, ``p_repairs``).
 * **Non-finite state** (``finite``): a NaN or inf in q, Ĝ_b, Ĝ_s or P re-initialises the filter from the sensors
   (a new alignment), is counted (``reinit``) and is never emitted: the epoch's status is ``ST_REINIT``.
 """
@@ -24,7 +23,7 @@ import math
 
 from ._jit import njit
 from .align import init_covariance
-from .kalman import W_C
+from .kalman import W_B, W_C
 from .predict import add_process_noise, quat_rotate_body
 from .quat import quat_to_dcm_into
 
@@ -57,7 +56,7 @@ def gap_step(st, co, gx, gy, gz, dt):
 
 
 @njit
-def clip_state(st, i, v, vmax, k):
+def clip_state(st, v, vmax, k):
     """Clip estimate ``v`` (P index ``k``) to ±vmax; returns the clipped value and grows P[k, k] by the move²."""
     if vmax > 0.0 and abs(v) > vmax:
         c = math.copysign(vmax, v)
@@ -69,7 +68,9 @@ def clip_state(st, i, v, vmax, k):
 
 @njit
 def condition(st, co):
-    """Floors and ceilings of P's variances, cross terms within their bounds, symmetry; a periodic Cholesky test."""
+    """Floors and ceilings of P's variances every epoch; every CHOLESKY_EVERY epochs the cross terms within their
+    bounds (symmetric) and a Cholesky test.  The Joseph-form updates keep P symmetric positive definite on their
+    own, so the full check need not run on every sample's hot path."""
     P = st.P
     repaired = False
     for i in range(9):
@@ -91,21 +92,24 @@ def condition(st, co):
                     P[j, i] *= f
             P[i, i] = nv
             repaired = True
-    for i in range(9):
-        for j in range(i + 1, 9):
-            m = 0.5 * (P[i, j] + P[j, i])
-            lim = math.sqrt(P[i, i] * P[j, j]) * 0.999999
-            if m > lim:
-                m = lim
-                repaired = True
-            elif m < -lim:
-                m = -lim
-                repaired = True
-            P[i, j] = m
-            P[j, i] = m
     st.n_epoch += 1.0
     if st.n_epoch >= CHOLESKY_EVERY:
         st.n_epoch = 0.0
+        sd = st.work[W_B]  # scratch: the epoch's updates are done
+        for i in range(9):
+            sd[i] = math.sqrt(P[i, i]) * 0.999999
+        for i in range(9):
+            for j in range(i + 1, 9):
+                m = 0.5 * (P[i, j] + P[j, i])
+                lim = sd[i] * sd[j]
+                if m > lim:
+                    m = lim
+                    repaired = True
+                elif m < -lim:
+                    m = -lim
+                    repaired = True
+                P[i, j] = m
+                P[j, i] = m
         if not positive_definite(P, st.work):
             init_covariance(P, co)  # P0: the repair of last resort
             repaired = True

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .kalman import scalar_update2
+from .kalman import att_form, scalar_update2
 from .state import RING_DT_S, RING_N
 
 GNSS_MAX_ACC_M_S2 = 60.0  # horizontal acceleration between two GNSS velocities beyond which the pair is not physics
@@ -126,13 +126,6 @@ def gnss_update(st, co, x):
 
 
 @njit
-def _att_form(P, a0, a1, a2, b0, b1, b2):
-    """a P_ΨΨ bᵀ for two rows over the attitude errors."""
-    return (a0 * (P[0, 0] * b0 + P[0, 1] * b1 + P[0, 2] * b2) + a1 * (P[1, 0] * b0 + P[1, 1] * b1 + P[1, 2] * b2)
-            + a2 * (P[2, 0] * b0 + P[2, 1] * b1 + P[2, 2] * b2))
-
-
-@njit
 def _pair_update(st, co, x, span, d0, d1, d2):
     """Test and use one pair; False when it was rejected (module docstring)."""
     P = st.P
@@ -158,9 +151,9 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     # with f = (0, 0, −g) these are eq. 20's rows, and a horizontal acceleration makes Ψ_D observable
     nu_n = zn - (fbd * x[1] - fbe * x[2])
     nu_e = ze - (-fbd * x[0] + fbn * x[2])
-    snn = _att_form(P, 0.0, fbd, -fbe, 0.0, fbd, -fbe) + r
-    see = _att_form(P, -fbd, 0.0, fbn, -fbd, 0.0, fbn) + r
-    sne = _att_form(P, 0.0, fbd, -fbe, -fbd, 0.0, fbn)
+    snn = att_form(P, 0.0, fbd, -fbe, 0.0, fbd, -fbe) + r
+    see = att_form(P, -fbd, 0.0, fbn, -fbd, 0.0, fbn) + r
+    sne = att_form(P, 0.0, fbd, -fbe, -fbd, 0.0, fbn)
     det = snn * see - sne * sne
     d2m = (see * nu_n * nu_n - 2.0 * sne * nu_n * nu_e + snn * nu_e * nu_e) / det if det > 0.0 else 0.0
     st.nis_acc += d2m
@@ -200,7 +193,6 @@ def _pair_update(st, co, x, span, d0, d1, d2):
 def gnss_shift(st):
     """The pending GNSS sample becomes the first of the next pair."""
     st.gnss_t_prev = st.gnss_t
-    st.gnss_sacc_prev = st.gnss_sacc
     for i in range(3):
         st.gnss_v_prev[i] = st.gnss_v[i]
     st.gnss_have_prev = 1.0

@@ -95,8 +95,8 @@ def bound_states(st, co):
     the epochs that needed it."""
     hit = False
     for i in range(3):
-        st.gb[i], h1 = clip_state(st, i, st.gb[i], co.gb_max, 3 + i)
-        st.gs[i], h2 = clip_state(st, i, st.gs[i], co.gs_max, 6 + i)
+        st.gb[i], h1 = clip_state(st, st.gb[i], co.gb_max, 3 + i)
+        st.gs[i], h2 = clip_state(st, st.gs[i], co.gs_max, 6 + i)
         hit = hit or h1 or h2
     if hit:
         st.n_bounded += 1.0

@@ -6,7 +6,7 @@ import math
 from ._jit import njit
 from .compass import accel_tilt, level_field
 from .guard import heading_gated
-from .kalman import scalar_update, scalar_update_att
+from .kalman import att_form, scalar_update, scalar_update_att
 from .magrej import magnetic_disturbance
 from .ratescale import heading_r
 
@@ -77,8 +77,7 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
         h0 = md * mn / mh2
         h1 = md * me / mh2
     # S = h P hᵀ + R on the full attitude block (h2 = −1)
-    hph = (h0 * h0 * P[0, 0] + h1 * h1 * P[1, 1] + P[2, 2] + 2.0 * h0 * h1 * P[0, 1] - 2.0 * h0 * P[0, 2]
-           - 2.0 * h1 * P[1, 2])
+    hph = att_form(P, h0, h1, -1.0, h0, h1, -1.0)
     nu = dpsi - (h0 * x[0] + h1 * x[1] - x[2])
     S = hph + r_psi
     d2 = nu * nu / S

@@ -82,6 +82,13 @@ def scalar_update2(P, x, W, j1, c1, j2, c2, z, r):
 
 
 @njit
+def att_form(P, a0, a1, a2, b0, b1, b2):
+    """a P_ΨΨ bᵀ for two rows a, b over the attitude errors (h P hᵀ when a = b): an S, or a cross term of one."""
+    return (a0 * (P[0, 0] * b0 + P[0, 1] * b1 + P[0, 2] * b2) + a1 * (P[1, 0] * b0 + P[1, 1] * b1 + P[1, 2] * b2)
+            + a2 * (P[2, 0] * b0 + P[2, 1] * b1 + P[2, 2] * b2))
+
+
+@njit
 def scalar_update_att(P, x, W, h0, h1, h2, z, r, consider_tilt):
     """``scalar_update`` with a row over the attitude errors, h = (h0, h1, h2, 0, …) (the heading row levelled
     with the filter's tilt, eq. 18 linearised in full).  With ``consider_tilt`` Ψ_N and Ψ_E are consider states

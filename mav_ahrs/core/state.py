@@ -93,7 +93,7 @@ STATE_FIELDS = [
     # gnss.py: trust in GNSS (windowed d² of the pairs, rejected since), counters
     ("gnss_nis", _F), ("gnss_bad", _F), ("gnss_bad_t0", _F), ("n_gnss_rej", _F), ("n_gnss_distrust", _F),
     ("gnss_streak", _F),  # pairs rejected in a row
-    ("gnss_sacc", _F), ("gnss_sacc_prev", _F),  # the receiver's speed accuracy of the pending / previous sample, m/s
+    ("gnss_sacc", _F),  # the receiver's speed accuracy of the pending sample, m/s
     # the epoch's innovations: Σ d² and its degrees of freedom (sim/consistency.py's NIS)
     ("nis_acc", _F), ("nis_dof", _F),
     # covariance.py: re-initialisations after a non-finite state, P repairs (floors, ceilings, not PD)
