@@ -263,7 +263,7 @@ def test_the_off_by_default_options_do_what_they_say():
 
 
 def test_a_vibration_line_in_the_gyro_is_notched_and_motion_is_not():
-    """A 0.5 rad/s line at 7.3 Hz on a 25 Hz gyro at rest (aliased motor vibration, as ArduPilot SITL's logs
+    """With the option on (off by default: docs/robustness.md), a 0.5 rad/s line at 7.3 Hz on a 25 Hz gyro at rest (aliased motor vibration, as ArduPilot SITL's logs
     carry) is notched: the attitude no longer oscillates with it.  The multirotor's own motion (its spins, dashes
     and flip, at 25 Hz) sets no notch."""
     p = load_params("default").replace(**{"options.mag_reject": False, "options.noise_from_rest": False})
@@ -280,9 +280,10 @@ def test_a_vibration_line_in_the_gyro_is_notched_and_motion_is_not():
         late = r.valid & (t > 20.0)
         return np.degrees(np.ptp(r.euler_rad[late, 0])), r.stats["notches"]
 
-    swing_off, n_off = roll_swing(p.replace(**{"sensor.gyro_notch_min_ratio": 0.0}))
-    swing_on, n_on = roll_swing(p)
+    swing_off, n_off = roll_swing(p)  # off by default (docs/robustness.md: it notches real oscillating rotations)
+    swing_on, n_on = roll_swing(p.replace(**{"sensor.gyro_notch_min_ratio": 1e4}))
     assert n_off == 0 and n_on >= 1
     assert swing_on < 0.3 * swing_off, (swing_on, swing_off)
-    sim = simulate_case(load_params("default"), "multirotor", (), seed=SEED, rate_hz=25.0)
-    assert run_sim(load_params("default"), sim).stats["notches"] == 0
+    on = load_params("default").replace(**{"sensor.gyro_notch_min_ratio": 1e4})
+    sim = simulate_case(on, "multirotor", (), seed=SEED, rate_hz=25.0)
+    assert run_sim(on, sim).stats["notches"] == 0

@@ -13,8 +13,11 @@ the same for the samples we get, with the line found from the data:
   gets a second-order notch there (RBJ, Q = NOTCH_Q); one below a quarter of the ratio releases it.  A vehicle's
   own motion is broadband: over the real Copter 3.3 flight (49 Hz) the strongest bin of any 128-sample window
   stands at most 1374× (31 dB) above the median, 99 % of windows below 1069×; the Copter 4.7 SITL line stands
-  38 000× (46 dB) in the median window.  The default, 10⁴ (40 dB), sits between the two with a margin of 7× and 4×:
-  it was chosen looking at these two logs, so copter47's roll with it is an in-sample figure.
+  38 000× (46 dB) in the median window.  10⁴ (40 dB) sits between the two; chosen looking at these two logs, it
+  takes copter47's roll from 0.44 to 0.28° (in-sample).  **It is off by default**: held out, on BROAD decimated to
+  57 Hz (point samples), the hand-held oscillating rotations are lines too — trial 07 (fast rotation) 2.75 → 117°,
+  trial 16 30.7°, the mean 2.70 → 20.7°.  A line's size in attitude (A/(2πf): 0.67° for the SITL line, tens of
+  degrees for a hand's rotation) would tell them apart; that test is not written yet.
 The rates fed to the filter are the notched ones; the spike test and the alignment see the raw samples.
 """
 from __future__ import annotations
