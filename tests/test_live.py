@@ -429,7 +429,7 @@ def test_tcp_link_and_losing_it():
     lis.start()
     ap_args = ("--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16, "--speed", 8)
     ap = spawn("sim-autopilot", *ap_args)
-    time.sleep(1.0)
+    ap.stdout.readline()  # its first line comes once it listens (a fixed sleep lost the race on a loaded machine)
     svc = spawn("run", "--master", f"tcp:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}", "--duration",
                 9, "--status-interval", 0, "--params", "xsens_mti")
     ap2 = None
