@@ -201,9 +201,12 @@ def test_bad_can_inputs(tmp_path):
 
 # ------------------------------------------------------------------------------------------------ live, virtual bus
 
-def run_live_can(tmp_path, channel, messages, profile="dronecan", duration_s=12.0, pace_s=0.0015, extra=None):
-    """The service in this process on python-can's virtual bus; a sender thread writes the frames; a pymavlink
-    listener on UDP collects the telemetry."""
+def run_live_can(tmp_path, channel, messages, profile="dronecan", duration_s=90.0, pace_s=0.0005, extra=None,
+                 drain_s=0.5):
+    """The service in this process on python-can's virtual bus; a sender thread writes every frame, then, once the
+    service has had ``drain_s`` to read the queue, stops it (as SIGINT would). ``duration_s`` is only a cap, so what
+    the service sees does not depend on how loaded the machine is. A pymavlink listener on UDP collects the
+    telemetry."""
     import can
 
     from mav_ahrs.live.config import RunConfig
@@ -226,12 +229,14 @@ def run_live_can(tmp_path, channel, messages, profile="dronecan", duration_s=12.
         for m in messages:
             if stop.is_set():
                 break
-            if last_ts is not None and m.timestamp != last_ts:
+            if pace_s and last_ts is not None and m.timestamp != last_ts:
                 time.sleep(pace_s)  # one IMU epoch
             last_ts = m.timestamp
             sender_bus.send(m)
             if extra is not None:
                 extra(m, sender_bus, svc)
+        time.sleep(drain_s)
+        svc.stop_flag["sig"] = "sender done"
 
     th = threading.Thread(target=send, daemon=True)
     th.start()
@@ -241,7 +246,9 @@ def run_live_can(tmp_path, channel, messages, profile="dronecan", duration_s=12.
         stop.set()
         th.join(timeout=10)
         sender_bus.shutdown()
-    lis.join(timeout=duration_s + 5)
+    time.sleep(0.3)  # the last datagrams on loopback
+    lis.done.set()
+    lis.join(timeout=5)
     return svc, lis, lines
 
 
@@ -271,9 +278,9 @@ def test_live_dronecan_virtual_bus(tmp_path, mavlink_reference):
                 svc.bus.recv = failing
 
     svc, lis, lines = run_live_can(tmp_path, "dc1", dronecan_messages(s, faults=CanFaults(**FAULTS)),
-                                   duration_s=14.0, extra=inject)
+                                   extra=inject)
     att = lis.of("ATTITUDE_QUATERNION")
-    assert len(att) > 2000, len(att)
+    assert len(att) > 2800, len(att)  # 60 s at 50 Hz, all of it now
     assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 191 for m in att)
     rms = rms_vs_truth(att, s)
     assert close_to(rms, mavlink_reference), (rms, mavlink_reference)
@@ -291,10 +298,9 @@ def test_live_plain_profile_virtual_bus(tmp_path, mavlink_reference):
 
     s = sim()
     svc, lis, lines = run_live_can(tmp_path, "pl1", plain_messages(s, CanFaults(unknown_every=41)),
-                                   profile=str(ROOT / "params" / "can_plain_example.yaml"), duration_s=12.0,
-                                   pace_s=0.0015)
+                                   profile=str(ROOT / "params" / "can_plain_example.yaml"))
     att = lis.of("ATTITUDE_QUATERNION")
-    assert len(att) > 2000
+    assert len(att) > 2800
     assert close_to(rms_vs_truth(att, s), mavlink_reference)
     assert svc.decoder.stats.dropped.get("unknown id", 0) > 0
 

@@ -53,10 +53,11 @@ class Listener(threading.Thread):
         self.seconds = seconds
         self.msgs = []
         self.bad = 0
+        self.done = threading.Event()  # set to stop listening before ``seconds`` are up
 
     def run(self):
         end = time.monotonic() + self.seconds
-        while time.monotonic() < end:
+        while time.monotonic() < end and not self.done.is_set():
             m = self.conn.recv_match(blocking=True, timeout=0.1)
             if m is None:
                 continue
@@ -71,28 +72,39 @@ class Listener(threading.Thread):
 
 
 def run_pair(tmp_path, scenario="low-dynamic", duration=24, speed=4.0, seed=5, run_s=None, ap_args=(),
-             run_args=(), listen=True, key=None):
+             run_args=(), listen=True, key=None, wait_gcs=True):
+    """The service (``run``) and a simulated autopilot as two processes on 127.0.0.1.  With ``wait_gcs`` the
+    autopilot's clock starts once the service answers its heartbeat, and SIGINT stops the service half a second
+    after the autopilot has finished: what the service sees does not depend on how loaded the machine is
+    (``run_s`` is only a cap).  Without it (a service that must not answer) both run on their own clocks."""
     port, out_port = free_port(), free_port()
-    run_s = run_s or duration / speed + 4
+    run_s = run_s or duration / speed + (40 if wait_gcs else 4)
     listener = Listener(out_port, run_s + 1, key=key) if listen else None
     if listener:
         listener.start()
     svc = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}",
                 "--duration", run_s, "--status-interval", 0, "--params", "xsens_mti", "--imu-rate", 100,
                 "--record", tmp_path / "rec.tlog", "--csv", tmp_path / "live.csv", *run_args)
-    time.sleep(0.8)  # the service binds its port first
+    if not wait_gcs:
+        time.sleep(0.8)  # the service binds its port first
     ap = spawn("sim-autopilot", "--out", f"udpout:127.0.0.1:{port}", "--scenario", scenario, "--duration", duration,
-               "--speed", speed, "--seed", seed, *ap_args)
+               "--speed", speed, "--seed", seed, *(("--wait-gcs", 30) if wait_gcs else ()), *ap_args)
     try:
-        rc_ap, out_ap, err_ap = finish(ap, timeout=duration / speed + 30)
+        rc_ap, out_ap, err_ap = finish(ap, timeout=duration / speed + 40)
+        if wait_gcs:
+            time.sleep(0.5)  # the last datagrams
+            svc.send_signal(signal.SIGINT)
         rc, out, err = finish(svc, timeout=run_s + 30)
     finally:
         for p in (ap, svc):
             if p.poll() is None:
                 p.kill()
     if listener:
-        listener.join(timeout=run_s + 5)
+        time.sleep(0.3)
+        listener.done.set()
+        listener.join(timeout=5)
     assert rc_ap == 0, err_ap
+    assert "no ground station within" not in out_ap, out_ap
     return rc, out, err, listener
 
 
@@ -118,9 +130,9 @@ def rms_vs_truth(att_msgs, sim):
 
 
 def test_live_attitude_matches_truth_and_replay(tmp_path):
-    rc, out, err, lis = run_pair(tmp_path, scenario="high-dynamic", duration=60, speed=5.0, seed=5)
+    rc, out, err, lis = run_pair(tmp_path, scenario="high-dynamic", duration=60, speed=8.0, seed=5)
     assert rc == 0, err
-    assert "stopped (duration" in out and "Traceback" not in err
+    assert "stopped (SIGINT)" in out and "Traceback" not in err
     att = lis.of("ATTITUDE_QUATERNION")
     assert len(att) > 2500  # 50 Hz over ~59 s of sensor time
     assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 191 for m in att)
@@ -197,7 +209,6 @@ def test_live_gnss_aided_matches_replay(tmp_path):
 
 def test_faults_silence_garbage_other_systems_nan(tmp_path):
     rc, out, err, lis = run_pair(tmp_path, scenario="low-dynamic", duration=40, speed=4.0, seed=6,
-                                 run_s=10 + 5 + 4,
                                  ap_args=("--silence-at", 12, "--silence-for", 20, "--garbage-every", 50,
                                           "--other-system-every", 40, "--nan-every", 60, "--bad-fields-every", 45),
                                  run_args=("--set", "options.compass_noise_from_autopilot=true"))
@@ -271,7 +282,7 @@ def test_reboot_and_trim_live_equals_replay(tmp_path):
 
 
 def test_auto_falls_back_to_raw_imu(tmp_path):
-    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=20, speed=2.0, seed=8,
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=20, speed=5.0, seed=8,
                                  ap_args=("--supported", "RAW_IMU,SCALED_IMU2"), run_args=("--params", "xsens_mti"))
     assert rc == 0, err
     assert "refused" in out and "using RAW_IMU" in out
@@ -285,7 +296,7 @@ def test_signing(tmp_path):
     # unsigned autopilot, signing service: every message refused, nothing estimated
     rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=4.0, seed=9,
                                  run_args=("--signing-passphrase", "mav-ahrs test", "--heartbeat-timeout", 0),
-                                 listen=False)
+                                 listen=False, wait_gcs=False)  # the service must not answer it
     assert rc == 0, err
     summary = out.strip().splitlines()[-1]
     assert " 0 IMU samples" in summary and int(summary.split(" unsigned rejected")[0].split()[-1]) > 50
@@ -423,30 +434,36 @@ def test_config_file_and_flag_override(tmp_path):
 def test_tcp_link_and_losing_it():
     """--master tcp:HOST:PORT to an autopilot listening on TCP; when it goes away the service reports it and keeps
     trying; when an autopilot listens there again (rebooted: its time starts over) the service reconnects, re-aligns
-    and streams again; it stops cleanly at the end of its duration."""
+    and streams again; SIGINT once the second autopilot has finished stops it cleanly.  Nothing here waits on a fixed
+    wall-clock budget (the service's --duration is only a cap), so a loaded machine changes nothing asserted."""
     port, out_port = free_port(), free_port()
-    lis = Listener(out_port, 12)
+    lis = Listener(out_port, 60)
     lis.start()
-    ap_args = ("--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16, "--speed", 8)
+    ap_args = ("--out", f"tcpin:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 16, "--speed", 8,
+               "--wait-gcs", 20)  # each autopilot's clock starts once the service speaks
     ap = spawn("sim-autopilot", *ap_args)
     ap.stdout.readline()  # its first line comes once it listens (a fixed sleep lost the race on a loaded machine)
     svc = spawn("run", "--master", f"tcp:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{out_port}", "--duration",
-                9, "--status-interval", 0, "--params", "xsens_mti")
+                40, "--status-interval", 0, "--params", "xsens_mti")
     ap2 = None
     try:
         finish(ap, timeout=40)
         time.sleep(1.5)  # the service finds the link gone and keeps reconnecting
         ap2 = spawn("sim-autopilot", *ap_args)
         finish(ap2, timeout=40)
-        rc, out, err = finish(svc, timeout=40)
+        time.sleep(0.5)
+        svc.send_signal(signal.SIGINT)
+        rc, out, err = finish(svc, timeout=20)
     finally:
         for p in (ap, ap2, svc):
             if p is not None and p.poll() is None:
                 p.kill()
-    lis.join(timeout=20)
+    time.sleep(0.3)
+    lis.done.set()
+    lis.join(timeout=5)
     assert rc == 0, err
     assert "Traceback" not in err + out
-    assert "lost" in out and "open again" in out and "stopped (duration 9 s)" in out, out
+    assert "lost" in out and "open again" in out and "stopped (SIGINT)" in out, out
     assert "reboot detected" in out and " 1 reboots" in out, out  # its IMU and ATTITUDE times: one reboot
     att = lis.of("ATTITUDE_QUATERNION")
     tb = np.array([m.time_boot_ms for m in att]) * 1e-3

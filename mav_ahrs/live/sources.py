@@ -46,6 +46,8 @@ class MavlinkSource:
     def tick(self, now: float, start: float) -> None:
         """Ask again for the streams when the IMU stops (``auto``: fall back to the next message)."""
         svc, c, p = self.svc, self.svc.cfg, self.svc.proto
+        if self.down is not None:  # nothing can arrive while the link is down: no fallback, no requests
+            return
         if p.target_system and now - max(self.last_imu_wall, p.last_request_wall) > c.imu_timeout_s:
             if p.imu_type is None and p.last_request_wall > start - 1:
                 p.next_candidate(f"no {p.candidates[p.cand_idx]} within {c.imu_timeout_s:g} s")

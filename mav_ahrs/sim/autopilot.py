@@ -133,13 +133,33 @@ class SimAutopilot:
         rel = t_sim - self.sim.t_imu_s[0]
         return f.silence_at_s is not None and f.silence_at_s <= rel < f.silence_at_s + f.silence_for_s
 
-    def _poll(self, t_sim):
+    def _poll(self, t_sim) -> int:
+        """Answer what the ground station sent; returns how many messages were handled."""
+        n = 0
         while True:
             msg = self.conn.recv_msg()
             if msg is None:
-                return
+                return n
             if msg.get_type() != "BAD_DATA" and not self._silent(t_sim):  # a silent link answers nothing
                 self._handle(msg, t_sim)
+                n += 1
+
+    def wait_for_gcs(self, timeout_s: float) -> bool:
+        """Send only heartbeats (1 Hz) until a ground station speaks, at most ``timeout_s`` wall seconds; the
+        simulation's clock starts after that, so a slow client misses none of it.  Returns whether one spoke."""
+        t0 = self.sim.t_imu_s[0]
+        end = time.monotonic() + timeout_s
+        next_hb = 0.0
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + 1.0
+                self._send(self.mav.heartbeat_encode(self.ml.MAV_TYPE_QUADROTOR, self.ml.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                     0x81, 0, self.ml.MAV_STATE_ACTIVE, 3))
+            if self._poll(t0):
+                return True
+            time.sleep(0.01)
+        return False
 
     # ------------------------------------------------------------------ streaming
     def _imu_msg(self, name, i, t_sim, nan=False):
