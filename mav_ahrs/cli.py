@@ -798,6 +798,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    if not os.environ.get("MAV_AHRS_NUMPY_WARNINGS"):
+        # a command's output is its lines and its one-line errors: numpy's floating-point warnings on damaged input
+        # (every one of which the readers handle) would print before them; the library itself leaves numpy alone,
+        # and the tests run it with warnings as errors
+        import numpy as np
+
+        np.seterr(all="ignore")
     if args.cmd in ("replay", "compare", "run", "fleet", "tune", "benchmark"):
         from .core._jit import cache_is_cold
 

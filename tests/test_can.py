@@ -106,6 +106,37 @@ def test_other_log_formats(tmp_path, suffix):
     assert f"{s.t_imu_s.size} IMU samples" in cp.stdout
 
 
+@pytest.mark.parametrize("suffix", [".log", ".asc"])
+def test_a_bad_line_per_thousand_loses_only_those_lines(tmp_path, suffix):
+    """python-can's readers end at the first line they cannot parse; one garbled line in a thousand (a '?' in a
+    data byte, a truncated line, bytes that are not UTF-8) must cost those lines, not the rest of the log."""
+    from mav_ahrs.io.can import read_can_log
+    from mav_ahrs.sim.canlog import write_can_log
+
+    s = sim(duration=14)
+    clean = tmp_path / f"clean{suffix}"
+    write_can_log(s, clean)
+    lines = clean.read_bytes().split(b"\n")
+    first = next(i for i, ln in enumerate(lines) if b"#" in ln or b" Rx " in ln)  # the first frame line
+    broken = 0
+    for i in range(first + 500, len(lines) - 1, 1000):
+        kind = broken % 3
+        if suffix == ".log":
+            lines[i] = (lines[i].replace(b"#", b"#?", 1) if kind == 0 else lines[i][: len(lines[i]) // 3] if kind == 1
+                        else lines[i][:8] + b"\xff\xfe" + lines[i][8:])
+        else:  # ASC: a data byte that is not hex, a missing field, undecodable bytes
+            lines[i] = (lines[i][:-6] + b" zz zz" if kind == 0 else lines[i][:12] + b" 1 " if kind == 1
+                        else lines[i][:4] + b"\xff\xfe" + lines[i][4:])
+        broken += 1
+    bad = tmp_path / f"bad{suffix}"
+    bad.write_bytes(b"\n".join(lines))
+    assert broken >= 10
+    ref = read_can_log(clean, truth_csv=tmp_path / "none.csv")
+    got = read_can_log(bad, truth_csv=tmp_path / "none.csv")
+    assert got.t_s.size >= 0.99 * ref.t_s.size, (got.t_s.size, ref.t_s.size)
+    assert any("unreadable log line" in n for n in got.notes), got.notes
+
+
 def test_plain_profile_candump_replay(tmp_path, mavlink_reference):
     from mav_ahrs.sim.canlog import CanFaults, write_can_log
 

@@ -402,11 +402,47 @@ def open_bus(spec: str):
 
 
 CAN_LOG_SUFFIXES = (".log", ".asc", ".blf")
+MAX_BAD_LINES = 100_000  # past this many unreadable lines the rest of a text log is not tried
+_ASC_STATE = ("base", "_converted_base", "timestamps_format", "start_time", "date", "internal_events_logged",
+              "relative_timestamp")
+
+
+def log_messages(path: Path, bad: dict):
+    """The frames of a CAN log, through python-can's readers.  Their generators end at the first line they cannot
+    parse, which would silently drop the rest of the log; for the text formats (candump .log, Vector .asc) a line
+    that does not parse is counted in ``bad["lines"]`` and reading resumes on the next line with a new reader (the
+    ASC header's state carried over).  Undecodable bytes read as U+FFFD, so they fail as one line too."""
+    import can
+
+    suffix = path.suffix.lower()
+    if suffix not in (".log", ".asc"):
+        yield from can.LogReader(str(path))
+        return
+    from can.io.asc import ASCReader
+    from can.io.canutils import CanutilsLogReader
+
+    cls = CanutilsLogReader if suffix == ".log" else ASCReader
+    with open(path, encoding="utf-8", errors="replace") as f:
+        prev = None
+        while True:
+            reader = cls(f)
+            if prev is not None and suffix == ".asc":
+                for k in _ASC_STATE:
+                    if hasattr(prev, k):
+                        setattr(reader, k, getattr(prev, k))
+                reader._extract_header = lambda: None  # the header was read by the first reader
+            try:
+                yield from reader
+                return
+            except (ValueError, IndexError, TypeError, struct.error):  # one garbled line (int('?1', 16), split...)
+                bad["lines"] += 1
+                if bad["lines"] > MAX_BAD_LINES:
+                    return
+                prev = reader
 
 
 def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=None):
     """Decode a candump (.log), Vector ASC or BLF file into a ``SensorLog`` (time_s = the sensor timestamp)."""
-    import can
 
     path = Path(path)
     if not path.exists():
@@ -416,20 +452,9 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     dec = make_decoder(profile, node_id)
     imu, mag_rows, mag = [], [], []
     gnss_rows, gnss, controls = [], [], []  # gnss: (IMU time, v_N, v_E, v_D, speed accuracy)
-    bad_lines = 0
+    bad = {"lines": 0}
     try:
-        reader = can.LogReader(str(path))
-        it = iter(reader)
-        while True:
-            try:
-                msg = next(it)
-            except StopIteration:
-                break
-            except (ValueError, IndexError, struct.error):
-                bad_lines += 1  # a garbled line of the text formats
-                if bad_lines > 10_000:
-                    break
-                continue
+        for msg in log_messages(path, bad):
             for s in dec.events(msg):
                 if isinstance(s, GnssSample):
                     if imu:  # stamped with the latest IMU time (module doc), before the next IMU row
@@ -448,8 +473,8 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     except Exception as e:
         raise LogError(f"CAN log {path} cannot be parsed ({type(e).__name__}: {e}): is it a candump .log, "
                        f".asc or .blf file?") from None
-    if bad_lines:
-        dec.stats.drop("unreadable log line", bad_lines)
+    if bad["lines"]:
+        dec.stats.drop("unreadable log line", bad["lines"])
     imu_a = np.array(imu, dtype=float).reshape(-1, 7)
     if imu_a.shape[0] == 0:
         raise LogError(f"CAN log {path} has no IMU samples for profile {profile} ({dec.stats.describe()})")

@@ -25,8 +25,8 @@ from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, mer
                        angle_spikes, time_spikes)
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash import FORMAT_TYPES
-from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, imu_sample_from_msg,
-                     speed_accuracy)
+from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MAX_GNSS_SPEED_CM_S, MG_TO_M_S2, events_from_msg,
+                     imu_sample_from_msg, speed_accuracy, valid_fix, velocity_ne)
 
 
 def _check_file(path: Path) -> None:
@@ -252,12 +252,12 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress, a
             elif kind == "GPS" and getattr(m, "I", 0) == 0 and getattr(m, "Status", 0) >= 3:
                 # boot time: TimeUS, or T (ms) in old logs, where TimeMS is the GPS week time
                 t_gps = m.TimeUS * 1e-6 if hasattr(m, "TimeUS") else (m.T * 1e-3 if hasattr(m, "T") else None)
-                if fix is None and (m.Lat != 0 or m.Lng != 0):
+                if fix is None and valid_fix(float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0))):
                     fix = GpsFix(float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)))
                     controls.append((t_gps if t_gps is not None else -math.inf, fix))
                 if t_gps is not None:
-                    cog = math.radians(m.GCrs)
-                    gnss.append((t_gps, t_gps, m.Spd * math.cos(cog), m.Spd * math.sin(cog), m.VZ,
+                    vn, ve = velocity_ne(m.Spd, m.GCrs)
+                    gnss.append((t_gps, t_gps, vn, ve, float(m.VZ) if math.isfinite(m.VZ) else math.nan,
                                  int(m.TimeUS) if hasattr(m, "TimeUS") else -1))
         except AttributeError:
             continue  # a record whose format lacks the fields (corrupt FMT)
@@ -301,6 +301,29 @@ def _dataflash_log(path, instances, mag_instance, imu_rows: dict, mag, att, sim,
     return log
 
 
+def first_copies(a: np.ndarray) -> np.ndarray:
+    """Mask of the rows of a 2-D float array that do not repeat an earlier row bit for bit.  A chunk of a log
+    written twice (a logger's retry, a careless concatenation) repeats whole records, time stamp included: those are
+    duplicates, not a reboot (its time would start over with new data).  A genuine sample can never equal an
+    earlier one in every field, its time stamp included, so nothing real is dropped."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    keep = np.ones(a.shape[0], dtype=bool)
+    if a.shape[0] < 2:
+        return keep
+    rows = a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).reshape(-1)
+    _, first = np.unique(rows, return_index=True)
+    if first.size == a.shape[0]:
+        return keep
+    keep[:] = False
+    keep[first] = True
+    return keep
+
+
+def _repeat_note(n: int) -> str:
+    return (f"dropped {n} IMU records that repeat earlier ones byte for byte (a chunk of the log written twice, "
+            f"not a reboot)")
+
+
 def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     """Rows (t, roll, pitch, yaw) in arrival order -> a Reference sorted by time within each boot segment."""
     if rows is None or len(rows) == 0:
@@ -311,6 +334,7 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
         a = a[fin]
     if a.size == 0:
         return None
+    a = a[first_copies(a)]
     seg = segments_of(a[:, 0])
     if not (np.all(np.diff(seg) >= 0) and np.all((np.diff(a[:, 0]) >= 0) | (np.diff(seg) > 0))):
         order = np.lexsort((a[:, 0], seg))  # not in time order within a segment
@@ -325,10 +349,13 @@ def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, deg, gnss=()) ->
     imu_a = np.asarray(imu, dtype=float).reshape(-1, 7)
     mag_a = np.asarray(mag, dtype=float).reshape(-1, 4)
     gnss_a = np.asarray(gnss, dtype=float).reshape(-1, 6)
+    keep = first_copies(imu_a)
+    repeats = int(keep.size - keep.sum())
+    imu_a, mag_a, gnss_a = imu_a[keep], mag_a[first_copies(mag_a)], gnss_a[first_copies(gnss_a)]
     t = imu_a[:, 0]
     mag_rows, has = merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
     gnss_rows, has_gnss = merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:6])
-    return SensorLog(
+    return SensorLog(notes=[_repeat_note(repeats)] if repeats else [],
         path=str(path), kind=kind, imu_source=imu_src, mag_source=mag_src, t_s=t,
         gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
         gnss=gnss_rows, has_gnss=has_gnss,
@@ -473,8 +500,10 @@ def _drop_time_spikes(rows, counter: list, angles: bool = False):
     if rows is None or len(rows) < 3:
         return rows
     bad = time_spikes(rows[:, 0])
-    if angles:
-        bad |= angle_spikes(np.radians(rows[:, 1:4]))
+    if angles:  # a non-finite angle is damaged too (and would make the spike test's wrap warn)
+        fin = np.isfinite(rows[:, 1:4]).all(axis=1)
+        bad |= ~fin
+        bad[np.flatnonzero(fin)] |= angle_spikes(np.radians(rows[fin, 1:4]))
     if bad.any():
         counter[0] += int(bad.sum())
         return rows[~bad]
@@ -554,15 +583,17 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool 
             ok &= c["I"] == 0
         t_gps = (c["TimeUS"] * 1e-6 if "TimeUS" in c else c["T"] * 1e-3 if "T" in c else None)
         idx = np.flatnonzero(ok)
-        has_pos = (c["Lat"][idx] != 0) | (c["Lng"][idx] != 0)
+        alt = c["Alt"] if "Alt" in c else np.zeros(c["Lat"].size)
+        has_pos = np.array([valid_fix(float(a), float(b), float(h)) for a, b, h in
+                            zip(c["Lat"][idx], c["Lng"][idx], alt[idx])], dtype=bool)
         if has_pos.any():
             k = idx[np.argmax(has_pos)]
             fix = GpsFix(float(c["Lat"][k]), float(c["Lng"][k]), float(c["Alt"][k]) if "Alt" in c else 0.0)
             controls.append((float(t_gps[k]) if t_gps is not None else -math.inf, fix))
         if t_gps is not None and idx.size:
             tg = t_gps[idx].astype(np.float64)
-            cog = [math.radians(x) for x in c["GCrs"][idx].tolist()]  # math, as the pymavlink path: same bits
-            spd = c["Spd"][idx].tolist()
+            ne = np.array([velocity_ne(v, a) for v, a in zip(c["Spd"][idx].tolist(), c["GCrs"][idx].tolist())],
+                          dtype=np.float64).reshape(-1, 2)  # math, as the pymavlink path: same bits
             sacc = np.full(idx.size, np.nan)
             ca = df.columns("GPA")
             if ca and "SAcc" in ca and "TimeUS" in ca and "TimeUS" in c:  # a GPA carries its GPS record's TimeUS
@@ -574,9 +605,8 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool 
                     k = np.clip(np.searchsorted(ta, c["TimeUS"][idx]), 0, ta.size - 1)
                     hit = ta[k] == c["TimeUS"][idx]
                     sacc = np.where(hit, ca["SAcc"][ia][order][k].astype(np.float64), np.nan)
-            gnss = np.column_stack([tg, tg, [v * math.cos(a) for v, a in zip(spd, cog)],
-                                    [v * math.sin(a) for v, a in zip(spd, cog)], c["VZ"][idx].astype(np.float64),
-                                    sacc])
+            vz = c["VZ"][idx].astype(np.float64)
+            gnss = np.column_stack([tg, tg, ne[:, 0], ne[:, 1], np.where(np.isfinite(vz), vz, np.nan), sacc])
             gnss = _drop_time_spikes(gnss, spikes)
     instances, why = _resolve_auto(instances, imu_rows, all_params, auto)
     log = _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)
@@ -694,10 +724,12 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
             "fix_type", "lat", "lon", "alt", "vel", "cog")), vel_acc):
         if fix_type < 3:
             continue
-        if (lat or lon) and not have_fix:
+        if abs(lat) > 900_000_000 or abs(lon) > 1_800_000_000:
+            continue  # mavmsg.field_problem: the whole message is damaged
+        if not have_fix and valid_fix(lat * 1e-7, lon * 1e-7, alt * 1e-3):
             have_fix = True
             events.append((int(o), GpsFix(lat * 1e-7, lon * 1e-7, alt * 1e-3)))
-        if vel != 65535 and cog != 65535:
+        if vel != 65535 and cog != 65535 and vel <= MAX_GNSS_SPEED_CM_S and cog <= 36000:  # as mavmsg
             v, c = vel * 0.01, math.radians(cog * 0.01)
             events.append((int(o), GnssSample((v * math.cos(c), v * math.sin(c), math.nan), None,
                                               speed_accuracy(vacc))))
@@ -731,6 +763,14 @@ def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog
     """A telemetry log's SensorLog from its IMU rows and its events, each with the number of IMU rows that arrived
     before it: a GNSS velocity is stamped with the IMU clock at arrival (the row before it, the session's rule),
     parameters and fixes become ``controls``."""
+    notes = []
+    keep = first_copies(np.column_stack([imu_a, np.where(has[:, None], mag_rows, np.nan)]))
+    if not keep.all():  # a repeated chunk: its IMU rows go, and what arrived inside it moves to the rows kept
+        kept_before = np.concatenate([[0], np.cumsum(keep)])  # rows kept among the first r
+        placed = [(int(kept_before[min(r, keep.size)]), ev) for r, ev in placed
+                  if not (isinstance(ev, GnssSample) and 0 < r <= keep.size and not keep[r - 1])]
+        notes.append(_repeat_note(int(keep.size - keep.sum())))
+        imu_a, mag_rows, has = imu_a[keep], mag_rows[keep], has[keep]
     n = imu_a.shape[0]
     t = imu_a[:, 0]
     gnss_rows = np.full((n, 5), np.nan)
@@ -745,7 +785,7 @@ def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog
             controls.append((r, ev))
     return SensorLog(path=str(path), kind="tlog", imu_source=chosen, mag_source=chosen + " (magnetometer fields)",
                      t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
-                     gnss=gnss_rows, has_gnss=has_gnss, controls=controls,
+                     gnss=gnss_rows, has_gnss=has_gnss, controls=controls, notes=notes,
                      truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
 
 

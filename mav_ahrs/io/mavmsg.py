@@ -58,6 +58,25 @@ def gnss_velocity_from_msg(msg):
 
 
 MAX_GNSS_SPEED_CM_S = 20000  # 200 m/s: a GPS_RAW_INT vel above this (and not 65535, unknown) is not used
+MAX_ALT_M = 100_000.0  # a fix's altitude beyond ±100 km is a damaged field
+
+
+def valid_fix(lat_deg: float, lon_deg: float, alt_m: float = 0.0) -> bool:
+    """A position a reader may take as the first fix (declination, WMM): finite, on the globe, not 0/0 (no fix)."""
+    return (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m) and abs(lat_deg) <= 90.0
+            and abs(lon_deg) <= 180.0 and abs(alt_m) <= MAX_ALT_M and (lat_deg != 0.0 or lon_deg != 0.0))
+
+
+def velocity_ne(speed_m_s: float, course_deg: float) -> tuple[float, float]:
+    """(v_N, v_E) m/s from a ground speed and a course over ground (dataflash GPS Spd, GCrs); NaN, NaN when either
+    field is non-finite or not physics (the session skips a NaN velocity).  ``math`` throughout, so the pymavlink
+    path and the fast reader give the same bits."""
+    s, c = float(speed_m_s), float(course_deg)
+    if not (math.isfinite(s) and math.isfinite(c) and 0.0 <= s <= MAX_GNSS_SPEED_CM_S * 0.01
+            and -360.0 <= c <= 720.0):
+        return math.nan, math.nan
+    cog = math.radians(c)
+    return s * math.cos(cog), s * math.sin(cog)
 
 
 def speed_accuracy(vel_acc_mm_s) -> float:
@@ -105,7 +124,7 @@ def events_from_msg(msg) -> list:
         if msg.fix_type < 3:
             return []
         out = []
-        if msg.lat or msg.lon:
+        if valid_fix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3):
             out.append(GpsFix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3))
         v = gnss_velocity_from_msg(msg)
         if v is not None:
