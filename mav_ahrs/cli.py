@@ -325,6 +325,8 @@ def cmd_run(args) -> int:
         cfg.out = list(args.out)
     if args.allow_unsigned:
         cfg.allow_unsigned = True
+    if args.reset_signing_state:
+        cfg.reset_signing_state = True
     validate(cfg)
     params = load_params(cfg.params, args.set or ())
     return run_service(cfg, params)
@@ -669,7 +671,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-unsigned", action="store_true", help="with signing, still accept unsigned input")
     p.add_argument("--signing-state", dest="signing_state", default=None,
                    help="file keeping the last signing timestamps across restarts "
-                        "(default ~/.cache/mav-ahrs/signing/<key hash>.json)")
+                        "(default ~/.cache/mav-ahrs/signing/<key hash>.json); an existing file must be one "
+                        "mav-ahrs wrote")
+    p.add_argument("--reset-signing-state", action="store_true",
+                   help="start the signing state file afresh (when it is damaged or made for another key)")
     p.add_argument("--record", default=None, help="record the autopilot's messages to this .tlog")
     p.add_argument("--csv", default=None, help="write the estimates to this CSV")
     p.add_argument("--set", action="append", default=None, metavar="SECTION.KEY=VALUE",

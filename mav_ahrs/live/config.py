@@ -39,6 +39,7 @@ class RunConfig:
     signing_passphrase: str = ""  # ... or a passphrase, hashed with SHA-256 as MAVProxy does
     allow_unsigned: bool = False  # with signing: still accept unsigned incoming messages
     signing_state: str = ""  # where the last signing timestamps are kept (default ~/.cache/mav-ahrs/signing/)
+    reset_signing_state: bool = False  # start that file afresh (a damaged one, or one made for another key)
     record: str = ""  # write every accepted message from the autopilot to this .tlog
     csv: str = ""  # write the estimates (replay's CSV columns) to this file
 

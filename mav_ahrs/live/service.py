@@ -105,17 +105,19 @@ class LiveService:
 
     def open(self) -> None:
         c = self.cfg
+        if not c.can and self.key is not None:  # first: a bad state path is an error before anything is bound
+            from .wire import SigningCheck
+
+            self.signing = SigningCheck(self.key, c.allow_unsigned, Path(c.signing_state) if c.signing_state else None,
+                                        reset=c.reset_signing_state)
+            self.log(f"signing state {self.signing.state_file}" + (" (started afresh)" if c.reset_signing_state else ""))
         self.warm_up()
         if c.can:
             self.source = CanSource(self)
             self.proto.target_system = c.system_id
         else:
             self.links = [open_link(c.master, "--master", c.component_id, self.key, c.allow_unsigned)]
-            if self.key is not None:
-                from .wire import SigningCheck
-
-                self.signing = SigningCheck(self.key, c.allow_unsigned,
-                                            Path(c.signing_state) if c.signing_state else None)
+            if self.signing is not None:
                 self.links[0].mav.signing.timestamp = self.signing.outgoing_timestamp()
             self.source = MavlinkSource(self)
         for o in c.out:

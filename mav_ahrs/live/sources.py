@@ -66,6 +66,9 @@ class MavlinkSource:
             self.reopen(e)
         if self.svc.signing is not None:
             self.svc.signing.save()
+            if self.svc.signing.save_error:
+                self.svc.hint_once("signing-save", f"cannot save the signing state ({self.svc.signing.save_error}): "
+                                                   f"replay protection across a restart is lost until it can")
 
     def handle(self, msg, now: float, addr=None) -> None:
         svc, n, p, session = self.svc, self.svc.n, self.svc.proto, self.svc.session

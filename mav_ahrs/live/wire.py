@@ -19,8 +19,6 @@ pymavlink's byte-at-a-time parser is replaced on the way in (pymavlink still enc
 from __future__ import annotations
 
 import hashlib
-import json
-import os
 import socket
 import time
 from dataclasses import dataclass, field
@@ -105,26 +103,23 @@ class SigningCounters:
 @dataclass
 class SigningCheck:
     """MAVLink 2 signature verification (see the module docstring).  ``state_file``: where the last timestamps
-    are kept (default: ``~/.cache/mav-ahrs/signing/<hash of the key>.json``)."""
+    are kept (default: ``~/.cache/mav-ahrs/signing/<hash of the key>.json``; the rules: ``signing_state``).
+    Building one checks the state file and writes it once: every problem there is a one-line error at start."""
 
     key: bytes
     allow_unsigned: bool = False
     state_file: Path | None = None
+    reset: bool = False  # start the state file afresh (only ever over a file that is a signing state)
     n: SigningCounters = field(default_factory=SigningCounters)
 
     def __post_init__(self):
-        if self.state_file is None:
-            base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mav-ahrs" / "signing"
-            self.state_file = base / (hashlib.sha256(b"mav-ahrs" + self.key).hexdigest()[:16] + ".json")
-        self.streams: dict = {}
-        self.local_ts = signing_now()
+        from . import signing_state
+
+        self.state_file, self.streams, saved_ts = signing_state.prepare(self.state_file, self.key, self.reset)
+        self.local_ts = max(signing_now(), saved_ts)
+        self.save_error: str | None = None  # the last failed periodic save (the service says so, once)
         self._last_save = time.monotonic()
-        try:
-            saved = json.loads(Path(self.state_file).read_text())
-            self.streams = {tuple(int(x) for x in k.split(",")): int(v) for k, v in saved.get("streams", {}).items()}
-            self.local_ts = max(self.local_ts, int(saved.get("local_ts", 0)))
-        except (OSError, ValueError, AttributeError, TypeError):
-            pass
+        signing_state.save_or_fail(self.state_file, self.key, self.streams, self.local_ts)
 
     def check(self, pkt: bytes, signed: bool, sysid: int, compid: int) -> str | None:
         """None when the packet may be used, else the reason it is refused (and counted)."""
@@ -158,18 +153,19 @@ class SigningCheck:
         return max(signing_now(), self.local_ts + 1)
 
     def save(self, force: bool = False) -> None:
+        """Persist the timestamps (every ``PERSIST_EVERY_S``, or now with ``force``).  A failure after the start
+        (disk full, the directory removed) is kept in ``save_error`` for the service to report; it is not fatal."""
+        from . import signing_state
+
         now = time.monotonic()
         if not force and now - self._last_save < PERSIST_EVERY_S:
             return
         self._last_save = now
         try:
-            Path(self.state_file).parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(str(self.state_file) + ".tmp")
-            tmp.write_text(json.dumps({"local_ts": max(self.local_ts, signing_now()),
-                                       "streams": {",".join(map(str, k)): v for k, v in self.streams.items()}}))
-            os.replace(tmp, self.state_file)
-        except OSError:
-            pass  # a read-only home: the protection lasts for this run only
+            signing_state.save(self.state_file, self.key, self.streams, max(self.local_ts, signing_now()))
+            self.save_error = None
+        except OSError as e:
+            self.save_error = f"{self.state_file}: {e.strerror or e}"
 
 
 class FastMsg:
