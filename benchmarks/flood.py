@@ -25,8 +25,9 @@ sys.path.insert(0, str(ROOT))
 from mav_ahrs.sim.loopback import free_port, proc_stat, wait_bound  # noqa: E402
 
 
-def run(pps=20000.0, flood_s=4.0, rate=200.0, lead_s=3.0, tail_s=3.0, seed=0):
-    """Returns a dict of the figures (see the module docstring)."""
+def run(pps=20000.0, flood_s=4.0, rate=200.0, lead_s=3.0, tail_s=3.0, seed=0, kind="mixed", same_address=False):
+    """Returns a dict of the figures (see the module docstring).  ``kind``: the flooder's (``mav_ahrs.sim.flood``);
+    ``same_address``: the flooder sends from the autopilot's own address (SO_REUSEPORT), as behind a router."""
     from pymavlink.dialects.v20 import ardupilotmega as m2
 
     port, out_port = free_port(), free_port()
@@ -61,6 +62,11 @@ def run(pps=20000.0, flood_s=4.0, rate=200.0, lead_s=3.0, tail_s=3.0, seed=0):
     th = threading.Thread(target=listen, daemon=True)
     th.start()
     ap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ap_port = 0
+    if same_address:
+        ap.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        ap.bind(("127.0.0.1", 0))
+        ap_port = ap.getsockname()[1]
     m = m2.MAVLink(None, srcSystem=1, srcComponent=1)
     addr = ("127.0.0.1", port)
     n = int(total * rate)
@@ -75,7 +81,7 @@ def run(pps=20000.0, flood_s=4.0, rate=200.0, lead_s=3.0, tail_s=3.0, seed=0):
         if flooder is None and now >= lead_s:
             marks["before"] = proc_stat(svc.pid), time.perf_counter()
             flooder = subprocess.Popen([sys.executable, "-m", "mav_ahrs.sim.flood", str(port), str(pps), str(flood_s),
-                                        str(seed)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                                        str(seed), kind, str(ap_port)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
             marks["flood_start"] = time.perf_counter()
         if flooder is not None and "flood_end" not in marks and flooder.poll() is not None:
             marks["flood_end"] = time.perf_counter()
@@ -106,10 +112,11 @@ def run(pps=20000.0, flood_s=4.0, rate=200.0, lead_s=3.0, tail_s=3.0, seed=0):
     (cpu_b, rss_b), t_b = marks["before"]
     cpu_e, rss_e = marks["end_stat"]
     cpu_a, _ = marks.get("after", marks["end_stat"])
-    return {"sent": flood_out.strip(), "summary": out.strip().splitlines()[-1] if out.strip() else err,
+    return {"sent": flood_out.strip(), "summary": out.strip().splitlines()[-1] if out.strip() else err, "out": out,
             "att_before": rate_in(fs - 1.0, fs), "att_during": rate_in(fs + 0.2, fe),
             "att_after": rate_in(fe + 1.0, fe + 2.0), "rss_growth_mb": (rss_e - rss_b) / 1e6,
             "cpu_before": (cpu_b - cpu_pre) / max(t_b - t_pre, 1e-9), "cpu_after_1s": cpu_a - cpu_e,
+            "cpu_during": (cpu_e - cpu_b) / max(fe - fs, 1e-9),
             "returncode": svc.returncode}
 
 
@@ -118,15 +125,23 @@ def main() -> int:
     ap.add_argument("--pps", type=float, default=20000.0)
     ap.add_argument("--flood-s", type=float, default=4.0)
     ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--kind", default="all", choices=("all", "mixed", "spoof", "spoof-same-address"),
+                    help="mixed: garbage and a foreign system; spoof: valid system-1 packets with random times from "
+                         "another port; spoof-same-address: the same from the autopilot's own address (a router)")
     a = ap.parse_args()
-    r = run(a.pps, a.flood_s, a.rate)
-    print(f"# flood of {a.pps:g} datagrams/s for {a.flood_s:g} s ({r['sent']}); IMU {a.rate:g} Hz, attitude 50 Hz")
-    print(f"ATTITUDE_QUATERNION/s: before {r['att_before']:.1f}, during {r['att_during']:.1f} "
-          f"({r['att_during'] / max(r['att_before'], 1e-9) * 100:.0f} %), after {r['att_after']:.1f}")
-    print(f"service RSS growth over the flood: {r['rss_growth_mb']:.1f} MB")
-    print(f"service CPU: {r['cpu_before'] * 100:.0f} % of a core before the flood, {r['cpu_after_1s'] * 100:.0f} % "
-          f"in the second after it")
-    print(r["summary"])
+    kinds = ("mixed", "spoof", "spoof-same-address") if a.kind == "all" else (a.kind,)
+    for kind in kinds:
+        r = run(a.pps, a.flood_s, a.rate, kind=kind.replace("-same-address", ""),
+                same_address=kind.endswith("same-address"))
+        print(f"# {kind}: flood of {a.pps:g} datagrams/s for {a.flood_s:g} s ({r['sent']}); IMU {a.rate:g} Hz, "
+              f"attitude 50 Hz")
+        print(f"ATTITUDE_QUATERNION/s: before {r['att_before']:.1f}, during {r['att_during']:.1f} "
+              f"({r['att_during'] / max(r['att_before'], 1e-9) * 100:.0f} %), after {r['att_after']:.1f}")
+        print(f"service RSS growth over the flood: {r['rss_growth_mb']:.1f} MB")
+        print(f"service CPU: {r['cpu_during'] * 100:.0f} % of a core during the flood, {r['cpu_before'] * 100:.0f} % "
+              f"before it, {r['cpu_after_1s'] * 100:.0f} % in the second after it")
+        print(r["summary"])
+        print()
     return 0
 
 

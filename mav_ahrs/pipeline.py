@@ -91,9 +91,11 @@ def replay_log(log: SensorLog, params: Params, window=(None, None), progress=Non
         r.autopilot_vs_truth = score_reference_against(log.autopilot.t_s, log.autopilot.euler_rad, log.truth.name,
                                                        log.truth.t_s, log.truth.euler_rad, (lo, hi))
     st = batch.stats
+    off_clock = ses.n.clock_dropped  # fed with a NaN time: the estimator counted them as non-finite too
     skipped = st["skipped_nonfinite"] + st["skipped_saturated"] + st["skipped_time"]
     if skipped or st["skipped_mag"]:
-        r.notes.append(f"skipped samples: {st['skipped_nonfinite']} non-finite, {st['skipped_saturated']} saturated,"
+        r.notes.append(f"skipped samples: {st['skipped_nonfinite'] - off_clock} non-finite, {off_clock} off the "
+                       f"clock (a time stamp jump no run of samples confirmed), {st['skipped_saturated']} saturated,"
                        f" {st['skipped_time']} out of time order, {st['skipped_mag']} magnetometer")
     if st["imu_gaps"]:
         r.notes.append(f"{st['imu_gaps']} IMU gaps longer than {params.timing.max_dt_s} s")

@@ -246,15 +246,10 @@ def angle_spikes(euler_rad: np.ndarray, min_deg: float = ANGLE_SPIKE_DEG) -> np.
 
 
 def segments_of(t_s: np.ndarray) -> np.ndarray:
-    """Boot segment of each time stamp in arrival order: a new one starts where the time is more than
-    ``REBOOT_BACKSTEP_S`` behind the latest finite time before it (the session's reboot rule)."""
-    t = np.asarray(t_s, float)
-    n = t.size
-    if n == 0:
-        return np.zeros(0, dtype=np.int64)
-    fin = np.isfinite(t)
-    idx = np.where(fin, np.arange(n), -1)
-    np.maximum.accumulate(idx, out=idx)
-    prev_idx = np.concatenate([[-1], idx[:-1]])
-    prev_t = np.where(prev_idx >= 0, t[np.maximum(prev_idx, 0)], np.nan)
-    return np.cumsum(t < prev_t - REBOOT_BACKSTEP_S).astype(np.int64)
+    """Boot segment of each time stamp in arrival order, by the session's clock rule (``clock``): a new segment
+    starts where a confirmed run of time stamps more than ``REBOOT_BACKSTEP_S`` behind the accepted clock begins
+    (one bad time stamp is no reboot)."""
+    from .clock import clock_verdicts
+
+    reboot_at, _ = clock_verdicts(t_s)
+    return np.cumsum(reboot_at).astype(np.int64)

@@ -7,8 +7,10 @@ calls ``run_log`` on a log in memory, the batch fast path over the same rules.  
   AHRS_TRIM_X/Y (and, with AUTODEC and COMPASS_DEC 0, until its first 3-D fix), or until ``gate_timeout_s`` has
   passed on the source's clock; then every held sample sees the same declination and trim.  A value that arrives
   later applies from then on.
-* **the reboot policy**: IMU time (or the autopilot's ATTITUDE time) going back by more than
-  ``REBOOT_BACKSTEP_S`` is a reboot: the held samples are fed, the estimator re-aligns, a new segment starts.
+* **the clock rule** (``clock``): IMU time (or the autopilot's ATTITUDE time) jumping by more than ``clock.JUMP_S``
+  is acted on only once ``clock.CONFIRM_SAMPLES`` samples in a row hold the new time base: back, a reboot (the gate's
+  held samples are fed, the estimator re-aligns, a new segment starts); ahead, a gap.  Otherwise the samples of the
+  jump are bad time stamps: skipped and counted (``clock_dropped``).
 * **GNSS stamping**: a GNSS velocity without an IMU-clock time gets the time of the latest IMU sample of the current
   segment (none yet: dropped and counted).
 
@@ -22,14 +24,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import clock
 from .core import state as L
 from .estimator import BatchResult, Estimator
 from .params import Params
-from .samples import (REBOOT_BACKSTEP_S, AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValue, Reboot,
-                      SensorLog, segments_of)
+from .samples import AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValue, Reboot, SensorLog
 from .vehicle import ARDUPILOT_PARAMS, VehicleSettings
 
 GATE_TIMEOUT_S = 3.0  # how long the session waits for the autopilot's declination and trim
+ATT_CONFIRM = 3  # ATTITUDE messages in a row on a restarted autopilot clock that confirm a reboot
 PROGRESS_ROWS = 200_000  # with a progress callback, rows per compiled batch between two reports
 
 
@@ -39,6 +42,7 @@ class SessionCounters:
     rejected: int = 0  # IMU samples the estimator skipped (non-finite, saturated, time order)
     gnss_unstamped: int = 0  # GNSS velocities dropped: no IMU time to stamp them with yet
     reboots: int = 0
+    clock_dropped: int = 0  # IMU samples with a time stamp off the clock that no run of samples confirmed (``clock``)
 
 
 class Session:
@@ -60,7 +64,11 @@ class Session:
         self.gate_open = not self.expect
         self.deadline: float | None = None
         self.pending: list = []  # samples held while the gate is shut
-        self.last_imu_t: float | None = None  # latest IMU time of the current segment
+        self.last_imu_t: float | None = None  # latest IMU time used, in the current segment
+        self.latest_imu_t: float | None = None  # latest finite IMU time that arrived (GNSS stamps: the readers' rule)
+        self._clk = clock.new_state()  # the clock rule (``clock``) on the IMU time stamps ...
+        self._att_clk = clock.new_state()  # ... and on the autopilot's ATTITUDE time (live)
+        self._run: list = []  # events held while the clock rule decides on a run of IMU time stamps
         self.segment = 0
         self.ap_att: AutopilotAttitude | None = None
         self.declination_source = "params environment.declination_deg"
@@ -127,26 +135,65 @@ class Session:
             self.poll(now)
         if isinstance(ev, ImuSample):
             self.n.imu += 1
-            t = ev.t_s
-            if self.last_imu_t is not None and t < self.last_imu_t - REBOOT_BACKSTEP_S:
-                self.reboot(f"IMU time {self.last_imu_t:.3f} -> {t:.3f} s")
-            if math.isfinite(t):
-                self.last_imu_t = t
-            self._hold_or_feed(ev)
-        elif isinstance(ev, GnssSample):
-            t = ev.t_s if ev.t_s is not None else self.last_imu_t
+            if math.isfinite(ev.t_s):
+                self.latest_imu_t = ev.t_s
+            before = self._clk[0]
+            v = clock.clock_step(self._clk, ev.t_s, clock.JUMP_S, clock.CONFIRM_SAMPLES)
+            if v == clock.ACCEPT:
+                self._imu(ev)
+            elif v == clock.HOLD:
+                self._run.append(ev)
+            elif v in (clock.CONFIRM_REBOOT, clock.CONFIRM_GAP):
+                run, self._run = self._run + [ev], []
+                if v == clock.CONFIRM_REBOOT:
+                    first = next(e.t_s for e in run if isinstance(e, ImuSample) and math.isfinite(e.t_s))
+                    self.reboot(f"IMU time {before:.3f} -> {first:.3f} s", from_imu_clock=True)
+                for e in run:
+                    self._dispatch(e)
+            else:  # REJECT_*: the held run had bad time stamps: its samples are skipped (NaN time), counted
+                run, self._run = self._run, []
+                for e in run:
+                    self._dispatch(e, drop=True)
+                if v == clock.REJECT_HOLD:
+                    self._run.append(ev)
+                else:
+                    self._imu(ev)
+            return
+        if isinstance(ev, GnssSample):  # stamped at arrival: the latest IMU time seen (the readers' rule)
+            t = ev.t_s if ev.t_s is not None else self.latest_imu_t
             if t is None:
                 self.n.gnss_unstamped += 1
                 return
-            self._hold_or_feed(GnssSample(ev.vel_ned_m_s, t))
+            ev = GnssSample(ev.vel_ned_m_s, t, ev.speed_acc_m_s)
+        if self._run:  # a run of IMU samples is held: what arrives meanwhile keeps its place after them
+            self._run.append(ev)
+        else:
+            self._dispatch(ev)
+
+    def _imu(self, ev: ImuSample, drop: bool = False) -> None:
+        if drop:
+            self.n.clock_dropped += 1
+            ev = ImuSample(math.nan, ev.gyr_rad_s, ev.acc_m_s2, ev.mag_gauss)
+        elif math.isfinite(ev.t_s):
+            self.last_imu_t = ev.t_s
+        self._hold_or_feed(ev)
+
+    def _dispatch(self, ev, drop: bool = False) -> None:
+        """An event whose turn has come (after the clock rule)."""
+        if isinstance(ev, ImuSample):
+            self._imu(ev, drop)
+        elif isinstance(ev, GnssSample):
+            self._hold_or_feed(ev)
         elif isinstance(ev, (ParamValue, GpsFix)):
             self._apply_vehicle(ev)
             if not self.gate_open and self._gate_ready():
                 self._open(timed_out=False)
         elif isinstance(ev, AutopilotAttitude):
-            if self.ap_att is not None and ev.t_s < self.ap_att.t_s - REBOOT_BACKSTEP_S:
-                self.reboot(f"ATTITUDE time {self.ap_att.t_s:.3f} -> {ev.t_s:.3f} s")
-            self.ap_att = ev
+            v = clock.clock_step(self._att_clk, ev.t_s, clock.JUMP_S, ATT_CONFIRM)
+            if v == clock.CONFIRM_REBOOT:  # the autopilot's own clock restarted (before its IMU shows it)
+                self.reboot(f"ATTITUDE time back to {ev.t_s:.3f} s")
+            if v in (clock.ACCEPT, clock.CONFIRM_REBOOT, clock.CONFIRM_GAP, clock.REJECT_ACCEPT):
+                self.ap_att = ev
         elif isinstance(ev, Reboot):
             self.reboot(ev.why)
 
@@ -177,8 +224,9 @@ class Session:
                 for s in due:
                     s.on_estimate(e, st)
 
-    def reboot(self, why: str) -> None:
-        """The source restarted: feed what is held, re-align, start a new segment."""
+    def reboot(self, why: str, from_imu_clock: bool = False) -> None:
+        """The source restarted: feed what is held, re-align, start a new segment.  (Events that arrive while the
+        clock rule holds a run of IMU samples wait behind it, so this never runs with a run held.)"""
         self.n.reboots += 1
         self.log(f"reboot detected ({why}): new alignment")
         if not self.gate_open:
@@ -186,6 +234,9 @@ class Session:
         self.est.reset()
         self.last_imu_t = None
         self.ap_att = None  # the autopilot's clock restarts with it: its ATTITUDE going back is this reboot too
+        self._att_clk = clock.new_state()
+        if not from_imu_clock:  # ATTITUDE time or the source said so: the IMU clock starts over too (the clock
+            self._clk = clock.new_state()  # rule would otherwise take the new IMU time for a second reboot)
         self.segment += 1
         for s in self.sinks:
             getattr(s, "on_reboot", lambda: None)()
@@ -193,7 +244,12 @@ class Session:
             self.on_reboot(why)
 
     def finish(self) -> None:
-        """End of the source: feed whatever the gate still holds."""
+        """End of the source: a run of IMU samples still held was never confirmed (dropped, counted); feed whatever
+        the gate still holds."""
+        run, self._run = self._run, []
+        self._clk[1:] = 0.0
+        for e in run:
+            self._dispatch(e, drop=True)
         if not self.gate_open:
             self._open(timed_out=False)
 
@@ -214,7 +270,10 @@ class Session:
         self._gnss = log.gnss if log.gnss is not None else np.zeros((n, 4))
         self._held = 0  # first row not fed yet
         fin = np.isfinite(t)
-        reboots = set((np.flatnonzero(np.diff(segments_of(t)) > 0) + 1).tolist())
+        reboot_at, dropped = clock.clock_verdicts(t)  # the clock rule, as push applies it sample by sample
+        reboots = set(np.flatnonzero(reboot_at).tolist())
+        self._t_kernel = np.where(dropped, np.nan, t) if dropped.any() else t  # rejected runs: skipped, counted
+        self.n.clock_dropped += int(dropped.sum())
         by_row: dict = {}
         for r, ev in log.controls:
             by_row.setdefault(min(int(r), n), []).append(ev)
@@ -246,7 +305,7 @@ class Session:
                     g = self._gnss[r]
                     self.est.update_gnss(g[0], g[1:4], g[4] if g.shape[0] > 4 else float("nan"))
                     has_g[r] = False
-                self.reboot(f"IMU time back to {t[r]:.3f} s")
+                self.reboot(f"IMU time back to {t[r]:.3f} s", from_imu_clock=True)
             i = r
         if not self.gate_open:
             self._open_rows(n, timed_out=False)
@@ -255,7 +314,7 @@ class Session:
         res = BatchResult(t_s=t, q_nb=self._out_q, info=self._out_info, stats=self.est.stats)
         self.n.rejected += int((res.status < 0).sum())
         seg = self._seg
-        del self._out_q, self._out_info, self._seg, self._log, self._has_g, self._gnss
+        del self._out_q, self._out_info, self._seg, self._log, self._has_g, self._gnss, self._t_kernel
         return res, seg
 
     def _open_rows(self, row: int, timed_out: bool) -> None:
@@ -273,7 +332,7 @@ class Session:
         a = lo
         while a < hi:  # in chunks when someone watches: the kernel's state carries over, the rows are the same
             b = min(a + step, hi)
-            self.est.run_rows(lg.t_s, lg.gyr_rad_s, lg.acc_m_s2, lg.mag_gauss, lg.has_mag, self._gnss, self._has_g,
+            self.est.run_rows(self._t_kernel, lg.gyr_rad_s, lg.acc_m_s2, lg.mag_gauss, lg.has_mag, self._gnss, self._has_g,
                               a, b, self._out_q, self._out_info)
             if self.progress is not None:
                 self.progress(b / max(n, 1))

@@ -82,11 +82,75 @@ def spike_gap_log():
     return lg
 
 
+def bad_stamps_log():
+    """The committed high-dynamic log with what must not be a reboot: one sample stamped 50 s back (a spoofed
+    packet), one 1000 s ahead, a run of 3 samples 30 s back (shorter than the confirmation), and a 3 s gap that is
+    real; then a genuine reboot 500 rows from the end (the clock restarts near 0)."""
+    a = read_log(ROOT / "sitl_logs" / "high_dynamic.bin")
+    lg = copy.copy(a)
+    t = a.t_s.copy()
+    t[3000] -= 50.0
+    t[4000] += 1000.0
+    t[5000:5003] -= 30.0
+    t[6000:] += 3.0  # a gap: the clock runs on, the link was silent
+    n = t.size
+    t[n - 500:] = t[n - 500:] - t[n - 500] + 0.5
+    lg.t_s = t
+    g = a.gnss.copy()
+    g[6000:, 0] += 3.0
+    g[n - 500:, 0] = g[n - 500:, 0] - a.t_s[n - 500] - 3.0 + 0.5 + 3.0
+    lg.gnss = g
+    return lg
+
+
+def test_the_clock_rule():
+    from mav_ahrs.clock import clock_verdicts
+
+    t = np.arange(100) * 0.01 + 10.0
+    for bad in (-50.0, 1000.0):  # one bad stamp either way: dropped, no reboot
+        u = t.copy()
+        u[40] += bad
+        reboot, dropped = clock_verdicts(u)
+        assert not reboot.any() and np.flatnonzero(dropped).tolist() == [40]
+    u = t.copy()
+    u[40] += 0.3  # a little ahead (30 sample intervals): used at once it would make 30 genuine samples "old"
+    reboot, dropped = clock_verdicts(u)
+    assert not reboot.any() and np.flatnonzero(dropped).tolist() == [40]
+    u = t.copy()
+    u[40:] += 0.3  # a real 0.3 s gap: confirmed, used
+    reboot, dropped = clock_verdicts(u)
+    assert not reboot.any() and not dropped.any()
+    u = t.copy()
+    u[40:44] -= 30.0  # four in a row: still one short of confirming
+    reboot, dropped = clock_verdicts(u)
+    assert not reboot.any() and np.flatnonzero(dropped).tolist() == [40, 41, 42, 43]
+    u = t.copy()
+    u[40:] -= 9.0  # a restart: confirmed at the fifth, the segment starts at the first
+    reboot, dropped = clock_verdicts(u)
+    assert np.flatnonzero(reboot).tolist() == [40] and not dropped.any()
+    u = t.copy()
+    u[40:] += 9.0  # a gap: used, no reboot
+    reboot, dropped = clock_verdicts(u)
+    assert not reboot.any() and not dropped.any()
+    u = t.copy()
+    u[97:] -= 9.0  # the stream ends inside a run: never confirmed
+    reboot, dropped = clock_verdicts(u)
+    assert not reboot.any() and np.flatnonzero(dropped).tolist() == [97, 98, 99]
+    u = t.copy()
+    u[20] = np.nan  # a NaN stamp is no jump (the estimator skips it), and within a run it travels with the run
+    u[40:] -= 9.0
+    u[42] = np.nan
+    reboot, dropped = clock_verdicts(u)
+    assert np.flatnonzero(reboot).tolist() == [40] and not dropped.any()
+
+
 @pytest.mark.parametrize("name", ["high_dynamic.bin", "high_dynamic.tlog", "high_dynamic_dronecan.log", "reboot",
-                                  "copter33", "spike_gap"])
+                                  "copter33", "spike_gap", "bad_stamps"])
 def test_batch_equals_events_one_at_a_time(name):
     if name == "spike_gap":
         log, p = spike_gap_log(), load_params("default")
+    elif name == "bad_stamps":
+        log, p = bad_stamps_log(), load_params("default")
     elif name == "reboot":
         log, p = reboot_log(), load_params("xsens_mti").replace(**{"options.gnss_accel": True})
     elif name == "copter33":  # trim, COMPASS_AUTODEC (the fix 34 s in), GNSS, an IMU gap, a saturated sample
@@ -108,6 +172,10 @@ def test_batch_equals_events_one_at_a_time(name):
         assert fast.est.trim_rad == (0.05, -0.03)
     if name == "copter33":
         assert "WMM" in fast.declination_source and fast.est.trim_rad != (0.0, 0.0)
+    if name == "bad_stamps":
+        assert fast.n.reboots == 1 and seg[-1] == 1 and seg[-501] == 0  # the genuine one only
+        assert fast.n.clock_dropped == 1 + 1 + 3 and fast.est.stats["skipped_time"] == 0
+        assert fast.est.stats["imu_gaps"] == 1  # the 3 s gap
     if name == "spike_gap":
         st = fast.est.stats
         assert st["skipped_spike"] == 1 and st["imu_gaps"] == 1  # the step's onset and end were held, then used

@@ -11,6 +11,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from conftest import ROOT
 from mav_ahrs.sim.loopback import free_port, wait_bound
@@ -278,21 +279,38 @@ def test_udpin_replies_go_to_the_autopilot_only(tmp_path):
     assert len(ap.got) > 100 and got_other == []
 
 
-def test_flood_of_20000_datagrams_per_second(tmp_path):
-    """benchmarks/flood.py's harness, shorter: 20 000 datagrams/s for 3 s (random bytes, broken packets, a foreign
-    system's valid packets) against a 200 Hz autopilot stream.  The attitude rate stays ≥ 90 % of what it was,
-    memory grows ≤ 20 MB, and the CPU is back to normal within a second of the end."""
+def _flood_bench():
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("flood_bench", ROOT / "benchmarks" / "flood.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    r = mod.run(pps=20000.0, flood_s=3.0, rate=200.0, lead_s=3.0, tail_s=2.0, seed=3)
-    assert r["returncode"] == 0, r["summary"]
+    return mod
+
+
+@pytest.mark.parametrize("same_address", [False, True], ids=["another-port", "the-autopilots-address"])
+def test_flood_of_20000_spoofed_datagrams_per_second(tmp_path, same_address):
+    """benchmarks/flood.py's harness, shorter: 20 000 datagrams/s for 2.5 s of *valid* packets posing as the
+    autopilot (system 1: HIGHRES_IMU with random time stamps, up to 6 per datagram, and heartbeats) against its
+    200 Hz stream.  From another port (udpin locks the input to the autopilot's address): dropped unread, counted as
+    spoofed, nothing fused.  From the autopilot's own address (as behind a router, where no address can tell them
+    apart): the clock rule keeps every random time stamp from being a reboot or from making the genuine samples
+    look old.  Either way the attitude rate stays ≥ 90 % of what it was, and memory grows ≤ 20 MB."""
+    mod = _flood_bench()
+    r = mod.run(pps=20000.0, flood_s=2.5, rate=200.0, lead_s=2.5, tail_s=1.5, seed=3, kind="spoof",
+                same_address=same_address)
+    s = r["summary"]
+    assert r["returncode"] == 0, s
     assert r["att_before"] > 40 and r["att_during"] >= 0.9 * r["att_before"], r
     assert r["rss_growth_mb"] <= 20, r
-    assert r["cpu_after_1s"] <= r["cpu_before"] + 0.15, r
-    assert count(r["summary"], "bad packets") > 10000 and count(r["summary"], "from other systems") > 5000
+    assert count(s, "reboots") == 0, s
+    sent = int(r["sent"].split()[1])
+    if same_address:
+        assert count(s, "off-clock") > 0.5 * sent, s  # read, and dropped by the clock rule
+    else:
+        assert r["att_during"] >= 0.95 * r["att_before"], r
+        assert count(s, "spoofed") >= 0.99 * sent, s
+        assert imu(s) <= 6.5 * 200 + 50, s  # the genuine samples only: 6.5 s at 200 Hz
 
 
 def test_own_encoder_packs_what_pymavlink_packs():

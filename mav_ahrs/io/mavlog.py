@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..clock import clock_verdicts
 from ..core.quat import wrap_pi
 from ..errors import LogError
 from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of,
@@ -335,7 +336,11 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     if a.size == 0:
         return None
     a = a[first_copies(a)]
-    seg = segments_of(a[:, 0])
+    reboot_at, dropped = clock_verdicts(a[:, 0])  # the session's clock rule: bad time stamps go, reboots split
+    seg = np.cumsum(reboot_at[~dropped]).astype(np.int64)
+    a = a[~dropped]
+    if a.size == 0:
+        return None
     if not (np.all(np.diff(seg) >= 0) and np.all((np.diff(a[:, 0]) >= 0) | (np.diff(seg) > 0))):
         order = np.lexsort((a[:, 0], seg))  # not in time order within a segment
         a, seg = a[order], seg[order]

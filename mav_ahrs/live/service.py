@@ -282,6 +282,13 @@ class LiveService:
         r = getattr(self.source, "reader", None)
         return (r.n.bad_packets, r.n.other_system) if r is not None else (0, 0)
 
+    def spoof_counts(self) -> str:
+        """udpin: what came from other addresses than the autopilot's once it was heard (dropped unread)."""
+        r = getattr(self.source, "reader", None)
+        if r is None:
+            return "0 spoofed"
+        return f"{r.n.spoofed} spoofed, {r.n.other_address} from other addresses"
+
     def signing_rejected(self) -> int:
         return self.signing.n.rejected() if self.signing is not None else 0
 
@@ -299,11 +306,12 @@ class LiveService:
         bad_packets, other_systems = self.wire_counts()
         sent = ", ".join(f"{v} {k}" for k, v in sorted(n.sent.items()))
         return (f"stopped ({self.stop_reason}): {sn.imu} IMU samples ({self.proto.imu_type or 'none'}), "
-                f"sent {sent or 'nothing'}; skipped {st['skipped_nonfinite']} non-finite, "
+                f"sent {sent or 'nothing'}; skipped {st['skipped_nonfinite'] - sn.clock_dropped} non-finite, "
+                f"{sn.clock_dropped} off-clock, "
                 f"{st['skipped_saturated']} saturated, {st['skipped_time']} out-of-order samples; "
                 f"{bad_packets} bad packets, {n.bad_fields + self.session.vehicle.rejected} bad fields, "
                 f"{self.signing_summary()}, {other_systems} from other "
-                f"systems; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
+                f"systems, {self.spoof_counts()}; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
                 f"{st['imu_gaps']} IMU time jumps, "
                 f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used, "
                 f"{st['gnss_rejected']} rejected), {st['skipped_spike']} spikes, {st['reinit']} re-initialisations, "

@@ -86,7 +86,7 @@ class MavlinkSource:
             return
         if src != p.target_system:
             return  # counted by the reader
-        self.reader.lock_reply(addr, now)
+        self.reader.lock_reply(addr, now, heartbeat=kind == "HEARTBEAT" and is_autopilot_heartbeat(msg))
         if svc.record_f is not None:
             svc.record_f.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())
         if self.last_msg_wall is not None:

@@ -12,9 +12,12 @@ pymavlink's byte-at-a-time parser is replaced on the way in (pymavlink still enc
   stream's first timestamp must not be older than the local clock minus one minute; the last timestamps are
   persisted per key across restarts, so packets captured earlier and replayed into a fresh service are refused;
   rejections are counted by reason.
-* **Reply address** (``udpin``): replies go to the autopilot only: the link's client set is locked to the address
-  its heartbeat came from (pymavlink would answer whoever sent last, a flooder included); a new address is taken
-  only after the old one has been silent for ``RELOCK_S``.
+* **The autopilot's address** (``udpin``): once its heartbeat is heard, input is read from, and replies go to, the
+  address that heartbeat came from only (pymavlink would answer whoever sent last, a flooder included).  A datagram
+  from anywhere else is dropped unread and counted: as *spoofed* when its first packet carries the autopilot's
+  system id, else as *from another address*.  A new address is taken only by a heartbeat, once the old one has
+  been silent for ``RELOCK_S``.  Behind mavlink-router everything arrives from the router's one address, so this
+  cannot tell a spoof from the autopilot there: sign the link (``--signing-key``) or filter at the router.
 """
 from __future__ import annotations
 
@@ -213,6 +216,8 @@ class WireCounters:
     bad_packets: int = 0  # places where the framing was lost (garbage, bad CRC)
     other_system: int = 0
     undecodable: int = 0
+    spoofed: int = 0  # udpin: datagrams from another address than the autopilot's, carrying its system id
+    other_address: int = 0  # udpin: other datagrams from another address (dropped unread)
 
 
 class WireReader:
@@ -278,7 +283,11 @@ class WireReader:
 
     def read(self, max_packets: int, target: int) -> list:
         out = []
+        now = time.monotonic()
         for data, addr, whole in self._chunks(max_packets):
+            if self.locked_addr is not None and addr != self.locked_addr and now - self.locked_seen <= RELOCK_S:
+                self._foreign(data, target)  # udpin, locked: only the autopilot's address is read
+                continue
             if whole:
                 one = self._single(data)
                 if one is not None:  # the common case: a datagram that is exactly one good packet
@@ -372,11 +381,24 @@ class WireReader:
             self.n.other_system += 1  # a foreign heartbeat, decoded only to tell it apart
         return msg
 
-    def lock_reply(self, addr, now: float) -> None:
-        """udpin: replies go to ``addr`` (the autopilot's), never to other senders."""
+    def _foreign(self, data: bytes, target: int) -> None:
+        """Count a datagram from another address without parsing it: its first packet's system id (a byte at a
+        fixed place) tells a spoof of the autopilot from anything else."""
+        sysid = data[5] if len(data) > 5 and data[0] == 0xFD else data[3] if len(data) > 3 and data[0] == 0xFE \
+            else -1
+        if target and sysid == target:
+            self.n.spoofed += 1
+        else:
+            self.n.other_address += 1
+
+    def lock_reply(self, addr, now: float, heartbeat: bool = True) -> None:
+        """udpin: input is read from, and replies go to, ``addr`` (the autopilot's) only.  Only a heartbeat takes
+        the lock (first, or after the locked address has been silent for ``RELOCK_S``); any message from the
+        locked address keeps it."""
         if not self.server or addr is None:
             return
-        if self.locked_addr is None or (addr != self.locked_addr and now - self.locked_seen > RELOCK_S):
+        if heartbeat and (self.locked_addr is None or (addr != self.locked_addr
+                                                       and now - self.locked_seen > RELOCK_S)):
             self.locked_addr = addr
             self.link.clients.clear()
             self.link.clients.add(addr)
