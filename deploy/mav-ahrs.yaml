@@ -21,7 +21,9 @@ status_interval_s: 60.0               # a status line this often (0 = never)
 signing_passphrase: ""                # MAVLink 2 signing: SHA-256 of a passphrase, as MAVProxy's signing setup
 signing_key_file: ""                  # ... or a file with the 32-byte key (raw or 64 hex digits)
 allow_unsigned: false                 # with signing: still accept unsigned packets
-signing_state: ""                     # where the last signing timestamps are kept (default ~/.cache/mav-ahrs/signing/)
+signing_state: ""                     # where the last signing timestamps are kept (default ~/.cache/mav-ahrs/signing/);
+                                      # an existing file must be one mav-ahrs wrote (anything else is refused)
+reset_signing_state: false            # start that file afresh (damaged, or made for another key)
 record: ""                            # e.g. /var/log/mav-ahrs/input.tlog (replayable with mav-ahrs replay)
 csv: ""
 # Instead of a MAVLink autopilot link: an IMU on a CAN bus

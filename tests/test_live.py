@@ -4,6 +4,7 @@ Every process is bounded (--duration, timeouts) and killed in a finally block.""
 from __future__ import annotations
 
 import csv
+import os
 import shutil
 import signal
 import socket
@@ -54,6 +55,7 @@ class Listener(threading.Thread):
         self.msgs = []
         self.bad = 0
         self.done = threading.Event()  # set to stop listening before ``seconds`` are up
+        self.arrivals = {}  # message type -> local arrival times (monotonic s)
 
     def run(self):
         end = time.monotonic() + self.seconds
@@ -65,6 +67,7 @@ class Listener(threading.Thread):
                 self.bad += 1
             else:
                 self.msgs.append(m)
+                self.arrivals.setdefault(m.get_type(), []).append(time.monotonic())
         self.conn.close()
 
     def of(self, kind):
@@ -371,12 +374,13 @@ def test_mavproxy_as_ground_station(tmp_path):
                             "--state-basedir", str(tmp_path)], cwd=tmp_path, stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
     svc = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{gcs_port}", "--duration",
-                10, "--status-interval", 0)
-    time.sleep(1.0)
+                60, "--status-interval", 0)
     ap = spawn("sim-autopilot", "--out", f"udpout:127.0.0.1:{port}", "--scenario", "low-dynamic", "--duration", 24,
-               "--speed", 3)
+               "--speed", 3, "--wait-gcs", 30)
     try:
         finish(ap, timeout=40)
+        time.sleep(0.5)
+        svc.send_signal(signal.SIGINT)
         rc, out, err = finish(svc, timeout=40)
         assert rc == 0, err
     finally:
@@ -470,3 +474,41 @@ def test_tcp_link_and_losing_it():
     back = np.flatnonzero(np.diff(tb) < -1.0)
     assert back.size == 1, tb  # the second autopilot's time starts over
     assert back[0] > 40 and tb.size - back[0] > 40  # streaming before the loss and after the reconnect
+
+
+def test_stdout_never_read_never_blocks_the_loop(tmp_path):
+    """`mav-ahrs run` with its stdout a pipe nobody reads (shrunk to one page, so it fills within a second): status
+    lines every 0.1 s and an autopilot whose parameters are garbage (a line each, before the limit).  The attitude
+    keeps coming with no gap over 100 ms, the run ends on time, and stderr says how many lines were dropped."""
+    import fcntl
+
+    port, out_port = free_port(), free_port()
+    lis = Listener(out_port, 30)
+    lis.start()
+    r, w = os.pipe()
+    fcntl.fcntl(w, 1031, 4096)  # F_SETPIPE_SZ: the smallest pipe Linux makes
+    t0 = time.monotonic()
+    svc = subprocess.Popen([PY, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}", "--out",
+                            f"udpout:127.0.0.1:{out_port}", "--duration", "8", "--status-interval", "0.1",
+                            "--params", "xsens_mti", "--imu-rate", "100"], cwd=ROOT, stdout=w,
+                           stderr=subprocess.PIPE, text=True)
+    os.close(w)
+    ap = spawn("sim-autopilot", "--out", f"udpout:127.0.0.1:{port}", "--scenario", "stationary", "--duration", 20,
+               "--speed", 1, "--bad-fields-every", 3, "--wait-gcs", 30)
+    try:
+        err = svc.communicate(timeout=40)[1]  # stderr only: stdout is never read
+        elapsed = time.monotonic() - t0
+    finally:
+        for p in (ap, svc):
+            if p.poll() is None:
+                p.kill()
+        os.close(r)
+    lis.done.set()
+    lis.join(timeout=5)
+    assert svc.returncode == 0, err
+    assert "Traceback" not in err and "output lines dropped: stdout was not being read" in err, err
+    assert elapsed < 8 + 15, elapsed  # the kernel's start-up, then its 8 s: it did not hang on the pipe
+    t = np.array([m.time_boot_ms for m in lis.of("ATTITUDE_QUATERNION")]) * 1e-3
+    assert t.size > 150, t.size
+    arrivals = np.array(lis.arrivals["ATTITUDE_QUATERNION"])
+    assert np.diff(arrivals).max() < 0.1, np.sort(np.diff(arrivals))[-5:]

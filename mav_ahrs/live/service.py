@@ -12,6 +12,7 @@ plus the ``--record`` tlog.  The autopilot protocol (requests, IMU message choic
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 import time
@@ -23,6 +24,7 @@ from ..params import Params
 from ..session import Session
 from ..vehicle import ARDUPILOT_PARAMS
 from .config import RunConfig
+from .console import Console, LineLimiter
 from .encode import Outgoing
 from .links import open_link, signing_key
 from .protocol import AutopilotProtocol
@@ -47,8 +49,10 @@ class LiveService:
     def __init__(self, cfg: RunConfig, params: Params, log=None):
         self.cfg = cfg
         self.params = params
-        out = log or (lambda s: print(s, flush=True))
-        self.log = lambda s: out(f"mav-ahrs run: {s}")
+        self.console = Console() if log is None else None  # stdout that can never block the loop
+        out = log or self.console.line
+        self.say = lambda s: out(f"mav-ahrs run: {s}")  # status lines and the summary: as asked for
+        self.log = LineLimiter(self.say)  # everything else: one line per kind every few seconds at most
         self.n = LinkCounters()
         self.session = Session(params, expect=() if cfg.can else ARDUPILOT_PARAMS,
                                gate_timeout_s=cfg.declination_timeout_s, log=self.log, on_reboot=self._on_reboot)
@@ -235,14 +239,14 @@ class LiveService:
                 self.waiting_hints(now, start)
                 if now >= next_status:
                     next_status = now + c.status_interval_s
-                    self.log(self.status_line())
+                    self.say(self.status_line())
                 self.source.pump()
         finally:
             for s, h in old.items():
                 signal.signal(s, h)
             self.session.finish()
             self.close()
-        self.log(self.summary_line())
+        self.say(self.summary_line())
         return 0
 
     # ------------------------------------------------------------------ status
@@ -315,12 +319,32 @@ class LiveService:
                 f"{st['imu_gaps']} IMU time jumps, "
                 f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used, "
                 f"{st['gnss_rejected']} rejected), {st['skipped_spike']} spikes, {st['reinit']} re-initialisations, "
-                f"{self.proto.requests} stream requests, {n.warnings} warnings"
+                f"{self.proto.requests} stream requests, {n.warnings} warnings, "
+                f"{self.log.held_back} repeated lines held back"
+                + (f", {self.console.dropped} output lines dropped (stdout not read)"
+                   if self.console is not None and self.console.dropped else "")
                 + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))
 
 
 def run_service(cfg: RunConfig, params: Params) -> int:
     svc = LiveService(cfg, params)
+    try:
+        return _run_service(svc)
+    finally:
+        done = svc.console.close()
+        if svc.console.dropped or not done:
+            stderr_line(f"mav-ahrs run: {svc.console.dropped} output lines dropped: stdout was not being read"
+                        + ("" if done else " (and some still unwritten at the end)"))
+
+
+def stderr_line(text: str, timeout_s: float = 0.5) -> None:
+    """One line on stderr without waiting on a reader that never reads (a thread, abandoned after ``timeout_s``)."""
+    th = threading.Thread(target=lambda: os.write(2, (text + "\n").encode()), daemon=True)
+    th.start()
+    th.join(timeout_s)
+
+
+def _run_service(svc: LiveService) -> int:
     old = svc.install_signals()
     svc._signals_installed = True
     try:
