@@ -313,7 +313,7 @@ def cmd_run(args) -> int:
     from .live.config import load_run_config, validate
     from .live.service import run_service
 
-    cfg = load_run_config(args.config)
+    cfg = load_run_config(args.config, note=lambda s: print(f"mav-ahrs run: {s}", flush=True))
     for key in ("master", "can", "can_profile", "can_node", "system_id", "params", "target_system", "component_id",
                 "imu_message", "imu_rate_hz", "attitude_rate_hz", "telemetry_rate_hz", "warn_threshold_deg",
                 "warn_interval_s", "duration_s", "heartbeat_timeout_s", "signing_key_file", "signing_passphrase",

@@ -252,8 +252,52 @@ RANGES = {
     "simulation.gnss_rate_hz": (0.0, 100.0),
     "simulation.mag_dip_deg": (-90.0, 90.0),
     "simulation.declination_deg": (-180.0, 180.0),
+    "sensor.gyro_rotation_noise": (0.0, 1.0),  # a fraction of the rotation rate
+    "options.gnss_nis_max": (0.0, 1e6),  # a windowed χ² statistic
 }
-MAX_ABS = 1e15  # any other number: finite and at most this in size
+# every other number: a physical range from its unit (the key's suffix), longest suffix first.  Wide enough for any
+# real sensor or vehicle, narrow enough that a typo of a few orders of magnitude is refused.
+UNIT_RANGES = (
+    ("_rad_s_sqrt_hz", 0.1, "rad/s/√Hz"),  # gyro angle random walk: MEMS 1e-4..2e-3, the worst phone 3e-3
+    ("_rad_s2_sqrt_hz", 0.1, "rad/s²/√Hz"),  # gyro rate random walk
+    ("_rad_s_sqrt_s", 100.0, "rad/s/√s"),
+    ("_m_s2_sqrt_hz", 10.0, "m/s²/√Hz"),
+    ("_per_sqrt_s", 0.1, "1/√s"),
+    ("_std_m_s2", 50.0, "m/s²"),  # an accelerometer σ of 5 g is no measurement
+    ("_std_rad_s", 10.0, "rad/s"),
+    ("_std_deg", 180.0, "deg"),
+    ("_rad_s", 100.0, "rad/s"),
+    ("_m_s2", 1000.0, "m/s²"),
+    ("_m_s", 1000.0, "m/s"),
+    ("_deg_s", 1000.0, "deg/s"),
+    ("_deg", 180.0, "deg"),
+    ("_gauss", 10.0, "gauss"),  # Earth's field is 0.25-0.65 gauss
+    ("_hz", 1e5, "Hz"),
+    ("_s", 86400.0, "s"),
+    ("_sigma", 1e3, "σ"),
+    ("_ratio", 1e3, ""),
+    ("_tol", 10.0, ""),
+    ("scale_init", 1.0, ""),  # a gyro scale-factor error: 1 is 100 %
+    ("scale_max", 1.0, ""),
+    ("scale_error", 1.0, ""),
+)
+MAX_ABS = 1e15  # a number of no unit above: finite and at most this in size
+
+
+def unit_of(key: str) -> str:
+    """The unit of a params key, from its suffix ('' when none)."""
+    return next((u for suffix, _, u in UNIT_RANGES if key.endswith(suffix)), "")
+
+
+def range_of(key: str) -> tuple[float, float]:
+    """(low, high) of a numeric params key: ``RANGES``, else the physical range of its unit (signed keys are
+    symmetric), else ±``MAX_ABS``."""
+    if key in RANGES:
+        return RANGES[key]
+    hi = next((h for suffix, h, _ in UNIT_RANGES if key.endswith(suffix)), None)
+    if hi is None:
+        return -MAX_ABS, MAX_ABS
+    return (-hi if key.split(".")[-1] in SIGNED_KEYS else 0.0), hi
 BASE_PAPER = "paper"  # ``base: paper``: the code's built-in defaults, the paper's filter with every option off
 
 
@@ -280,9 +324,11 @@ def _check_value(path: str, key: str, default: Any, value: Any) -> Any:
             raise ParamsError(f"{where} must not be negative, got {short(value)}")
         if value == 0 and key.split(".")[-1] in POSITIVE_KEYS:
             raise ParamsError(f"{where} must be positive (a measurement σ), got {short(value)}")
-        lo, hi = RANGES.get(key, (-MAX_ABS, MAX_ABS))
+        lo, hi = range_of(key)
         if not lo <= value <= hi:
-            raise ParamsError(f"{where} must be in [{lo:g}, {hi:g}], got {short(value)}")
+            unit = unit_of(key)
+            raise ParamsError(f"{where} must be in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}, got "
+                              f"{short(value)}{' ' + unit if unit else ''}")
         return value
     if isinstance(default, list):
         if isinstance(value, (int, float)) and not isinstance(value, bool):

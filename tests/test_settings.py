@@ -151,3 +151,39 @@ def test_the_example_config_documents_every_key():
     text = (ROOT / "deploy" / "mav-ahrs.yaml").read_text()
     missing = [f.name for f in dataclasses.fields(RunConfig) if f"\n{f.name}:" not in "\n" + text]
     assert not missing and cfg.params == "default", missing
+
+
+@pytest.mark.parametrize("text,expect", [
+    ("sensor:\n  compass_std_deg: 1e15\n", "sensor.compass_std_deg must be in [0, 180] deg, got 1000000000000000.0 deg"),
+    ("sensor:\n  gyro_arw_rad_s_sqrt_hz: 1e10\n", "must be in [0, 0.1] rad/s/√Hz"),
+    ("sensor:\n  gyro_rrw_rad_s2_sqrt_hz: 5\n", "rad/s²/√Hz"),
+    ("sensor:\n  acc_std_m_s2: [0.02, 0.02, 900]\n", "sensor.acc_std_m_s2 must be in [0, 50] m/s²"),
+    ("options:\n  gnss_acc_std_m_s2: 1e6\n", "m/s²"),
+    ("options:\n  rest_time_s: 1e9\n", "options.rest_time_s must be in [0.01, 3600] s"),
+    ("options:\n  gnss_resume_s: 1e9\n", "[0, 86400] s"),
+    ("simulation:\n  mag_noise_gauss: 1e5\n", "[0, 10] gauss"),
+    ("sensor:\n  gyro_scale_init: 50\n", "sensor.gyro_scale_init must be in [0, 1]"),
+])
+def test_every_sigma_density_and_time_constant_has_a_physical_range(tmp_path, text, expect):
+    """In range of a double but not of physics: refused with the range and the unit (compass_std_deg 1e15 with an
+    ARW of 1e10 used to run and score 87/30/96°)."""
+    with pytest.raises(MavAhrsError) as e:
+        load_params(write(tmp_path, "p.yaml", text))
+    assert expect in str(e.value), str(e.value)
+
+
+def test_every_shipped_params_set_is_inside_the_physical_ranges():
+    for name in ("default", "xsens_mti", "ardupilot", "ardupilot_sitl"):
+        load_params(name)
+
+
+def test_status_interval_has_a_floor_and_an_empty_config_says_what_it_runs_with(tmp_path):
+    for v in ("1e-9", "0.05"):
+        with pytest.raises(MavAhrsError, match=r"status_interval_s must be 0 \(never\) or at least 0.1 s"):
+            load_run_config(str(write(tmp_path, "r.yaml", f"status_interval_s: {v}\n")))
+    assert load_run_config(str(write(tmp_path, "r.yaml", "status_interval_s: 0\n"))).status_interval_s == 0
+    for text in ("", "# nothing but a comment\n"):
+        said = []
+        cfg = load_run_config(str(write(tmp_path, "empty.yaml", text)), note=said.append)
+        assert cfg.master == "udpin:127.0.0.1:14550" and len(said) == 1
+        assert "sets nothing: running with the defaults (master udpin:127.0.0.1:14550" in said[0], said

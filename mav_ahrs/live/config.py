@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import MavAhrsError
+from ..params import _YAML11_FLOAT
 
 IMU_CHOICES = ("auto", "HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
 
@@ -54,14 +55,30 @@ RANGES = {
 }
 
 
-def load_run_config(path: str | None) -> RunConfig:
+AT_LEAST_OR_ZERO = {"status_interval_s": 0.1}  # 0 switches it off; anything else at least this (1e-9: a flood)
+
+
+def _unit(name: str) -> str:
+    return " Hz" if name.endswith("_hz") else " s" if name.endswith("_s") else " deg" if name.endswith("_deg") else ""
+
+
+def load_run_config(path: str | None, note=None) -> RunConfig:
+    """The settings of ``path`` (YAML) over the defaults.  ``note``: told when the file sets nothing (an empty
+    file, or only comments), with the defaults it leaves, so an empty file never silently waits on the default
+    port."""
     cfg = RunConfig()
     if not path:
         return cfg
     from ..yamlfile import read_yaml, short
 
     p = Path(path)
-    data = read_yaml(p, "config file", "give an existing YAML file") or {}
+    data = read_yaml(p, "config file", "give an existing YAML file")
+    if data is None or data == {}:
+        if note is not None:
+            note(f"config file {p} sets nothing: running with the defaults (master {cfg.master}, out "
+                 f"{', '.join(cfg.out) or 'none'}, params {cfg.params}, imu {cfg.imu_message}); see "
+                 f"deploy/mav-ahrs.yaml for every key")
+        data = {}
     if not isinstance(data, dict):
         raise MavAhrsError(f"config file {p}: top level must be a mapping of settings")
     fields = {f.name: f for f in dataclasses.fields(RunConfig)}
@@ -69,6 +86,8 @@ def load_run_config(path: str | None) -> RunConfig:
         if key not in fields:
             raise MavAhrsError(f"config file {p}: unknown key {short(key)} (known: {', '.join(fields)})")
         default = getattr(cfg, key)
+        if isinstance(default, float) and isinstance(value, str) and _YAML11_FLOAT.match(value.strip()):
+            value = float(value)  # PyYAML reads 1e-9 (no dot) as a string, as in params files
         ok = (isinstance(value, list) and all(isinstance(v, str) for v in value) if isinstance(default, list)
               else isinstance(value, bool) if isinstance(default, bool)
               else isinstance(value, (int, float)) and not isinstance(value, bool) if isinstance(default, (int, float))
@@ -103,8 +122,13 @@ def validate(cfg: RunConfig, where: str = "run settings") -> None:
                            f"{short(cfg.imu_message)}")
     for name, (lo, hi) in RANGES.items():
         v = getattr(cfg, name)
+        unit = _unit(name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-            raise MavAhrsError(f"{where}: {name} must be a finite number in [{lo:g}, {hi:g}], got {short(v)}")
+            raise MavAhrsError(f"{where}: {name} must be a finite number in [{lo:g}, {hi:g}]{unit}, got {short(v)}"
+                               f"{unit}")
+        if name in AT_LEAST_OR_ZERO and 0 < v < AT_LEAST_OR_ZERO[name]:
+            raise MavAhrsError(f"{where}: {name} must be 0 (never) or at least {AT_LEAST_OR_ZERO[name]:g}{unit}, "
+                               f"got {short(v)}{unit}")
     for name in ("master", "can", "can_profile", "params", "signing_key_file", "signing_passphrase", "record",
                  "csv", "signing_state"):
         v = getattr(cfg, name)
