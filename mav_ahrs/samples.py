@@ -253,3 +253,26 @@ def segments_of(t_s: np.ndarray) -> np.ndarray:
 
     reboot_at, _ = clock_verdicts(t_s)
     return np.cumsum(reboot_at).astype(np.int64)
+
+
+def first_copies(a: np.ndarray) -> np.ndarray:
+    """Mask of the rows of a 2-D float array that do not repeat an earlier row bit for bit.  A chunk of a log
+    written twice (a logger's retry, a careless concatenation) repeats whole records, time stamp included: those are
+    duplicates, not a reboot (its time would start over with new data).  A genuine sample can never equal an
+    earlier one in every field, its time stamp included, so nothing real is dropped."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    keep = np.ones(a.shape[0], dtype=bool)
+    if a.shape[0] < 2:
+        return keep
+    rows = a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).reshape(-1)
+    _, first = np.unique(rows, return_index=True)
+    if first.size == a.shape[0]:
+        return keep
+    keep[:] = False
+    keep[first] = True
+    return keep
+
+
+def repeat_note(n: int) -> str:
+    return (f"dropped {n} IMU records that repeat earlier ones byte for byte (a chunk of the log written twice, "
+            f"not a reboot)")

@@ -41,11 +41,12 @@ def with_value(src: bytes, ofs: int, char: str, value: float) -> bytes:
 
 
 def replay_in_process(path, reader="fast"):
+    from mav_ahrs.io.can import read_can_log
     from mav_ahrs.io.mavlog import read_log
     from mav_ahrs.params import load_params
     from mav_ahrs.pipeline import replay_log
 
-    log = read_log(path, reader=reader)
+    log = read_can_log(path) if str(path).endswith(".log") else read_log(path, reader=reader)
     r = replay_log(log, load_params("default"))
     return log, r
 
@@ -106,12 +107,15 @@ def duplicated(src: bytes, a: int, b: int) -> bytes:
 
 
 @pytest.mark.parametrize("name,reader", [("high_dynamic.bin", "fast"), ("high_dynamic.bin", "pymavlink"),
-                                         ("high_dynamic.tlog", "fast"), ("high_dynamic.tlog", "pymavlink")])
+                                         ("high_dynamic.tlog", "fast"), ("high_dynamic.tlog", "pymavlink"),
+                                         ("high_dynamic_dronecan.log", "python-can")])
 def test_a_chunk_written_twice_is_not_a_reboot(tmp_path, name, reader):
     from mav_ahrs.samples import segments_of
 
     src = (SITL / name).read_bytes()
     p = tmp_path / f"dup{(SITL / name).suffix}"
+    if name.endswith(".log"):  # its truth CSV beside it, as the original has
+        (tmp_path / "dup.truth.csv").write_bytes((SITL / "high_dynamic_dronecan.truth.csv").read_bytes())
     p.write_bytes(duplicated(src, int(len(src) * 0.30) + 7, int(len(src) * 0.55) + 3))
     clean_log, clean = replay_in_process(SITL / name, reader)
     log, r = replay_in_process(p, reader)

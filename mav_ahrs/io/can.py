@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError, MavAhrsError
-from ..samples import GnssSample, GpsFix, ImuSample, Reference, SensorLog
+from ..samples import GnssSample, GpsFix, ImuSample, Reference, SensorLog, first_copies, repeat_note
 
 RAW_IMU_DTID = 1003
 MAG2_DTID = 1002
@@ -495,6 +495,17 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
         rows_g = np.array(gnss_rows)[keep]
         g_arr[rows_g] = np.array(gnss, dtype=float).reshape(-1, 5)[keep]  # the last one of a row wins
         has_g[rows_g] = True
+    controls = [(min(r, t.size - 1), ev) for r, ev in controls]
+    keep = first_copies(np.column_stack([imu_a, rows]))  # a chunk of the log written twice: not a reboot
+    notes = []
+    if not keep.all():
+        notes.append(repeat_note(int(keep.size - keep.sum())))
+        kept_before = np.concatenate([[0], np.cumsum(keep)])
+        controls = [(int(min(kept_before[r], keep.sum() - 1)), ev) for r, ev in controls]
+        imu_a, rows, has = imu_a[keep], rows[keep], has[keep]
+        if g_arr is not None:
+            g_arr, has_g = g_arr[keep], has_g[keep]
+        t = imu_a[:, 0]
     truth = None
     tc = Path(truth_csv) if truth_csv else path.with_suffix(".truth.csv")
     if tc.exists():
@@ -504,8 +515,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     log = SensorLog(path=str(path), kind="can", imu_source=f"{profile} IMU" + (
         f" node {dec.node_id}" if isinstance(dec, DroneCanDecoder) else ""), mag_source=f"{profile} magnetometer",
         t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=rows, has_mag=has, gnss=g_arr,
-        has_gnss=has_g, controls=[(min(r, t.size - 1), ev) for r, ev in controls], truth=truth,
-        autopilot_params=False)
+        has_gnss=has_g, controls=controls, truth=truth, autopilot_params=False, notes=notes)
     if dec.stats.dropped_total or dec.stats.error_frames:
         log.notes.append(f"CAN: {dec.stats.describe()}")
     return log

@@ -22,8 +22,8 @@ import numpy as np
 from ..clock import clock_verdicts
 from ..core.quat import wrap_pi
 from ..errors import LogError
-from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, merge_onto_imu, segments_of,
-                       angle_spikes, time_spikes)
+from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, angle_spikes, first_copies,
+                       merge_onto_imu, repeat_note, segments_of, time_spikes)
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash import FORMAT_TYPES
 from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MAX_GNSS_SPEED_CM_S, MG_TO_M_S2, events_from_msg,
@@ -302,29 +302,6 @@ def _dataflash_log(path, instances, mag_instance, imu_rows: dict, mag, att, sim,
     return log
 
 
-def first_copies(a: np.ndarray) -> np.ndarray:
-    """Mask of the rows of a 2-D float array that do not repeat an earlier row bit for bit.  A chunk of a log
-    written twice (a logger's retry, a careless concatenation) repeats whole records, time stamp included: those are
-    duplicates, not a reboot (its time would start over with new data).  A genuine sample can never equal an
-    earlier one in every field, its time stamp included, so nothing real is dropped."""
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    keep = np.ones(a.shape[0], dtype=bool)
-    if a.shape[0] < 2:
-        return keep
-    rows = a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).reshape(-1)
-    _, first = np.unique(rows, return_index=True)
-    if first.size == a.shape[0]:
-        return keep
-    keep[:] = False
-    keep[first] = True
-    return keep
-
-
-def _repeat_note(n: int) -> str:
-    return (f"dropped {n} IMU records that repeat earlier ones byte for byte (a chunk of the log written twice, "
-            f"not a reboot)")
-
-
 def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     """Rows (t, roll, pitch, yaw) in arrival order -> a Reference sorted by time within each boot segment."""
     if rows is None or len(rows) == 0:
@@ -360,7 +337,7 @@ def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, deg, gnss=()) ->
     t = imu_a[:, 0]
     mag_rows, has = merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
     gnss_rows, has_gnss = merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:6])
-    return SensorLog(notes=[_repeat_note(repeats)] if repeats else [],
+    return SensorLog(notes=[repeat_note(repeats)] if repeats else [],
         path=str(path), kind=kind, imu_source=imu_src, mag_source=mag_src, t_s=t,
         gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
         gnss=gnss_rows, has_gnss=has_gnss,
@@ -774,7 +751,7 @@ def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog
         kept_before = np.concatenate([[0], np.cumsum(keep)])  # rows kept among the first r
         placed = [(int(kept_before[min(r, keep.size)]), ev) for r, ev in placed
                   if not (isinstance(ev, GnssSample) and 0 < r <= keep.size and not keep[r - 1])]
-        notes.append(_repeat_note(int(keep.size - keep.sum())))
+        notes.append(repeat_note(int(keep.size - keep.sum())))
         imu_a, mag_rows, has = imu_a[keep], mag_rows[keep], has[keep]
     n = imu_a.shape[0]
     t = imu_a[:, 0]
