@@ -807,9 +807,12 @@ def main(argv=None) -> int:
         # a command's output is its lines and its one-line errors: numpy's floating-point warnings on damaged input
         # (every one of which the readers handle) would print before them; the library itself leaves numpy alone,
         # and the tests run it with warnings as errors
+        import warnings
+
         import numpy as np
 
         np.seterr(all="ignore")
+        warnings.filterwarnings("ignore", category=RuntimeWarning)  # numpy's "Mean of empty slice" and kin
     if args.cmd in ("replay", "compare", "run", "fleet", "tune", "benchmark"):
         from .core._jit import cache_is_cold
 
