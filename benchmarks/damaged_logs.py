@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import struct
 import sys
 import tempfile
 import time
@@ -32,66 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 SHARED = ROOT.parent / "shared" / "data" / "logs"
-KINDS = ("flips", "zeros", "truncate", "garbage", "duplicate", "delete", "nonfinite", "lines", "mixed")
-
-
-def _float_fields(path: Path) -> list:
-    from mav_ahrs.io.dataflash import DataflashLog
-
-    df = DataflashLog(path)
-    out = []
-    for name, f in df.formats.items():
-        if name in ("FMT", "FMTU", "MULT", "UNIT") or not f.columns:
-            continue
-        offs = df.offsets(name)
-        for k, c in enumerate(f.format):
-            if c in "fd" and offs.size:
-                out.append((c, offs, 3 + f.dtype.fields[f.dtype.names[k]][1]))
-    return out
-
-
-def mutate(data: bytes, kind: str, rng, suffix: str, fields) -> bytes:
-    n = len(data)
-    if kind == "flips":
-        b = bytearray(data)
-        for pos in rng.integers(0, n, int(rng.integers(1, 51))):
-            b[int(pos)] ^= 1 << int(rng.integers(0, 8))
-        return bytes(b)
-    if kind == "zeros":
-        a = int(rng.integers(0, n))
-        return data[:a] + bytes(min(int(rng.integers(1, 4097)), n - a)) + data[a + int(rng.integers(1, 4097)):]
-    if kind == "truncate":
-        return data[: int(rng.integers(n // 10, n))]
-    if kind == "garbage":
-        a = int(rng.integers(0, n))
-        return data[:a] + rng.integers(0, 256, int(rng.integers(1, 100_001)), dtype=np.uint8).tobytes() + data[a:]
-    if kind in ("duplicate", "delete"):
-        a = int(rng.integers(0, n - 1))
-        b = min(n, a + int(rng.integers(1, max(2, n // 4))))
-        return data[:b] + data[a:b] + data[b:] if kind == "duplicate" else data[:a] + data[b:]
-    if kind == "nonfinite":
-        if not fields:
-            return mutate(data, "flips", rng, suffix, fields)
-        c, offs, off = fields[int(rng.integers(len(fields)))]
-        o = int(offs[int(rng.integers(offs.size))]) + off
-        v = [np.inf, -np.inf, np.nan][int(rng.integers(3))]
-        b = bytearray(data)
-        b[o:o + (4 if c == "f" else 8)] = struct.pack("<f" if c == "f" else "<d", v)
-        return bytes(b)
-    if kind == "lines":
-        if suffix != ".log":
-            return mutate(data, "flips", rng, suffix, fields)
-        lines = data.split(b"\n")
-        for i in range(int(rng.integers(0, 1000)), len(lines), 1000):
-            ln = lines[i]
-            k = int(rng.integers(3))
-            lines[i] = (ln.replace(b"#", b"#?", 1) if k == 0 else ln[: len(ln) // 2] if k == 1
-                        else ln[:5] + b"\xff\xfe" + ln[5:])
-        return b"\n".join(lines)
-    out = data  # mixed
-    for k in rng.choice([k for k in KINDS if k != "mixed"], int(rng.integers(2, 4)), replace=False):
-        out = mutate(out, str(k), rng, suffix, fields)
-    return out
+from mav_ahrs.sim.damage import KINDS, float_fields, mutate  # noqa: E402
 
 
 def replay_one(path: str) -> dict:
@@ -156,7 +96,7 @@ def main() -> int:
         clean = {p: pool.apply(replay_one, (str(p),)) for p in logs}
         for src in logs:
             data = src.read_bytes()
-            fields = _float_fields(src) if src.suffix == ".bin" else []
+            fields = float_fields(src) if src.suffix == ".bin" else []
             n0 = clean[src]["n_imu"]
             seg0 = clean[src]["segments"]
             for kind in KINDS:

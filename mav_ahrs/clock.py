@@ -6,8 +6,9 @@ a whole array), in one compiled step function, so both give the same answer on t
 A time stamp more than ``JUMP_S`` behind the latest accepted one, or further ahead of it than ``AHEAD_STEPS`` sample
 intervals (at least ``AHEAD_MIN_S``, at most ``JUMP_S``; the interval is learnt from the stream), starts a *run*: the
 sample is held, not used.  (A bad stamp a little ahead, used at once, would make the genuine samples after it look
-out of order until the real clock catches up: the bound on how far ahead keeps that short.)  The run is **confirmed** when ``CONFIRM_SAMPLES`` finite samples in a row
-hold the new time base (each off the old base in the same direction, and within ``JUMP_S`` of the one before):
+out of order until the real clock catches up: the bound on how far ahead keeps that short.)  The run is
+**confirmed** when ``CONFIRM_SAMPLES`` finite samples in a row hold the new time base (each off the old base in the
+same direction, and within ``JUMP_S`` of the one before):
 
 * backwards: a **reboot** of the source (its clock restarted): the estimator re-aligns, a new segment starts at the
   run's first sample;

@@ -2,42 +2,15 @@
 field of a dataflash record, a chunk of a log written twice.  (Bad lines in CAN logs: ``test_can.py``.)"""
 from __future__ import annotations
 
-import struct
 import warnings
 
 import numpy as np
 import pytest
 
 from conftest import ROOT
+from mav_ahrs.sim.damage import duplicated, float_fields, with_value
 
 SITL = ROOT / "sitl_logs"
-
-
-def float_fields(path):
-    """(type, column, format char, file offset of the field in the middle record of that type) for every float
-    column (f, d) of every record type in a dataflash log, from its own FMT records."""
-    from mav_ahrs.io.dataflash import DataflashLog
-
-    df = DataflashLog(path)
-    out = []
-    for name, f in df.formats.items():
-        if name in ("FMT", "FMTU", "MULT", "UNIT") or not f.columns:
-            continue
-        offs = df.offsets(name)
-        if offs.size == 0:
-            continue
-        dt = f.dtype
-        for k, c in enumerate(f.format):
-            if c in "fd":
-                col = dt.names[k]
-                out.append((name, col, c, int(offs[offs.size // 2]) + 3 + dt.fields[col][1]))
-    return out
-
-
-def with_value(src: bytes, ofs: int, char: str, value: float) -> bytes:
-    b = bytearray(src)
-    b[ofs:ofs + (4 if char == "f" else 8)] = struct.pack("<f" if char == "f" else "<d", value)
-    return bytes(b)
 
 
 def replay_in_process(path, reader="fast"):
@@ -56,7 +29,9 @@ def finite_output(r):
     return bool(np.isfinite(q).all() and np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6))
 
 
-FIELDS = float_fields(SITL / "high_dynamic.bin")
+# (type, column, format char, file offset of the field in the middle record of that type)
+FIELDS = [(n, c, ch, int(offs[offs.size // 2]) + off)
+          for n, c, ch, offs, off in float_fields(SITL / "high_dynamic.bin")]
 
 
 def test_the_log_has_the_fields_worth_damaging():
@@ -99,11 +74,6 @@ def test_an_inf_gps_field_with_pymavlinks_reader(tmp_path, col):
     log, r = replay_in_process(p, reader="pymavlink")
     clean = replay_in_process(SITL / "high_dynamic.bin", reader="fast")[0]
     assert log.n_imu == clean.n_imu and finite_output(r)
-
-
-def duplicated(src: bytes, a: int, b: int) -> bytes:
-    """Bytes a..b written twice, right after each other (cut anywhere: not on record boundaries)."""
-    return src[:b] + src[a:b] + src[b:]
 
 
 @pytest.mark.parametrize("name,reader", [("high_dynamic.bin", "fast"), ("high_dynamic.bin", "pymavlink"),
