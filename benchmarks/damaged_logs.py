@@ -129,8 +129,8 @@ def main() -> int:
                       f"{c['hang']:4d} {nan:3d} {np.nanmedian(kept) * 100:7.1f}% {np.nanmin(kept) * 100:7.1f}% "
                       f"{extra:5d}")
                 for r in res:
-                    if r["status"] == "traceback":
-                        print(f"    traceback: {r['why']}")
+                    if r["status"] in ("traceback", "refused"):
+                        print(f"    {r['status']}: {r['why']}")
                 if kind in ("nonfinite", "lines"):
                     targets.append((f"{src.name} {kind}: worst kept ≥ 99 %", np.nanmin(kept) >= 0.99,
                                     f"{np.nanmin(kept) * 100:.1f} %"))
