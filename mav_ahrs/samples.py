@@ -57,11 +57,28 @@ class ParamValue:
 
 @dataclass
 class GpsFix:
-    """The position of a 3-D fix: latitude, longitude (deg), altitude (m above MSL)."""
+    """The position of a 3-D fix: latitude, longitude (deg), altitude (m above MSL), and when it was (UTC, s since
+    1970; NaN when the source does not say): the World Magnetic Model's date."""
 
     lat_deg: float
     lon_deg: float
     alt_m: float
+    utc_s: float = float("nan")
+
+
+GPS_EPOCH_UTC_S = 315_964_800.0  # 1980-01-06, GPS week 0
+
+
+def gps_week_utc_s(week, week_ms) -> float:
+    """UTC s since 1970 of a GPS week and its milliseconds (dataflash GWk, GMS; leap seconds ignored: the WMM needs
+    the date); NaN for a week of 0 (no GPS time yet) or a damaged one."""
+    try:
+        w, ms = float(week), float(week_ms)
+    except (TypeError, ValueError):
+        return float("nan")
+    if not (0 < w < 10_000 and 0 <= ms <= 604_800_000):
+        return float("nan")
+    return GPS_EPOCH_UTC_S + w * 604_800.0 + ms * 1e-3
 
 
 @dataclass

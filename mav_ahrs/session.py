@@ -7,10 +7,13 @@ calls ``run_log`` on a log in memory, the batch fast path over the same rules.  
   AHRS_TRIM_X/Y (and, with AUTODEC and COMPASS_DEC 0, until its first 3-D fix), or until ``gate_timeout_s`` has
   passed on the source's clock; then every held sample sees the same declination and trim.  A value that arrives
   later applies from then on.
-* **the clock rule** (``clock``): IMU time (or the autopilot's ATTITUDE time) jumping by more than ``clock.JUMP_S``
-  is acted on only once ``clock.CONFIRM_SAMPLES`` samples in a row hold the new time base: back, a reboot (the gate's
-  held samples are fed, the estimator re-aligns, a new segment starts); ahead, a gap.  Otherwise the samples of the
-  jump are bad time stamps: skipped and counted (``clock_dropped``).
+* **the clock rule** (``clock``): IMU time jumping by more than ``clock.JUMP_S`` is acted on only once
+  ``clock.CONFIRM_SAMPLES`` samples in a row hold the new time base: back, a reboot (the gate's held samples are fed,
+  the estimator re-aligns, a new segment starts); ahead, a gap.  Otherwise the samples of the jump are bad time
+  stamps: skipped and counted (``clock_dropped``).  (The autopilot's ATTITUDE time is not a second rule: ArduPilot
+  and PX4 restart their IMU clock with it, and a replay has no ATTITUDE events to apply it to.)
+* **one clock for every rule**: the gate's timeout, the clock rule and GNSS stamping run on the sample clock (the
+  IMU time passed to ``push``), live as in replay; wall-clock time never enters the session.
 * **GNSS stamping**: a GNSS velocity without an IMU-clock time gets the time of the latest IMU sample of the current
   segment (none yet: dropped and counted).
 
@@ -32,7 +35,6 @@ from .samples import AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValu
 from .vehicle import ARDUPILOT_PARAMS, VehicleSettings
 
 GATE_TIMEOUT_S = 3.0  # how long the session waits for the autopilot's declination and trim
-ATT_CONFIRM = 3  # ATTITUDE messages in a row on a restarted autopilot clock that confirm a reboot
 PROGRESS_ROWS = 200_000  # with a progress callback, rows per compiled batch between two reports
 
 
@@ -58,16 +60,14 @@ class Session:
         self.gate_timeout_s = float(gate_timeout_s)
         self.log = log or (lambda s: None)
         self.on_reboot = on_reboot
-        self.vehicle = VehicleSettings(wmm_without_autopilot=not self.expect
-                                       and params.environment.declination_deg == 0.0)
+        self.vehicle = VehicleSettings(wmm_when_no_declination=params.environment.declination_deg == 0.0)
         self.n = SessionCounters()
         self.gate_open = not self.expect
         self.deadline: float | None = None
         self.pending: list = []  # samples held while the gate is shut
         self.last_imu_t: float | None = None  # latest IMU time used, in the current segment
         self.latest_imu_t: float | None = None  # latest finite IMU time that arrived (GNSS stamps: the readers' rule)
-        self._clk = clock.new_state()  # the clock rule (``clock``) on the IMU time stamps ...
-        self._att_clk = clock.new_state()  # ... and on the autopilot's ATTITUDE time (live)
+        self._clk = clock.new_state()  # the clock rule (``clock``) on the IMU time stamps
         self._run: list = []  # events held while the clock rule decides on a run of IMU time stamps
         self.segment = 0
         self.ap_att: AutopilotAttitude | None = None
@@ -189,11 +189,7 @@ class Session:
             if not self.gate_open and self._gate_ready():
                 self._open(timed_out=False)
         elif isinstance(ev, AutopilotAttitude):
-            v = clock.clock_step(self._att_clk, ev.t_s, clock.JUMP_S, ATT_CONFIRM)
-            if v == clock.CONFIRM_REBOOT:  # the autopilot's own clock restarted (before its IMU shows it)
-                self.reboot(f"ATTITUDE time back to {ev.t_s:.3f} s")
-            if v in (clock.ACCEPT, clock.CONFIRM_REBOOT, clock.CONFIRM_GAP, clock.REJECT_ACCEPT):
-                self.ap_att = ev
+            self.ap_att = ev  # for the comparison only: reboots are the IMU clock's (ArduPilot restarts both)
         elif isinstance(ev, Reboot):
             self.reboot(ev.why)
 
@@ -234,9 +230,8 @@ class Session:
         self.est.reset()
         self.last_imu_t = None
         self.ap_att = None  # the autopilot's clock restarts with it: its ATTITUDE going back is this reboot too
-        self._att_clk = clock.new_state()
-        if not from_imu_clock:  # ATTITUDE time or the source said so: the IMU clock starts over too (the clock
-            self._clk = clock.new_state()  # rule would otherwise take the new IMU time for a second reboot)
+        if not from_imu_clock:  # the source said so (``Reboot``): the IMU clock starts over too (the clock rule
+            self._clk = clock.new_state()  # would otherwise take the new IMU time for a second reboot)
         self.segment += 1
         for s in self.sinks:
             getattr(s, "on_reboot", lambda: None)()

@@ -11,9 +11,10 @@ One reader of ArduPilot's parameters, shared by the live link, telemetry logs an
   row with option ``compass_noise_from_autopilot``: the vehicle's integrator set it for this airframe's motors and wiring.  The
   session does not wait for it (an autopilot without that EKF has none); it applies when it arrives.
 
-A source with no autopilot to ask (a CAN bus: ``wmm_without_autopilot``) takes the WMM declination at its first 3-D
-fix as ArduPilot's default (COMPASS_AUTODEC 1) does, unless the params give a declination (non-zero
-``environment.declination_deg``).
+A source that gives no declination (a CAN bus, a telemetry log without COMPASS_DEC: ``wmm_when_no_declination``)
+takes the WMM declination at its first 3-D fix as ArduPilot's default (COMPASS_AUTODEC 1) does, unless the params
+give one (non-zero ``environment.declination_deg``).  The model is evaluated on the fix's date (GPS week and time
+in a dataflash log, the record time of a telemetry log, the receive time live; today's when there is none).
 """
 from __future__ import annotations
 
@@ -54,11 +55,22 @@ def estimator_of(params: dict) -> str:
     return ""
 
 
+def fix_date(fix: GpsFix):
+    """The date of a fix (``datetime.date``), or None when the source gave none (or an implausible one)."""
+    import datetime
+
+    if not (math.isfinite(fix.utc_s) and 631_152_000.0 <= fix.utc_s <= 4_102_444_800.0):  # 1990 .. 2100
+        return None
+    return datetime.datetime.fromtimestamp(fix.utc_s, datetime.timezone.utc).date()
+
+
 def wmm_declination_rad(fix: GpsFix) -> float:
-    """Declination (rad, east positive) of the World Magnetic Model at a fix (the ``ahrs`` package's WMM)."""
+    """Declination (rad, east positive) of the World Magnetic Model at a fix, on the fix's date (today's when the
+    source gives none: the ``ahrs`` package's WMM)."""
     from ahrs.utils import WMM
 
-    return math.radians(WMM(latitude=fix.lat_deg, longitude=fix.lon_deg, height=fix.alt_m / 1000.0).D)
+    return math.radians(WMM(date=fix_date(fix), latitude=fix.lat_deg, longitude=fix.lon_deg,
+                            height=fix.alt_m / 1000.0).D)
 
 
 @dataclass
@@ -71,7 +83,7 @@ class VehicleSettings:
     wmm_rad: float | None = None
     notes: list = field(default_factory=list)
     rejected: int = 0  # parameters and fixes ignored: non-finite or outside what ArduPilot accepts
-    wmm_without_autopilot: bool = False  # no autopilot parameters will come: WMM at the first fix (module doc)
+    wmm_when_no_declination: bool = False  # no COMPASS_DEC from the source: WMM at the first fix (module doc)
 
     def apply(self, ev) -> bool:
         """Take a ParamValue or GpsFix; True if it changes the declination, the trim or the compass noise.
@@ -96,20 +108,26 @@ class VehicleSettings:
             self.fix = ev
         else:
             return False
-        if self._wants_wmm() and self.fix is not None and self.wmm_rad is None:
+        return self._resolved() != before
+
+    def _wmm(self) -> float | None:
+        """The WMM declination at the first fix (computed once, when first wanted), NaN when it cannot be."""
+        if self.fix is None:
+            return None
+        if self.wmm_rad is None:
             try:
                 self.wmm_rad = wmm_declination_rad(self.fix)
             except Exception as e:  # no ahrs package, or a model error: keep COMPASS_DEC and say so
                 self.wmm_rad = math.nan
                 self.notes.append(f"the WMM declination at the GPS fix could not be computed ({e}): "
                                   f"declination stays as it was")
-        return self._resolved() != before
+        return self.wmm_rad
 
     def _resolved(self):
         return self.declination(), self.trim(), self.compass_noise()
 
     def _wants_wmm(self) -> bool:
-        if self.wmm_without_autopilot and DECLINATION not in self.values and AUTODEC not in self.values:
+        if self.wmm_when_no_declination and DECLINATION not in self.values:
             return True
         return self.values.get(AUTODEC, 0.0) != 0.0 and self.values.get(DECLINATION, 0.0) == 0.0
 
@@ -122,11 +140,15 @@ class VehicleSettings:
 
     def declination(self):
         """(rad, source) or None when the autopilot has not told us."""
-        if self._wants_wmm() and self.wmm_rad is not None and math.isfinite(self.wmm_rad):
-            f = self.fix
-            why = ("no autopilot to ask, no declination in the params" if AUTODEC not in self.values
-                   else "COMPASS_AUTODEC; COMPASS_DEC is 0")
-            return self.wmm_rad, f"WMM at the first GPS fix {f.lat_deg:.4f}, {f.lon_deg:.4f} ({why})"
+        if self._wants_wmm():
+            w = self._wmm()
+            if w is not None and math.isfinite(w):
+                f = self.fix
+                why = ("COMPASS_AUTODEC; COMPASS_DEC is 0" if self.values.get(AUTODEC, 0.0) != 0.0
+                       else "no declination from the source, none in the params")
+                d = fix_date(f)
+                when = f"model date {d.isoformat()}" if d else "no date in the log: today's model"
+                return w, f"WMM at the first GPS fix {f.lat_deg:.4f}, {f.lon_deg:.4f} ({why}; {when})"
         if DECLINATION in self.values:
             return self.values[DECLINATION], "COMPASS_DEC"
         return None

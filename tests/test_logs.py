@@ -273,3 +273,30 @@ def test_committed_dataflash_logs_read_without_a_complaint(path):
     cp = subprocess.run([sys.executable, mavlogdump(), "--types", "GPS", str(path)], capture_output=True, text=True,
                         timeout=120)
     assert cp.returncode == 0 and "bad msg" not in cp.stdout + cp.stderr
+
+
+def test_a_tlog_without_compass_dec_takes_the_wmm_at_its_first_fix(tmp_path):
+    """A telemetry log with no COMPASS_DEC (and no AUTODEC): as ArduPilot's COMPASS_AUTODEC default does, the
+    declination is the World Magnetic Model's at the first 3-D fix, on the log's own date (the record time), and
+    the summary says so.  Without it the yaw carries the whole declination (12.8° here) as an error."""
+    import struct
+
+    src = mavutil.mavlink_connection(str(ROOT / "sitl_logs" / "high_dynamic.tlog"))
+    out = tmp_path / "nodec.tlog"
+    dropped = 0
+    with open(out, "wb") as f:
+        while (m := src.recv_match()) is not None:
+            if m.get_type() == "PARAM_VALUE" and m.param_id.rstrip("\x00") in ("COMPASS_DEC", "COMPASS_AUTODEC"):
+                dropped += 1
+                continue
+            f.write(struct.pack(">Q", int(m._timestamp * 1e6)) + m.get_msgbuf())
+    assert dropped > 0
+    p = load_params("default")
+    r = replay_log(read_log(out), p)
+    assert r.declination_source.startswith("WMM at the first GPS fix"), r.declination_source
+    assert "model date 2026-01-01" in r.declination_source, r.declination_source
+    assert abs(np.degrees(r.declination_rad) - 12.8) < 0.5  # the simulator's field: 12.8° east
+    with_dec = replay_log(read_log(ROOT / "sitl_logs" / "high_dynamic.tlog"), p)
+    assert r.vs_truth.rms_deg[2] < with_dec.vs_truth.rms_deg[2] + 0.5, (r.vs_truth.rms_deg, with_dec.vs_truth.rms_deg)
+    zero = replay_log(read_log(out), p.replace(**{"environment.declination_deg": 0.001}))  # the params say: no WMM
+    assert zero.vs_truth.rms_deg[2] > 3 * r.vs_truth.rms_deg[2] + 5.0, (zero.vs_truth.rms_deg, r.vs_truth.rms_deg)

@@ -23,7 +23,7 @@ from ..clock import clock_verdicts
 from ..core.quat import wrap_pi
 from ..errors import LogError
 from ..samples import (GnssSample, GpsFix, ParamValue, Reference, SensorLog, angle_spikes, first_copies,
-                       merge_onto_imu, repeat_note, segments_of, time_spikes)
+                       gps_week_utc_s, merge_onto_imu, repeat_note, segments_of, time_spikes)
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash import FORMAT_TYPES
 from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MAX_GNSS_SPEED_CM_S, MG_TO_M_S2, events_from_msg,
@@ -254,7 +254,8 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress, a
                 # boot time: TimeUS, or T (ms) in old logs, where TimeMS is the GPS week time
                 t_gps = m.TimeUS * 1e-6 if hasattr(m, "TimeUS") else (m.T * 1e-3 if hasattr(m, "T") else None)
                 if fix is None and valid_fix(float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0))):
-                    fix = GpsFix(float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)))
+                    fix = GpsFix(float(m.Lat), float(m.Lng), float(getattr(m, "Alt", 0.0)),
+                                 gps_week_utc_s(getattr(m, "GWk", 0), getattr(m, "GMS", 0)))
                     controls.append((t_gps if t_gps is not None else -math.inf, fix))
                 if t_gps is not None:
                     vn, ve = velocity_ne(m.Spd, m.GCrs)
@@ -570,7 +571,8 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool 
                             zip(c["Lat"][idx], c["Lng"][idx], alt[idx])], dtype=bool)
         if has_pos.any():
             k = idx[np.argmax(has_pos)]
-            fix = GpsFix(float(c["Lat"][k]), float(c["Lng"][k]), float(c["Alt"][k]) if "Alt" in c else 0.0)
+            fix = GpsFix(float(c["Lat"][k]), float(c["Lng"][k]), float(c["Alt"][k]) if "Alt" in c else 0.0,
+                         gps_week_utc_s(c["GWk"][k], c["GMS"][k]) if "GWk" in c and "GMS" in c else math.nan)
             controls.append((float(t_gps[k]) if t_gps is not None else -math.inf, fix))
         if t_gps is not None and idx.size:
             tg = t_gps[idx].astype(np.float64)
@@ -710,7 +712,8 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
             continue  # mavmsg.field_problem: the whole message is damaged
         if not have_fix and valid_fix(lat * 1e-7, lon * 1e-7, alt * 1e-3):
             have_fix = True
-            events.append((int(o), GpsFix(lat * 1e-7, lon * 1e-7, alt * 1e-3)))
+            utc = int.from_bytes(bytes(f._buf[o - 8:o]), "big") * 1e-6 if o >= 8 else math.nan  # the record's time
+            events.append((int(o), GpsFix(lat * 1e-7, lon * 1e-7, alt * 1e-3, utc)))
         if vel != 65535 and cog != 65535 and vel <= MAX_GNSS_SPEED_CM_S and cog <= 36000:  # as mavmsg
             v, c = vel * 0.01, math.radians(cog * 0.01)
             events.append((int(o), GnssSample((v * math.cos(c), v * math.sin(c), math.nan), None,

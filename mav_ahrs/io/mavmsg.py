@@ -124,8 +124,9 @@ def events_from_msg(msg) -> list:
         if msg.fix_type < 3:
             return []
         out = []
-        if valid_fix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3):
-            out.append(GpsFix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3))
+        if valid_fix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3):  # dated by its arrival (a tlog's record
+            out.append(GpsFix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,  # time; the receive time live)
+                              float(getattr(msg, "_timestamp", math.nan) or math.nan)))
         v = gnss_velocity_from_msg(msg)
         if v is not None:
             out.append(GnssSample(v, None, speed_accuracy(getattr(msg, "vel_acc", 0))))  # stamped by the session

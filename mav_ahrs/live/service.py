@@ -235,7 +235,6 @@ class LiveService:
                     if self.proto.target_system:
                         self.send(self.proto.heartbeat(self.mav))
                 self.source.tick(now, start)
-                self.session.poll(now)
                 self.waiting_hints(now, start)
                 if now >= next_status:
                     next_status = now + c.status_interval_s

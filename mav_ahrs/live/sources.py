@@ -8,6 +8,7 @@ from __future__ import annotations
 import struct
 import time
 
+from .. import clock
 from ..errors import MavAhrsError
 from ..io.mavmsg import IMU_MESSAGES, events_from_msg, field_problem, imu_sample_from_msg
 from ..samples import ImuSample
@@ -19,6 +20,9 @@ SELECT_TIMEOUT_S = 0.005
 REOPEN_DELAY_S = 0.5  # a lost autopilot link is reopened at most this often
 BUS_REOPEN_TRIES = 20  # a lost CAN bus: at once, then every 0.25 s, this many times per error
 BUS_REOPEN_DELAY_S = 0.25
+
+
+ATT_CONFIRM = 3  # ATTITUDE messages in a row on a restarted clock (``clock``): a spoofed one is no restart
 
 
 class MavlinkSource:
@@ -33,6 +37,7 @@ class MavlinkSource:
         self.last_msg_wall = None
         self.reader = WireReader(self.link, svc.signing)
         self.down = None  # the error that closed the link, while it could not be reopened yet
+        self.att_clock = clock.new_state()  # the clock rule on ATTITUDE time: a restarted autopilot, for the protocol
 
     @property
     def link(self):
@@ -81,7 +86,6 @@ class MavlinkSource:
                 self.reader.lock_reply(addr, now)
                 svc.set_identity(src)
                 svc.log(f"following autopilot system {src} component {p.target_component}")
-                session.start_clock(now)
                 svc.request_streams(now)
             return
         if src != p.target_system:
@@ -103,17 +107,24 @@ class MavlinkSource:
                 svc.log(f"ignored {problem} ({n.bad_fields} messages with bad fields so far)")
             return
         if kind == "HEARTBEAT":
-            session.start_clock(now)
+            pass
         elif kind == "COMMAND_ACK":
             if p.on_ack(msg):
                 svc.request_streams(now)
         elif kind in IMU_MESSAGES:
             if p.accepts_imu(kind):
                 self.last_imu_wall = now
-                session.push(imu_sample_from_msg(msg), now)
+                smp = imu_sample_from_msg(msg)
+                session.push(smp, smp.t_s)  # the session's rules run on the sample clock, as in replay
         else:
+            if kind == "ATTITUDE" and clock.clock_step(self.att_clock, msg.time_boot_ms * 1e-3, clock.JUMP_S,
+                                                       ATT_CONFIRM) == clock.CONFIRM_REBOOT:
+                # a rebooted autopilot has forgotten our stream requests: ask again now rather than after the IMU
+                # has been silent for imu_timeout_s (the session's reboot comes from the IMU clock when it streams)
+                svc.log("the autopilot's ATTITUDE time restarted: asking for the IMU stream again")
+                svc.request_streams(now)
             for ev in events_from_msg(msg):
-                session.push(ev, now)
+                session.push(ev)
 
     def reopen(self, err) -> None:
         """Report a lost autopilot link and try to open it again (at most twice a second; ``pump`` calls again
@@ -177,7 +188,6 @@ class CanSource:
                 return
             if msg is None:
                 return
-            now = time.monotonic()
             if msg.is_error_frame:
                 st.error_frames += 1
                 if st.error_frames % 100 == 1:
@@ -187,7 +197,7 @@ class CanSource:
                 if svc.proto.imu_type is None and isinstance(ev, ImuSample):
                     svc.proto.imu_type = f"CAN {svc.cfg.can_profile}"
                     svc.log(f"using {svc.proto.imu_type} IMU frames")
-                svc.session.push(ev, now)
+                svc.session.push(ev, ev.t_s if isinstance(ev, ImuSample) else None)  # the sample clock
 
     def reopen(self) -> None:
         from ..io.can import open_bus
