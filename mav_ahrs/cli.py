@@ -5,6 +5,7 @@ Every user error is one line on stderr (what, where, what to do) with exit code 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
 import os
 import sys
@@ -20,9 +21,20 @@ STRATEGY_LABEL = {"liwang2013": "liwang2013 (AKF_III)", "wang2004": "wang2004 (A
                   "munguia2011": "munguia2011 (AKF_II)", "fixed": "fixed"}
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every help says its default, once: not when the text already says it, nor a default of None."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "default" in text or action.default is None or action.default is argparse.SUPPRESS \
+                or isinstance(action.default, bool):
+            return text
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
     def __init__(self, *a, **kw):
-        kw.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)  # every help says its default
+        kw.setdefault("formatter_class", _DefaultsFormatter)
         super().__init__(*a, **kw)
 
     def error(self, message):  # one line, exit 2 (argparse's own code)
@@ -58,14 +70,20 @@ def _load(args, strategy=None):
 def read_any(path, args, progress=None):
     """A dataflash/telemetry log (the compiled readers, or pymavlink with ``--reader pymavlink``), or a CAN log
     (.log/.asc/.blf) through python-can."""
-    from .io.can import CAN_LOG_SUFFIXES, read_can_log
+    from .io.can import read_can_log
+    from .io.formats import kind_of
     from .io.mavlog import read_log
 
-    if Path(path).suffix.lower() in CAN_LOG_SUFFIXES:
-        return read_can_log(path, profile=args.can_profile or "dronecan", node_id=args.can_node,
-                            truth_csv=args.truth)
-    return read_log(path, imu_instance=args.imu, mag_instance=args.mag, progress=progress,
-                    reader=getattr(args, "reader", "fast"))
+    kind, note = kind_of(path)  # by content: a dataflash log named .log is read as dataflash, not as CAN
+    if kind in ("log", "asc", "blf"):
+        log = read_can_log(path, profile=args.can_profile or "dronecan", node_id=args.can_node,
+                           truth_csv=args.truth, kind=kind)
+    else:
+        log = read_log(path, imu_instance=args.imu, mag_instance=args.mag, progress=progress,
+                       reader=getattr(args, "reader", "fast"), kind=kind)
+    if note:
+        log.notes.insert(0, note)
+    return log
 
 
 def _read(args):
@@ -90,9 +108,10 @@ def _check_window(args) -> None:
         raise MavAhrsError(f"--start {lo:g} is not before --end {hi:g}: the score window would be empty")
 
 
-def _score_window(args, log) -> tuple:
+def _score_window(args, log, whole_if_unknown: bool = False) -> tuple:
     """(start, end) of the score: --start/--end, narrowed to the log's flight (first take-off to last landing)
-    with --in-flight."""
+    with --in-flight.  A log that says nothing of its flight is an error, or with ``whole_if_unknown`` (compare over
+    several logs) scored within --start/--end and said so."""
     lo, hi = args.start, args.end
     if getattr(args, "in_flight", False):
         from .io.phases import clip
@@ -101,6 +120,10 @@ def _score_window(args, log) -> tuple:
         if not flight:
             why = ("the log says nothing of its flight phases (no EV events, armed flag or vehicle_status)"
                    if not log.flight else "no flight inside --start/--end")
+            if whole_if_unknown:
+                what = "whole" if lo is None and hi is None else "within --start/--end"
+                print(f"  note: --in-flight: {why}: scored {what}")
+                return lo, hi
             raise MavAhrsError(f"--in-flight: {why}: give --start/--end instead")
         lo, hi = flight[0][0], flight[-1][1]
     return lo, hi
@@ -284,7 +307,8 @@ def cmd_compare(args) -> int:
             continue
         rows = []
         ref_name = None
-        window = _score_window(args, log)
+        print(f"\n{path}")
+        window = _score_window(args, log, whole_if_unknown=True)
         for s in strategies:
             res = replay_log(log, base.replace(strategy=s), window)
             sc = res.primary
@@ -293,7 +317,7 @@ def cmd_compare(args) -> int:
         if res.vs_truth is not None and res.autopilot_vs_truth is not None:
             rows.append((f"autopilot ({log.autopilot.name})", res.autopilot_vs_truth))
         kind = "truth" if res.vs_truth is not None else "autopilot estimate"
-        print(f"\n{path}  —  RMS error (deg) against the {kind} ({ref_name}), {log.n_imu} IMU samples")
+        print(f"  RMS error (deg) against the {kind} ({ref_name}), {log.n_imu} IMU samples")
         if res.notes:
             for n in res.notes:
                 print(f"  note: {n}")
@@ -395,7 +419,7 @@ def cmd_benchmark(args) -> int:
         sets[label] = p
     paths = find_trials(args.dir)
     bar = None
-    if not args.no_progress:
+    if not args.no_progress and sys.stderr.isatty():  # a bar's \r lines have no place in a pipe or a file
         try:
             from tqdm import tqdm
 
@@ -428,6 +452,8 @@ def cmd_benchmark(args) -> int:
 
 
 def cmd_tune(args) -> int:
+    if importlib.util.find_spec("optuna") is None:
+        raise MavAhrsError("tune needs optuna: pip install -e '.[fleet]' (or pip install optuna)")
     from .tune import OPTION_SPACE, SPACE, best_changes, params_yaml, search
 
     base = load_params(args.params, args.set or ())
@@ -520,6 +546,10 @@ def cmd_fleet(args) -> int:
             raise MavAhrsError(f"{what} {path}: give a .csv or .parquet file")
     if args.jobs < 0:
         raise MavAhrsError(f"--jobs {args.jobs}: give 0 (one per CPU) or a positive number")
+    summary = args.summary or str(Path(args.out).with_suffix(".png"))
+    if summary != "none" and importlib.util.find_spec("matplotlib") is None:  # before the work, not after it
+        raise MavAhrsError(f"fleet: the summary {summary} needs matplotlib: pip install -e '.[plot]', or give "
+                           f"--summary none")
     paths = expand_inputs(args.logs)
     if not paths:
         raise MavAhrsError(f"fleet: no logs ({', '.join(args.logs)}): give .bin/.tlog/CAN logs or directories")
@@ -527,7 +557,7 @@ def cmd_fleet(args) -> int:
         f"{args.jobs or os.cpu_count()} local process(es)"
     print(f"fleet: {len(paths)} logs on {where}, params {params_source(args.params)}", file=sys.stderr)
     bar = None
-    if not args.no_progress:
+    if not args.no_progress and sys.stderr.isatty():
         try:
             from tqdm import tqdm
 
@@ -551,7 +581,6 @@ def cmd_fleet(args) -> int:
     if args.events:
         write_table(events, EVENT_COLUMNS, args.events)
         print(f"wrote {args.events} ({len(events)} events above {args.threshold:g}° for {args.min_event:g} s)")
-    summary = args.summary or str(Path(args.out).with_suffix(".png"))
     if summary != "none":
         write_summary(rows, events, summary)
         print(f"wrote {summary}")
@@ -603,7 +632,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="write a simulated ArduPilot log (.bin or .tlog) with the truth inside")
     p.add_argument("--fault", action="append", default=None, metavar="NAME[@SECONDS]",
                    help="edit a fault in (repeatable or a comma list): " + ", ".join(FAULTS) + " (docs/robustness.md)")
-    p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic", "multirotor"),
+    p.add_argument("--scenario", required=True, choices=("stationary", "low-dynamic", "high-dynamic",
+                                                         "high-dynamic-ground", "multirotor"),
                    help="the simulated motion (README Simulator)")
     p.add_argument("--out", required=True, help="output FILE.bin or FILE.tlog")
     p.add_argument("--seed", type=int, default=0, help="random seed of the trajectory and the sensor errors")

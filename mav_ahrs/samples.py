@@ -49,10 +49,12 @@ class GnssSample:
 
 @dataclass
 class ParamValue:
-    """An autopilot parameter as the autopilot stores it."""
+    """An autopilot parameter as the autopilot stores it (``name``: ArduPilot's; ``source``: the parameter it
+    came from when another autopilot's was translated, e.g. PX4's EKF2_MAG_DECL)."""
 
     name: str
     value: float
+    source: str = ""
 
 
 @dataclass

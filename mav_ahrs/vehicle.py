@@ -79,6 +79,7 @@ class VehicleSettings:
     ``compass_noise()`` resolve them."""
 
     values: dict = field(default_factory=dict)  # parameter name -> value
+    sources: dict = field(default_factory=dict)  # parameter name -> the parameter it came from (EKF2_MAG_DECL)
     fix: GpsFix | None = None
     wmm_rad: float | None = None
     notes: list = field(default_factory=list)
@@ -98,6 +99,7 @@ class VehicleSettings:
                 self.notes.append(f"ignored {ev.name} = {ev.value:g}: outside [{lo:g}, {hi:g}]")
                 return False
             self.values[ev.name] = float(ev.value)
+            self.sources[ev.name] = ev.source or ev.name
         elif isinstance(ev, GpsFix):
             if self.fix is not None:
                 return False
@@ -150,7 +152,7 @@ class VehicleSettings:
                 when = f"model date {d.isoformat()}" if d else "no date in the log: today's model"
                 return w, f"WMM at the first GPS fix {f.lat_deg:.4f}, {f.lon_deg:.4f} ({why}; {when})"
         if DECLINATION in self.values:
-            return self.values[DECLINATION], "COMPASS_DEC"
+            return self.values[DECLINATION], self.sources.get(DECLINATION, DECLINATION)
         return None
 
     def compass_noise(self):

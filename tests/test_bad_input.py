@@ -231,3 +231,40 @@ def test_connection_string_errors_are_sentences(conn, expect):
     cp = run_cli("run", "--master", conn, "--duration", "1", timeout=60)
     assert cp.returncode == 2 and expect in cp.stderr and "Traceback" not in cp.stderr
     assert len(cp.stderr.strip().splitlines()) == 1 and "sleeping" not in cp.stdout + cp.stderr
+
+
+def test_a_log_is_read_as_what_it_is_not_what_it_is_named(tmp_path):
+    """A dataflash log named .log went to the CAN reader ("0 CAN frames"); a tlog named .bin was "957331 bytes of
+    corrupt data".  The content decides, and the summary says the name was wrong."""
+    import shutil
+
+    shutil.copy(ROOT / "sitl_logs" / "stationary.bin", tmp_path / "flight.log")
+    shutil.copy(ROOT / "sitl_logs" / "low_dynamic_scaled_imu2.tlog", tmp_path / "flight.bin")
+    for name, kind in (("flight.log", "dataflash"), ("flight.bin", "tlog")):
+        cp = run_cli("replay", tmp_path / name, "--params", "xsens_mti")
+        assert cp.returncode == 0, cp.stderr
+        assert f"{name}: {kind}," in cp.stdout and "read as one" in cp.stdout, cp.stdout
+        assert "corrupt" not in cp.stdout and "CAN frames" not in cp.stdout
+
+
+def test_missing_extras_are_one_line_errors_before_any_work(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    from mav_ahrs import cli
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name in ("matplotlib", "optuna") else real(name, *a))
+    assert cli.main(["fleet", str(ROOT / "sitl_logs"), "--out", str(tmp_path / "f.csv")]) == 2
+    assert "needs matplotlib" in capsys.readouterr().err and not (tmp_path / "f.csv").exists()
+    assert cli.main(["tune", str(ROOT / "sitl_logs" / "stationary.bin"), "--budget", "1"]) == 2
+    assert "tune needs optuna" in capsys.readouterr().err
+
+
+def test_compare_in_flight_over_logs_with_and_without_phases(tmp_path):
+    """A log that says nothing of its flight (a simulated one) is scored whole, said so, and the table is written."""
+    cp = run_cli("compare", ROOT / "sitl_logs" / "stationary.bin", ROOT / "sitl_logs" / "low_dynamic.bin",
+                 "--in-flight", "--params", "xsens_mti", "--json", tmp_path / "c.json")
+    assert cp.returncode == 0, cp.stderr
+    assert cp.stdout.count("--in-flight: the log says nothing of its flight phases") == 2, cp.stdout
+    assert (tmp_path / "c.json").exists()

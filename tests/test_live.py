@@ -365,21 +365,26 @@ def test_signal_stops_cleanly_with_a_summary(sig):
 
 
 def test_mavproxy_as_ground_station(tmp_path):
-    """MAVProxy (PyPI MAVProxy), headless, as the GCS on the --out port: its tlog holds our telemetry."""
+    """The README's recipe, with MAVProxy (PyPI MAVProxy) as the ground station: the simulated autopilot sends to
+    the service, the service's telemetry goes to MAVProxy, started as the README says (`--target-system 1
+    --target-component 191`); its `status NAMED_VALUE_FLOAT*` and `status ATTITUDE_QUATERNION` show our values, and
+    its tlog holds our telemetry.  (Free ports stand in for the README's 14551 / 14550.)"""
     mavproxy = shutil.which("mavproxy.py")
     assert mavproxy, "MAVProxy is not installed (pip install MAVProxy)"
     port, gcs_port = free_port(), free_port()
-    gcs = subprocess.Popen([PY, mavproxy, "--master", f"udpin:127.0.0.1:{gcs_port}", "--logfile",
-                            str(tmp_path / "gcs.tlog"), "--daemon", "--non-interactive", "--default-modules", "",
-                            "--state-basedir", str(tmp_path)], cwd=tmp_path, stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True)
+    gcs = subprocess.Popen([PY, mavproxy, "--master", f"udpin:127.0.0.1:{gcs_port}", "--target-system", "1",
+                            "--target-component", "191", "--logfile", str(tmp_path / "gcs.tlog"),
+                            "--default-modules", "", "--state-basedir", str(tmp_path)], cwd=tmp_path,
+                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     svc = spawn("run", "--master", f"udpin:127.0.0.1:{port}", "--out", f"udpout:127.0.0.1:{gcs_port}", "--duration",
                 60, "--status-interval", 0)
     ap = spawn("sim-autopilot", "--out", f"udpout:127.0.0.1:{port}", "--scenario", "low-dynamic", "--duration", 24,
                "--speed", 3, "--wait-gcs", 30)
     try:
         finish(ap, timeout=40)
-        time.sleep(0.5)
+        gcs.stdin.write("status NAMED_VALUE_FLOAT*\nstatus ATTITUDE_QUATERNION\n")
+        gcs.stdin.flush()
+        time.sleep(1.5)
         svc.send_signal(signal.SIGINT)
         rc, out, err = finish(svc, timeout=40)
         assert rc == 0, err
@@ -389,10 +394,13 @@ def test_mavproxy_as_ground_station(tmp_path):
                 p.kill()
         gcs.send_signal(signal.SIGTERM)
         try:
-            gcs.communicate(timeout=10)
+            shown, _ = gcs.communicate(timeout=10)
         except subprocess.TimeoutExpired:
             gcs.kill()
-            gcs.communicate()
+            shown, _ = gcs.communicate()
+    for name in ("AHRS_MODE", "AHRS_DATT", "AHRS_HSTD", "AHRS_TSTD"):
+        assert f"name : {name}" in shown, shown[-3000:]
+    assert "ATTITUDE_QUATERNION {" in shown, shown[-3000:]
     from mav_ahrs.io.mavconn import mavutil
 
     m = mavutil().mavlink_connection(str(tmp_path / "gcs.tlog"))

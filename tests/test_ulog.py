@@ -16,7 +16,7 @@ def test_replay_and_compare_a_px4_ulog(tmp_path):
     assert cp.returncode == 0, cp.stderr
     assert "ulog" in cp.stdout and "sensor_combined" in cp.stdout and "vehicle_magnetometer" in cp.stdout
     assert "vs the autopilot's estimate (vehicle_attitude" in cp.stdout
-    assert "declination 2.98° (COMPASS_DEC)" in cp.stdout  # EKF2_MAG_DECL, deg
+    assert "declination 2.98° (EKF2_MAG_DECL)" in cp.stdout  # PX4's parameter, named as such
     # EKF2_MAG_NOISE sizes the heading row (compass_noise_from_autopilot), in the summary and the JSON
     assert "heading σ from 0.05 gauss (EKF2_MAG_NOISE)" in cp.stdout, cp.stdout
     assert json.loads((tmp_path / "u.json").read_text())["compass_noise_gauss"] == pytest.approx(0.05)

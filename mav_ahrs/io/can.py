@@ -407,14 +407,17 @@ _ASC_STATE = ("base", "_converted_base", "timestamps_format", "start_time", "dat
               "relative_timestamp")
 
 
-def log_messages(path: Path, bad: dict):
+def log_messages(path: Path, bad: dict, kind: str | None = None):
     """The frames of a CAN log, through python-can's readers.  Their generators end at the first line they cannot
     parse, which would silently drop the rest of the log; for the text formats (candump .log, Vector .asc) a line
     that does not parse is counted in ``bad["lines"]`` and reading resumes on the next line with a new reader (the
     ASC header's state carried over).  Undecodable bytes read as U+FFFD, so they fail as one line too."""
     import can
 
-    suffix = path.suffix.lower()
+    suffix = f".{kind}" if kind else path.suffix.lower()
+    if suffix == ".blf":
+        yield from can.BLFReader(str(path))
+        return
     if suffix not in (".log", ".asc"):
         yield from can.LogReader(str(path))
         return
@@ -441,7 +444,7 @@ def log_messages(path: Path, bad: dict):
                 prev = reader
 
 
-def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=None):
+def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=None, kind: str | None = None):
     """Decode a candump (.log), Vector ASC or BLF file into a ``SensorLog`` (time_s = the sensor timestamp)."""
 
     path = Path(path)
@@ -454,7 +457,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     gnss_rows, gnss, controls = [], [], []  # gnss: (IMU time, v_N, v_E, v_D, speed accuracy)
     bad = {"lines": 0}
     try:
-        for msg in log_messages(path, bad):
+        for msg in log_messages(path, bad, kind):
             for s in dec.events(msg):
                 if isinstance(s, GnssSample):
                     if imu:  # stamped with the latest IMU time (module doc), before the next IMU row

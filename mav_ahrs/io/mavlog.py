@@ -30,16 +30,17 @@ from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MAX_GNSS_SPEED_CM_S, MG_TO_
                      imu_sample_from_msg, speed_accuracy, valid_fix, velocity_ne)
 
 
-def _check_file(path: Path) -> None:
+def _check_file(path: Path, kind: str | None = None) -> None:
+    from .formats import ACCEPTED
+
     if not path.exists():
         raise LogError(f"log {path} not found: check the path")
     if path.is_dir():
-        raise LogError(f"log {path} is a directory: give a .bin or .tlog file")
+        raise LogError(f"log {path} is a directory: give a log file ({ACCEPTED})")
     if path.stat().st_size == 0:
         raise LogError(f"log {path} is empty (0 bytes): nothing to replay")
-    if path.suffix.lower() not in (".bin", ".tlog", ".ulg"):
-        raise LogError(f"log {path}: unknown log type '{path.suffix}' (expected .bin dataflash, .tlog telemetry or "
-                       f".ulg PX4 ULog)")
+    if (kind or path.suffix.lower().lstrip(".")) not in ("bin", "tlog", "ulg"):
+        raise LogError(f"log {path}: unknown log type '{path.suffix}' (expected {ACCEPTED})")
 
 
 class _Captured:
@@ -130,7 +131,7 @@ READERS = ("fast", "pymavlink")
 
 
 def read_log(path: str | os.PathLike, imu_instance=AUTO_IMU, mag_instance: int = 0, progress=None,
-             reader: str = "fast") -> SensorLog:
+             reader: str = "fast", kind: str | None = None) -> SensorLog:
     """Read a .bin or .tlog file; ``imu_instance`` / ``mag_instance`` pick the sensor where several are logged
     (instance field I, or IMU2/MAG2 for instance 1 in old logs, SCALED_IMU2 for 1 in tlogs).  Several IMU
     instances (``(0, 1)`` or ``"0,1"``, dataflash only) are averaged sample by sample at their common timestamps:
@@ -141,12 +142,13 @@ def read_log(path: str | os.PathLike, imu_instance=AUTO_IMU, mag_instance: int =
     ``reader``: ``fast`` (the project's compiled readers, ``io.dataflash`` / ``io.tlogfile``: resync on damage)
     or ``pymavlink`` (DFReader / mavlogfile, the reference); both give the same arrays on an undamaged log."""
     path = Path(path)
-    _check_file(path)
+    _check_file(path, kind)
+    suffix = f".{kind}" if kind else path.suffix.lower()  # what the file is (``formats.kind_of``), else its name
     if reader not in READERS:
         raise LogError(f"reader {reader!r}: choose one of {', '.join(READERS)}")
     auto = is_auto_imu(imu_instance)
-    instances = (0, 1, 2) if auto and path.suffix.lower() == ".bin" else (0,) if auto else imu_instances(imu_instance)
-    if path.suffix.lower() == ".ulg":
+    instances = (0, 1, 2) if auto and suffix == ".bin" else (0,) if auto else imu_instances(imu_instance)
+    if suffix == ".ulg":
         from .ulog import read_ulog
 
         if len(instances) > 1:
@@ -155,13 +157,13 @@ def read_log(path: str | os.PathLike, imu_instance=AUTO_IMU, mag_instance: int =
         if progress is not None:
             progress(1.0)
         return log
-    if path.suffix.lower() == ".tlog" and instances[0] > 2:
+    if suffix == ".tlog" and instances[0] > 2:
         raise LogError(f"log {path}: --imu {instances[0]}: a telemetry log has IMU instances 0 (HIGHRES_IMU, "
                        f"RAW_IMU, SCALED_IMU), 1 (SCALED_IMU2) and 2 (SCALED_IMU3)")
-    if len(instances) > 1 and path.suffix.lower() != ".bin":
+    if len(instances) > 1 and suffix != ".bin":
         raise LogError(f"log {path}: averaging IMU instances {instances} needs a dataflash log (.bin); a telemetry "
                        f"log's IMU messages do not share timestamps: give one --imu instance")
-    dataflash = path.suffix.lower() == ".bin"
+    dataflash = suffix == ".bin"
     try:
         if reader == "fast":
             log = (_fast_dataflash(path, instances, mag_instance, auto) if dataflash else

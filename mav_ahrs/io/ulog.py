@@ -118,7 +118,7 @@ def read_ulog(path, imu_instance: int = 0) -> SensorLog:
     controls = []
     decl = u.initial_parameters.get("EKF2_MAG_DECL")
     if decl is not None and math.isfinite(decl):
-        controls.append((0, ParamValue(DECLINATION, math.radians(float(decl)))))
+        controls.append((0, ParamValue(DECLINATION, math.radians(float(decl)), "EKF2_MAG_DECL")))
     mag_noise = u.initial_parameters.get(PX4_MAG_NOISE)
     if mag_noise is not None and math.isfinite(mag_noise):
         controls.append((0, ParamValue(PX4_MAG_NOISE, float(mag_noise))))

@@ -276,8 +276,9 @@ class LiveService:
         e = self.est.estimate()
         r, p, y = e.euler_deg
         diff = self.telemetry.att_diff[0] if self.telemetry else math.nan
+        versus = f"diff to autopilot {diff:.2f}°" if math.isfinite(diff) else "no autopilot attitude to compare"
         return (f"{self.session.n.imu} IMU samples ({self.proto.imu_type or 'none yet'}), mode {e.mode}, "
-                f"roll {r:.1f}° pitch {p:.1f}° yaw {y:.1f}°, diff to autopilot {diff:.2f}°")
+                f"roll {r:.1f}° pitch {p:.1f}° yaw {y:.1f}°, {versus}")
 
     def wire_counts(self) -> tuple[int, int]:
         """(bad packets, packets from other systems) of the autopilot link (the receive path counts them; a CAN
