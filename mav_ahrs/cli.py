@@ -388,6 +388,7 @@ def cmd_sim_autopilot(args) -> int:
                       seed=args.seed, trim_deg=(args.trim_roll, args.trim_pitch), autodec=args.autodec)
     print(f"sim-autopilot: {args.scenario}, {sim.t_imu_s.size} IMU samples at {p.simulation.imu_rate_hz:g} Hz, "
           f"{args.speed:g}x real time, to {args.out}", flush=True)
+    ap.answer_params = not args.no_params
     if args.wait_gcs > 0 and not ap.wait_for_gcs(args.wait_gcs):
         print(f"sim-autopilot: no ground station within {args.wait_gcs:g} s; streaming anyway", flush=True)
     stats = ap.run()
@@ -741,6 +742,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trim-pitch", type=float, default=0.0, help="AHRS_TRIM_Y it reports, deg")
     p.add_argument("--autodec", action="store_true",
                    help="report COMPASS_AUTODEC 1 and COMPASS_DEC 0 (the declination comes from the GPS fix)")
+    p.add_argument("--no-params", action="store_true",
+                   help="never answer PARAM_REQUEST_READ (the service's declination timeout path)")
     p.add_argument("--wait-gcs", type=float, default=0.0,
                    help="send only heartbeats until a ground station speaks (at most this many s), then start the "
                         "simulation's clock (0: stream at once, as a real autopilot does)")

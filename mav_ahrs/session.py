@@ -170,6 +170,19 @@ class Session:
         else:
             self._dispatch(ev)
 
+    def push_mavlink(self, msg) -> None:
+        """One MAVLink message of the followed autopilot (after the link's own checks): an IMU message's sample on
+        its own clock, else the message's events (``io.mavmsg``).  The live source calls this; a replay of the
+        recording reads the same messages into the same events (``tests/test_live_equals_replay.py``)."""
+        from .io.mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
+
+        if msg.get_type() in IMU_MESSAGES:
+            smp = imu_sample_from_msg(msg)
+            self.push(smp, smp.t_s)
+            return
+        for ev in events_from_msg(msg):
+            self.push(ev)
+
     def _imu(self, ev: ImuSample, drop: bool = False) -> None:
         if drop:
             self.n.clock_dropped += 1

@@ -284,6 +284,25 @@ def test_reboot_and_trim_live_equals_replay(tmp_path):
     assert vs_truth < 1.0  # scored per boot segment against the vehicle-frame SIMSTATE
 
 
+def test_an_autopilot_that_never_answers_and_reboots_live_equals_replay(tmp_path):
+    """The gate's timeout path live: no parameter ever answered, so after 3 s of sample time the samples run on the
+    params' declination; a reboot 12 s in.  The live CSV and the replay of the recorded tlog agree row for row."""
+    from conftest import run_cli
+
+    rc, out, err, lis = run_pair(tmp_path, scenario="low-dynamic", duration=24, speed=6.0, seed=11,
+                                 ap_args=("--no-params", "--reboot-at", 12))
+    assert rc == 0, err
+    assert "no COMPASS_DEC, COMPASS_AUTODEC, AHRS_TRIM_X, AHRS_TRIM_Y within 3 s" in out, out
+    assert " 1 reboots" in out.strip().splitlines()[-1], out
+    cp = run_cli("replay", tmp_path / "rec.tlog", "--params", "xsens_mti", "--csv", tmp_path / "replay.csv")
+    assert cp.returncode == 0, cp.stderr
+    assert "1 reboots" in cp.stdout
+    live_rows = list(csv.DictReader(open(tmp_path / "live.csv")))
+    replay_rows = list(csv.DictReader(open(tmp_path / "replay.csv")))
+    assert len(live_rows) == len(replay_rows) > 1500
+    assert all(a == b for a, b in zip(live_rows, replay_rows))
+
+
 def test_auto_falls_back_to_raw_imu(tmp_path):
     rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=20, speed=5.0, seed=8,
                                  ap_args=("--supported", "RAW_IMU,SCALED_IMU2"), run_args=("--params", "xsens_mti"))

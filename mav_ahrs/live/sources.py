@@ -10,7 +10,7 @@ import time
 
 from .. import clock
 from ..errors import MavAhrsError
-from ..io.mavmsg import IMU_MESSAGES, events_from_msg, field_problem, imu_sample_from_msg
+from ..io.mavmsg import IMU_MESSAGES, field_problem
 from ..samples import ImuSample
 from .links import open_link
 from .protocol import is_autopilot_heartbeat
@@ -114,8 +114,7 @@ class MavlinkSource:
         elif kind in IMU_MESSAGES:
             if p.accepts_imu(kind):
                 self.last_imu_wall = now
-                smp = imu_sample_from_msg(msg)
-                session.push(smp, smp.t_s)  # the session's rules run on the sample clock, as in replay
+                session.push_mavlink(msg)  # the session's rules run on the sample clock, as in replay
         else:
             if kind == "ATTITUDE" and clock.clock_step(self.att_clock, msg.time_boot_ms * 1e-3, clock.JUMP_S,
                                                        ATT_CONFIRM) == clock.CONFIRM_REBOOT:
@@ -123,8 +122,7 @@ class MavlinkSource:
                 # has been silent for imu_timeout_s (the session's reboot comes from the IMU clock when it streams)
                 svc.log("the autopilot's ATTITUDE time restarted: asking for the IMU stream again")
                 svc.request_streams(now)
-            for ev in events_from_msg(msg):
-                session.push(ev)
+            session.push_mavlink(msg)
 
     def reopen(self, err) -> None:
         """Report a lost autopilot link and try to open it again (at most twice a second; ``pump`` calls again

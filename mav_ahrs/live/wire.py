@@ -377,6 +377,7 @@ class WireReader:
         except Exception:  # pymavlink raises MAVError and friends on a packet it cannot unpack
             self.n.undecodable += 1
             return None
+        msg._timestamp = time.time()  # received now (as pymavlink's own readers stamp it): a GPS fix's date
         if target and sysid != target:
             self.n.other_system += 1  # a foreign heartbeat, decoded only to tell it apart
         return msg

@@ -82,6 +82,7 @@ class SimAutopilot:
         self.mag_idx = set(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist())
         self.last_mag = sim.mag_gauss[0]
         self._mag_iter = iter(sim.mag_gauss)
+        self.answer_params = True  # False: an autopilot that never answers PARAM_REQUEST_READ (--no-params)
         self.gnss = gnss_rows(sim)  # IMU index -> GNSS report, sent as GPS_RAW_INT (5 Hz, as ArduPilot streams it)
 
     # ------------------------------------------------------------------ helpers
@@ -122,7 +123,7 @@ class SimAutopilot:
                         else:
                             self.intervals.pop(IMU_IDS[name], None)
             self.stats.requests.append(("REQUEST_DATA_STREAM", msg.req_stream_id, msg.req_message_rate, True))
-        elif kind == "PARAM_REQUEST_READ":
+        elif kind == "PARAM_REQUEST_READ" and self.answer_params:
             name = param_name(msg) if msg.param_index < 0 else ("COMPASS_DEC" if msg.param_index == 0 else "")
             if name in self.params:
                 self._send(m.param_value_encode(name.encode(), self.params[name], self.ml.MAV_PARAM_TYPE_REAL32,
