@@ -13,7 +13,10 @@
 * **Floors and ceilings** (``condition``): every epoch the attitude variances stay in [``p_att_min``, ceilings
   of π²/4 for the tilt and π² for the heading], gyro bias and scale variances within [1e-14, the larger of P0
   and their bound²]; every 64 epochs a cross term is kept within the product of its standard deviations and a
-  Cholesky test runs: a P that is not positive definite is re-initialised from P0 (counted, ``p_repairs``).
+  Cholesky test runs: a P that is not positive definite is re-initialised from P0.  Counted as ``p_repairs``: an
+  attitude ceiling, a variance that was not positive, a clipped cross term, a P0 reset; not a floor, nor a bias or
+  scale variance capped at its prior (a well-observed bias sits on its floor, an unobservable scale factor at rest
+  on its ceiling, every epoch).
 * **Non-finite state** (``finite``): a NaN or inf in q, Ĝ_b, Ĝ_s or P re-initialises the filter from the sensors
   (a new alignment), is counted (``reinit``) and is never emitted: the epoch's status is ``ST_REINIT``.
 """
@@ -91,7 +94,9 @@ def condition(st, co):
                     P[i, j] *= f
                     P[j, i] *= f
             P[i, i] = nv
-            repaired = True
+            if v <= 0.0 or (i < 3 and v > hi):  # a repair, counted: an attitude ceiling, a variance not positive;
+                repaired = True  # a floor (a well-observed state) or a bias/scale ceiling at its prior (an
+                #                  unobservable one, a scale factor at rest) is business as usual
     st.n_epoch += 1.0
     if st.n_epoch >= CHOLESKY_EVERY:
         st.n_epoch = 0.0
