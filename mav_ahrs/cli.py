@@ -542,6 +542,7 @@ def cmd_fleet(args) -> int:
     from .fleet import EVENT_COLUMNS, RESULT_COLUMNS, expand_inputs, run_fleet, total_rms, write_summary, write_table
 
     params = load_params(args.params, args.set or ())
+    _check_window(args)
     for path, what in ((args.out, "--out"), (args.events, "--events")):
         if path and Path(path).suffix.lower() not in (".csv", ".parquet"):
             raise MavAhrsError(f"{what} {path}: give a .csv or .parquet file")
@@ -573,7 +574,8 @@ def cmd_fleet(args) -> int:
 
     try:
         rows, events = run_fleet(paths, params, jobs=args.jobs, scheduler=args.scheduler, progress=progress,
-                                 threshold_deg=args.threshold, min_event_s=args.min_event)
+                                 threshold_deg=args.threshold, min_event_s=args.min_event, start=args.start,
+                                 end=args.end, in_flight=args.in_flight)
     finally:
         if bar is not None:
             bar.close()
@@ -813,6 +815,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", default=None, help="params YAML or shipped name (default: params/default.yaml)")
     p.add_argument("--jobs", type=int, default=0, help="local processes (default: one per CPU)")
     p.add_argument("--scheduler", default=None, help="run on a Dask cluster: tcp://HOST:8786")
+    p.add_argument("--start", type=float, default=None, help="score from this log time, s (each log)")
+    p.add_argument("--end", type=float, default=None, help="score until this log time, s (each log)")
+    p.add_argument("--in-flight", dest="in_flight", action="store_true",
+                   help="score each log's flight only (first take-off to last landing; a log without flight "
+                        "phases is scored whole, and its row says so: score_window)")
     p.add_argument("--threshold", type=float, default=10.0, help="event threshold on any axis, deg (default 10)")
     p.add_argument("--min-event", dest="min_event", type=float, default=1.0,
                    help="shortest event, s (default 1)")

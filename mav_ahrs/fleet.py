@@ -34,7 +34,7 @@ RESULT_COLUMNS = (
     "mag_samples", "autopilot_rms_roll_deg", "autopilot_rms_pitch_deg", "autopilot_rms_yaw_deg",
     "ekf_vs_dcm_deg", "mag_disturbed_frac", "vibe_m_s2", "alias_frac", "gyro_bias_x_deg_s",
     "gyro_bias_y_deg_s", "gyro_bias_z_deg_s", "recoveries", "bounded", "gated", "rejected_samples", "reboots",
-    "corrupt_bytes", "events", "seconds",
+    "corrupt_bytes", "events", "score_window", "score_start_s", "score_end_s", "seconds",
 )
 EVENT_COLUMNS = ("log", "reference", "segment", "start_s", "end_s", "duration_s", "peak_deg", "peak_axis",
                  "rms_deg", "mav_ahrs_vs_truth_deg", "autopilot_vs_truth_deg", "wrong", "cause")
@@ -156,17 +156,35 @@ def _worst_rms(sc, t0: float, t1: float) -> float:
 
 
 def _read(path: Path):
-    from .io.can import CAN_LOG_SUFFIXES, read_can_log
+    from .io.can import read_can_log
+    from .io.formats import kind_of
     from .io.mavlog import read_log
 
-    if path.suffix.lower() in CAN_LOG_SUFFIXES:
-        return read_can_log(path)
-    return read_log(path)
+    kind, note = kind_of(path)  # what its bytes say it is, as replay reads it
+    log = read_can_log(path, kind=kind) if kind in ("log", "asc", "blf") else read_log(path, kind=kind)
+    if note:
+        log.notes.insert(0, note)
+    return log
+
+
+def score_window(log, start=None, end=None, in_flight: bool = False) -> tuple:
+    """(start, end, what) of a log's score: --start/--end, narrowed to the flight (first take-off to last landing)
+    with ``in_flight``; a log that says nothing of its flight is scored within start/end and says so."""
+    what = "whole" if start is None and end is None else "given"
+    if in_flight:
+        from .io.phases import clip
+
+        flight = clip(log.flight, start, end)
+        if flight:
+            return flight[0][0], flight[-1][1], "in flight"
+        what += " (no flight phases in the log)"
+    return start, end, what
 
 
 def evaluate_log(path, params, threshold_deg: float = 10.0, min_event_s: float = 1.0,
-                 merge_gap_s: float = 1.0) -> dict:
-    """One log -> {"row": {...}, "events": [...]}.  Never raises: a bad log gets a row with ``error``."""
+                 merge_gap_s: float = 1.0, start=None, end=None, in_flight: bool = False) -> dict:
+    """One log -> {"row": {...}, "events": [...]}.  Never raises: a bad log gets a row with ``error``.  The score
+    (and the events) cover ``score_window`` (recorded in the row)."""
     from .evaluate import score_reference_against
     from .pipeline import replay_log
 
@@ -177,7 +195,10 @@ def evaluate_log(path, params, threshold_deg: float = 10.0, min_event_s: float =
     events: list = []
     try:
         log = _read(path)
-        res = replay_log(log, params)
+        lo, hi, what = score_window(log, start, end, in_flight)
+        row.update(score_window=what, score_start_s=math.nan if lo is None else float(lo),
+                   score_end_s=math.nan if hi is None else float(hi))
+        res = replay_log(log, params, (lo, hi))
         b, st = res.batch, res.batch.stats
         seg = res.segment if res.segment is not None else np.zeros(log.n_imu, dtype=np.int64)
         dur, rate = _span(log.t_s, seg)

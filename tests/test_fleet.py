@@ -121,3 +121,18 @@ def test_fleet_on_a_dask_cluster(fleet_dir, tmp_path):
                     p.wait(10)
                 except subprocess.TimeoutExpired:
                     p.kill()
+
+
+def test_fleet_scores_a_window_and_records_which():
+    """--start/--end and --in-flight per log; the row says what was scored (a simulated log has no flight phases:
+    scored whole, and said)."""
+    from mav_ahrs.fleet import evaluate_log
+    from mav_ahrs.params import load_params
+
+    p = load_params("default")
+    r = evaluate_log(shared_log("copter33_log171.bin"), p, in_flight=True)["row"]
+    assert r["score_window"] == "in flight" and 80 < r["score_start_s"] < 90 and r["score_end_s"] > 200, r
+    r = evaluate_log(ROOT / "sitl_logs" / "stationary.bin", p, in_flight=True)["row"]
+    assert r["score_window"] == "whole (no flight phases in the log)" and not r["error"], r
+    r = evaluate_log(ROOT / "sitl_logs" / "stationary.bin", p, start=10.0, end=20.0)["row"]
+    assert r["score_window"] == "given" and r["score_start_s"] == 10.0 and 900 < r["n_reference"] < 1100, r  # 10 s
