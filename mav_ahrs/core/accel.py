@@ -12,6 +12,13 @@ from .guard import accel_mahalanobis2, accel_rejected
 from .kalman import scalar_update
 from .state import MODE_HIGH_ACC
 
+# option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)² (FilterState fields
+# this module owns; core/state.py collects them)
+STATE_FIELDS = [("nu2", "f8", 2), ("nu2_set", "f8")]
+# coefficients (Coefficients fields this module owns): option r_from_innovations: 0/1, the window's time
+# constant s, the ceiling (m/s²)²
+COEF_FIELDS = [("r_innov", "f8"), ("r_innov_tau", "f8"), ("r_innov_max", "f8")]
+
 
 @njit
 def innovation_r(st, co, rn0, re0):

@@ -10,6 +10,13 @@ from .noise import measure_rest_noise
 from .quat import euler_to_quat_into
 from .state import MODE_NON_ACC, ST_ALIGNED, ST_ALIGNING
 
+# the alignment's accumulators (FilterState fields this module owns; core/state.py collects them)
+STATE_FIELDS = [
+    ("al_n", "f8"), ("al_t0", "f8"), ("al_acc", "f8", 3), ("al_nmag", "f8"), ("al_gyr", "f8", 3),
+    ("al_gyr2", "f8", 3), ("al_acc2", "f8", 3),
+    ("al_mlast", "f8", 3),  # the window's latest magnetometer sample, gauss
+]
+
 STILL_REF_HZ = 100.0  # init.still_* and options.rest_* thresholds are per-sample values at this rate
 
 

@@ -5,6 +5,10 @@ from __future__ import annotations
 
 from ._jit import njit
 
+# IMU time of the last GNSS rejection, IMU gap, bad sample, s (FilterState fields this module owns;
+# core/state.py collects them)
+STATE_FIELDS = [("t_gnss_rej", "f8"), ("t_gap", "f8"), ("t_badsample", "f8")]
+
 CAUSE_WINDOW_S = 10.0  # an event this recent (IMU time) is a likely cause
 CAUSE_GAP = 1  # an IMU gap (a step longer than timing.max_dt_s)
 CAUSE_GNSS = 2  # GNSS rejected: a pair gated, a receiver that reports a poor speed accuracy, GNSS distrusted

@@ -30,6 +30,13 @@ from .kalman import W_B, W_C
 from .predict import add_process_noise, quat_rotate_body
 from .quat import quat_to_dcm_into
 
+# re-initialisations after a non-finite state, P repairs, epochs since the last full check (FilterState fields
+# this module owns; core/state.py collects them)
+STATE_FIELDS = [("n_reinit", "f8"), ("n_p_repair", "f8"), ("n_epoch", "f8")]
+# coefficients (Coefficients fields this module owns): the random walk of the unknown rate over an IMU gap
+# (rad/s/√s); the attitude variance floor and the tilt and heading ceilings (rad²)
+COEF_FIELDS = [("gap_rate_walk", "f8"), ("p_att_min", "f8"), ("p_tilt_max", "f8"), ("p_head_max", "f8")]
+
 P_GB_MIN = 1e-14  # (rad/s)²: a bias variance floor (1e-7 rad/s, far below any gyro's instability)
 P_GS_MIN = 1e-14
 CHOLESKY_EVERY = 64  # epochs between positive-definiteness tests

@@ -28,6 +28,23 @@ from ._jit import njit
 from .kalman import att_form, scalar_update2
 from .state import RING_DT_S, RING_N
 
+# option gnss_accel (FilterState fields this module owns; core/state.py collects them): ∫ C_b^{nc} f^b dt (m/s,
+# in n_c), its ring, the pending and previous GNSS velocity; trust in GNSS (windowed d² of the pairs, rejected
+# since), counters
+STATE_FIELDS = [
+    ("vcum", "f8", 3), ("ring_head", "f8"), ("ring_count", "f8"), ("ring_t_last", "f8"), ("ring", "f8", (RING_N, 4)),
+    ("n_gnss", "f8"), ("skip_gnss", "f8"), ("n_gnss_upd", "f8"), ("gnss_pend", "f8"), ("gnss_t", "f8"),
+    ("gnss_v", "f8", 3), ("gnss_have_prev", "f8"), ("gnss_t_prev", "f8"), ("gnss_v_prev", "f8", 3),
+    ("gnss_t_used", "f8"),  # IMU time of the last GNSS-compensated update, s
+    ("gnss_nis", "f8"), ("gnss_bad", "f8"), ("gnss_bad_t0", "f8"), ("n_gnss_rej", "f8"), ("n_gnss_distrust", "f8"),
+    ("gnss_streak", "f8"),  # pairs rejected in a row
+    ("gnss_sacc", "f8"),  # the receiver's speed accuracy of the pending sample, m/s
+]
+# coefficients (Coefficients fields this module owns): 0/1, latency s, R (m/s²)², timeout s, longest pair s; the
+# d² window s, its ceiling per dof, the time to resume s, the largest usable speed accuracy m/s
+COEF_FIELDS = [("gnss", "f8"), ("gnss_lag", "f8"), ("gnss_r", "f8"), ("gnss_timeout", "f8"), ("gnss_max_dt", "f8"),
+               ("gnss_nis_tau", "f8"), ("gnss_nis_max", "f8"), ("gnss_resume_s", "f8"), ("gnss_sacc_max", "f8")]
+
 GNSS_MAX_ACC_M_S2 = 60.0  # horizontal acceleration between two GNSS velocities beyond which the pair is not physics
 # (6 g; a multirotor manages < 3 g, an aerobatic aircraft 9 g only briefly): a damaged sample, never used
 

@@ -25,6 +25,14 @@ from .covariance import clip_state
 from .predict import quat_rotate_nav
 from .quat import euler_to_quat_into
 
+# time without an accepted δf pair / heading row (s), recoveries, epochs with a bounded Ĝ_b or Ĝ_s (FilterState
+# fields this module owns; core/state.py collects them)
+STATE_FIELDS = [("acc_rej_t", "f8"), ("head_rej_t", "f8"), ("n_recover", "f8"), ("n_bounded", "f8")]
+# coefficients (Coefficients fields this module owns): innovation gates, σ (0 = off); recovery after this long
+# rejected (s, 0 = off); bounds of Ĝ_b (rad/s) and Ĝ_s (0 = none)
+COEF_FIELDS = [("acc_gate", "f8"), ("head_gate", "f8"), ("gnss_gate", "f8"), ("recovery_s", "f8"),
+               ("gb_max", "f8"), ("gs_max", "f8")]
+
 
 @njit
 def accel_mahalanobis2(st, co, x, zn, ze):

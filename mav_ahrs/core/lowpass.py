@@ -4,6 +4,13 @@ from __future__ import annotations
 
 from ._jit import njit
 
+# option acc_lowpass_s: low-passed C f^b in n_c, m/s² (FilterState fields this module owns; core/state.py
+# collects them)
+STATE_FIELDS = [("alp", "f8", 3), ("alp_set", "f8")]
+# coefficients (Coefficients fields this module owns): time constant, s (0 = off); 1: α from the low-passed
+# force (option alpha_lowpass)
+COEF_FIELDS = [("acc_lp", "f8"), ("alpha_lp", "f8")]
+
 
 @njit
 def lowpass_residual(st, co, fn, fe, fd):

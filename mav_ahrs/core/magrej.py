@@ -6,6 +6,18 @@ import math
 
 from ._jit import njit
 
+# option mag_reject (FilterState fields this module owns; core/state.py collects them)
+STATE_FIELDS = [
+    ("mag_ref_norm", "f8"), ("mag_ref_dip", "f8"), ("mag_dist", "f8"), ("mag_dist_t0", "f8"), ("n_mag_rej", "f8"),
+    ("mag_cand", "f8", 2), ("mag_cand_n", "f8"),  # candidate new field: mean norm (gauss) and dip (rad), samples
+    ("mag_ok_t0", "f8"),  # start of the undisturbed stretch after a disturbance, s (nan: disturbed now)
+    ("mag_ref0_norm", "f8"), ("mag_ref0_dip", "f8"), ("mag_soft_var", "f8"), ("n_mag_soft", "f8"),  # the first
+    #   field; the epoch's extra heading variance (rad²); samples used de-weighted
+]
+# coefficients (Coefficients fields this module owns): 0/1, 1, rad, s; the soft limit, rad (0 = off)
+COEF_FIELDS = [("mag_reject", "f8"), ("mag_norm_thr", "f8"), ("mag_dip_thr", "f8"), ("mag_new_field", "f8"),
+               ("mag_soft_max", "f8")]
+
 MAG_SETTLE_S = 1.0  # s within tolerance after a disturbance before the heading row is used again
 MAG_STEADY_S = 2.0  # option mag_soft: a shifted field steady this long is used, de-weighted
 

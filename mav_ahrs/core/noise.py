@@ -17,6 +17,16 @@ import math
 
 from ._jit import njit
 
+# option noise_from_rest (FilterState fields this module owns; core/state.py collects them)
+STATE_FIELDS = [
+    ("noise_measured", "f8"),  # 1 once measured
+    ("arw_meas", "f8"), ("acc_std_meas", "f8", 3),  # the measured values (rad/s/√Hz, m/s²), within the bounds
+]
+# coefficients (Coefficients fields this module owns): 0/1, bounds of the measured noise: rad/s/√Hz (min, max),
+# m/s² (min, max)
+COEF_FIELDS = [("noise_from_rest", "f8"), ("arw_min", "f8"), ("arw_max", "f8"), ("acc_std_min", "f8"),
+               ("acc_std_max", "f8")]
+
 
 @njit
 def use_params_noise(st, co):

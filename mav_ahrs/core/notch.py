@@ -26,6 +26,17 @@ import math
 
 from ._jit import njit
 
+# the ring of raw rates, the bins' power (scratch), each axis's notch (Hz, 0 = none), its biquad; the Hann window
+# and the windowed axis (scratch) (FilterState fields this module owns; core/state.py collects them)
+STATE_FIELDS = [
+    ("nt_ring", "f8", (128, 3)), ("nt_head", "f8"), ("nt_count", "f8"), ("nt_since", "f8"), ("nt_pow", "f8", 64),
+    ("nt_f", "f8", 3), ("nt_coef", "f8", (3, 5)), ("nt_mem", "f8", (3, 4)), ("n_notch", "f8"),
+    ("nt_win", "f8", 128), ("nt_x", "f8", 128),
+]
+# coefficients (Coefficients fields this module owns): a line this many times the median bin (0 = off); the
+# highest rate it acts at, Hz
+COEF_FIELDS = [("notch_ratio", "f8"), ("notch_max_rate", "f8")]
+
 NOTCH_N = 128  # ring of raw rates per axis (5 s at 25 Hz)
 NOTCH_HOP = 32  # samples between evaluations
 NOTCH_FMIN_HZ = 2.0  # below this a line is motion (a multirotor's attitude loop, a pendulum)

@@ -20,6 +20,14 @@ import math
 from ._jit import njit
 from .state import MODE_HIGH_ACC
 
+# option r_reference_rate_hz (FilterState fields this module owns; core/state.py collects them)
+STATE_FIELDS = [
+    ("t_mag_prev", "f8"),  # IMU time of the previous heading epoch, s (nan = none yet)
+]
+# coefficients (Coefficients fields this module owns): 1 / the reference rate, s (0 = off: R per sample, the
+# paper)
+COEF_FIELDS = [("r_ref_dt", "f8")]
+
 # ArduPilot's EKF fuses the compass at a nominal 10 Hz (NavEKF2/3_core::readMagData: "do not accept new compass data
 # faster than 14Hz (nominal rate is 10Hz)"): its magnetometer noise is a per-sample value at that rate
 EKF_MAG_INTERVAL_S = 0.1

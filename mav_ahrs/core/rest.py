@@ -7,6 +7,14 @@ from ._jit import njit
 from .align import still_scale
 from .kalman import scalar_update
 
+# option rest_bias (FilterState fields this module owns; core/state.py collects them)
+STATE_FIELDS = [
+    ("rest_t0", "f8"), ("rest", "f8"), ("n_rest_upd", "f8"),
+    ("f_ref", "f8"),  # |f| at rest, m/s²: the still alignment window's, else g
+]
+# coefficients (Coefficients fields this module owns): 0/1, rad/s, m/s², s, (rad/s)²
+COEF_FIELDS = [("rest_bias", "f8"), ("rest_gyr", "f8"), ("rest_acc", "f8"), ("rest_time", "f8"), ("rest_r", "f8")]
+
 
 @njit
 def rest_update(st, co, x, dyn):

@@ -17,6 +17,16 @@ import math
 
 from ._jit import njit
 
+# the last accepted raw sample and a held suspect (FilterState fields this module owns; core/state.py collects
+# them)
+STATE_FIELDS = [
+    ("raw_g", "f8", 3), ("raw_a", "f8", 3), ("have_raw", "f8"), ("sp_hold", "f8"), ("sp_t", "f8"), ("sp_g", "f8", 3),
+    ("sp_a", "f8", 3), ("skip_spike", "f8"),
+]
+# coefficients (Coefficients fields this module owns): a jump this large and straight back is a spike (rad/s,
+# m/s²; 0 = off)
+COEF_FIELDS = [("spike_gyr", "f8"), ("spike_acc", "f8")]
+
 
 @njit
 def _dist(x0, x1, x2, ref):

@@ -2,9 +2,10 @@
 
 numba compiles record (structured) types, so the hot path reads ``st.P``, ``st.alpha`` or ``co.th_acc`` instead
 of hand-numbered indices.  ``FilterState`` holds *all* mutable filter state (vqf's state object) and the work
-space; ``Coefficients`` the values derived once from ``Params`` (``params.derive_coefficients``).  Each concept
-lists its own fields next to its code's name; a new option adds its fields here and nowhere else.
-Counters are float64 like everything else (the record is one flat block of doubles).
+space; ``Coefficients`` the values derived once from ``Params`` (``params.derive_coefficients``).  The record is
+grouped by concern: the core filter's fields here (``CORE_FIELDS``), each option's in its own module
+(``STATE_FIELDS`` beside its code, collected in ``OWNERS`` order).  Counters and flags are float64 like everything
+else (the record is one flat block of doubles, which numba compiles as one record type).
 """
 from __future__ import annotations
 
@@ -42,75 +43,65 @@ RING_DT_S = 0.01
 N_WORK = 13  # rows of the work space (see akf.W_*)
 
 _F = "f8"
-STATE_FIELDS = [
+# The core filter's own state.  Each option's state is declared in its own module (``STATE_FIELDS`` there, beside the
+# code that uses it) and collected below, in ``OWNERS`` order: adding an option touches its module, its params
+# section (params.py: the dataclass and ``derive_coefficients``) and the one line in akf.py that calls it.
+CORE_FIELDS = [
     # attitude and the error-state filter (eq. 9): q_nb of the IMU board, P, Ĝ_b (rad/s), Ĝ_s
     ("q", _F, 4), ("P", _F, (9, 9)), ("gb", _F, 3), ("gs", _F, 3),
-    ("work", _F, (N_WORK, 9)),  # scratch of the hot path (no allocation): not state, reset needs nothing
     # time and the epoch's outputs
     ("aligned", _F), ("have_t", _F), ("t_last", _F),  # time of the last accepted IMU sample, s
     ("dt_last", _F),  # the last IMU step (capped at max_dt_s; after a gap the last normal one), s
     ("dt_nom", _F),  # the last normal IMU step, s
     ("alpha", _F), ("mode", _F),  # dynamic scalar α (m/s²) and adaptive mode of the epoch
     ("R", _F, 3),  # R diagonal (δf_N, δf_E, δψ) used at the last epoch
+    ("head_res", _F),  # last heading residual δψ, rad (eq. 18)
+    ("w", _F, 3),  # last corrected body rate, rad/s
+    ("nis_acc", _F), ("nis_dof", _F),  # the epoch's innovations: Σ d² and its degrees of freedom (the NIS)
     # the sensor noise in use (noise.py): the params' values, or measured at rest (option noise_from_rest)
     ("arw2", _F),  # gyro angle random walk², rad²/s (Q_a, eq. 22)
     ("sa2", _F, 3),  # accelerometer variance per body axis, (m/s²)² (eq. 24)
     ("alpha0", _F),  # non-acceleration bound √(σx²+σy²+σz²), m/s² (§3.3.2)
-    ("noise_measured", _F),  # 1 once measured
-    ("arw_meas", _F), ("acc_std_meas", _F, 3),  # the measured values (rad/s/√Hz, m/s²), within the bounds
-    # option r_from_innovations (accel.py): exponentially windowed mean of the δf innovations², (m/s²)²
-    ("nu2", _F, 2), ("nu2_set", _F),
-    ("head_res", _F),  # last heading residual δψ, rad (eq. 18)
-    ("t_mag_prev", _F),  # option r_reference_rate_hz: IMU time of the previous heading epoch, s (nan = none yet)
-    ("w", _F, 3),  # last corrected body rate, rad/s
     # the magnetometer sample waiting for the next IMU epoch (gauss)
     ("mag_pending", _F), ("mag", _F, 3),
     # counters
     ("n_imu", _F), ("n_mag", _F), ("skip_nonfinite", _F), ("skip_saturated", _F), ("skip_time", _F),
     ("skip_mag", _F), ("imu_gaps", _F), ("n_head_upd", _F), ("n_gated", _F),
-    # guard.py: time without an accepted δf pair / heading row (s), recoveries, epochs with a bounded Ĝ_b or Ĝ_s
-    ("acc_rej_t", _F), ("head_rej_t", _F), ("n_recover", _F), ("n_bounded", _F),
-    # alignment accumulators (align.py)
-    ("al_n", _F), ("al_t0", _F), ("al_acc", _F, 3), ("al_nmag", _F), ("al_gyr", _F, 3),
-    ("al_gyr2", _F, 3), ("al_acc2", _F, 3),
-    ("al_mlast", _F, 3),  # the window's latest magnetometer sample, gauss
-    # option rest_bias (rest.py)
-    ("rest_t0", _F), ("rest", _F), ("n_rest_upd", _F),
-    ("f_ref", _F),  # |f| at rest, m/s²: the still alignment window's, else g
-    # option mag_reject (magrej.py)
-    ("mag_ref_norm", _F), ("mag_ref_dip", _F), ("mag_dist", _F), ("mag_dist_t0", _F), ("n_mag_rej", _F),
-    ("mag_cand", _F, 2), ("mag_cand_n", _F),  # candidate new field: mean norm (gauss) and dip (rad), samples
-    ("mag_ok_t0", _F),  # start of the undisturbed stretch after a disturbance, s (nan: disturbed now)
-    ("mag_ref0_norm", _F), ("mag_ref0_dip", _F), ("mag_soft_var", _F), ("n_mag_soft", _F),  # the first field;
-    #   the epoch's extra heading variance (rad²); samples used de-weighted
-    # option acc_lowpass_s (lowpass.py): low-passed C f^b in n_c, m/s²
-    ("alp", _F, 3), ("alp_set", _F),
-    # option gnss_accel (gnss.py): ∫ C_b^{nc} f^b dt (m/s, in n_c), its ring, the pending and previous GNSS velocity
-    ("vcum", _F, 3), ("ring_head", _F), ("ring_count", _F), ("ring_t_last", _F), ("ring", _F, (RING_N, 4)),
-    ("n_gnss", _F), ("skip_gnss", _F), ("n_gnss_upd", _F), ("gnss_pend", _F), ("gnss_t", _F), ("gnss_v", _F, 3),
-    ("gnss_have_prev", _F), ("gnss_t_prev", _F), ("gnss_v_prev", _F, 3),
-    ("gnss_t_used", _F),  # IMU time of the last GNSS-compensated update, s
-    # gnss.py: trust in GNSS (windowed d² of the pairs, rejected since), counters
-    ("gnss_nis", _F), ("gnss_bad", _F), ("gnss_bad_t0", _F), ("n_gnss_rej", _F), ("n_gnss_distrust", _F),
-    ("gnss_streak", _F),  # pairs rejected in a row
-    ("gnss_sacc", _F),  # the receiver's speed accuracy of the pending sample, m/s
-    # the epoch's innovations: Σ d² and its degrees of freedom (sim/consistency.py's NIS)
-    ("nis_acc", _F), ("nis_dof", _F),
-    # covariance.py: re-initialisations after a non-finite state, P repairs (floors, ceilings, not PD)
-    ("n_reinit", _F), ("n_p_repair", _F), ("n_epoch", _F),
-    # what the pilot is told (estimator.likely_cause): IMU time of the last GNSS rejection, IMU gap, bad sample, s
-    ("t_gnss_rej", _F), ("t_gap", _F), ("t_badsample", _F),
-    # spike.py: the last accepted raw sample and a held suspect
-    ("raw_g", _F, 3), ("raw_a", _F, 3), ("have_raw", _F), ("sp_hold", _F), ("sp_t", _F), ("sp_g", _F, 3),
-    ("sp_a", _F, 3), ("skip_spike", _F),
-    # notch.py: the ring of raw rates, the bins' power (scratch), each axis's notch (Hz, 0 = none), its biquad
-    ("nt_ring", _F, (128, 3)), ("nt_head", _F), ("nt_count", _F), ("nt_since", _F), ("nt_pow", _F, 64),
-    ("nt_f", _F, 3), ("nt_coef", _F, (3, 5)), ("nt_mem", _F, (3, 4)), ("n_notch", _F),
-    ("nt_win", _F, 128), ("nt_x", _F, 128),  # the Hann window; the windowed axis (scratch)
+    # scratch of the hot path (no allocation): not state, reset needs nothing
+    ("work", _F, (N_WORK, 9)),
 ]
-STATE_DTYPE = np.dtype(STATE_FIELDS, align=True)
+# the modules that own a part of the record (each its ``STATE_FIELDS``)
+OWNERS = ("align", "noise", "accel", "ratescale", "guard", "rest", "magrej", "lowpass", "gnss", "covariance",
+          "cause", "spike", "notch")
 
-COEF_FIELDS = [
+
+def _collect_state() -> tuple[list, np.dtype]:
+    import importlib
+
+    fields = list(CORE_FIELDS)
+    for name in OWNERS:
+        fields += importlib.import_module(f"{__package__}.{name}").STATE_FIELDS
+    names = [f[0] for f in fields]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:  # pragma: no cover - a programming error, caught by any test
+        raise RuntimeError(f"core/state.py: FilterState fields declared twice: {', '.join(dup)}")
+    return fields, np.dtype(fields, align=True)
+
+
+def __getattr__(name):
+    """``STATE_FIELDS`` / ``STATE_DTYPE`` and ``COEF_FIELDS`` / ``COEF_DTYPE``: collected from the owning modules on
+    first use (they import this module for its constants, so it cannot import them while it loads)."""
+    if name in ("STATE_FIELDS", "STATE_DTYPE"):
+        fields, dtype = _collect_state()
+        globals().update(STATE_FIELDS=fields, STATE_DTYPE=dtype)
+        return globals()[name]
+    if name in ("COEF_FIELDS", "COEF_DTYPE"):
+        fields, dtype = _collect_coef()
+        globals().update(COEF_FIELDS=fields, COEF_DTYPE=dtype)
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+CORE_COEF_FIELDS = [  # the core filter's coefficients; each option's are in its module (``COEF_FIELDS``)
     ("g", _F),  # gravity, m/s² (eqs. 1, 17, 25)
     ("strategy", _F),  # STRAT_*
     # process noise Q (eq. 22)
@@ -140,40 +131,19 @@ COEF_FIELDS = [
     ("head_tilt", _F),  # tilt that levels the field: 0 accelerometer (eq. 2), 1 the filter's attitude
     ("head_hi", _F),  # option heading_in_high_acc: 1 = the heading row stays on in high-acc mode (adaptive.py)
     ("head_rate", _F),  # option heading_rate_aware: 1 = the heading R scales with the magnetometer interval
-    # innovation gates, σ (0 = off)
-    ("acc_gate", _F), ("head_gate", _F), ("gnss_gate", _F),
-    # guard.py: recovery after this long rejected (s, 0 = off); bounds of Ĝ_b (rad/s) and Ĝ_s (0 = none)
-    ("recovery_s", _F), ("gb_max", _F), ("gs_max", _F),
-    # option rest_bias
-    ("rest_bias", _F), ("rest_gyr", _F), ("rest_acc", _F), ("rest_time", _F), ("rest_r", _F),  # 0/1, rad/s,
-    #                                                           m/s², s, (rad/s)²
-    # option mag_reject
-    ("mag_reject", _F), ("mag_norm_thr", _F), ("mag_dip_thr", _F), ("mag_new_field", _F),  # 0/1, 1, rad, s
-    ("mag_soft_max", _F),  # rad (0 = off)
-    # option acc_lowpass_s
-    ("acc_lp", _F),  # time constant, s (0 = off)
-    ("alpha_lp", _F),  # 1: α from the low-passed force (option alpha_lowpass)
-    # option noise_from_rest: bounds of the measured noise
-    ("noise_from_rest", _F), ("arw_min", _F), ("arw_max", _F), ("acc_std_min", _F), ("acc_std_max", _F),  # 0/1,
-    #                                                                    rad/s/√Hz, rad/s/√Hz, m/s², m/s²
-    # option r_from_innovations
-    ("r_innov", _F), ("r_innov_tau", _F), ("r_innov_max", _F),  # 0/1, window time constant s, ceiling (m/s²)²
-    # option r_reference_rate_hz (ratescale.py)
-    ("r_ref_dt", _F),  # 1 / reference rate, s (0 = off: R per sample, the paper)
-    # option gnss_accel
-    ("gnss", _F), ("gnss_lag", _F), ("gnss_r", _F), ("gnss_timeout", _F), ("gnss_max_dt", _F),  # 0/1, s,
-    #                                                                              (m/s²)², s, s
-    ("gnss_nis_tau", _F), ("gnss_nis_max", _F), ("gnss_resume_s", _F), ("gnss_sacc_max", _F),  # s, d²/dof, s, m/s
-    # heading row: 1 = it may correct the tilt too (full gain); 0 = the tilt is a consider state (Schmidt)
-    ("head_tilt_upd", _F),
-    # covariance.py: the random walk of the unknown rate over an IMU gap (rad/s/√s); variance floors and ceilings
-    ("gap_rate_walk", _F), ("p_att_min", _F), ("p_tilt_max", _F), ("p_head_max", _F),  # rad/s, rad², rad², rad²
-    # spike.py: a jump this large and straight back is a spike (0 = off)
-    ("spike_gyr", _F), ("spike_acc", _F),  # rad/s, m/s²
+    ("head_tilt_upd", _F),  # 1 = the heading row may correct the tilt too; 0 = the tilt is a consider state
     ("rot_noise", _F),  # predict.py: 1σ of each step's rotation as a fraction of it
-    ("notch_ratio", _F), ("notch_max_rate", _F),  # notch.py: a line this many times the median bin (0 = off); Hz
 ]
-COEF_DTYPE = np.dtype(COEF_FIELDS, align=True)
+
+
+def _collect_coef() -> tuple[list, np.dtype]:
+    import importlib
+
+    fields = list(CORE_COEF_FIELDS)
+    for name in OWNERS:
+        fields += getattr(importlib.import_module(f"{__package__}.{name}"), "COEF_FIELDS", [])
+    return fields, np.dtype(fields, align=True)
+
 
 # ---- batch output columns (one row per IMU sample) ----
 I_STATUS = 0
@@ -191,8 +161,8 @@ N_INFO = 22
 
 def new_state() -> np.recarray:
     """A zeroed FilterState (a 1-element record array; the kernel works on ``state[0]``)."""
-    return np.zeros(1, dtype=STATE_DTYPE).view(np.recarray)
+    return np.zeros(1, dtype=__getattr__("STATE_DTYPE")).view(np.recarray)
 
 
 def new_coefficients() -> np.recarray:
-    return np.zeros(1, dtype=COEF_DTYPE).view(np.recarray)
+    return np.zeros(1, dtype=__getattr__("COEF_DTYPE")).view(np.recarray)
