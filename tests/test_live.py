@@ -316,19 +316,19 @@ def test_signing(tmp_path):
 
     key = hashlib.sha256(b"mav-ahrs test").digest()
     # unsigned autopilot, signing service: every message refused, nothing estimated
-    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=4.0, seed=9,
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=6.0, seed=9,
                                  run_args=("--signing-passphrase", "mav-ahrs test", "--heartbeat-timeout", 0),
                                  listen=False, wait_gcs=False)  # the service must not answer it
     assert rc == 0, err
     summary = out.strip().splitlines()[-1]
     assert " 0 IMU samples" in summary and int(summary.split(" unsigned rejected")[0].split()[-1]) > 50
     # ... unless allowed
-    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=4.0, seed=9,
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=6.0, seed=9,
                                  run_args=("--signing-passphrase", "mav-ahrs test", "--allow-unsigned"), key=key)
     assert rc == 0, err
     assert len(lis.of("ATTITUDE_QUATERNION")) > 100
     # signed autopilot: accepted; the listener with the key verifies the service's signatures
-    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=4.0, seed=9,
+    rc, out, err, lis = run_pair(tmp_path, scenario="stationary", duration=12, speed=6.0, seed=9,
                                  ap_args=("--signing-passphrase", "mav-ahrs test"),
                                  run_args=("--signing-passphrase", "mav-ahrs test"), key=key)
     assert rc == 0, err

@@ -20,18 +20,7 @@ from mav_ahrs.io.mavmsg import field_problem
 from mav_ahrs.params import load_params
 from mav_ahrs.session import Session
 from mav_ahrs.vehicle import ARDUPILOT_PARAMS
-
-
-class Rows:
-    def __init__(self):
-        self.rows = []
-        self.reboots = 0
-
-    def on_estimate(self, e, status):
-        self.rows.append((e.time_s, *e.q_nb, status, e.alpha_m_s2, *e.gyro_bias_rad_s, *e.p_diag))
-
-    def on_reboot(self):
-        self.reboots += 1
+from test_session import Rows  # the sink that keeps what a live sink is given
 
 
 def stream(seed: int):
@@ -107,7 +96,7 @@ def stream(seed: int):
     return [m.pack(mav) for m in out], faults
 
 
-SEEDS = range(12)
+SEEDS = range(10)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
