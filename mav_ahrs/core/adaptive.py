@@ -1,9 +1,12 @@
-"""Adaptive R (§3.3.2): the dynamic scalar α, the modes and R of eqs. 23–27, and the three strategies."""
+"""Adaptive R (§3.3.2): the dynamic scalar α, the modes and R of eqs. 23–27, and the three strategies.  The one place
+the epoch's measurement noise is made (``adaptive_r`` for all three rows, ``heading_variance`` for the heading row's
+per-sample compass part); the GNSS rows' own R is ``gnss.py``'s."""
 from __future__ import annotations
 
 import math
 
 from ._jit import njit
+from .ratescale import EKF_MAG_INTERVAL_S
 from .state import MODE_HIGH_ACC, MODE_LOW_ACC, MODE_NON_ACC, STRAT_LIWANG2013, STRAT_MUNGUIA2011, STRAT_WANG2004
 
 
@@ -27,9 +30,12 @@ def accel_variance_nav(C, sa2):
 
 
 @njit
-def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
+def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out, acc_scale=1.0):
     """R diagonal (δf_N, δf_E, δψ) into ``out`` and the mode for the dynamic scalar α (§3.3.2), with ``alpha0`` the
-    non-acceleration bound √(σx²+σy²+σz²).  Returns the mode.
+    non-acceleration bound √(σx²+σy²+σz²).  Returns the mode.  This is where the epoch's R is made, once: the δf
+    rows are then multiplied by ``acc_scale`` (option ``r_reference_rate_hz``: Δt_ref / Δt, ``ratescale.py``) unless
+    eq. 27's Th_L holds them off; the heading row's compass part is ``rpsi0`` (0 when the compass σ comes from a
+    magnetometer noise in gauss: ``heading_variance`` adds it from the sample's own field).
 
     liwang2013 (AKF_III): α ≤ √(σx²+σy²+σz²): R of eqs. 23–24; ≤ Th_acc: eq. 26 (+kα², +kα², +k(α/g)²);
       above: eq. 27, R = Th_L I (gain ≈ 0, stand-alone SINS); with option ``heading_in_high_acc`` and
@@ -71,4 +77,24 @@ def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out):
         out[1] = re0 + a2
         if alpha > alpha0:
             mode = MODE_LOW_ACC
+    if mode != MODE_HIGH_ACC:  # per-sample σ's at the reference rate (ratescale.py); Th_L is not scaled
+        out[0] *= acc_scale
+        out[1] *= acc_scale
     return mode
+
+
+@njit
+def heading_variance(st, co, h_horiz, dt_mag):
+    """The heading row's R for this epoch, from ``adaptive_r``'s R[2] (eq. 23, or 26; eq. 27's Th_L keeps the row
+    off): with a magnetometer noise σ in gauss (``compass_noise_gauss``, the autopilot's EKF) its compass part is
+    σ_ψ² = atan(σ / |H_h|)² (``h_horiz`` = |H_h|, gauss) per sample at the EKF's nominal 10 Hz, × 0.1 s / Δt_mag;
+    else with ``heading_rate_aware`` all of it × Δt_ref / Δt_mag (``ratescale.py``)."""
+    r = st.R[2]
+    if r >= co.th_l:
+        return r
+    if co.mag_noise > 0.0:  # σ in gauss: the heading σ on this sample's horizontal field (R[2] has no compass part)
+        sp = math.atan(co.mag_noise / h_horiz)
+        return r + sp * sp * (EKF_MAG_INTERVAL_S / dt_mag)
+    if co.head_rate != 0.0 and co.r_ref_dt > 0.0:  # per sample at the reference rate
+        return r * (co.r_ref_dt / dt_mag)
+    return r

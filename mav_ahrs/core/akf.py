@@ -35,7 +35,7 @@ from .noise import use_params_noise
 from .predict import predict, quat_rotate_nav
 from .quat import quat_to_dcm_into
 from .guard import bound_states
-from .ratescale import mag_interval, scale_accel_r
+from .ratescale import mag_interval
 from .rest import rest_update
 from .cause import cause_bits
 from .covariance import condition, finite, gap_step
@@ -122,12 +122,12 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     rn0, re0 = accel_variance_nav(C, st.sa2)  # eq. 24
     if co.r_innov != 0.0:
         rn0, re0 = innovation_r(st, co, rn0, re0)
-    st.mode = adaptive_r(alpha, rn0, re0, co.spsi2, st.alpha0, co, st.R)  # eqs. 23, 26, 27
+    acc_scale = co.r_ref_dt / st.dt_last if co.r_ref_dt > 0.0 and st.dt_last > 0.0 else 1.0  # ratescale.py
+    rpsi0 = 0.0 if co.mag_noise > 0.0 else co.spsi2  # a σ in gauss: heading_variance adds the compass part
+    st.mode = adaptive_r(alpha, rn0, re0, rpsi0, st.alpha0, co, st.R, acc_scale)  # eqs. 23, 26, 27: R, once
     st.alpha = alpha
     st.nis_acc = 0.0
     st.nis_dof = 0.0
-    if co.r_ref_dt > 0.0:
-        scale_accel_r(st, co)
 
     x = st.work[W_X]
     for i in range(9):

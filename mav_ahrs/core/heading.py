@@ -8,7 +8,7 @@ from .compass import accel_tilt, level_field
 from .guard import heading_gated
 from .kalman import att_form, scalar_update, scalar_update_att
 from .magrej import magnetic_disturbance
-from .ratescale import heading_r
+from .adaptive import heading_variance
 
 
 @njit
@@ -64,7 +64,7 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     psi_hat = math.atan2(C[1, 0], C[0, 0])
     dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
     st.head_res = dpsi
-    r_psi = heading_r(st, co, h_horiz, dt_mag)
+    r_psi = heading_variance(st, co, h_horiz, dt_mag)
     if co.mag_reject != 0.0:
         r_psi += st.mag_soft_var  # a steady field shift's possible heading error (magrej.py, mag_soft_max_deg)
     P = st.P
