@@ -14,8 +14,8 @@ calls ``run_log`` on a log in memory, the batch fast path over the same rules.  
   and PX4 restart their IMU clock with it, and a replay has no ATTITUDE events to apply it to.)
 * **one clock for every rule**: the gate's timeout, the clock rule and GNSS stamping run on the sample clock (the
   IMU time passed to ``push``), live as in replay; wall-clock time never enters the session.
-* **GNSS stamping**: a GNSS velocity without an IMU-clock time gets the time of the latest IMU sample of the current
-  segment (none yet: dropped and counted).
+* **GNSS stamping**: a GNSS velocity without an IMU-clock time gets the time of the latest IMU sample that arrived
+  (the log readers' rule; none yet: dropped and counted).
 
 Sinks read only the public ``Estimate`` (the vehicle's attitude, trim applied): ``sink.on_estimate(e, status)``
 for every accepted IMU sample and ``sink.on_reboot()``.
@@ -30,6 +30,7 @@ import numpy as np
 from . import clock
 from .core import state as L
 from .estimator import BatchResult, Estimator
+from .io.mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
 from .params import Params
 from .samples import AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValue, Reboot, SensorLog
 from .vehicle import ARDUPILOT_PARAMS, VehicleSettings
@@ -65,7 +66,6 @@ class Session:
         self.gate_open = not self.expect
         self.deadline: float | None = None
         self.pending: list = []  # samples held while the gate is shut
-        self.last_imu_t: float | None = None  # latest IMU time used, in the current segment
         self.latest_imu_t: float | None = None  # latest finite IMU time that arrived (GNSS stamps: the readers' rule)
         self._clk = clock.new_state()  # the clock rule (``clock``) on the IMU time stamps
         self._run: list = []  # events held while the clock rule decides on a run of IMU time stamps
@@ -174,8 +174,6 @@ class Session:
         """One MAVLink message of the followed autopilot (after the link's own checks): an IMU message's sample on
         its own clock, else the message's events (``io.mavmsg``).  The live source calls this; a replay of the
         recording reads the same messages into the same events (``tests/test_live_equals_replay.py``)."""
-        from .io.mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
-
         if msg.get_type() in IMU_MESSAGES:
             smp = imu_sample_from_msg(msg)
             self.push(smp, smp.t_s)
@@ -187,8 +185,6 @@ class Session:
         if drop:
             self.n.clock_dropped += 1
             ev = ImuSample(math.nan, ev.gyr_rad_s, ev.acc_m_s2, ev.mag_gauss)
-        elif math.isfinite(ev.t_s):
-            self.last_imu_t = ev.t_s
         self._hold_or_feed(ev)
 
     def _dispatch(self, ev, drop: bool = False) -> None:
@@ -241,7 +237,6 @@ class Session:
         if not self.gate_open:
             self._open(timed_out=False)
         self.est.reset()
-        self.last_imu_t = None
         self.ap_att = None  # the autopilot's clock restarts with it: its ATTITUDE going back is this reboot too
         if not from_imu_clock:  # the source said so (``Reboot``): the IMU clock starts over too (the clock rule
             self._clk = clock.new_state()  # would otherwise take the new IMU time for a second reboot)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from .io.mavmsg import valid_fix
 from .samples import GpsFix, ParamValue
 
 DECLINATION = "COMPASS_DEC"
@@ -103,8 +104,7 @@ class VehicleSettings:
         elif isinstance(ev, GpsFix):
             if self.fix is not None:
                 return False
-            if not (math.isfinite(ev.lat_deg) and math.isfinite(ev.lon_deg) and math.isfinite(ev.alt_m)
-                    and abs(ev.lat_deg) <= 90 and abs(ev.lon_deg) <= 180 and -1000 <= ev.alt_m <= 100_000):
+            if not valid_fix(ev.lat_deg, ev.lon_deg, ev.alt_m):
                 self.rejected += 1
                 return False
             self.fix = ev

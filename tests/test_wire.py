@@ -4,6 +4,7 @@ the autopilot, packets replayed into a fresh service, a spoofed system id, unsig
 datagram, a seeded fuzz of datagrams, a flood, and udpin's reply address.  Each is bounded to a few seconds."""
 import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -95,18 +96,26 @@ def service(port, seconds, *args, env=None):
 
 
 
+def stop_service(svc, timeout_s):
+    """SIGINT half a second after the autopilot has sent its last datagram (a loaded machine that runs the
+    autopilot slowly then changes nothing counted), and the service's output."""
+    time.sleep(0.5)
+    svc.send_signal(signal.SIGINT)
+    return svc.communicate(timeout=timeout_s)
+
+
 def run_case(tmp_path, extra=None, seconds=4.0, key_args=True, ap_key=KEY, env=None, ap=None, svc_args=()):
     port = free_port()
     keyfile = tmp_path / "key.hex"
     keyfile.write_text(KEY_HEX)
     signing = ("--signing-key", keyfile, "--signing-state", tmp_path / "signing.json") if key_args else ()
-    svc = service(port, seconds + 2.5, *signing, *svc_args, env=env)
+    svc = service(port, seconds + 60, *signing, *svc_args, env=env)  # a cap: stopped below, once all is sent
     wait_bound(port)
     time.sleep(0.3)
     ap = ap or Autopilot(port, key=ap_key, seconds=seconds, extra=extra)
     ap.addr = ("127.0.0.1", port)
     ap.run()
-    out, err = svc.communicate(timeout=seconds + 30)
+    out, err = stop_service(svc, seconds + 30)
     assert svc.returncode == 0, err
     assert "Traceback" not in err
     summary = out.strip().splitlines()[-1]
@@ -263,14 +272,14 @@ def test_udpin_replies_go_to_the_autopilot_only(tmp_path):
                 pass
             time.sleep(0.01)
 
-    svc = service(port, 6.5, "--target-system", "1")
+    svc = service(port, 60, "--target-system", "1")  # a cap: stopped once the autopilot has sent everything
     wait_bound(port)
     time.sleep(0.3)
     th = threading.Thread(target=pester, daemon=True)
     th.start()
     ap = Autopilot(port, key=None, seconds=4.0)
     ap.run()
-    out, err = svc.communicate(timeout=40)
+    out, err = stop_service(svc, 40)
     stop.set()
     th.join(5)
     other.close()

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import LogError, MavAhrsError
 from ..samples import GnssSample, GpsFix, ImuSample, Reference, SensorLog, first_copies, repeat_note
+from .mavmsg import valid_fix
 
 RAW_IMU_DTID = 1003
 MAG2_DTID = 1002
@@ -209,7 +210,7 @@ class DroneCanDecoder(_Decoder):
         if not self.fix_sent:
             lat, lon = int(p.latitude_deg_1e8) * 1e-8, int(p.longitude_deg_1e8) * 1e-8
             alt = int(p.height_msl_mm) * 1e-3
-            if abs(lat) <= 90 and abs(lon) <= 180 and (lat, lon) != (0.0, 0.0):
+            if valid_fix(lat, lon, alt):
                 self.fix_sent = True
                 out.insert(0, GpsFix(lat, lon, alt))
         return out

@@ -44,27 +44,40 @@ def param_name(msg) -> str:
     return pid.rstrip("\x00")
 
 
+def gps_raw_velocity(vel_cm_s: int, cog_cdeg: int):
+    """(v_N, v_E, v_D) m/s from GPS_RAW_INT's ``vel`` (cm/s) and ``cog`` (cdeg), v_D NaN (not in the message);
+    None when unknown (65535) or not physics (a corrupted field).  Every reader of the message uses this."""
+    if vel_cm_s == 65535 or cog_cdeg == 65535:
+        return None  # unknown
+    if vel_cm_s > MAX_GNSS_SPEED_CM_S or cog_cdeg > 36000:
+        return None  # not physics (a corrupted field)
+    v = vel_cm_s * 0.01
+    cog = math.radians(cog_cdeg * 0.01)
+    return v * math.cos(cog), v * math.sin(cog), math.nan
+
+
+def gps_raw_position_damaged(lat_1e7: int, lon_1e7: int) -> bool:
+    """GPS_RAW_INT's position off the globe: the whole message is damaged (``field_problem``)."""
+    return abs(lat_1e7) > 900_000_000 or abs(lon_1e7) > 1_800_000_000
+
+
 def gnss_velocity_from_msg(msg):
     """(v_N, v_E, v_D) m/s from GPS_RAW_INT / GPS2_RAW with a 3D fix (v_D NaN: not in the message), or None."""
     if msg.get_type() not in ("GPS_RAW_INT", "GPS2_RAW") or msg.fix_type < 3:
         return None
-    if msg.vel == 65535 or msg.cog == 65535:
-        return None  # unknown
-    if msg.vel > MAX_GNSS_SPEED_CM_S or msg.cog > 36000:
-        return None  # not physics (a corrupted field)
-    v = msg.vel * 0.01
-    cog = math.radians(msg.cog * 0.01)
-    return v * math.cos(cog), v * math.sin(cog), math.nan
+    return gps_raw_velocity(msg.vel, msg.cog)
 
 
 MAX_GNSS_SPEED_CM_S = 20000  # 200 m/s: a GPS_RAW_INT vel above this (and not 65535, unknown) is not used
-MAX_ALT_M = 100_000.0  # a fix's altitude beyond ±100 km is a damaged field
+FIX_ALT_RANGE_M = (-1000.0, 100_000.0)  # a fix's altitude outside this is a damaged field
 
 
 def valid_fix(lat_deg: float, lon_deg: float, alt_m: float = 0.0) -> bool:
-    """A position a reader may take as the first fix (declination, WMM): finite, on the globe, not 0/0 (no fix)."""
+    """A position usable as the first fix (declination, WMM): finite, on the globe, not 0/0 (no fix), an altitude
+    in ``FIX_ALT_RANGE_M``.  The one check: every reader and the session's vehicle settings use it."""
+    lo, hi = FIX_ALT_RANGE_M
     return (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m) and abs(lat_deg) <= 90.0
-            and abs(lon_deg) <= 180.0 and abs(alt_m) <= MAX_ALT_M and (lat_deg != 0.0 or lon_deg != 0.0))
+            and abs(lon_deg) <= 180.0 and lo <= alt_m <= hi and (lat_deg != 0.0 or lon_deg != 0.0))
 
 
 def velocity_ne(speed_m_s: float, course_deg: float) -> tuple[float, float]:
@@ -105,7 +118,7 @@ def field_problem(msg) -> str | None:
         if not math.isfinite(msg.param_value):
             return "PARAM_VALUE with a non-finite value"
     elif kind == "GPS_RAW_INT":
-        if msg.fix_type >= 3 and (abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000):
+        if msg.fix_type >= 3 and gps_raw_position_damaged(msg.lat, msg.lon):
             return "GPS_RAW_INT with a position out of range"
     return None
 

@@ -16,8 +16,8 @@ from ..samples import GnssSample, GpsFix, ParamValue, SensorLog, first_copies, r
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash_log import _FIRMWARE_RE
 from .mavlog import _reference
-from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MAX_GNSS_SPEED_CM_S, MG_TO_M_S2, events_from_msg,
-                     imu_sample_from_msg, speed_accuracy, valid_fix)
+from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, gps_raw_position_damaged,
+                     gps_raw_velocity, imu_sample_from_msg, speed_accuracy, valid_fix)
 
 
 def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
@@ -174,16 +174,15 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
             "fix_type", "lat", "lon", "alt", "vel", "cog")), vel_acc):
         if fix_type < 3:
             continue
-        if abs(lat) > 900_000_000 or abs(lon) > 1_800_000_000:
+        if gps_raw_position_damaged(lat, lon):
             continue  # mavmsg.field_problem: the whole message is damaged
         if not have_fix and valid_fix(lat * 1e-7, lon * 1e-7, alt * 1e-3):
             have_fix = True
             utc = int.from_bytes(bytes(f._buf[o - 8:o]), "big") * 1e-6 if o >= 8 else math.nan  # the record's time
             events.append((int(o), GpsFix(lat * 1e-7, lon * 1e-7, alt * 1e-3, utc)))
-        if vel != 65535 and cog != 65535 and vel <= MAX_GNSS_SPEED_CM_S and cog <= 36000:  # as mavmsg
-            v, c = vel * 0.01, math.radians(cog * 0.01)
-            events.append((int(o), GnssSample((v * math.cos(c), v * math.sin(c), math.nan), None,
-                                              speed_accuracy(vacc))))
+        v = gps_raw_velocity(vel, cog)
+        if v is not None:
+            events.append((int(o), GnssSample(v, None, speed_accuracy(vacc))))
     events.sort(key=lambda e: e[0])
     seen = np.searchsorted(imu_ofs, np.array([e[0] for e in events], dtype=np.int64))
     log = _tlog_log(path, chosen, imu_a, mag_rows, has, [(r, ev) for r, (_, ev) in zip(seen.tolist(), events)],

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..core._jit import njit
 from ..io.tlogfile import _packet_at, crc_table
+from . import signing_state
 
 try:  # pymavlink's own CRC (X.25 / MCRF4XX) in C; pymavlink depends on fastcrc
     from fastcrc.crc16 import mcrf4xx as _mcrf4xx
@@ -116,8 +117,6 @@ class SigningCheck:
     n: SigningCounters = field(default_factory=SigningCounters)
 
     def __post_init__(self):
-        from . import signing_state
-
         self.state_file, self.streams, saved_ts = signing_state.prepare(self.state_file, self.key, self.reset)
         self.local_ts = max(signing_now(), saved_ts)
         self.save_error: str | None = None  # the last failed periodic save (the service says so, once)
@@ -158,8 +157,6 @@ class SigningCheck:
     def save(self, force: bool = False) -> None:
         """Persist the timestamps (every ``PERSIST_EVERY_S``, or now with ``force``).  A failure after the start
         (disk full, the directory removed) is kept in ``save_error`` for the service to report; it is not fatal."""
-        from . import signing_state
-
         now = time.monotonic()
         if not force and now - self._last_save < PERSIST_EVERY_S:
             return
