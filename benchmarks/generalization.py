@@ -184,10 +184,33 @@ def section_ardupilot(shared, params, name, holdout, jobs):
         pick = min(ARW_CHOICES, key=lambda v: cost[v][train][1])
         r = cost[pick][test][0]
         print(f"   held out: ARW picked on {train} ({pick:g} rad/s/√Hz) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+    for label, lg, window, res in (("copter33 80-200 s vs ATT", L33, C33_WINDOW, replay_log(L33, params, C33_WINDOW)),
+                                   ("copter47 vs SIM", L47, (None, None), replay_log(L47, params))):
+        r = vqf_on_log(lg, res.declination_rad, window)
+        print(f"   VQF on the same samples (its defaults; the log's declination and trim applied): {label} "
+              f"{r[2]:.2f} / {r[1]:.2f} / {r[0]:.2f}")
     given = params.sensor.gyro_arw_rad_s_sqrt_hz
     both = min(ARW_CHOICES, key=lambda v: cost[v]["copter33"][1] + cost[v]["copter47"][1])
     if given != both:
         print(f"   note: the set's ARW {given:g} is not the pick on both logs ({both:g})")
+
+
+def vqf_on_log(log, declination_rad, window):
+    """VQF (9D, its defaults) on a log's IMU and magnetometer samples, turned into what the log's reference is: true
+    north (the session's declination) and the vehicle frame (AHRS_TRIM_X/Y, as ATT and SIM are); RMS roll, pitch,
+    yaw against the truth where the log has it, else the autopilot's attitude, within ``window``."""
+    from mav_ahrs.broad import enu_to_ned
+    from mav_ahrs.core.quat import quat_conj, quat_from_euler, quat_mul
+    from mav_ahrs.evaluate import score
+    from mav_ahrs.samples import ParamValue
+
+    rate = 1.0 / float(np.median(np.diff(log.t_s)))
+    q = enu_to_ned(vqf_quat_held(log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag, rate))
+    q = quat_mul(quat_from_euler(0.0, 0.0, declination_rad), q)  # magnetic -> true north
+    trim = {ev.name: ev.value for _, ev in log.controls if isinstance(ev, ParamValue)}
+    q = quat_mul(q, quat_conj(quat_from_euler(trim.get("AHRS_TRIM_X", 0.0), trim.get("AHRS_TRIM_Y", 0.0), 0.0)))
+    ref = log.truth if log.truth is not None else log.autopilot
+    return score(log.t_s, q, np.ones(log.n_imu, bool), ref.name, ref.t_s, ref.euler_rad, window).rms_deg
 
 
 def _cost(rms_roll_pitch_yaw):
