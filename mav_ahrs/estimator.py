@@ -37,6 +37,7 @@ STATS_FIELDS = {
     "recoveries": "n_recover", "bounded": "n_bounded",
     "gnss": "n_gnss", "skipped_gnss": "skip_gnss", "gnss_updates": "n_gnss_upd",
     "gnss_rejected": "n_gnss_rej", "gnss_distrusted": "n_gnss_distrust",  # pairs rejected; distrust episodes
+    "gnss_span_rejected": "n_gnss_span",  # of those, by the span test (core/gnss.py)
     "skipped_spike": "skip_spike", "reinit": "n_reinit", "p_repairs": "n_p_repair",
     "notches": "n_notch",  # vibration-line notches set (core/notch.py)
 }

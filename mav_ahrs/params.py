@@ -115,6 +115,11 @@ class OptionsParams:
     gnss_nis_max: float = 0.0  # GNSS distrusted while that window exceeds this (1 = consistent; 0 = never)
     gnss_resume_s: float = 3.0  # distrusted GNSS is used again after this long below half the limit, s
     gnss_max_speed_acc_m_s: float = 0.0  # samples whose receiver speed accuracy is worse are not used, m/s (0 = off)
+    gnss_span_s: float = 0.0  # each pair also tested over at least this span back to a used velocity, s (0 = off)
+    gnss_span_gate_sigma: float = 5.0  # gate of that test on its S (χ²₂), σ
+    gnss_vel_std_m_s: float = 0.1  # per-axis σ of one GNSS velocity in that S (the receiver's accuracy if worse)
+    gnss_span_max_s: float = 5.0  # after this long rejected by the span test GNSS is trusted again, s
+    gnss_latency_std_s: float = 0.05  # σ of the latency error in that S, s
     heading_corrects_tilt: bool = False  # with heading_tilt: filter, true lets the heading row's full h correct the tilt
     #   too; false: the tilt is a consider state of that row (Schmidt), a magnetic error cannot tilt the attitude
     noise_from_rest: bool = False  # measure gyro ARW and accelerometer σ in a still alignment window (core/noise.py)
@@ -537,6 +542,11 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.gnss_nis_max = o.gnss_nis_max
     c.gnss_resume_s = o.gnss_resume_s
     c.gnss_sacc_max = o.gnss_max_speed_acc_m_s
+    c.gnss_span = o.gnss_span_s
+    c.gnss_span_gate = o.gnss_span_gate_sigma
+    c.gnss_vel_var = o.gnss_vel_std_m_s ** 2
+    c.gnss_span_max = o.gnss_span_max_s
+    c.gnss_lag_std = o.gnss_latency_std_s
     c.head_tilt_upd = 1.0 if o.heading_corrects_tilt else 0.0
     c.gap_rate_walk = p.timing.gap_rate_walk_rad_s_sqrt_s
     c.p_att_min = (0.01 * d2r) ** 2  # covariance.py: floor of the attitude variances, (0.01°)²

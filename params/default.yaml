@@ -104,6 +104,11 @@ options:
   gnss_nis_max: 0.0                       # off: distrusting GNSS hands an aircraft's tilt to the accelerometer
   gnss_resume_s: 3.0
   gnss_max_speed_acc_m_s: 1.0             # receiver speed accuracy worse than this: not used (ArduPilot's check)
+  gnss_span_s: 1.0                        # each pair also tested over 1 s, where velocity noise is 10x smaller (a ramp)
+  gnss_span_gate_sigma: 3.0               # a false alarm costs one pair; the tilt coasts on the gyro meanwhile
+  gnss_vel_std_m_s: 0.1                   # one velocity's noise in that test (not the receiver's pessimistic accuracy)
+  gnss_span_max_s: 5.0                    # disagreeing longer than a glitch lasts: GNSS is right, P grows
+  gnss_latency_std_s: 0.05
 
 simulation:                               # an ArduPilot-SITL-like sensor for `simulate` with this set
   imu_rate_hz: 50.0

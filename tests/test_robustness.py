@@ -48,6 +48,19 @@ def test_a_gnss_velocity_3_m_s_off_barely_moves_the_tilt(clean):
     assert np.abs(t1 - t0)[win].max() < 0.5
 
 
+def test_a_gnss_velocity_ramp_is_caught_over_the_span(clean):
+    """SITL's drifting glitch: 3 m/s over 3 s.  Each pair passes its own gate; the 1 s span test catches it, the
+    tilt coasts on the gyro meanwhile (0.78° here, 3.2° without the span test), and a clean flight never trips it."""
+    sim0, r0 = clean
+    assert r0.stats["gnss_span_rejected"] == 0
+    sim, r = _case((("gps-ramp", 40.0),))
+    assert r.stats["gnss_span_rejected"] >= 5
+    t0, _ = _errors(r0, sim0)
+    t1, _ = _errors(r, sim)
+    win = r.valid & (r.t_s > sim.t_imu_s[0] + 40.0) & (r.t_s < sim.t_imu_s[0] + 60.0)
+    assert np.abs(t1 - t0)[win].max() < 1.5
+
+
 def test_a_position_glitch_leaves_the_attitude_alone(clean):
     sim0, r0 = clean
     sim, r = _case((("gps-step", 40.0),))
@@ -242,8 +255,8 @@ def test_the_receivers_own_speed_accuracy_is_read_and_used(tmp_path, suffix):
     assert np.isclose(sacc, 3.0).sum() == 75 and np.isclose(sacc, 0.3).sum() > 100
     st = replay_log(log, p).batch.stats
     assert st["gnss_rejected"] >= 75
-    off = replay_log(log, p.replace(**{"options.gnss_max_speed_acc_m_s": 0.0}))
-    assert off.batch.stats["gnss_rejected"] < st["gnss_rejected"]  # the gate alone lets some noisy ones in
+    off = replay_log(log, p.replace(**{"options.gnss_max_speed_acc_m_s": 0.0, "options.gnss_span_s": 0.0}))
+    assert off.batch.stats["gnss_rejected"] < st["gnss_rejected"]  # the pair gate alone lets some noisy ones in
 
 
 def test_the_off_by_default_options_do_what_they_say():

@@ -15,6 +15,16 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   expectation 1.  Beyond ``gnss_nis_max`` GNSS is distrusted (a ramp too slow for any one pair's gate, a
   receiver that drifts): its rows stop, the accelerometer rows with their adaptive R take over, and the pairs are
   still tested; once the window is back below half the limit for ``gnss_resume_s`` GNSS is used again.
+* **Over a longer span** (``gnss_span_s``): a velocity error that grows slowly (a ramp, SITL's SIM_GPS_GLITCH
+  drifting) passes every pair's gate, and the tilt absorbs it: one pair's acceleration is as noisy as two
+  velocities 0.2 s apart.  But velocity noise does not add up: the mean acceleration over 1 s is ten times
+  cleaner than one pair's.  So each pair is also tested over the span back to the newest velocity at least ``gnss_span_s`` older (one that passed its pair's tests), on its own S (P's tilt, two velocities' noise — ``gnss_vel_std_m_s`` or the
+  receiver's accuracy —, the integration error and a latency error times the change of acceleration).  Beyond
+  ``gnss_span_gate_sigma`` the pair is not used (gnss_span_rejected).  A receiver cannot keep an acceleration
+  error for long — its velocity would run away —, so after ``gnss_span_max_s`` of disagreement GNSS is right:
+  the tilt variance grows by what the span's residual says and the pairs are used again.  The S is scaled by
+  the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.  Meanwhile the tilt
+  coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that accelerates).
 * **The receiver's own word**: a sample whose reported speed accuracy (GPS_RAW_INT vel_acc, dataflash GPA SAcc,
   ULog s_variance_m_s, DroneCAN Fix2's velocity covariance) is worse than ``gnss_max_speed_acc_m_s`` is not used
   (ArduPilot's GPS speed-accuracy check, 1 m/s).
@@ -28,6 +38,8 @@ from ._jit import njit
 from .kalman import att_form, scalar_update2
 from .state import RING_DT_S, RING_N
 
+GL_N = 64  # used GNSS velocities held for the span test (12 s at 5 Hz)
+
 # option gnss_accel (FilterState fields this module owns; core/state.py collects them): ∫ C_b^{nc} f^b dt (m/s,
 # in n_c), its ring, the pending and previous GNSS velocity; trust in GNSS (windowed d² of the pairs, rejected
 # since), counters
@@ -39,12 +51,23 @@ STATE_FIELDS = [
     ("gnss_nis", "f8"), ("gnss_bad", "f8"), ("gnss_bad_t0", "f8"), ("n_gnss_rej", "f8"), ("n_gnss_distrust", "f8"),
     ("gnss_streak", "f8"),  # pairs rejected in a row
     ("gnss_sacc", "f8"),  # the receiver's speed accuracy of the pending sample, m/s
+    ("gl", "f8", (GL_N, 5)), ("gl_head", "f8"), ("gl_count", "f8"),  # used velocities (τ s, v_N, v_E m/s, the
+    #   acceleration of the pair that ended there a_N, a_E m/s²), for the span test
+    ("gnss_span_t0", "f8"),  # IMU time the span test started rejecting (NaN: it is not), s
+    ("gnss_span_nis", "f8"),  # the span test's recent d² per degree of freedom (its noise scale, ≥ 1)
+    ("n_gnss_span", "f8"),  # pairs the span test rejected
 ]
 # coefficients (Coefficients fields this module owns): 0/1, latency s, R (m/s²)², timeout s, longest pair s; the
 # d² window s, its ceiling per dof, the time to resume s, the largest usable speed accuracy m/s
 COEF_FIELDS = [("gnss", "f8"), ("gnss_lag", "f8"), ("gnss_r", "f8"), ("gnss_timeout", "f8"), ("gnss_max_dt", "f8"),
-               ("gnss_nis_tau", "f8"), ("gnss_nis_max", "f8"), ("gnss_resume_s", "f8"), ("gnss_sacc_max", "f8")]
+               ("gnss_nis_tau", "f8"), ("gnss_nis_max", "f8"), ("gnss_resume_s", "f8"), ("gnss_sacc_max", "f8"),
+               ("gnss_span", "f8"), ("gnss_span_gate", "f8"), ("gnss_vel_var", "f8"), ("gnss_span_max", "f8"),
+               ("gnss_lag_std", "f8")]  # the span test: s (0 = off), σ, (m/s)², s, s
 
+SPAN_MAX_DT_S = 0.05  # no span test below a 20 Hz IMU: the rectangle rule's error in ∫ C f dt (0.3 m/s² median
+#   on a 4 Hz telemetry log) is then larger than the test's precision (chosen after seeing sitl_plane_vtol.tlog)
+SPAN_NIS_TAU_S = 30.0  # the span test learns how noisy real pairs are over this time constant, s
+SPAN_NIS_START = 1.0  # … starting from the model (it only ever widens the gate)
 GNSS_MAX_ACC_M_S2 = 60.0  # horizontal acceleration between two GNSS velocities beyond which the pair is not physics
 # (6 g; a multirotor manages < 3 g, an aerobatic aircraft 9 g only briefly): a damaged sample, never used
 
@@ -57,6 +80,10 @@ def reset_gnss_history(st):
     st.ring_head = 0.0
     st.ring_count = 0.0
     st.ring_t_last = -math.inf
+    st.gl_head = 0.0
+    st.gl_count = 0.0
+    st.gnss_span_t0 = math.nan
+    st.gnss_span_nis = SPAN_NIS_START
 
 
 @njit
@@ -111,6 +138,9 @@ def gnss_rows(st, co, x, fn, fe, fd):
     ring_push(st, st.t_last)
     if st.gnss_pend != 0.0 and st.gnss_t <= st.t_last:
         gnss_update(st, co, x)
+    if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 <= co.gnss_span_max:
+        return True  # the span test suspects GNSS: coast on the gyro (no δf rows at all) until it decides — the
+        # accelerometer rows assume f = −g, wrong on any vehicle that is accelerating
     return st.gnss_bad == 0.0 and st.t_last - st.gnss_t_used < co.gnss_timeout
 
 
@@ -181,6 +211,11 @@ def _pair_update(st, co, x, span, d0, d1, d2):
         st.n_gnss_rej += 1.0
         st.t_gnss_rej = st.t_last
         return False
+    if co.gnss_span > 0.0 and st.dt_nom <= SPAN_MAX_DT_S:
+        ok = _span_ok(st, co, x, an, ae)
+        _gl_push(st, an, ae)  # every velocity that passed the pair's tests is a later span's reference
+        if not ok:
+            return False
     # the window of d² per degree of freedom: trust, distrust, resume
     a = min(span / co.gnss_nis_tau, 1.0) if co.gnss_nis_tau > 0.0 else 1.0
     st.gnss_nis += a * (0.5 * d2m - st.gnss_nis)
@@ -203,6 +238,89 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     scalar_update2(P, x, st.work, 0, -fbd, 2, fbn, ze, r)
     st.n_gnss_upd += 1.0
     st.gnss_t_used = st.t_last
+    return True
+
+
+@njit
+def _gl_push(st, an, ae):
+    """Hold the pending velocity and its pair's acceleration for later span tests."""
+    k = int(st.gl_head)
+    e = st.gl[k]
+    e[0] = st.gnss_t
+    e[1] = st.gnss_v[0]
+    e[2] = st.gnss_v[1]
+    e[3] = an
+    e[4] = ae
+    st.gl_head = float((k + 1) % GL_N)
+    st.gl_count = min(st.gl_count + 1.0, float(GL_N))
+
+
+@njit
+def _span_ok(st, co, x, an, ae):
+    """The span test of the pending velocity (module docstring): False when the pair must not be used."""
+    tau1 = st.gnss_t
+    head = int(st.gl_head)
+    k = -1
+    for j in range(int(st.gl_count)):
+        i = (head - 1 - j) % GL_N
+        if st.gl[i, 0] <= tau1 - co.gnss_span:
+            k = i
+            break
+    if k < 0:
+        return True  # no used velocity old enough yet
+    e = st.gl[k]
+    span = tau1 - e[0]
+    if span > 2.0 * co.gnss_span:
+        return True  # no reference near enough (GNSS was missing): nothing to test against
+    ok0, a0, a1, a2 = ring_interp(st, e[0])
+    if not ok0:
+        return True  # older than the ∫ C f dt held (after a gap or a reset)
+    ok1, b0, b1, b2 = ring_interp(st, tau1)
+    if not ok1:
+        return True
+    fbn = (b0 - a0) / span
+    fbe = (b1 - a1) / span
+    fbd = (b2 - a2) / span
+    nu_n = -(fbn - (st.gnss_v[0] - e[1]) / span) - (fbd * x[1] - fbe * x[2])
+    nu_e = -(fbe - (st.gnss_v[1] - e[2]) / span) - (-fbd * x[0] + fbn * x[2])
+    if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 > co.gnss_span_max:
+        # GNSS has disagreed with the IMU for longer than a receiver can hold an acceleration error: it is right,
+        # and the tilt is not what P said.  Grow the tilt variance by what the span's residual says (ν_N ≈ g Ψ_E,
+        # ν_E ≈ −g Ψ_N), and use the pair.
+        g2 = co.g * co.g
+        st.P[0, 0] += nu_e * nu_e / g2
+        st.P[1, 1] += nu_n * nu_n / g2
+        st.gnss_span_t0 = math.nan
+        return True
+    # S over the span: P's tilt; two velocities' noise (``gnss_vel_std_m_s``, not the receiver's speed accuracy:
+    # receivers report it pessimistically, a u-blox in the open 0.2-0.5 m/s for a noise of 0.05); the integration
+    # error of the pair; a latency error δ moves the span's mean acceleration by δ Δa / span
+    vv = co.gnss_vel_var
+    w2 = st.w[0] * st.w[0] + st.w[1] * st.w[1] + st.w[2] * st.w[2]
+    e_int = co.g * math.sqrt(w2) * st.dt_last * 0.5
+    r0 = 2.0 * vv / (span * span) + e_int * e_int
+    ln = co.gnss_lag_std * (an - e[3]) / span
+    le = co.gnss_lag_std * (ae - e[4]) / span
+    P = st.P
+    snn = att_form(P, 0.0, fbd, -fbe, 0.0, fbd, -fbe) + r0 + ln * ln
+    see = att_form(P, -fbd, 0.0, fbn, -fbd, 0.0, fbn) + r0 + le * le
+    sne = att_form(P, 0.0, fbd, -fbe, -fbd, 0.0, fbn)
+    det = snn * see - sne * sne
+    d2m = (see * nu_n * nu_n - 2.0 * sne * nu_n * nu_e + snn * nu_e * nu_e) / det if det > 0.0 else 0.0
+    # real pairs are noisier than this S (latency jitter, vibration, a 4 Hz telemetry IMU): the test is on d²
+    # over its own recent level per dof (never below the model's 1), learnt from what it saw, clipped at the gate
+    g2 = co.gnss_span_gate * co.gnss_span_gate
+    scale = max(st.gnss_span_nis, 1.0)
+    a = min((tau1 - st.gnss_t_prev) / SPAN_NIS_TAU_S, 1.0) if st.gnss_have_prev != 0.0 else 0.0
+    st.gnss_span_nis += a * (min(0.5 * d2m, 0.5 * g2 * scale) - st.gnss_span_nis)
+    if d2m > g2 * scale:
+        if not math.isfinite(st.gnss_span_t0):
+            st.gnss_span_t0 = st.t_last
+        st.n_gnss_span += 1.0
+        st.n_gnss_rej += 1.0
+        st.t_gnss_rej = st.t_last
+        return False
+    st.gnss_span_t0 = math.nan
     return True
 
 

@@ -90,7 +90,7 @@ def message_dtype(name: str) -> tuple[np.dtype, int, int]:
 def _x25(buf, lo, hi, extra):
     crc = 0xFFFF
     for i in range(lo, hi):
-        tmp = (buf[i] ^ (crc & 0xFF)) & 0xFF
+        tmp = (int(buf[i]) ^ (crc & 0xFF)) & 0xFF
         tmp = (tmp ^ (tmp << 4)) & 0xFF
         crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
     tmp = (extra ^ (crc & 0xFF)) & 0xFF
@@ -106,8 +106,8 @@ def _packet_at(buf, m, ids, extras):
     n = buf.size
     if m + 1 >= n:
         return 0, 0, 0, -1, -1
-    mg = buf[m]
-    plen = buf[m + 1]
+    mg = int(buf[m])
+    plen = int(buf[m + 1])  # int: uint8 arithmetic would wrap (the plain-Python path without numba)
     if mg == MAGIC_V1:
         hdr = 6
         if m + hdr > n:
@@ -118,10 +118,11 @@ def _packet_at(buf, m, ids, extras):
         hdr = 10
         if m + hdr > n:
             return 0, 0, 0, -1, -1
-        if buf[m + 2] & 0xFE:  # an incompat flag nobody defines
+        flags = int(buf[m + 2])
+        if flags & 0xFE:  # an incompat flag nobody defines
             return 0, 0, 0, -1, -1
         mid = np.int64(buf[m + 7]) | (np.int64(buf[m + 8]) << 8) | (np.int64(buf[m + 9]) << 16)
-        sig = 13 if buf[m + 2] & 1 else 0
+        sig = 13 if flags & 1 else 0
     else:
         return 0, 0, 0, -1, -1
     total = hdr + plen + 2 + sig
