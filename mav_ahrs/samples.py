@@ -292,6 +292,16 @@ def first_copies(a: np.ndarray) -> np.ndarray:
     return keep
 
 
+def events_on_kept_rows(keep: np.ndarray, placed, inside=None) -> list:
+    """(row, event) pairs — an event that arrived after ``row`` IMU rows — moved onto the rows a ``first_copies``
+    mask keeps: the row becomes the number of kept rows among the first ``row``.  Events for which ``inside(ev)`` is
+    true are dropped when they arrived inside a dropped chunk (a GNSS velocity stamped by a repeated row is itself
+    a repeat)."""
+    kept_before = np.concatenate([[0], np.cumsum(keep)])
+    return [(int(kept_before[min(r, keep.size)]), ev) for r, ev in placed
+            if not (inside is not None and inside(ev) and 0 < r <= keep.size and not keep[r - 1])]
+
+
 def repeat_note(n: int) -> str:
     return (f"dropped {n} IMU records that repeat earlier ones byte for byte (a chunk of the log written twice, "
             f"not a reboot)")

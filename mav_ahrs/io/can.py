@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError, MavAhrsError
-from ..samples import GnssSample, GpsFix, ImuSample, Reference, SensorLog, first_copies, repeat_note
+from ..samples import (GnssSample, GpsFix, ImuSample, Reference, SensorLog,
+                        events_on_kept_rows, first_copies, repeat_note)
 from .mavmsg import valid_fix
 
 RAW_IMU_DTID = 1003
@@ -504,8 +505,7 @@ def read_can_log(path, profile: str = "dronecan", node_id: int = 0, truth_csv=No
     notes = []
     if not keep.all():
         notes.append(repeat_note(int(keep.size - keep.sum())))
-        kept_before = np.concatenate([[0], np.cumsum(keep)])
-        controls = [(int(min(kept_before[r], keep.sum() - 1)), ev) for r, ev in controls]
+        controls = [(min(r, int(keep.sum()) - 1), ev) for r, ev in events_on_kept_rows(keep, controls)]
         imu_a, rows, has = imu_a[keep], rows[keep], has[keep]
         if g_arr is not None:
             g_arr, has_g = g_arr[keep], has_g[keep]

@@ -18,7 +18,7 @@ from ..samples import GpsFix, ParamValue, SensorLog, angle_spikes, gps_week_utc_
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash import FORMAT_TYPES
 from .mavlog import _assemble, _reference, auto_imu_instances
-from .mavmsg import valid_fix, velocity_ne
+from .mavmsg import dataflash_gps_velocity, valid_fix
 
 
 def _time_s(m) -> float:
@@ -82,9 +82,8 @@ def _read_dataflash(path: Path, instances: tuple, mag_instance: int, progress, a
                                  gps_week_utc_s(getattr(m, "GWk", 0), getattr(m, "GMS", 0)))
                     controls.append((t_gps if t_gps is not None else -math.inf, fix))
                 if t_gps is not None:
-                    vn, ve = velocity_ne(m.Spd, m.GCrs)
-                    gnss.append((t_gps, t_gps, vn, ve, float(m.VZ) if math.isfinite(m.VZ) else math.nan,
-                                 int(m.TimeUS) if hasattr(m, "TimeUS") else -1))
+                    gnss.append((t_gps, t_gps) + dataflash_gps_velocity(m.Spd, m.GCrs, m.VZ)
+                                + (int(m.TimeUS) if hasattr(m, "TimeUS") else -1,))
         except AttributeError:
             continue  # a record whose format lacks the fields (corrupt FMT)
     gnss = [g[:5] + (gpa.get(g[5], math.nan),) for g in gnss]  # a GPA carries its GPS record's TimeUS
@@ -285,8 +284,9 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool 
             controls.append((float(t_gps[k]) if t_gps is not None else -math.inf, fix))
         if t_gps is not None and idx.size:
             tg = t_gps[idx].astype(np.float64)
-            ne = np.array([velocity_ne(v, a) for v, a in zip(c["Spd"][idx].tolist(), c["GCrs"][idx].tolist())],
-                          dtype=np.float64).reshape(-1, 2)  # math, as the pymavlink path: same bits
+            ne = np.array([dataflash_gps_velocity(v, a, z) for v, a, z in zip(
+                c["Spd"][idx].tolist(), c["GCrs"][idx].tolist(), c["VZ"][idx].tolist())],
+                dtype=np.float64).reshape(-1, 3)  # the pymavlink path's rule, in math: same bits
             sacc = np.full(idx.size, np.nan)
             ca = df.columns("GPA")
             if ca and "SAcc" in ca and "TimeUS" in ca and "TimeUS" in c:  # a GPA carries its GPS record's TimeUS
@@ -298,8 +298,7 @@ def _fast_dataflash(path: Path, instances: tuple, mag_instance: int, auto: bool 
                     k = np.clip(np.searchsorted(ta, c["TimeUS"][idx]), 0, ta.size - 1)
                     hit = ta[k] == c["TimeUS"][idx]
                     sacc = np.where(hit, ca["SAcc"][ia][order][k].astype(np.float64), np.nan)
-            vz = c["VZ"][idx].astype(np.float64)
-            gnss = np.column_stack([tg, tg, ne[:, 0], ne[:, 1], np.where(np.isfinite(vz), vz, np.nan), sacc])
+            gnss = np.column_stack([tg, tg, ne, sacc])
             gnss = _drop_time_spikes(gnss, spikes)
     instances, why = _resolve_auto(instances, imu_rows, all_params, auto)
     log = _dataflash_log(path, instances, mag_instance, imu_rows, mag, att, sim, gnss, controls)

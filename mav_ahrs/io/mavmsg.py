@@ -102,19 +102,56 @@ def speed_accuracy(vel_acc_mm_s) -> float:
 _ANGLE_SLACK = 1e-3  # rad beyond ±π (roll, yaw) and ±π/2 (pitch) still taken as rounding
 
 
+# One rule per message type, on plain field values: the pymavlink path (``field_problem``, ``events_from_msg``), the
+# fast log readers (io/tlog_log.py, io/dataflash_log.py) and the live wire all call these, never their own copies.
+
+def attitude_problem(roll_rad: float, pitch_rad: float, yaw_rad: float) -> str | None:
+    """ATTITUDE: why its angles cannot be used (non-finite, out of range), or None."""
+    if not all(math.isfinite(x) for x in (roll_rad, pitch_rad, yaw_rad)):
+        return "ATTITUDE with a non-finite angle"
+    if abs(roll_rad) > math.pi + _ANGLE_SLACK or abs(yaw_rad) > 2 * math.pi + _ANGLE_SLACK or \
+            abs(pitch_rad) > math.pi / 2 + _ANGLE_SLACK:
+        return "ATTITUDE with an angle out of range"
+    return None
+
+
+def param_value_events(name: str, value: float) -> list:
+    """PARAM_VALUE: [ParamValue] when its value is finite, else []."""
+    v = float(value)
+    return [ParamValue(name, v)] if math.isfinite(v) else []
+
+
+def gps_raw_int_events(fix_type: int, lat_1e7: int, lon_1e7: int, alt_mm: int, vel_cm_s: int, cog_cdeg: int,
+                       vel_acc_mm_s, utc_s: float) -> list:
+    """GPS_RAW_INT: the fix (when usable, dated ``utc_s``: a tlog's record time, the receive time live) and the
+    velocity (stamped by the session with the IMU clock); [] without a 3-D fix or with a position off the globe
+    (the whole message is damaged)."""
+    if fix_type < 3 or gps_raw_position_damaged(lat_1e7, lon_1e7):
+        return []
+    out = []
+    if valid_fix(lat_1e7 * 1e-7, lon_1e7 * 1e-7, alt_mm * 1e-3):
+        out.append(GpsFix(lat_1e7 * 1e-7, lon_1e7 * 1e-7, alt_mm * 1e-3, utc_s))
+    v = gps_raw_velocity(vel_cm_s, cog_cdeg)
+    if v is not None:
+        out.append(GnssSample(v, None, speed_accuracy(vel_acc_mm_s)))
+    return out
+
+
+def dataflash_gps_velocity(spd_m_s: float, gcrs_deg: float, vz_m_s: float) -> tuple[float, float, float]:
+    """Dataflash GPS: (v_N, v_E, v_D) m/s from Spd, GCrs, VZ; NaN where a field is unusable (``velocity_ne``)."""
+    vn, ve = velocity_ne(spd_m_s, gcrs_deg)
+    vz = float(vz_m_s)
+    return vn, ve, vz if math.isfinite(vz) else math.nan
+
+
 def field_problem(msg) -> str | None:
     """Why a message's fields cannot be used (non-finite, out of range), or None.  For the messages whose fields the
     session uses beyond the IMU ones (those the estimator checks itself: non-finite and saturated samples are
     skipped and counted there)."""
     kind = msg.get_type()
     if kind == "ATTITUDE":
-        r, pch, y = msg.roll, msg.pitch, msg.yaw
-        if not all(math.isfinite(x) for x in (r, pch, y)):
-            return "ATTITUDE with a non-finite angle"
-        if abs(r) > math.pi + _ANGLE_SLACK or abs(y) > 2 * math.pi + _ANGLE_SLACK or \
-                abs(pch) > math.pi / 2 + _ANGLE_SLACK:
-            return "ATTITUDE with an angle out of range"
-    elif kind == "PARAM_VALUE":
+        return attitude_problem(msg.roll, msg.pitch, msg.yaw)
+    if kind == "PARAM_VALUE":
         if not math.isfinite(msg.param_value):
             return "PARAM_VALUE with a non-finite value"
     elif kind == "GPS_RAW_INT":
@@ -124,29 +161,15 @@ def field_problem(msg) -> str | None:
 
 
 def events_from_msg(msg) -> list:
-    """The session's events in one non-IMU MAVLink message (PARAM_VALUE, GPS_RAW_INT, ATTITUDE); fields that are
-    non-finite or out of range (``field_problem``) are dropped.  IMU messages go through ``imu_sample_from_msg``
-    (the caller picks the IMU stream)."""
-    if field_problem(msg) is not None:
-        return []
+    """The session's events in one non-IMU MAVLink message (PARAM_VALUE, GPS_RAW_INT, ATTITUDE), by the rules
+    above.  IMU messages go through ``imu_sample_from_msg`` (the caller picks the IMU stream)."""
     kind = msg.get_type()
     if kind == "PARAM_VALUE":
-        v = float(msg.param_value)
-        return [ParamValue(param_name(msg), v)] if math.isfinite(v) else []
+        return param_value_events(param_name(msg), msg.param_value)
     if kind == "GPS_RAW_INT":
-        if msg.fix_type < 3:
-            return []
-        out = []
-        if valid_fix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3):  # dated by its arrival (a tlog's record
-            out.append(GpsFix(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,  # time; the receive time live)
-                              float(getattr(msg, "_timestamp", math.nan) or math.nan)))
-        v = gnss_velocity_from_msg(msg)
-        if v is not None:
-            out.append(GnssSample(v, None, speed_accuracy(getattr(msg, "vel_acc", 0))))  # stamped by the session
-            #                                                                              with the IMU clock
-        return out
+        return gps_raw_int_events(msg.fix_type, msg.lat, msg.lon, msg.alt, msg.vel, msg.cog,
+                                  getattr(msg, "vel_acc", 0), float(getattr(msg, "_timestamp", math.nan) or math.nan))
     if kind == "ATTITUDE":
-        vals = (msg.roll, msg.pitch, msg.yaw)
-        if all(math.isfinite(x) for x in vals):
-            return [AutopilotAttitude(msg.time_boot_ms * 1e-3, *map(float, vals))]
+        if attitude_problem(msg.roll, msg.pitch, msg.yaw) is None:
+            return [AutopilotAttitude(msg.time_boot_ms * 1e-3, float(msg.roll), float(msg.pitch), float(msg.yaw))]
     return []

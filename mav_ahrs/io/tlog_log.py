@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from ..samples import GnssSample, GpsFix, ParamValue, SensorLog, first_copies, repeat_note
+from ..samples import (GnssSample, GpsFix, ParamValue, SensorLog,
+                        events_on_kept_rows, first_copies, repeat_note)
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash_log import _FIRMWARE_RE
 from .mavlog import _reference
-from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, gps_raw_position_damaged,
-                     gps_raw_velocity, imu_sample_from_msg, speed_accuracy, valid_fix)
+from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, gps_raw_int_events,
+                     imu_sample_from_msg, param_value_events)
 
 
 def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
@@ -163,10 +164,10 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
     all_params = {}
     for o, pid, v in zip(f.offsets("PARAM_VALUE"), pv["param_id"].tolist(), pv["param_value"].tolist()):
         name = pid.split(b"\x00", 1)[0].decode(errors="ignore")
-        if math.isfinite(v):
-            all_params.setdefault(name, float(v))
-        if name in VEHICLE_PARAMS and math.isfinite(v):
-            events.append((int(o), ParamValue(name, float(v))))
+        for ev in param_value_events(name, v):
+            all_params.setdefault(name, ev.value)
+            if name in VEHICLE_PARAMS:
+                events.append((int(o), ev))
     gp = f.messages("GPS_RAW_INT")
     have_fix = False
     vel_acc = gp["vel_acc"].tolist() if gp.dtype.names and "vel_acc" in gp.dtype.names else [0] * gp.shape[0]
@@ -174,15 +175,13 @@ def _fast_tlog(path: Path, imu_instance: int) -> SensorLog:
             "fix_type", "lat", "lon", "alt", "vel", "cog")), vel_acc):
         if fix_type < 3:
             continue
-        if gps_raw_position_damaged(lat, lon):
-            continue  # mavmsg.field_problem: the whole message is damaged
-        if not have_fix and valid_fix(lat * 1e-7, lon * 1e-7, alt * 1e-3):
-            have_fix = True
-            utc = int.from_bytes(bytes(f._buf[o - 8:o]), "big") * 1e-6 if o >= 8 else math.nan  # the record's time
-            events.append((int(o), GpsFix(lat * 1e-7, lon * 1e-7, alt * 1e-3, utc)))
-        v = gps_raw_velocity(vel, cog)
-        if v is not None:
-            events.append((int(o), GnssSample(v, None, speed_accuracy(vacc))))
+        utc = int.from_bytes(bytes(f._buf[o - 8:o]), "big") * 1e-6 if o >= 8 else math.nan  # the record's time
+        for ev in gps_raw_int_events(fix_type, lat, lon, alt, vel, cog, vacc, utc):
+            if isinstance(ev, GpsFix):
+                if have_fix:
+                    continue  # the first fix is the one COMPASS_AUTODEC uses (as the pymavlink path)
+                have_fix = True
+            events.append((int(o), ev))
     events.sort(key=lambda e: e[0])
     seen = np.searchsorted(imu_ofs, np.array([e[0] for e in events], dtype=np.int64))
     log = _tlog_log(path, chosen, imu_a, mag_rows, has, [(r, ev) for r, (_, ev) in zip(seen.tolist(), events)],
@@ -216,9 +215,7 @@ def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog
     notes = []
     keep = first_copies(np.column_stack([imu_a, np.where(has[:, None], mag_rows, np.nan)]))
     if not keep.all():  # a repeated chunk: its IMU rows go, and what arrived inside it moves to the rows kept
-        kept_before = np.concatenate([[0], np.cumsum(keep)])  # rows kept among the first r
-        placed = [(int(kept_before[min(r, keep.size)]), ev) for r, ev in placed
-                  if not (isinstance(ev, GnssSample) and 0 < r <= keep.size and not keep[r - 1])]
+        placed = events_on_kept_rows(keep, placed, inside=lambda ev: isinstance(ev, GnssSample))
         notes.append(repeat_note(int(keep.size - keep.sum())))
         imu_a, mag_rows, has = imu_a[keep], mag_rows[keep], has[keep]
     n = imu_a.shape[0]
