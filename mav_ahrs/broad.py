@@ -34,7 +34,7 @@ def check_peers(peers) -> None:
             raise MavAhrsError(f"--peers: unknown peer '{p}' (one of {', '.join(PEERS)})")
         pkg = PEER_PACKAGES[p]
         if importlib.util.find_spec(pkg) is None:
-            raise MavAhrsError(f"--peers {p} needs the '{pkg}' package: pip install -e '.[bench]' (or pip install "
+            raise MavAhrsError(f"--peers {p} needs the '{pkg}' package: pip install 'mav-ahrs[bench]' (or pip install "
                                f"{pkg})")
 
 

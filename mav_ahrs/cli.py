@@ -14,7 +14,7 @@ from pathlib import Path
 from .core import state as L
 from .errors import EXIT_INTERRUPTED, MavAhrsError
 from .params import load_params
-from .sim.faults import FAULTS
+from .sim.fault_names import FAULTS
 
 STRATEGY_ORDER = ("liwang2013", "wang2004", "munguia2011", "fixed")
 STRATEGY_LABEL = {"liwang2013": "liwang2013 (AKF_III)", "wang2004": "wang2004 (AKF_I)",
@@ -39,6 +39,13 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):  # one line, exit 2 (argparse's own code)
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _need(module: str, extra: str, what: str) -> None:
+    """A command that needs an optional package says which, in one line, before it starts working."""
+    if importlib.util.find_spec(module) is None:
+        raise MavAhrsError(f"{what} needs {module}, which is not installed: pip install 'mav-ahrs[{extra}]' (from a "
+                           f"clone: pip install -e '.[{extra}]')")
 
 
 def _progress(enabled: bool, desc: str):
@@ -198,13 +205,19 @@ def _print_score_line(label, s):
 
 
 def cmd_replay(args) -> int:
-    from .io.sinks import write_csv, write_json, write_plot
+    from .io.sinks import write_json, write_plot
     from .pipeline import replay_log
 
     params = _load(args)
     _check_window(args)
     for what in ("csv", "json", "plot"):
         _check_out_dir(getattr(args, what), f"--{what}")
+    outs = ([args.csv] if args.csv else []) + list(args.out or [])
+    for o in args.out or []:
+        from .io.table import check_out_path
+
+        _check_out_dir(o, "--out")
+        check_out_path(o)
     if args.plot:
         from .io.sinks import check_plot_path
 
@@ -245,9 +258,14 @@ def cmd_replay(args) -> int:
                           res.vs_autopilot)
     else:
         print("  no reference attitude in this log: nothing to score against")
-    if args.csv:
-        n = write_csv(res, args.csv)
-        print(f"wrote {args.csv} ({n} rows)")
+    if outs:
+        from .io.sinks import result_table
+        from .io.table import write_table
+
+        rows = result_table(res)
+        for o in outs:
+            n = write_table(rows, o, ".csv" if o == args.csv else None)  # --csv is CSV whatever its name
+            print(f"wrote {o} ({n} rows)")
     if args.json:
         write_json(res, args.json)
         print(f"wrote {args.json}")
@@ -406,6 +424,7 @@ def cmd_benchmark(args) -> int:
 
     if args.dataset != "broad":
         raise MavAhrsError(f"benchmark: unknown dataset '{args.dataset}' (supported: broad)")
+    _need("h5py", "bench", "benchmark broad (BROAD's HDF5 trials)")
     peers = [p for p in (args.peers.split(",") if args.peers else []) if p]
     check_peers(peers)
     if args.limit is not None and args.limit < 1000:
@@ -453,8 +472,7 @@ def cmd_benchmark(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    if importlib.util.find_spec("optuna") is None:
-        raise MavAhrsError("tune needs optuna: pip install -e '.[fleet]' (or pip install optuna)")
+    _need("optuna", "fleet", "tune")
     from .tune import OPTION_SPACE, SPACE, best_changes, params_yaml, search
 
     base = load_params(args.params, args.set or ())
@@ -546,12 +564,14 @@ def cmd_fleet(args) -> int:
     for path, what in ((args.out, "--out"), (args.events, "--events")):
         if path and Path(path).suffix.lower() not in (".csv", ".parquet"):
             raise MavAhrsError(f"{what} {path}: give a .csv or .parquet file")
+        if path and Path(path).suffix.lower() == ".parquet":
+            _need("pyarrow", "fleet", f"{what} {path}")
     if args.jobs < 0:
         raise MavAhrsError(f"--jobs {args.jobs}: give 0 (one per CPU) or a positive number")
     summary = args.summary or str(Path(args.out).with_suffix(".png"))
     if summary != "none" and importlib.util.find_spec("matplotlib") is None:  # before the work, not after it
-        raise MavAhrsError(f"fleet: the summary {summary} needs matplotlib: pip install -e '.[plot]', or give "
-                           f"--summary none")
+        raise MavAhrsError(f"fleet: the summary {summary} needs matplotlib: pip install 'mav-ahrs[plot]', or "
+                           f"give --summary none")
     paths = expand_inputs(args.logs)
     if not paths:
         raise MavAhrsError(f"fleet: no logs ({', '.join(args.logs)}): give .bin/.tlog/CAN logs or directories")
@@ -655,7 +675,10 @@ def build_parser() -> argparse.ArgumentParser:
     common_log(p)
     p.add_argument("--strategy", choices=tuple(L.STRATEGIES), default=None,
                    help="override the params' strategy (the paper's AKF_III and its rivals)")
-    p.add_argument("--csv", default=None, help="write one row per IMU sample")
+    p.add_argument("--csv", default=None, help="write one row per IMU sample (CSV; the columns in docs/commands.md)")
+    p.add_argument("--out", action="append", default=None, metavar="FILE.csv|.parquet|.arrow",
+                   help="write the same rows as --csv to a CSV, Parquet or Arrow IPC file (repeatable; Parquet and "
+                        "Arrow need pyarrow: the fleet extra)")
     p.add_argument("--json", default=None, help="write a JSON summary")
     p.add_argument("--plot", default=None, help="write a PNG of the angle errors (needs matplotlib)")
     p.add_argument("--progress", action="store_true", help="force the progress bar")

@@ -1,7 +1,6 @@
 """Offline sinks: CSV (one row per IMU sample), JSON summary, PNG plot of the angle errors."""
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -11,41 +10,47 @@ import numpy as np
 from ..core import state as L
 from ..core.quat import quat_to_euler
 from ..errors import MavAhrsError
+from . import table
 
 MODE_IDS = {name: code for code, name in L.MODE_NAMES.items()}
-CSV_COLUMNS = ["time_s", "qw", "qx", "qy", "qz", "roll_deg", "pitch_deg", "yaw_deg", "mode", "alpha",
-               "gyro_bias_x_rad_s", "gyro_bias_y_rad_s", "gyro_bias_z_rad_s", "heading_std_deg", "tilt_std_deg",
-               "status", "recoveries"]
+CSV_COLUMNS = table.CSV_COLUMNS
 
 
-def _open_out(path):
+def _open_out(path, mode="w"):
     try:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        return open(path, "w", newline="")
+        return open(path, mode, newline="") if "b" not in mode else open(path, mode)
     except OSError as e:
         raise MavAhrsError(f"cannot write {path}: {e.strerror}: choose a writable path") from None
 
 
 class CsvSink:
     """Streaming CSV of estimates, one row per accepted IMU sample (the columns of CSV_COLUMNS); a session sink
-    (``on_estimate``) live, fed from the batch arrays by ``write_csv`` in replay: the same rows either way."""
+    (``on_estimate``) live.  Replay writes the same rows from the batch arrays (``write_csv``) through the same
+    formatter (``io/table.py``): the same bytes either way."""
 
     def __init__(self, path):
         self.path = path
-        self.f = _open_out(path)
-        self.w = csv.writer(self.f)
-        self.w.writerow(CSV_COLUMNS)
+        self.f = _open_out(path, "wb")
+        self.f.write(table.csv_header())
         self.rows = 0
+        self._row = np.empty((1, len(table.COLUMNS)))
 
     def write(self, t_s, q, euler_rad, mode: int, alpha, gb, heading_var, tilt_var, status: int,
               recoveries: int) -> None:
         """``heading_var`` P_DD, ``tilt_var`` P_NN + P_EE (rad²): written as 1σ in degrees."""
-        w_, x, y, z = (float(v) for v in q)
-        roll, pitch, yaw = (math.degrees(float(v)) for v in euler_rad)
-        self.w.writerow([f"{t_s:.6f}", f"{w_:.8f}", f"{x:.8f}", f"{y:.8f}", f"{z:.8f}", f"{roll:.4f}",
-                         f"{pitch:.4f}", f"{yaw:.4f}", L.MODE_NAMES[int(mode)], f"{alpha:.5f}", f"{gb[0]:.7f}",
-                         f"{gb[1]:.7f}", f"{gb[2]:.7f}", f"{math.degrees(math.sqrt(max(heading_var, 0.0))):.4f}",
-                         f"{math.degrees(math.sqrt(max(tilt_var, 0.0))):.4f}", int(status), int(recoveries)])
+        r = self._row[0]
+        r[0] = t_s
+        r[1:5] = q
+        r[5:8] = np.degrees(euler_rad)
+        r[8] = mode
+        r[9] = alpha
+        r[10:13] = gb
+        r[13] = math.degrees(math.sqrt(max(heading_var, 0.0)))
+        r[14] = math.degrees(math.sqrt(max(tilt_var, 0.0)))
+        r[15] = status
+        r[16] = recoveries
+        self.f.write(table.csv_bytes(self._row))
         self.rows += 1
 
     def on_estimate(self, e, status: int) -> None:
@@ -58,21 +63,17 @@ class CsvSink:
         self.f.close()
 
 
-def write_csv(result, path) -> int:
-    """Rows of accepted IMU samples once aligned; ``time_s`` is the log's own sample time.  Returns the row
-    count."""
+def result_table(result) -> np.ndarray:
+    """The rows of accepted IMU samples once aligned, in ``table.COLUMNS`` order; ``time_s`` is the log's own
+    sample time."""
     b = result.batch
     rows = np.flatnonzero(b.valid)
-    euler = quat_to_euler(b.q_nb[rows])
-    sink = CsvSink(path)
-    try:
-        for k, i in enumerate(rows):
-            inf = b.info[i]
-            sink.write(b.t_s[i], b.q_nb[i], euler[k], inf[L.I_MODE], inf[L.I_ALPHA], inf[L.I_GB:L.I_GB + 3],
-                       inf[L.I_PDIAG + 2], inf[L.I_PDIAG] + inf[L.I_PDIAG + 1], inf[L.I_STATUS], inf[L.I_RECOV])
-    finally:
-        sink.close()
-    return sink.rows
+    return table.table_arrays(b.t_s[rows], b.q_nb[rows], quat_to_euler(b.q_nb[rows]), b.info[rows])
+
+
+def write_csv(result, path) -> int:
+    """``--csv`` / ``--out``: the rows to a .csv, .parquet or .arrow file by its suffix.  Returns the row count."""
+    return table.write_table(result_table(result), path)
 
 
 def _score_dict(s):

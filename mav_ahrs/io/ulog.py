@@ -42,7 +42,7 @@ def read_ulog(path, imu_instance: int = 0) -> SensorLog:
     try:
         from pyulog import ULog
     except ImportError:
-        raise LogError(f"log {path}: reading PX4 ULog needs pyulog: pip install pyulog") from None
+        raise LogError(f"log {path}: reading PX4 ULog needs pyulog: pip install 'mav-ahrs[ulog]'") from None
     path = Path(path)
     topics = ["sensor_combined", "vehicle_imu", "vehicle_magnetometer", "sensor_mag", "vehicle_gps_position",
               "sensor_gps", "vehicle_attitude", "vehicle_status"]

@@ -37,12 +37,10 @@ import numpy as np
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_to_dcm
 from ..errors import MavAhrsError
+from .fault_names import DEFAULT_AT_S, FAULTS  # noqa: F401  (the names, importable without numba)
 from .sensors import SimData
 
-FAULTS = ("gps-spike", "gps-step", "gps-ramp", "gps-loss", "gps-poor", "imu-gap", "gyro-spike", "acc-spike", "log25",
-          "mag-throttle", "mag-anomaly")
-DEFAULT_AT_S = {"gps-spike": 40.0, "gps-step": 40.0, "gps-ramp": 40.0, "gps-loss": 40.0, "gps-poor": 40.0, "imu-gap": 31.0,
-                "gyro-spike": 40.0, "acc-spike": 40.0, "log25": 0.0, "mag-throttle": 0.0, "mag-anomaly": 45.0}
+
 GPS_SPIKE_M_S = 3.0
 GPS_STEP_M = 20.0
 GPS_RAMP_M_S, GPS_RAMP_S, GPS_RAMP_HOLD_S = 3.0, 3.0, 10.0
