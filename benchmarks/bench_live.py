@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Live service throughput and latency over UDP on 127.0.0.1 (not a test; prints figures).
 
-    python benchmarks/bench_live.py [--rate 1000] [--seconds 10]
+    python benchmarks/bench_live.py [--rate 1000] [--seconds 10] [--latency S] [--matrix]
 
 A pymavlink "autopilot" in this process streams HIGHRES_IMU at --rate to ``mav-ahrs run`` (a subprocess, with
 --attitude-rate equal to the IMU rate so that every sample is answered) and receives its ATTITUDE_QUATERNION on
@@ -51,29 +51,19 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--rate", type=float, default=1000.0)
-    ap.add_argument("--seconds", type=float, default=10.0)
-    ap.add_argument("--burst", type=int, default=1, help="messages sent back to back every --burst periods")
-    ap.add_argument("--attitude-rate", type=float, default=0.0,
-                    help="the service's ATTITUDE_QUATERNION rate, Hz (default: --rate, every sample answered)")
-    ap.add_argument("--floor-rx", type=int, default=0, help=argparse.SUPPRESS)  # internal: the bare receiver
-    ap.add_argument("--floor-every", type=int, default=1, help=argparse.SUPPRESS)  # ... answering every k-th
-    ap.add_argument("--no-floor", action="store_true", help="skip the bare-receiver floor measurement")
-    args = ap.parse_args()
-    if args.floor_rx:
-        return floor_receiver(args.floor_rx, args.seconds + 3, args.floor_every)
+def measure(rate: float, seconds: float, attitude_rate: float, latency: float | None, burst: int = 1) -> dict:
+    """One run of ``mav-ahrs run`` fed HIGHRES_IMU at ``rate``: sent, received, answered, latency (ms) and CPU µs
+    per IMU message after the warm-up.  ``latency``: the service's --latency (None: its default)."""
     p = load_params("xsens_mti")
-    p.simulation.imu_rate_hz = p.simulation.mag_rate_hz = args.rate
-    sim = simulate_sensors(make_trajectory("high-dynamic", args.seconds + 2, seed=3,
-                                           imu_rate_hz=args.rate), p.simulation, seed=3)
+    p.simulation.imu_rate_hz = p.simulation.mag_rate_hz = rate
+    sim = simulate_sensors(make_trajectory("high-dynamic", seconds + 2, seed=3, imu_rate_hz=rate), p.simulation,
+                           seed=3)
     port = free_port()
     svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}",
-                            "--attitude-rate", str(args.attitude_rate or args.rate), "--imu-rate", str(args.rate),
-                            "--duration",
-                            str(args.seconds + 8), "--status-interval", "0", "--declination-timeout", "0.2",
-                            "--params", "xsens_mti"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                            "--attitude-rate", str(attitude_rate), "--imu-rate", str(rate),
+                            "--duration", str(seconds + 8), "--status-interval", "0", "--declination-timeout", "0.2",
+                            "--params", "xsens_mti"] + ([] if latency is None else ["--latency", str(latency)]),
+                           cwd=ROOT, stdout=subprocess.PIPE, text=True)
     time.sleep(1.5)
     mu = mavutil()
     conn = mu.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
@@ -85,14 +75,14 @@ def main() -> int:
     time.sleep(0.5)
     sent_at = {}
     recv_at = {}
-    n = min(int(args.seconds * args.rate), sim.t_imu_s.size)
-    period = 1.0 / args.rate
-    warm = int(args.rate * WARM_S)  # the first samples (alignment) are not measured
+    n = min(int(seconds * rate), sim.t_imu_s.size)
+    period = 1.0 / rate
+    warm = int(rate * WARM_S)  # the first samples (alignment) are not measured
     cpu0 = None
     t0 = time.perf_counter()
     next_hb = t0
     for i in range(n):
-        target = t0 + (i // args.burst) * args.burst * period
+        target = t0 + (i // burst) * burst * period
         while True:
             now = time.perf_counter()
             while (msg := conn.recv_msg()) is not None:
@@ -124,22 +114,69 @@ def main() -> int:
     summary = out.strip().splitlines()[-1] if out.strip() else ""
     est = int(summary.split(" IMU samples")[0].split()[-1]) if " IMU samples" in summary else -1
     lat = np.array([recv_at[k] - sent_at[k] for k in sent_at if k in recv_at]) * 1e3
-    print(f"# {n} HIGHRES_IMU at {args.rate:g} Hz sent in {send_wall:.2f} s ({n / send_wall:.0f} Hz achieved)")
+    return {"n": n, "achieved_hz": n / send_wall, "received": est, "lat_ms": lat, "summary": summary,
+            "cpu_us": (cpu1 - cpu0) / max(n - warm, 1) * 1e6, "core": (cpu1 - cpu0) / meas_wall}
+
+
+def matrix(seconds: float) -> int:
+    """Issue 23's table, one run: per input rate, per-sample mode (every sample answered), the default batched
+    mode at 50 Hz and at 200 Hz output, and the floor (a bare receiver answering at the output rate)."""
+    print(f"# service CPU per IMU message, µs (after the first {WARM_S:g} s), HIGHRES_IMU over UDP on 127.0.0.1; "
+          f"latency IMU sent -> its ATTITUDE_QUATERNION received, ms")
+    print(f"{'input':>6s} {'mode':34s} {'CPU µs':>7s} {'drops':>6s} {'p50':>7s} {'p99':>7s} {'floor µs':>9s}")
+    for rate in (1000.0, 400.0, 200.0):
+        for label, att, latency in (("per sample (--latency 0), every sample answered", rate, 0.0),
+                                    ("batched (default), 50 Hz output", 50.0, None),
+                                    ("batched (default), 200 Hz output", 200.0, None)):
+            if att > rate:
+                continue
+            r = measure(rate, seconds, att, latency)
+            lat = r["lat_ms"]
+            every = max(1, int(round(rate / att)))
+            f = floor(rate, seconds, 1, every) if latency == 0.0 else float("nan")
+            p50, p99 = (np.percentile(lat, 50), np.percentile(lat, 99)) if lat.size else (np.nan, np.nan)
+            print(f"{rate:6.0f} {label:34s} {r['cpu_us']:7.1f} {r['n'] - r['received']:6d} {p50:7.2f} {p99:7.2f} "
+                  f"{f:9.1f}", flush=True)
+    return 0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--burst", type=int, default=1, help="messages sent back to back every --burst periods")
+    ap.add_argument("--attitude-rate", type=float, default=0.0,
+                    help="the service's ATTITUDE_QUATERNION rate, Hz (default: --rate, every sample answered)")
+    ap.add_argument("--latency", type=float, default=0.0,
+                    help="the service's --latency, s (default 0: per sample; -1: the service's default)")
+    ap.add_argument("--matrix", action="store_true",
+                    help="the whole table: 1000/400/200 Hz input, per sample and batched at 50/200 Hz, the floor")
+    ap.add_argument("--floor-rx", type=int, default=0, help=argparse.SUPPRESS)  # internal: the bare receiver
+    ap.add_argument("--floor-every", type=int, default=1, help=argparse.SUPPRESS)  # ... answering every k-th
+    ap.add_argument("--no-floor", action="store_true", help="skip the bare-receiver floor measurement")
+    args = ap.parse_args()
+    if args.floor_rx:
+        return floor_receiver(args.floor_rx, args.seconds + 3, args.floor_every)
+    if args.matrix:
+        return matrix(args.seconds)
+    r = measure(args.rate, args.seconds, args.attitude_rate or args.rate, None if args.latency < 0 else args.latency,
+                args.burst)
+    n, est, lat = r["n"], r["received"], r["lat_ms"]
+    print(f"# {n} HIGHRES_IMU at {args.rate:g} Hz sent ({r['achieved_hz']:.0f} Hz achieved)")
     print(f"samples received by the service: {est} of {n} ({n - est} dropped)")
     print(f"ATTITUDE_QUATERNION answered: {lat.size} (the first second is the alignment window)")
     if lat.size:
         print(f"latency IMU sent -> ATTITUDE_QUATERNION received (ms): p50 {np.percentile(lat, 50):.3f}  "
               f"p99 {np.percentile(lat, 99):.3f}  max {lat.max():.3f}")
-    print(f"service CPU (after the first {WARM_S:g} s): {(cpu1 - cpu0) / max(n - warm, 1) * 1e6:.1f} µs per IMU "
-          f"message ({(cpu1 - cpu0) / meas_wall * 100:.0f} % of one core)")
-    print(summary)
+    print(f"service CPU (after the first {WARM_S:g} s): {r['cpu_us']:.1f} µs per IMU message "
+          f"({r['core'] * 100:.0f} % of one core)")
+    print(r["summary"])
     print(f"in one process, without the wake-ups: {in_process():.1f} µs per IMU message (every sample answered)")
     if not args.no_floor:
         every = max(1, int(round(args.rate / (args.attitude_rate or args.rate))))
         f = floor(args.rate, args.seconds, args.burst, every)
-        own = (cpu1 - cpu0) / max(n - warm, 1) * 1e6 - f
         print(f"floor, a bare Python receiver answering every {every}. datagram: {f:.1f} µs per datagram; the "
-              f"service's own share: {own:.1f} µs per IMU message")
+              f"service's own share: {r['cpu_us'] - f:.1f} µs per IMU message")
     return 0
 
 
@@ -152,7 +189,7 @@ def in_process(n: int = 20000) -> float:
 
     port = free_port()
     cfg = RunConfig(master=f"udpin:127.0.0.1:{port}", attitude_rate_hz=1000.0, imu_rate_hz=1000.0,
-                    status_interval_s=0, declination_timeout_s=0.0)
+                    status_interval_s=0, declination_timeout_s=0.0, latency_s=0.0)
     svc = LiveService(cfg, load_params("xsens_mti"), log=lambda s: None)
     svc.open()
     mu = mavutil()

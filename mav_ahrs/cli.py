@@ -359,7 +359,7 @@ def cmd_run(args) -> int:
     for key in ("master", "can", "can_profile", "can_node", "system_id", "params", "target_system", "component_id",
                 "imu_message", "imu_rate_hz", "attitude_rate_hz", "telemetry_rate_hz", "warn_threshold_deg",
                 "warn_interval_s", "duration_s", "heartbeat_timeout_s", "signing_key_file", "signing_passphrase",
-                "record", "csv", "status_interval_s", "declination_timeout_s", "signing_state"):
+                "record", "csv", "status_interval_s", "declination_timeout_s", "signing_state", "latency_s"):
         v = getattr(args, key, None)
         if v is not None:
             setattr(cfg, key, v)
@@ -710,6 +710,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ATTITUDE_QUATERNION rate in sensor time, Hz (default 50)")
     p.add_argument("--telemetry-rate", dest="telemetry_rate_hz", type=float, default=None,
                    help="NAMED_VALUE_FLOAT rate, Hz (default 5)")
+    p.add_argument("--latency", dest="latency_s", type=float, default=None,
+                   help="the longest a sample waits before it is processed, s: the service wakes once per this and "
+                        "handles everything that arrived (default: one attitude period; 0: wake per datagram, the "
+                        "lowest latency and the most CPU); the estimates are the same")
     p.add_argument("--warn-threshold", dest="warn_threshold_deg", type=float, default=None,
                    help="STATUSTEXT warning above this difference to the autopilot, deg (default 10)")
     p.add_argument("--warn-interval", dest="warn_interval_s", type=float, default=None,

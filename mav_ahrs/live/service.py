@@ -23,7 +23,7 @@ from ..errors import MavAhrsError
 from ..params import Params
 from ..session import Session
 from ..vehicle import ARDUPILOT_PARAMS
-from .config import RunConfig
+from .config import RunConfig, wake_period_s
 from .console import Console, LineLimiter
 from .encode import Outgoing
 from .links import open_link, signing_key
@@ -60,6 +60,7 @@ class LiveService:
         self.proto.target_system = cfg.target_system
         self.stop_reason: str | None = None
         self.stop_flag = {"sig": None}
+        self.wake_period_s = wake_period_s(cfg)  # one wake-up handles what arrived in this long (``latency_s``)
         self._signals_installed = False
         self.said: set = set()  # the one-time hints already given
         self.key = signing_key(cfg.signing_key_file, cfg.signing_passphrase)

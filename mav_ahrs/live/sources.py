@@ -22,6 +22,18 @@ BUS_REOPEN_TRIES = 20  # a lost CAN bus: at once, then every 0.25 s, this many t
 BUS_REOPEN_DELAY_S = 0.25
 
 
+FLOOD_DATAGRAMS_PER_S = 5000.0  # more than this in one wake-up's worth of time: a flood, stop batching for a while
+FLOOD_HOLD_S = 2.0
+
+
+def batch_wait(svc, t_first: float) -> None:
+    """Something has arrived at ``t_first``: let the rest of this wake period arrive too (``latency_s``), so that
+    one wake-up handles a burst instead of one datagram.  Bounded by the period and by the service's stop flag."""
+    wait = svc.wake_period_s - (time.monotonic() - t_first)
+    if wait > 0.0 and not svc.stop_flag.get("sig"):
+        time.sleep(wait)
+
+
 ATT_CONFIRM = 3  # ATTITUDE messages in a row on a restarted clock (``clock``): a spoofed one is no restart
 
 
@@ -38,6 +50,7 @@ class MavlinkSource:
         self.reader = WireReader(self.link, svc.signing)
         self.down = None  # the error that closed the link, while it could not be reopened yet
         self.att_clock = clock.new_state()  # the clock rule on ATTITUDE time: a restarted autopilot, for the protocol
+        self.batch_off_until = 0.0  # monotonic time until which a flood keeps the per-datagram wake-ups
 
     @property
     def link(self):
@@ -65,8 +78,15 @@ class MavlinkSource:
             return
         try:
             if self.link.select(SELECT_TIMEOUT_S):  # a stream's buffer holds at most an incomplete packet
+                t0 = time.monotonic()
+                if t0 >= self.batch_off_until:
+                    batch_wait(self.svc, t0)
+                c0 = self.reader.chunks_read
                 for msg, addr in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system):
                     self.handle(msg, time.monotonic(), addr)
+                if self.reader.chunks_read - c0 > FLOOD_DATAGRAMS_PER_S * max(time.monotonic() - t0, 1e-3):
+                    self.batch_off_until = time.monotonic() + FLOOD_HOLD_S  # a flood: waiting would let the
+                    # socket's buffer overflow and the kernel drop the autopilot's datagrams with the rest
         except (OSError, EOFError) as e:  # a TCP autopilot went away, a serial adapter was unplugged, ...
             self.reopen(e)
         if self.svc.signing is not None:
@@ -176,9 +196,11 @@ class CanSource:
         import can
 
         svc, st = self.svc, self.decoder.stats
-        for _ in range(MAX_MESSAGES_PER_PUMP):
+        for k in range(MAX_MESSAGES_PER_PUMP):
             try:
-                msg = self.bus.recv(timeout=SELECT_TIMEOUT_S)
+                msg = self.bus.recv(timeout=SELECT_TIMEOUT_S if k == 0 else 0.0)
+                if k == 0 and msg is not None:
+                    batch_wait(svc, time.monotonic())  # then take what arrived meanwhile without waiting
             except (can.CanError, OSError) as e:
                 st.bus_errors += 1
                 svc.log(f"CAN bus error on {svc.cfg.can}: {e}; reopening")

@@ -245,11 +245,12 @@ class WireReader:
         self.tcp = hasattr(link, "destination_addr") and not self.udp  # pymavlink's mavtcp: a TCP client
         self.server = bool(getattr(link, "udp_server", False))
         self.pending = b""
+        self.chunks_read = 0  # datagrams (or stream reads) taken off the link, ever
         if self.server:
             link.clients.clear()
 
     def _chunks(self, budget: int):
-        """Raw chunks: (bytes, address, whole datagram?)."""
+        """Raw chunks: (bytes, address, whole datagram?); ``chunks_read`` counts them (the batching's flood test)."""
         if self.udp:
             sock = self.link.port
             for _ in range(budget):
@@ -261,6 +262,7 @@ class WireReader:
                     return
                 if not self.server and getattr(self.link, "broadcast", False):
                     self.link.last_address = addr
+                self.chunks_read += 1
                 yield data, addr, True
         elif self.tcp:  # the socket itself: pymavlink's recv says nothing of an EOF but a print, and returns b""
             sock = self.link.port
