@@ -8,6 +8,7 @@ component_id: 191                     # MAV_COMP_ID_ONBOARD_COMPUTER
 imu_message: auto                     # auto | HIGHRES_IMU | SCALED_IMU | SCALED_IMU2 | SCALED_IMU3 | RAW_IMU
 imu_rate_hz: 50.0                     # asked for with SET_MESSAGE_INTERVAL (REQUEST_DATA_STREAM as fallback)
 attitude_rate_hz: 50.0                # ATTITUDE_QUATERNION
+latency_s: -1                         # the longest a sample waits: -1 = one attitude period (20 ms), 0 = per datagram
 telemetry_rate_hz: 5.0                # NAMED_VALUE_FLOAT
 warn_threshold_deg: 10.0              # STATUSTEXT when we differ from the autopilot's ATTITUDE by more
 warn_interval_s: 10.0
