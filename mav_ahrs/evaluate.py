@@ -78,9 +78,27 @@ def _euler_err_deg(t_src, q_src, t_dst, e_ref, idx):
     return out
 
 
+SCORE_CHUNK = 1 << 18  # reference samples scored at a time: the temporaries stay about 30 MB on any log
+
+
+def _rows(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``a[mask]`` — a view, not a copy, when the rows kept are one contiguous run (the usual case: every sample
+    after the alignment is valid)."""
+    if mask.size and mask.any():
+        i0 = int(np.argmax(mask))
+        i1 = mask.size - int(np.argmax(mask[::-1]))
+        if mask[i0:i1].all():
+            return a[i0:i1]
+    return a[mask]
+
+
 def score(t_est: np.ndarray, q_est: np.ndarray, valid: np.ndarray, ref_name: str, t_ref: np.ndarray,
           euler_ref_rad: np.ndarray, window: tuple[float | None, float | None] = (None, None)) -> Score:
-    te, qe = t_est[valid], q_est[valid]
+    """RMS and largest roll/pitch/yaw error (deg) of the estimate, interpolated to the reference's times within
+    the estimate's span (and ``window``).  Chunked over the reference, the per-sample errors kept as float32: a
+    long log is scored without temporaries the size of the log."""
+    te = np.ascontiguousarray(_rows(t_est, valid), dtype=np.float64)
+    qe = np.ascontiguousarray(_rows(q_est, valid), dtype=np.float64)
     if te.size < 2:
         return Score(ref_name, 0, np.full(3, np.nan), np.full(3, np.nan), np.zeros(0), np.zeros((0, 3)))
     lo, hi = te[0], te[-1]
@@ -89,14 +107,22 @@ def score(t_est: np.ndarray, q_est: np.ndarray, valid: np.ndarray, ref_name: str
     if window[1] is not None:
         hi = min(hi, window[1])
     m = (t_ref >= lo) & (t_ref <= hi)
-    if m.sum() == 0:
+    n = int(m.sum())
+    if n == 0:
         return Score(ref_name, 0, np.full(3, np.nan), np.full(3, np.nan), np.zeros(0), np.zeros((0, 3)))
-    tr = t_ref[m]
-    idx = np.clip(np.searchsorted(te, tr, side="right") - 1, 0, len(te) - 2).astype(np.int64)
-    err = _euler_err_deg(np.ascontiguousarray(te, dtype=np.float64), np.ascontiguousarray(qe, dtype=np.float64),
-                         np.ascontiguousarray(tr, dtype=np.float64),
-                         np.ascontiguousarray(euler_ref_rad[m], dtype=np.float64), idx)
-    return Score(ref_name, int(m.sum()), np.sqrt(np.mean(err ** 2, axis=0)), np.max(np.abs(err), axis=0), tr, err)
+    tr = _rows(t_ref, m)
+    er = _rows(euler_ref_rad, m)
+    err = np.empty((n, 3), dtype=np.float32)
+    ss = np.zeros(3)
+    mx = np.zeros(3)
+    for c in range(0, n, SCORE_CHUNK):
+        tc = np.ascontiguousarray(tr[c:c + SCORE_CHUNK], dtype=np.float64)
+        idx = np.clip(np.searchsorted(te, tc, side="right") - 1, 0, len(te) - 2).astype(np.int64)
+        ec = _euler_err_deg(te, qe, tc, np.ascontiguousarray(er[c:c + SCORE_CHUNK], dtype=np.float64), idx)
+        ss += np.sum(ec ** 2, axis=0)
+        mx = np.maximum(mx, np.max(np.abs(ec), axis=0))
+        err[c:c + ec.shape[0]] = ec
+    return Score(ref_name, n, np.sqrt(ss / n), mx, tr, err)
 
 
 def score_reference_against(ref_a_t, ref_a_e, ref_b_name, ref_b_t, ref_b_e, window=(None, None)) -> Score:

@@ -220,7 +220,7 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
         a, seg = a[order], seg[order]
     e = np.radians(a[:, 1:4]) if deg else a[:, 1:4].copy()
     e[:, 2] = wrap_pi(e[:, 2])
-    return Reference(name, a[:, 0], e, seg if seg.any() else None)
+    return Reference(name, a[:, 0].copy(), e, seg if seg.any() else None)  # a copy: the (N, 4) rows can go
 
 
 def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, deg, gnss=()) -> SensorLog:
