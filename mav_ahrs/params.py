@@ -63,6 +63,8 @@ class SensorParams:
     gyro_notch_min_ratio: float = 0.0  # a gyro line this many times the median of the spectrum's power is
     #   vibration, notched (core/notch.py; 0 = off, the paper)
     gyro_notch_max_rate_hz: float = 200.0  # ... looked for at IMU rates up to this (logged, aliased data)
+    gyro_notch_max_att_deg: float = 0.0  # ... only a line whose attitude oscillation A/(2πf) is at most this, deg
+    #   (vibration: a fraction of a degree; a hand's or a vehicle's own oscillating rotation: tens; 0 = any)
 
 
 @dataclass
@@ -259,6 +261,8 @@ RANGES = {
     "simulation.declination_deg": (-180.0, 180.0),
     "sensor.gyro_rotation_noise": (0.0, 1.0),  # a fraction of the rotation rate
     "options.gnss_nis_max": (0.0, 1e6),  # a windowed χ² statistic
+    "sensor.gyro_notch_min_ratio": (0.0, 1e9),  # a power ratio: the documented setting is 1e4 (40 dB)
+    "sensor.gyro_notch_max_att_deg": (0.0, 90.0),
 }
 # every other number: a physical range from its unit (the key's suffix), longest suffix first.  Wide enough for any
 # real sensor or vehicle, narrow enough that a typo of a few orders of magnitude is refused.
@@ -557,6 +561,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.rot_noise = s.gyro_rotation_noise
     c.notch_ratio = s.gyro_notch_min_ratio
     c.notch_max_rate = s.gyro_notch_max_rate_hz
+    c.notch_max_att = math.radians(s.gyro_notch_max_att_deg)
     c.noise_from_rest = 1.0 if o.noise_from_rest else 0.0
     c.arw_min, c.arw_max = o.noise_arw_bounds_rad_s_sqrt_hz
     c.acc_std_min, c.acc_std_max = o.noise_acc_std_bounds_m_s2

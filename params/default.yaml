@@ -42,9 +42,10 @@ sensor:
   trim_pitch_deg: 0.0
   spike_gyro_rad_s: 10.0                  # a 10 rad/s jump that comes straight back is a spike (core/spike.py)
   spike_acc_m_s2: 80.0                    # ... an 8 g jump and back
-  gyro_notch_min_ratio: 0.0               # off: a notch at 1e4 (40 dB) takes SITL's aliased line out of copter47
-  gyro_notch_max_rate_hz: 200.0           # (roll 0.44 -> 0.28) but notches BROAD's real oscillating rotations at 57 Hz
-                                          # (07 fast rotation 2.75 -> 117 deg): core/notch.py
+  gyro_notch_min_ratio: 1.0e+4            # a gyro line 40 dB above the spectrum's median is vibration: notched
+  gyro_notch_max_rate_hz: 200.0           # (logged, aliased data: at most 200 Hz)
+  gyro_notch_max_att_deg: 2.0             # ... if it integrates to <= 2 deg of attitude: vibration is a fraction of
+                                          # a degree, a hand's or a vehicle's own oscillation tens (core/notch.py)
 
 adaptive:                                 # §3.3.2 on the low-passed specific force (options.alpha_lowpass)
   k: 1.0                                  # eq. 26

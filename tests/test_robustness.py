@@ -276,27 +276,30 @@ def test_the_off_by_default_options_do_what_they_say():
 
 
 def test_a_vibration_line_in_the_gyro_is_notched_and_motion_is_not():
-    """With the option on (off by default: docs/robustness.md), a 0.5 rad/s line at 7.3 Hz on a 25 Hz gyro at rest (aliased motor vibration, as ArduPilot SITL's logs
-    carry) is notched: the attitude no longer oscillates with it.  The multirotor's own motion (its spins, dashes
-    and flip, at 25 Hz) sets no notch."""
+    """By default a 0.5 rad/s line at 7.3 Hz on a 25 Hz gyro at rest (aliased motor vibration, as ArduPilot SITL's
+    logs carry: 0.6° of attitude) is notched: the attitude no longer oscillates with it.  A 3 rad/s oscillation
+    at 3 Hz — a line too, but 9° of attitude, a hand's or a vehicle's own rotation — is not (the attitude-size
+    test; without it, it is).  The multirotor's own motion (its spins, dashes and flip, at 25 Hz) sets no notch."""
     p = load_params("default").replace(**{"options.mag_reject": False, "options.noise_from_rest": False})
     n = 25 * 40
     t = np.arange(n) / 25.0
-    gyr = np.zeros((n, 3))
-    gyr[:, 0] = 0.5 * np.sin(2 * np.pi * 7.3 * t)
     acc = np.tile([0.0, 0.0, -9.80665], (n, 1))
     mag = np.tile([0.21, 0.0, 0.45], (n, 1))
     from mav_ahrs.estimator import estimate_batch
 
-    def roll_swing(params):
+    def roll_swing(params, amp, f):
+        gyr = np.zeros((n, 3))
+        gyr[:, 0] = amp * np.sin(2 * np.pi * f * t)
         r = estimate_batch(t, gyr, acc, mag, None, params)
         late = r.valid & (t > 20.0)
         return np.degrees(np.ptp(r.euler_rad[late, 0])), r.stats["notches"]
 
-    swing_off, n_off = roll_swing(p)  # off by default (docs/robustness.md: it notches real oscillating rotations)
-    swing_on, n_on = roll_swing(p.replace(**{"sensor.gyro_notch_min_ratio": 1e4}))
+    swing_on, n_on = roll_swing(p, 0.5, 7.3)
+    swing_off, n_off = roll_swing(p.replace(**{"sensor.gyro_notch_min_ratio": 0.0}), 0.5, 7.3)
     assert n_off == 0 and n_on >= 1
     assert swing_on < 0.3 * swing_off, (swing_on, swing_off)
-    on = load_params("default").replace(**{"sensor.gyro_notch_min_ratio": 1e4})
+    assert roll_swing(p, 3.0, 3.0)[1] == 0  # real motion: kept
+    assert roll_swing(p.replace(**{"sensor.gyro_notch_max_att_deg": 0.0}), 3.0, 3.0)[1] >= 1
+    on = load_params("default")
     sim = simulate_case(on, "multirotor", (), seed=SEED, rate_hz=25.0)
     assert run_sim(on, sim).stats["notches"] == 0

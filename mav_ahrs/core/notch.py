@@ -14,10 +14,14 @@ the same for the samples we get, with the line found from the data:
   own motion is broadband: over the real Copter 3.3 flight (49 Hz) the strongest bin of any 128-sample window
   stands at most 1374× (31 dB) above the median, 99 % of windows below 1069×; the Copter 4.7 SITL line stands
   38 000× (46 dB) in the median window.  10⁴ (40 dB) sits between the two; chosen looking at these two logs, it
-  takes copter47's roll from 0.44 to 0.28° (in-sample).  **It is off by default**: held out, on BROAD decimated to
-  57 Hz (point samples), the hand-held oscillating rotations are lines too — trial 07 (fast rotation) 2.75 → 117°,
-  trial 16 30.7°, the mean 2.70 → 20.7°.  A line's size in attitude (A/(2πf): 0.67° for the SITL line, tens of
-  degrees for a hand's rotation) would tell them apart; that test is not written yet.
+  takes copter47's roll from 0.44 to 0.28° (in-sample for that ratio).
+* and only a line whose attitude oscillation A/(2πf) is at most ``gyro_notch_max_att_deg`` (2°): the amplitude
+  from its bin (a Hann-windowed sine of amplitude A has |X_k| = A N / 4).  Vibration integrates to a fraction of
+  a degree (the SITL line 0.67°, the simulator's aliased propeller line 1.0°); a hand's or a vehicle's own
+  oscillating rotation to tens of degrees.  Without this test, BROAD decimated to 57 Hz (held out) had its hand-held
+  oscillating rotations notched — trial 07 2.75 → 117°, the mean 2.70 → 20.7° —; with it the mean is 2.70, as with
+  no notch at all (the default's column of ``python benchmarks/generalization.py --ablation``, section 6; the
+  comparison itself from a /tmp script).  On by default since issue 20's last session.
 The rates fed to the filter are the notched ones; the spike test and the alignment see the raw samples.
 """
 from __future__ import annotations
@@ -35,7 +39,8 @@ STATE_FIELDS = [
 ]
 # coefficients (Coefficients fields this module owns): a line this many times the median bin (0 = off); the
 # highest rate it acts at, Hz
-COEF_FIELDS = [("notch_ratio", "f8"), ("notch_max_rate", "f8")]
+COEF_FIELDS = [("notch_ratio", "f8"), ("notch_max_rate", "f8"), ("notch_max_att", "f8")]  # …, the largest
+#   attitude oscillation A/(2πf) a line may have to be vibration, rad (0 = no such test)
 
 NOTCH_N = 128  # ring of raw rates per axis (5 s at 25 Hz)
 NOTCH_HOP = 32  # samples between evaluations
@@ -104,11 +109,16 @@ def _detect(st, co, axis, fs):
     if not med > 0.0:
         return
     ratio = best / med
-    if ratio > co.notch_ratio:
-        f0 = kbest * fs / NOTCH_N
+    f0 = kbest * fs / NOTCH_N
+    # the line's rate amplitude from its bin (a Hann-windowed sine of amplitude A: |X_k| = A N / 4) and the attitude
+    # oscillation it integrates to, A/(2πf): vibration is a fraction of a degree, a hand's or a vehicle's own
+    # oscillating rotation tens of degrees
+    att = 4.0 * math.sqrt(best) / NOTCH_N / (2.0 * math.pi * f0)
+    if ratio > co.notch_ratio and (co.notch_max_att <= 0.0 or att <= co.notch_max_att):
         if st.nt_f[axis] != f0:
             _design(st, axis, f0, fs)
-    elif ratio < 0.25 * co.notch_ratio and st.nt_f[axis] > 0.0:
+    elif (ratio < 0.25 * co.notch_ratio or (co.notch_max_att > 0.0 and att > 2.0 * co.notch_max_att)) \
+            and st.nt_f[axis] > 0.0:
         st.nt_f[axis] = 0.0
 
 
