@@ -35,7 +35,7 @@ from ._jit import njit
 STATE_FIELDS = [
     ("nt_ring", "f8", (128, 3)), ("nt_head", "f8"), ("nt_count", "f8"), ("nt_since", "f8"), ("nt_pow", "f8", 64),
     ("nt_f", "f8", 3), ("nt_coef", "f8", (3, 5)), ("nt_mem", "f8", (3, 4)), ("n_notch", "f8"),
-    ("nt_win", "f8", 128), ("nt_x", "f8", 128),
+    ("nt_win", "f8", 128), ("nt_x", "f8", 128), ("nt_x2", "f8", 8),
 ]
 # coefficients (Coefficients fields this module owns): a line this many times the median bin (0 = off); the
 # highest rate it acts at, Hz
@@ -43,7 +43,7 @@ COEF_FIELDS = [("notch_ratio", "f8"), ("notch_max_rate", "f8"), ("notch_max_att"
 #   attitude oscillation A/(2πf) a line may have to be vibration, rad (0 = no such test)
 
 NOTCH_N = 128  # ring of raw rates per axis (5 s at 25 Hz)
-NOTCH_HOP = 32  # samples between evaluations
+NOTCH_HOP = 64  # samples between evaluations (two per ring)
 NOTCH_FMIN_HZ = 2.0  # below this a line is motion (a multirotor's attitude loop, a pendulum)
 NOTCH_Q = 2.0
 
@@ -83,20 +83,39 @@ def _detect(st, co, axis, fs):
         xw[i] = (st.nt_ring[(head + i) % NOTCH_N, axis] - mean) * st.nt_win[i]
     best = 0.0
     kbest = kmin
-    for kk in range(nb):
-        k = kmin + kk
-        c = 2.0 * math.cos(2.0 * math.pi * k / NOTCH_N)
-        s1 = 0.0
-        s2 = 0.0
-        for i in range(NOTCH_N):  # Goertzel
-            s0 = xw[i] + c * s1 - s2
-            s2 = s1
-            s1 = s0
-        p = s1 * s1 + s2 * s2 - c * s1 * s2
-        pw[kk] = p
-        if p > best:
-            best = p
-            kbest = k
+    for k0 in range(0, nb, 4):  # Goertzel, four bins per pass over the ring: four independent recurrences keep
+        # the pipeline full (one bin at a time waits on its own chain: 3x slower)
+        c = st.nt_x2  # scratch: the four bins' coefficients
+        for j in range(4):
+            c[j] = 2.0 * math.cos(2.0 * math.pi * (kmin + min(k0 + j, nb - 1)) / NOTCH_N)
+        c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
+        a1 = a2 = b1 = b2 = d1 = d2 = e1 = e2 = 0.0
+        for i in range(NOTCH_N):
+            x = xw[i]
+            a0 = x + c0 * a1 - a2
+            a2 = a1
+            a1 = a0
+            b0 = x + c1 * b1 - b2
+            b2 = b1
+            b1 = b0
+            d0 = x + c2 * d1 - d2
+            d2 = d1
+            d1 = d0
+            e0 = x + c3 * e1 - e2
+            e2 = e1
+            e1 = e0
+        c[4] = a1 * a1 + a2 * a2 - c0 * a1 * a2
+        c[5] = b1 * b1 + b2 * b2 - c1 * b1 * b2
+        c[6] = d1 * d1 + d2 * d2 - c2 * d1 * d2
+        c[7] = e1 * e1 + e2 * e2 - c3 * e1 * e2
+        for j in range(4):
+            kk = k0 + j
+            if kk < nb:
+                p = c[4 + j]
+                pw[kk] = p
+                if p > best:
+                    best = p
+                    kbest = kmin + kk
     # the median bin (insertion sort of nb ≤ 64 values, in place: pw is scratch)
     for i in range(1, nb):
         v = pw[i]
