@@ -712,7 +712,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="NAMED_VALUE_FLOAT rate, Hz (default 5)")
     p.add_argument("--latency", dest="latency_s", type=float, default=None,
                    help="the longest a sample waits before it is processed, s: the service wakes once per this and "
-                        "handles everything that arrived (default: one attitude period; 0: wake per datagram, the "
+                        "handles everything that arrived (default: one attitude period, at most 0.05; 0: wake per datagram, the "
                         "lowest latency and the most CPU); the estimates are the same")
     p.add_argument("--warn-threshold", dest="warn_threshold_deg", type=float, default=None,
                    help="STATUSTEXT warning above this difference to the autopilot, deg (default 10)")

@@ -187,3 +187,15 @@ def test_status_interval_has_a_floor_and_an_empty_config_says_what_it_runs_with(
         cfg = load_run_config(str(write(tmp_path, "empty.yaml", text)), note=said.append)
         assert cfg.master == "udpin:127.0.0.1:14550" and len(said) == 1
         assert "sets nothing: running with the defaults (master udpin:127.0.0.1:14550" in said[0], said
+
+
+def test_the_wake_period_is_bounded_so_the_socket_buffer_cannot_overflow(tmp_path):
+    """latency_s: -1 is one attitude period, but never more than 50 ms (a 1 Hz output must not make a 1 kHz stream
+    wait a second in a buffer that holds a quarter of one); a longer latency is refused in one line."""
+    from mav_ahrs.live.config import RunConfig, wake_period_s
+
+    assert wake_period_s(RunConfig()) == pytest.approx(0.02)
+    assert wake_period_s(RunConfig(attitude_rate_hz=1.0)) == pytest.approx(0.05)
+    assert wake_period_s(RunConfig(latency_s=0.0)) == 0.0
+    with pytest.raises(MavAhrsError, match="latency_s"):
+        load_run_config(str(write(tmp_path, "r.yaml", "latency_s: 0.5\n")))

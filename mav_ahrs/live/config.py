@@ -45,7 +45,8 @@ class RunConfig:
     csv: str = ""  # write the estimates (replay's CSV columns) to this file
     latency_s: float = -1.0  # the longest a sample waits before it is processed, s: the service wakes once per
     #   this (what arrived meanwhile waits in the socket's buffer) and handles all of it; -1 (default) = one
-    #   output period (1 / attitude_rate_hz); 0 = wake per datagram (lowest latency, most CPU).  Same estimates.
+    #   output period (1 / attitude_rate_hz), at most 50 ms; 0 = wake per datagram (lowest latency, most CPU).
+    #   Same estimates.
 
 
 # numeric settings: (low, high) inclusive; rates must be > 0 (low given as the smallest sensible value)
@@ -55,7 +56,7 @@ RANGES = {
     "heartbeat_rate_hz": (0.01, 100.0), "warn_threshold_deg": (0.0, 360.0), "warn_interval_s": (0.0, 86400.0),
     "declination_timeout_s": (0.0, 3600.0), "imu_timeout_s": (0.05, 3600.0), "silence_report_s": (0.0, 3600.0),
     "heartbeat_timeout_s": (0.0, 86400.0), "duration_s": (0.0, 1e7), "status_interval_s": (0.0, 86400.0),
-    "latency_s": (-1.0, 1.0),
+    "latency_s": (-1.0, 0.05),  # MAX_WAKE_S
 }
 
 
@@ -66,9 +67,14 @@ def _unit(name: str) -> str:
     return " Hz" if name.endswith("_hz") else " s" if name.endswith("_s") else " deg" if name.endswith("_deg") else ""
 
 
+MAX_WAKE_S = 0.05  # the longest wake period: a UDP socket's default buffer (~212 kB) holds about 250 datagrams,
+#   a quarter of a second of a 1 kHz stream; waiting longer would let the kernel drop samples
+
+
 def wake_period_s(cfg: RunConfig) -> float:
-    """The batching period: ``latency_s``, or one output period when it is -1 (any negative value)."""
-    return 1.0 / cfg.attitude_rate_hz if cfg.latency_s < 0 else cfg.latency_s
+    """The batching period: ``latency_s``, or one output period when it is -1 (any negative value), at most
+    MAX_WAKE_S (a slow output rate does not make the samples wait for it)."""
+    return min(1.0 / cfg.attitude_rate_hz if cfg.latency_s < 0 else cfg.latency_s, MAX_WAKE_S)
 
 
 def load_run_config(path: str | None, note=None) -> RunConfig:
