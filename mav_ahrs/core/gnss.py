@@ -18,13 +18,15 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
 * **Over a longer span** (``gnss_span_s``): a velocity error that grows slowly (a ramp, SITL's SIM_GPS_GLITCH
   drifting) passes every pair's gate, and the tilt absorbs it: one pair's acceleration is as noisy as two
   velocities 0.2 s apart.  But velocity noise does not add up: the mean acceleration over 1 s is ten times
-  cleaner than one pair's.  So each pair is also tested over the span back to the newest velocity at least ``gnss_span_s`` older (one that passed its pair's tests), on its own S (P's tilt, two velocities' noise — ``gnss_vel_std_m_s`` or the
-  receiver's accuracy —, the integration error and a latency error times the change of acceleration).  Beyond
+  cleaner than one pair's.  So each pair is also tested over the span back to the newest velocity at least ``gnss_span_s``
+  older that passed its own pair's tests, on its own S (P's tilt, two velocities' noise ``gnss_vel_std_m_s``, the
+  integration error and a latency error times the change of acceleration).  Beyond
   ``gnss_span_gate_sigma`` the pair is not used (gnss_span_rejected).  A receiver cannot keep an acceleration
   error for long — its velocity would run away —, so after ``gnss_span_max_s`` of disagreement GNSS is right:
   the tilt variance grows by what the span's residual says and the pairs are used again.  The S is scaled by
-  the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.  Meanwhile the tilt
-  coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that accelerates).
+  the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.
+  Meanwhile the tilt coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that
+  accelerates).
 * **The receiver's own word**: a sample whose reported speed accuracy (GPS_RAW_INT vel_acc, dataflash GPA SAcc,
   ULog s_variance_m_s, DroneCAN Fix2's velocity covariance) is worse than ``gnss_max_speed_acc_m_s`` is not used
   (ArduPilot's GPS speed-accuracy check, 1 m/s).
@@ -38,7 +40,7 @@ from ._jit import njit
 from .kalman import att_form, scalar_update2
 from .state import RING_DT_S, RING_N
 
-GL_N = 64  # used GNSS velocities held for the span test (12 s at 5 Hz)
+GL_N = 64  # GNSS velocities that passed their pair's tests, held as the span test's references (12 s at 5 Hz)
 
 # option gnss_accel (FilterState fields this module owns; core/state.py collects them): ∫ C_b^{nc} f^b dt (m/s,
 # in n_c), its ring, the pending and previous GNSS velocity; trust in GNSS (windowed d² of the pairs, rejected
@@ -51,8 +53,8 @@ STATE_FIELDS = [
     ("gnss_nis", "f8"), ("gnss_bad", "f8"), ("gnss_bad_t0", "f8"), ("n_gnss_rej", "f8"), ("n_gnss_distrust", "f8"),
     ("gnss_streak", "f8"),  # pairs rejected in a row
     ("gnss_sacc", "f8"),  # the receiver's speed accuracy of the pending sample, m/s
-    ("gl", "f8", (GL_N, 5)), ("gl_head", "f8"), ("gl_count", "f8"),  # used velocities (τ s, v_N, v_E m/s, the
-    #   acceleration of the pair that ended there a_N, a_E m/s²), for the span test
+    ("gl", "f8", (GL_N, 5)), ("gl_head", "f8"), ("gl_count", "f8"),  # the span test's references (τ s, v_N, v_E
+    #   m/s, the acceleration of the pair that ended there a_N, a_E m/s²)
     ("gnss_span_t0", "f8"),  # IMU time the span test started rejecting (NaN: it is not), s
     ("gnss_span_nis", "f8"),  # the span test's recent d² per degree of freedom (its noise scale, ≥ 1)
     ("n_gnss_span", "f8"),  # pairs the span test rejected
@@ -188,21 +190,10 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     fbd = d2 / span
     zn = -(fbn - an)
     ze = -(fbe - ae)
-    # R: the velocity-difference noise, and the discretisation of ∫ C f dt at the IMU step: over one step of Δt
-    # the specific force turns by |ω| Δt, so the rectangle rule misses about |f| |ω| Δt / 2 of its mean (0.4 m/s²
-    # in a 0.3 rad/s turn at 4 Hz telemetry, nothing at 400 Hz)
-    w2 = st.w[0] * st.w[0] + st.w[1] * st.w[1] + st.w[2] * st.w[2]
-    e_int = co.g * math.sqrt(w2) * st.dt_last * 0.5
+    # R: the velocity-difference noise, and the discretisation of ∫ C f dt at the IMU step
+    e_int = _integration_error(st, co)
     r = co.gnss_r + e_int * e_int
-    # z = −(f^n × Ψ) (from C_b^{nc} = (I − [Ψ×]) C_b^n): h_N = [0, f_D, −f_E], h_E = [−f_D, 0, f_N];
-    # with f = (0, 0, −g) these are eq. 20's rows, and a horizontal acceleration makes Ψ_D observable
-    nu_n = zn - (fbd * x[1] - fbe * x[2])
-    nu_e = ze - (-fbd * x[0] + fbn * x[2])
-    snn = att_form(P, 0.0, fbd, -fbe, 0.0, fbd, -fbe) + r
-    see = att_form(P, -fbd, 0.0, fbn, -fbd, 0.0, fbn) + r
-    sne = att_form(P, 0.0, fbd, -fbe, -fbd, 0.0, fbn)
-    det = snn * see - sne * sne
-    d2m = (see * nu_n * nu_n - 2.0 * sne * nu_n * nu_e + snn * nu_e * nu_e) / det if det > 0.0 else 0.0
+    _, _, d2m = _pair_d2(P, x, fbn, fbe, fbd, zn, ze, r, r)
     st.nis_acc += d2m
     st.nis_dof += 2.0
     gate = co.gnss_gate
@@ -242,6 +233,31 @@ def _pair_update(st, co, x, span, d0, d1, d2):
 
 
 @njit
+def _integration_error(st, co):
+    """The discretisation of ∫ C f dt at the IMU step, m/s²: over one step of Δt the specific force turns by |ω| Δt,
+    so the rectangle rule misses about |f| |ω| Δt / 2 of its mean (0.4 m/s² in a 0.3 rad/s turn at 4 Hz
+    telemetry, nothing at 400 Hz)."""
+    w2 = st.w[0] * st.w[0] + st.w[1] * st.w[1] + st.w[2] * st.w[2]
+    return co.g * math.sqrt(w2) * st.dt_last * 0.5
+
+
+@njit
+def _pair_d2(P, x, fbn, fbe, fbd, zn, ze, rn, re):
+    """(ν_N, ν_E, d²) of the two δf rows z = (zn, ze) at the mean specific force f̄ = (fbn, fbe, fbd), on the full
+    2×2 S = H P Hᵀ + diag(rn, re).  z = −(f^n × Ψ) (from C_b^{nc} = (I − [Ψ×]) C_b^n): h_N = [0, f_D, −f_E],
+    h_E = [−f_D, 0, f_N]; with f = (0, 0, −g) these are eq. 20's rows, and a horizontal acceleration makes Ψ_D
+    observable."""
+    nu_n = zn - (fbd * x[1] - fbe * x[2])
+    nu_e = ze - (-fbd * x[0] + fbn * x[2])
+    snn = att_form(P, 0.0, fbd, -fbe, 0.0, fbd, -fbe) + rn
+    see = att_form(P, -fbd, 0.0, fbn, -fbd, 0.0, fbn) + re
+    sne = att_form(P, 0.0, fbd, -fbe, -fbd, 0.0, fbn)
+    det = snn * see - sne * sne
+    d2m = (see * nu_n * nu_n - 2.0 * sne * nu_n * nu_e + snn * nu_e * nu_e) / det if det > 0.0 else 0.0
+    return nu_n, nu_e, d2m
+
+
+@njit
 def _gl_push(st, an, ae):
     """Hold the pending velocity and its pair's acceleration for later span tests."""
     k = int(st.gl_head)
@@ -267,7 +283,7 @@ def _span_ok(st, co, x, an, ae):
             k = i
             break
     if k < 0:
-        return True  # no used velocity old enough yet
+        return True  # no reference old enough yet
     e = st.gl[k]
     span = tau1 - e[0]
     if span > 2.0 * co.gnss_span:
@@ -281,8 +297,16 @@ def _span_ok(st, co, x, an, ae):
     fbn = (b0 - a0) / span
     fbe = (b1 - a1) / span
     fbd = (b2 - a2) / span
-    nu_n = -(fbn - (st.gnss_v[0] - e[1]) / span) - (fbd * x[1] - fbe * x[2])
-    nu_e = -(fbe - (st.gnss_v[1] - e[2]) / span) - (-fbd * x[0] + fbn * x[2])
+    zn = -(fbn - (st.gnss_v[0] - e[1]) / span)
+    ze = -(fbe - (st.gnss_v[1] - e[2]) / span)
+    # S over the span: P's tilt; two velocities' noise (``gnss_vel_std_m_s``, not the receiver's speed accuracy:
+    # receivers report it pessimistically, a u-blox in the open 0.2-0.5 m/s for a noise of 0.05); the integration
+    # error of the pair; a latency error δ moves the span's mean acceleration by δ Δa / span
+    e_int = _integration_error(st, co)
+    r0 = 2.0 * co.gnss_vel_var / (span * span) + e_int * e_int
+    ln = co.gnss_lag_std * (an - e[3]) / span
+    le = co.gnss_lag_std * (ae - e[4]) / span
+    nu_n, nu_e, d2m = _pair_d2(st.P, x, fbn, fbe, fbd, zn, ze, r0 + ln * ln, r0 + le * le)
     if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 > co.gnss_span_max:
         # GNSS has disagreed with the IMU for longer than a receiver can hold an acceleration error: it is right,
         # and the tilt is not what P said.  Grow the tilt variance by what the span's residual says (ν_N ≈ g Ψ_E,
@@ -292,21 +316,6 @@ def _span_ok(st, co, x, an, ae):
         st.P[1, 1] += nu_n * nu_n / g2
         st.gnss_span_t0 = math.nan
         return True
-    # S over the span: P's tilt; two velocities' noise (``gnss_vel_std_m_s``, not the receiver's speed accuracy:
-    # receivers report it pessimistically, a u-blox in the open 0.2-0.5 m/s for a noise of 0.05); the integration
-    # error of the pair; a latency error δ moves the span's mean acceleration by δ Δa / span
-    vv = co.gnss_vel_var
-    w2 = st.w[0] * st.w[0] + st.w[1] * st.w[1] + st.w[2] * st.w[2]
-    e_int = co.g * math.sqrt(w2) * st.dt_last * 0.5
-    r0 = 2.0 * vv / (span * span) + e_int * e_int
-    ln = co.gnss_lag_std * (an - e[3]) / span
-    le = co.gnss_lag_std * (ae - e[4]) / span
-    P = st.P
-    snn = att_form(P, 0.0, fbd, -fbe, 0.0, fbd, -fbe) + r0 + ln * ln
-    see = att_form(P, -fbd, 0.0, fbn, -fbd, 0.0, fbn) + r0 + le * le
-    sne = att_form(P, 0.0, fbd, -fbe, -fbd, 0.0, fbn)
-    det = snn * see - sne * sne
-    d2m = (see * nu_n * nu_n - 2.0 * sne * nu_n * nu_e + snn * nu_e * nu_e) / det if det > 0.0 else 0.0
     # real pairs are noisier than this S (latency jitter, vibration, a 4 Hz telemetry IMU): the test is on d²
     # over its own recent level per dof (never below the model's 1), learnt from what it saw, clipped at the gate
     g2 = co.gnss_span_gate * co.gnss_span_gate
