@@ -213,11 +213,12 @@ def cmd_replay(args) -> int:
     for what in ("csv", "json", "plot"):
         _check_out_dir(getattr(args, what), f"--{what}")
     outs = ([args.csv] if args.csv else []) + list(args.out or [])
-    for o in args.out or []:
+    if args.out:
         from .io.table import check_out_path
 
-        _check_out_dir(o, "--out")
-        check_out_path(o)
+        for o in args.out:
+            _check_out_dir(o, "--out")
+            check_out_path(o)
     if args.plot:
         from .io.sinks import check_plot_path
 

@@ -26,31 +26,20 @@ def _open_out(path, mode="w"):
 
 class CsvSink:
     """Streaming CSV of estimates, one row per accepted IMU sample (the columns of CSV_COLUMNS); a session sink
-    (``on_estimate``) live.  Replay writes the same rows from the batch arrays (``write_csv``) through the same
-    formatter (``io/table.py``): the same bytes either way."""
+    (``on_estimate``) live.  Replay writes the same rows from the batch arrays (``result_table``) through the same
+    row builder and formatter (``io/table.py``): the same bytes either way."""
 
     def __init__(self, path):
         self.path = path
         self.f = _open_out(path, "wb")
         self.f.write(table.csv_header())
         self.rows = 0
-        self._row = np.empty((1, len(table.COLUMNS)))
 
     def write(self, t_s, q, euler_rad, mode: int, alpha, gb, heading_var, tilt_var, status: int,
               recoveries: int) -> None:
         """``heading_var`` P_DD, ``tilt_var`` P_NN + P_EE (rad²): written as 1σ in degrees."""
-        r = self._row[0]
-        r[0] = t_s
-        r[1:5] = q
-        r[5:8] = np.degrees(euler_rad)
-        r[8] = mode
-        r[9] = alpha
-        r[10:13] = gb
-        r[13] = math.degrees(math.sqrt(max(heading_var, 0.0)))
-        r[14] = math.degrees(math.sqrt(max(tilt_var, 0.0)))
-        r[15] = status
-        r[16] = recoveries
-        self.f.write(table.csv_bytes(self._row))
+        self.f.write(table.csv_bytes(table.table_arrays(t_s, q, euler_rad, mode, alpha, gb, heading_var, tilt_var,
+                                                        status, recoveries)))
         self.rows += 1
 
     def on_estimate(self, e, status: int) -> None:
@@ -68,12 +57,10 @@ def result_table(result) -> np.ndarray:
     sample time."""
     b = result.batch
     rows = np.flatnonzero(b.valid)
-    return table.table_arrays(b.t_s[rows], b.q_nb[rows], quat_to_euler(b.q_nb[rows]), b.info[rows])
-
-
-def write_csv(result, path) -> int:
-    """``--csv`` / ``--out``: the rows to a .csv, .parquet or .arrow file by its suffix.  Returns the row count."""
-    return table.write_table(result_table(result), path)
+    inf = b.info[rows]
+    return table.table_arrays(b.t_s[rows], b.q_nb[rows], quat_to_euler(b.q_nb[rows]), inf[:, L.I_MODE],
+                              inf[:, L.I_ALPHA], inf[:, L.I_GB:L.I_GB + 3], inf[:, L.I_PDIAG + 2],
+                              inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1], inf[:, L.I_STATUS], inf[:, L.I_RECOV])
 
 
 def _score_dict(s):

@@ -35,21 +35,24 @@ FORMATS = (".csv", ".parquet", ".arrow")
 _LIMIT = 9.0e18  # |x| · 10^d beyond int64: such a row is formatted by Python instead (never in these columns)
 
 
-def table_arrays(t_s, q_nb, euler_rad, info) -> np.ndarray:
-    """(N, 17) float64 in COLUMNS order from the estimator's outputs: time s, q (w, x, y, z), roll/pitch/yaw deg,
-    mode code, α m/s², Ĝ_b rad/s, heading σ and tilt σ deg (from P_DD and P_NN + P_EE), status, recoveries."""
-    n = t_s.shape[0]
-    a = np.empty((n, len(COLUMNS)), dtype=np.float64)
+def table_arrays(t_s, q_nb, euler_rad, mode, alpha, gyro_bias, heading_var, tilt_var, status,
+                 recoveries) -> np.ndarray:
+    """(N, 17) float64 in COLUMNS order: time s, q (w, x, y, z) (N, 4), roll/pitch/yaw rad (N, 3) written in deg,
+    mode code, α m/s², Ĝ_b rad/s (N, 3), the heading and tilt variances rad² (P_DD, P_NN + P_EE) written as σ in
+    deg, status, recoveries.  The one place a row is made: replay with N rows, the live sink with one (so both give
+    the same bits to the formatter)."""
+    t_s = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+    a = np.empty((t_s.shape[0], len(COLUMNS)), dtype=np.float64)
     a[:, 0] = t_s
     a[:, 1:5] = q_nb
     a[:, 5:8] = np.degrees(euler_rad)
-    a[:, 8] = info[:, L.I_MODE]
-    a[:, 9] = info[:, L.I_ALPHA]
-    a[:, 10:13] = info[:, L.I_GB:L.I_GB + 3]
-    a[:, 13] = np.degrees(np.sqrt(np.maximum(info[:, L.I_PDIAG + 2], 0.0)))
-    a[:, 14] = np.degrees(np.sqrt(np.maximum(info[:, L.I_PDIAG] + info[:, L.I_PDIAG + 1], 0.0)))
-    a[:, 15] = info[:, L.I_STATUS]
-    a[:, 16] = info[:, L.I_RECOV]
+    a[:, 8] = mode
+    a[:, 9] = alpha
+    a[:, 10:13] = gyro_bias
+    a[:, 13] = np.degrees(np.sqrt(np.maximum(heading_var, 0.0)))
+    a[:, 14] = np.degrees(np.sqrt(np.maximum(tilt_var, 0.0)))
+    a[:, 15] = status
+    a[:, 16] = recoveries
     return a
 
 
