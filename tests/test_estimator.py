@@ -152,3 +152,20 @@ def test_pure_python_kernel_matches_numba(tmp_path):
     assert outs["0"].shape[0] == 1201 and np.array_equal(outs["0"], outs["1"])
     assert stats["0"] == stats["1"] and "'gnss_updates': 0" not in stats["0"] and "'rest_updates': 0" not in \
         stats["0"]
+
+
+def test_the_tlog_scanner_reads_the_same_without_numba(tmp_path):
+    """The fast tlog reader's compiled scan (``io/tlogfile.py``) in plain Python (MAV_AHRS_NO_NUMBA=1) gives the
+    same samples: its CRC once did uint8 arithmetic that wrapped there and refused every telemetry log."""
+    code = ("import sys, numpy as np; from mav_ahrs.io.mavlog import read_log; L = read_log(sys.argv[2]);"
+            "np.save(sys.argv[1], np.column_stack([L.t_s, L.gyr_rad_s, L.acc_m_s2]))")
+    out = {}
+    for flag in ("0", "1"):
+        path = tmp_path / f"imu_{flag}.npy"
+        cp = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", code, str(path),
+                             str(ROOT / "sitl_logs" / "low_dynamic_scaled_imu2.tlog")], cwd=ROOT,
+                            env=dict(os.environ, MAV_AHRS_NO_NUMBA=flag), capture_output=True, text=True,
+                            timeout=120)
+        assert cp.returncode == 0, cp.stderr
+        out[flag] = np.load(path)
+    assert out["0"].shape[0] == 2001 and np.array_equal(out["0"], out["1"])
