@@ -9,7 +9,7 @@ compass, 5 Hz GNSS) — the multirotor, the aircraft (high-dynamic), the cart (l
 the faults of ``mav_ahrs/sim/faults.py`` edited in.  Per case: RMS tilt |Ψ_NE| and heading |Ψ_D| error (deg, from
 5 s after the alignment), the fraction of time within the reported 1σ and 2σ (tilt: √(P_NN + P_EE), expected
 63 % / 98 % when consistent; heading √P_DD, 68 % / 95 %), the mean NEES (3 dof: 3 when consistent) and NIS (per
-dof: 1), the largest change of tilt against the clean run within 20 s of the fault, and — for the issue's
+dof: 1), the largest change of tilt against the clean run within 20 s of the fault (|ΔΨ_NE|, the vector), and — for the issue's
 targets — the heading error against its σ after an IMU gap and the time it takes to fall below 5°.  Beside each
 row, VQF (its defaults, 9D, no GNSS) on the same samples: RMS tilt / heading.  The last lines pool the cases.
 """
@@ -79,8 +79,9 @@ def run(case):
         tilt = np.hypot(e[:, 0], e[:, 1])
         win = (r.t_s >= t0) & (r.t_s < t0 + 20.0) & r.valid
         if faults[0][0] not in ("log25", "mag-throttle", "imu-gap"):  # same samples as the clean run
-            tilt_c = np.hypot(ec[:, 0], ec[:, 1])
-            out["dtilt"] = float(np.abs(tilt - tilt_c)[win].max()) if win.any() else np.nan
+            # how far the fault moved roll/pitch: the tilt error's change as a vector (Ψ_N, Ψ_E), not the change
+            # of its size (which a move along the clean run's own error hides)
+            out["dtilt"] = float(np.hypot(e[:, 0] - ec[:, 0], e[:, 1] - ec[:, 1])[win].max()) if win.any() else np.nan
         head = np.abs(e[:, 2])
         sd = np.degrees(np.sqrt(r.info[:, 6 + 2]))
         aft = (r.t_s > t0 + 1.0) & r.valid & (r.t_s < t0 + 30.0)

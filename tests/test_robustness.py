@@ -33,6 +33,12 @@ def _errors(r, sim):
     return np.hypot(e[:, 0], e[:, 1]), np.abs(e[:, 2])
 
 
+def _tilt_moved(r, sim, r0, sim0):
+    """How far a fault moved roll/pitch against the clean run, deg per sample: |ΔΨ_NE| as a vector."""
+    e, e0 = np.degrees(psi_error(r.q_nb, sim.q_true)), np.degrees(psi_error(r0.q_nb, sim0.q_true))
+    return np.hypot(e[:, 0] - e0[:, 0], e[:, 1] - e0[:, 1])
+
+
 @pytest.fixture(scope="module")
 def clean():
     return _case()
@@ -42,23 +48,20 @@ def test_a_gnss_velocity_3_m_s_off_barely_moves_the_tilt(clean):
     sim0, r0 = clean
     sim, r = _case((("gps-spike", 40.0),))
     assert r.stats["gnss_rejected"] >= 1
-    t0, _ = _errors(r0, sim0)
-    t1, _ = _errors(r, sim)
     win = r.valid & (r.t_s > sim.t_imu_s[0] + 40.0) & (r.t_s < sim.t_imu_s[0] + 55.0)
-    assert np.abs(t1 - t0)[win].max() < 0.5
+    assert _tilt_moved(r, sim, r0, sim0)[win].max() < 0.5
 
 
 def test_a_gnss_velocity_ramp_is_caught_over_the_span(clean):
     """SITL's drifting glitch: 3 m/s over 3 s.  Each pair passes its own gate; the 1 s span test catches it, the
-    tilt coasts on the gyro meanwhile (0.78° here, 3.2° without the span test), and a clean flight never trips it."""
+    tilt coasts on the gyro meanwhile (it moves 0.85° here, 3.2° without the span test), and a clean flight never
+    trips it."""
     sim0, r0 = clean
     assert r0.stats["gnss_span_rejected"] == 0
     sim, r = _case((("gps-ramp", 40.0),))
     assert r.stats["gnss_span_rejected"] >= 5
-    t0, _ = _errors(r0, sim0)
-    t1, _ = _errors(r, sim)
     win = r.valid & (r.t_s > sim.t_imu_s[0] + 40.0) & (r.t_s < sim.t_imu_s[0] + 60.0)
-    assert np.abs(t1 - t0)[win].max() < 1.5
+    assert _tilt_moved(r, sim, r0, sim0)[win].max() < 1.5
 
 
 def test_a_position_glitch_leaves_the_attitude_alone(clean):
