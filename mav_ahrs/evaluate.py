@@ -7,7 +7,8 @@ quaternions between neighbouring samples.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -22,7 +23,16 @@ class Score:
     rms_deg: np.ndarray  # (3,) roll, pitch, yaw
     max_deg: np.ndarray  # (3,)
     t_s: np.ndarray  # reference times used
-    err_deg: np.ndarray  # (n, 3)
+    errors: Callable[[], np.ndarray] | None = field(default=None, repr=False, compare=False)  # → err_deg, on demand
+    _err: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def err_deg(self) -> np.ndarray:
+        """(n, 3) float32 roll/pitch/yaw error per reference sample, deg: computed again when first asked for (the
+        fleet's events, the plots), so that a replay does not hold an array the size of the reference."""
+        if self._err is None:
+            self._err = self.errors() if self.errors is not None else np.zeros((0, 3), np.float32)
+        return self._err
 
     @property
     def yaw_pitch_roll(self):
@@ -95,12 +105,25 @@ def _rows(a: np.ndarray, mask: np.ndarray) -> np.ndarray:
 def score(t_est: np.ndarray, q_est: np.ndarray, valid: np.ndarray, ref_name: str, t_ref: np.ndarray,
           euler_ref_rad: np.ndarray, window: tuple[float | None, float | None] = (None, None)) -> Score:
     """RMS and largest roll/pitch/yaw error (deg) of the estimate, interpolated to the reference's times within
-    the estimate's span (and ``window``).  Chunked over the reference, the per-sample errors kept as float32: a
-    long log is scored without temporaries the size of the log."""
+    the estimate's span (and ``window``).  Chunked over the reference, so that a long log is scored without
+    temporaries the size of the log; the per-sample errors are not kept but computed again (float32) when
+    ``Score.err_deg`` is first read."""
+    n, ss, mx, tr, _ = _score(t_est, q_est, valid, t_ref, euler_ref_rad, window, False)
+    if n == 0:
+        return Score(ref_name, 0, np.full(3, np.nan), np.full(3, np.nan), np.zeros(0))
+
+    def errors():
+        return _score(t_est, q_est, valid, t_ref, euler_ref_rad, window, True)[4]
+
+    return Score(ref_name, n, np.sqrt(ss / n), mx, tr, errors)
+
+
+def _score(t_est, q_est, valid, t_ref, euler_ref_rad, window, keep):
+    """(n, Σ err², max |err|, the reference times used, the (n, 3) float32 errors if ``keep`` else None)."""
     te = np.ascontiguousarray(_rows(t_est, valid), dtype=np.float64)
     qe = np.ascontiguousarray(_rows(q_est, valid), dtype=np.float64)
     if te.size < 2:
-        return Score(ref_name, 0, np.full(3, np.nan), np.full(3, np.nan), np.zeros(0), np.zeros((0, 3)))
+        return 0, None, None, None, np.zeros((0, 3), np.float32)
     lo, hi = te[0], te[-1]
     if window[0] is not None:
         lo = max(lo, window[0])
@@ -109,10 +132,10 @@ def score(t_est: np.ndarray, q_est: np.ndarray, valid: np.ndarray, ref_name: str
     m = (t_ref >= lo) & (t_ref <= hi)
     n = int(m.sum())
     if n == 0:
-        return Score(ref_name, 0, np.full(3, np.nan), np.full(3, np.nan), np.zeros(0), np.zeros((0, 3)))
+        return 0, None, None, None, np.zeros((0, 3), np.float32)
     tr = _rows(t_ref, m)
     er = _rows(euler_ref_rad, m)
-    err = np.empty((n, 3), dtype=np.float32)
+    err = np.empty((n, 3), dtype=np.float32) if keep else None
     ss = np.zeros(3)
     mx = np.zeros(3)
     for c in range(0, n, SCORE_CHUNK):
@@ -121,8 +144,9 @@ def score(t_est: np.ndarray, q_est: np.ndarray, valid: np.ndarray, ref_name: str
         ec = _euler_err_deg(te, qe, tc, np.ascontiguousarray(er[c:c + SCORE_CHUNK], dtype=np.float64), idx)
         ss += np.sum(ec ** 2, axis=0)
         mx = np.maximum(mx, np.max(np.abs(ec), axis=0))
-        err[c:c + ec.shape[0]] = ec
-    return Score(ref_name, n, np.sqrt(ss / n), mx, tr, err)
+        if keep:
+            err[c:c + ec.shape[0]] = ec
+    return n, ss, mx, tr, err
 
 
 def score_reference_against(ref_a_t, ref_a_e, ref_b_name, ref_b_t, ref_b_e, window=(None, None)) -> Score:

@@ -69,9 +69,10 @@ def score_segments(batch: BatchResult, seg: np.ndarray, ref: Reference, window=(
     parts = [p for p in parts if p.n]
     if not parts:
         return score(batch.t_s[:0], batch.q_nb[:0], valid[:0], ref.name, ref.t_s, ref.euler_rad, window)
-    err = np.concatenate([p.err_deg for p in parts])
-    return Score(ref.name, int(err.shape[0]), np.sqrt(np.mean(err ** 2, axis=0)), np.max(np.abs(err), axis=0),
-                 np.concatenate([p.t_s for p in parts]), err)
+    n = sum(p.n for p in parts)
+    rms = np.sqrt(sum(p.n * p.rms_deg ** 2 for p in parts) / n)
+    return Score(ref.name, n, rms, np.max([p.max_deg for p in parts], axis=0),
+                 np.concatenate([p.t_s for p in parts]), lambda: np.concatenate([p.err_deg for p in parts]))
 
 
 def replay_log(log: SensorLog, params: Params, window=(None, None), progress=None) -> ReplayResult:

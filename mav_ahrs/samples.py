@@ -274,15 +274,23 @@ def segments_of(t_s: np.ndarray) -> np.ndarray:
     return np.cumsum(reboot_at).astype(np.int64)
 
 
+def keep_rows(a: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """``a[keep]``, without the copy when every row is kept."""
+    return a if keep.all() else a[keep]
+
+
 def first_copies(a: np.ndarray) -> np.ndarray:
     """Mask of the rows of a 2-D float array that do not repeat an earlier row bit for bit.  A chunk of a log
     written twice (a logger's retry, a careless concatenation) repeats whole records, time stamp included: those are
     duplicates, not a reboot (its time would start over with new data).  A genuine sample can never equal an
     earlier one in every field, its time stamp included, so nothing real is dropped."""
-    a = np.ascontiguousarray(a, dtype=np.float64)
     keep = np.ones(a.shape[0], dtype=bool)
     if a.shape[0] < 2:
         return keep
+    t = a[:, 0]
+    if np.all(t[1:] > t[:-1]):
+        return keep  # time stamps strictly rising: no row can repeat another (and no row copy of the log is made)
+    a = np.ascontiguousarray(a, dtype=np.float64)
     rows = a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).reshape(-1)
     _, first = np.unique(rows, return_index=True)
     if first.size == a.shape[0]:

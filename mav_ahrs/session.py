@@ -266,7 +266,7 @@ class Session:
         t = log.t_s
         self._out_q = np.empty((n, 4))
         self._out_info = np.empty((n, L.N_INFO))
-        self._seg = np.zeros(n, dtype=np.int64)
+        self._seg = np.zeros(n, dtype=np.int32)  # boot segment of each row
         self._log = log
         has_g = np.array(log.has_gnss, dtype=bool) if log.has_gnss is not None else np.zeros(n, dtype=bool)
         self._has_g = has_g

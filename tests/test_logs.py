@@ -300,3 +300,16 @@ def test_a_tlog_without_compass_dec_takes_the_wmm_at_its_first_fix(tmp_path):
     assert r.vs_truth.rms_deg[2] < with_dec.vs_truth.rms_deg[2] + 0.5, (r.vs_truth.rms_deg, with_dec.vs_truth.rms_deg)
     zero = replay_log(read_log(out), p.replace(**{"environment.declination_deg": 0.001}))  # the params say: no WMM
     assert zero.vs_truth.rms_deg[2] > 3 * r.vs_truth.rms_deg[2] + 5.0, (zero.vs_truth.rms_deg, r.vs_truth.rms_deg)
+
+
+def test_a_replay_keeps_no_per_sample_errors_until_they_are_asked_for():
+    """Memory (issue 23): the score holds its RMS and maximum, and computes the per-sample errors again when the fleet
+    or a plot first reads ``err_deg`` — the same numbers the RMS came from."""
+    r = replay_log(read_log(ROOT / "sitl_logs" / "high_dynamic.bin"), load_params("default"))
+    s = r.vs_truth
+    assert s.n > 1000 and s._err is None
+    e = s.err_deg
+    assert e.shape == (s.n, 3) and e.dtype == np.float32 and s._err is e
+    np.testing.assert_allclose(np.sqrt(np.mean(e.astype(float) ** 2, axis=0)), s.rms_deg, rtol=1e-5)
+    np.testing.assert_allclose(np.abs(e).max(axis=0), s.max_deg, rtol=1e-5)
+    assert r.log.truth.euler_rad.dtype == np.float32  # a 400 Hz truth track of a long log: half the size

@@ -23,7 +23,7 @@ import numpy as np
 from ..clock import clock_verdicts
 from ..core.quat import wrap_pi
 from ..errors import LogError
-from ..samples import Reference, SensorLog, first_copies, merge_onto_imu, repeat_note, segments_of
+from ..samples import Reference, SensorLog, first_copies, keep_rows, merge_onto_imu, repeat_note, segments_of
 from ..vehicle import estimator_of
 
 
@@ -204,22 +204,20 @@ def _reference(name: str, rows: list, deg: bool) -> Reference | None:
     if rows is None or len(rows) == 0:
         return None
     a = np.asarray(rows, dtype=float).reshape(-1, 4)
-    fin = np.isfinite(a).all(axis=1)
-    if not fin.all():
-        a = a[fin]
+    a = keep_rows(a, np.isfinite(a).all(axis=1))
     if a.size == 0:
         return None
-    a = a[first_copies(a)]
+    a = keep_rows(a, first_copies(a))
     reboot_at, dropped = clock_verdicts(a[:, 0])  # the session's clock rule: bad time stamps go, reboots split
     seg = np.cumsum(reboot_at[~dropped]).astype(np.int64)
-    a = a[~dropped]
+    a = keep_rows(a, ~dropped)
     if a.size == 0:
         return None
     if not (np.all(np.diff(seg) >= 0) and np.all((np.diff(a[:, 0]) >= 0) | (np.diff(seg) > 0))):
         order = np.lexsort((a[:, 0], seg))  # not in time order within a segment
         a, seg = a[order], seg[order]
-    e = np.radians(a[:, 1:4]) if deg else a[:, 1:4].copy()
-    e[:, 2] = wrap_pi(e[:, 2])
+    e = (np.radians(a[:, 1:4]) if deg else a[:, 1:4]).astype(np.float32)  # float32: 1e-5°, far below any
+    e[:, 2] = wrap_pi(e[:, 2])  # reference's accuracy, and a 400 Hz truth track of a long log half the size
     return Reference(name, a[:, 0].copy(), e, seg if seg.any() else None)  # a copy: the (N, 4) rows can go
 
 
@@ -230,7 +228,8 @@ def _assemble(path, kind, imu_src, mag_src, imu, mag, att, sim, deg, gnss=()) ->
     gnss_a = np.asarray(gnss, dtype=float).reshape(-1, 6)
     keep = first_copies(imu_a)
     repeats = int(keep.size - keep.sum())
-    imu_a, mag_a, gnss_a = imu_a[keep], mag_a[first_copies(mag_a)], gnss_a[first_copies(gnss_a)]
+    imu_a, mag_a, gnss_a = (keep_rows(imu_a, keep), keep_rows(mag_a, first_copies(mag_a)),
+                            keep_rows(gnss_a, first_copies(gnss_a)))
     t = imu_a[:, 0]
     mag_rows, has = merge_onto_imu(t, mag_a[:, 0], mag_a[:, 1:4])
     gnss_rows, has_gnss = merge_onto_imu(t, gnss_a[:, 0], gnss_a[:, 1:6])
