@@ -201,10 +201,9 @@ def in_process(n: int = 20000) -> float:
     enc = mu.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     pk = [enc.highres_imu_encode(int(5e6 + i * 1000), 0.01, 0.02, -9.8, 0.001, 0.002, 0.003, 0.2, 0.01, 0.4,
                                  1013.0, 0, 0, 25.0, 0x1FF, 0).pack(enc) for i in range(n)]
-    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     spent = 0.0
     for i, b in enumerate(pk):
-        tx.sendto(b, ("127.0.0.1", port))
+        ap.port.sendto(b, ("127.0.0.1", port))  # from the autopilot's own address: the service locks onto it
         t0 = time.perf_counter()
         svc.source.pump()
         if i >= 2000:  # after the alignment
