@@ -197,14 +197,24 @@ class Params:
     simulation: SimulationParams = field(default_factory=SimulationParams)
 
     def replace(self, **changes) -> "Params":
-        """Copy with top-level fields or dotted section fields replaced: ``p.replace(**{'adaptive.k': 2})``."""
+        """Copy with top-level fields or dotted section fields replaced: ``p.replace(**{'adaptive.k': 2})``.  A
+        dotted value is checked as a params file's is (ParamsError: an unknown key, a value out of its range or
+        not one of its choices)."""
         new = dataclasses.replace(self, **{k: v for k, v in changes.items() if "." not in k})
         for sec in SECTIONS:
             setattr(new, sec, dataclasses.replace(getattr(new, sec)))
         for key, v in changes.items():
             if "." in key:
                 sec, name = key.split(".", 1)
-                setattr(getattr(new, sec), name, v)
+                section = getattr(new, sec, None)
+                if sec not in SECTIONS or not hasattr(section, name):
+                    raise ParamsError(f"replace(): unknown parameter {key}")
+                default = getattr(section, name)
+                if isinstance(v, np.generic):
+                    v = v.item()
+                if isinstance(v, tuple) and isinstance(default, list):
+                    v = list(v)
+                setattr(section, name, _check_value("replace()", key, default, v))
         return new
 
     def to_dict(self) -> dict:

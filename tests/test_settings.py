@@ -199,3 +199,21 @@ def test_the_wake_period_is_bounded_so_the_socket_buffer_cannot_overflow(tmp_pat
     assert wake_period_s(RunConfig(latency_s=0.0)) == 0.0
     with pytest.raises(MavAhrsError, match="latency_s"):
         load_run_config(str(write(tmp_path, "r.yaml", "latency_s: 0.5\n")))
+
+
+def test_a_replaced_value_is_checked_as_a_params_file_is():
+    """``Params.replace`` (the library's way to change one value) refuses what a params file would: an unknown
+    key, a value out of its range, a string that is not one of its choices — a ParamsError, not a ValueError from
+    deep inside the coefficients."""
+    from mav_ahrs.errors import ParamsError
+
+    from mav_ahrs.params import CHOICES
+
+    p = load_params("default")
+    for ok in CHOICES["options.heading_tilt"]:
+        assert p.replace(**{"options.heading_tilt": ok}).options.heading_tilt == ok
+    for bad in ({"options.heading_tilt": "accel"}, {"options.no_such_key": 1.0}, {"adaptive.k": -1.0},
+                {"sensor.acc_std_m_s2": [0.5, 0.5]}):
+        with pytest.raises(ParamsError):
+            p.replace(**bad)
+    assert p.replace(**{"sensor.acc_std_m_s2": (0.3, 0.3, 0.3)}).sensor.acc_std_m_s2 == [0.3, 0.3, 0.3]
