@@ -118,6 +118,8 @@ class Estimator:
     def set_declination(self, declination_rad: float) -> None:
         """Use this magnetic declination (east positive) from now on, e.g. the autopilot's COMPASS_DEC."""
         self.coef.decl[0] = float(declination_rad)
+        self.coef.decl_cos[0] = math.cos(declination_rad)
+        self.coef.decl_sin[0] = math.sin(declination_rad)
 
     def set_compass_noise(self, gauss: float) -> None:
         """Per-axis magnetometer noise σ (gauss, e.g. the autopilot's EK3_MAG_M_NSE) for the heading row from now on:

@@ -504,6 +504,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.th_acc = a.th_acc_m_s2
     c.th_l = a.th_large
     c.decl = e.declination_deg * d2r
+    c.decl_cos, c.decl_sin = math.cos(c.decl), math.sin(c.decl)
     c.mag_noise = s.compass_noise_gauss
     if e.earth_rate:
         omega = 7.292115e-5  # rad/s
@@ -579,4 +580,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.r_innov_tau = o.r_innovation_window_s
     c.r_innov_max = o.r_innovation_max_m_s2 ** 2
     c.r_ref_dt = 1.0 / o.r_reference_rate_hz if o.r_reference_rate_hz > 0.0 else 0.0
+    from .core.covariance import p_bounds
+
+    p_bounds(c)
     return cr

@@ -88,3 +88,75 @@ def test_kernel_residual_signs_match_H():
     before = angle_deg(quat_mul(quat_from_rotvec(-psi), q_true))
     assert before > 1.0
     assert angle_deg(q) < 0.03 * before  # one update removes > 97 % (the rest: the heading row's N/E coupling)
+
+
+@pytest.mark.parametrize("tilt_source", ["accelerometer", "filter"])
+def test_the_kernels_heading_residual_is_eq18(tilt_source):
+    """The kernel forms δψ = ψ̂ − ψ_c (eq. 18) without trigonometry but one atan2 (the field levelled by the tilt's
+    sines and cosines, the difference of the two bearings as one angle): it equals the textbook formula with
+    atan2, asin, sin and cos (eqs. 2-6, 18) to rounding, at any attitude, tilt source and declination."""
+    from mav_ahrs.core import akf
+    from mav_ahrs.core.align import init_covariance
+    from mav_ahrs.core.compass import accel_tilt, level_field
+    from mav_ahrs.core.heading import heading_row
+    from mav_ahrs.core.state import new_state
+    from mav_ahrs.params import Params, derive_coefficients
+
+    rng = np.random.default_rng(7)
+    p = Params().replace(**{"options.heading_tilt": tilt_source, "environment.declination_deg": -13.5})
+    coef = derive_coefficients(p)
+    co = coef[0]
+    worst = 0.0
+    for _ in range(200):
+        q_true = quat_from_euler(rng.uniform(-3.1, 3.1), rng.uniform(-1.5, 1.5), rng.uniform(-3.1, 3.1))
+        q_est = quat_mul(quat_from_rotvec(rng.normal(0.0, 0.2, 3)), q_true)
+        C_true, C = quat_to_dcm(q_true), quat_to_dcm(q_est)
+        f_b = C_true.T @ [0, 0, -G] + rng.normal(0.0, 0.5, 3)
+        m_b = C_true.T @ H_N
+        state = new_state()
+        st = state[0]
+        init_covariance(st.P, co)
+        st.q[:] = q_est
+        akf.process_mag(state, coef, *m_b)
+        heading_row(st, co, np.zeros(9), C, *f_b, 0.01)
+        if tilt_source == "filter":
+            pitch, roll = math.asin(-C[2, 0]), math.atan2(C[2, 1], C[2, 2])
+        else:
+            pitch, roll = accel_tilt(*f_b)
+        hx, hy = level_field(pitch, roll, *m_b)
+        expected = math.remainder(math.atan2(C[1, 0], C[0, 0]) - math.atan2(-hy, hx) - co.decl, 2 * math.pi)
+        worst = max(worst, abs(math.remainder(st.head_res - expected, 2 * math.pi)))
+    assert worst < 1e-12
+
+
+def test_the_rotation_vectors_series_is_cos_and_sin_to_the_last_bits():
+    """``rotvec_quat`` takes cos(|v|/2) and sin(|v|/2)/|v| from their series below 0.05 rad (the hot path's small
+    steps and corrections): within 2 ulp of the trigonometric values, up to and beyond the switch."""
+    from mav_ahrs.core.quat import rotvec_quat
+
+    u = np.array([0.6, -0.48, 0.64])
+    for ang in np.concatenate([np.geomspace(1e-12, 0.06, 3000), [0.0499999, 0.05, 0.0500001]]):
+        got = np.array(rotvec_quat(*(ang * u)))
+        ref = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * u)])
+        assert np.max(np.abs(got - ref)) <= 2.3e-16, ang
+
+
+def test_a_row_at_eq27s_th_l_changes_nothing():
+    """In high-acceleration mode eq. 27 sets R = Th_L so that the gain is ≈ 0 ("stand-alone SINS"); the kernel skips
+    such a row, so the state and P are left exactly as they are (before, a gain of ~1e-7 still moved them)."""
+    from mav_ahrs.core.accel import accel_rows
+    from mav_ahrs.core.align import init_covariance
+    from mav_ahrs.core.state import MODE_HIGH_ACC, new_state
+    from mav_ahrs.params import Params, derive_coefficients
+
+    coef = derive_coefficients(Params())
+    co = coef[0]
+    st = new_state()[0]
+    init_covariance(st.P, co)
+    st.q[:] = quat_from_euler(0.1, -0.2, 0.3)
+    st.mode = MODE_HIGH_ACC
+    st.R[:] = co.th_l
+    P0 = st.P.copy()
+    x = np.zeros(9)
+    accel_rows(st, co, x, 0.4, -0.3, 1.0, 0.5, -9.0, 9.1)
+    assert np.array_equal(st.P, P0) and not x.any()

@@ -61,14 +61,14 @@ def cache_is_cold() -> bool:
 def njit(func):
     """Compile ``func`` with numba (nopython, cached on disk) where available, else return it unchanged."""
     if JIT_ENABLED:
-        return _numba.njit(cache=True, nogil=True, fastmath=False)(func)
+        return _numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
     return func
 
 
 def njit_inline(func):
     """As ``njit``, inlined into its callers at numba's IR level (small helpers on the hot path)."""
     if JIT_ENABLED:
-        return _numba.njit(cache=True, nogil=True, fastmath=False, inline="always")(func)
+        return _numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")(func)
     return func
 
 

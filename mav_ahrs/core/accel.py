@@ -74,5 +74,7 @@ def accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm):
         return
     if st.mode != MODE_HIGH_ACC:
         st.acc_rej_t = 0.0
+    if R[0] >= co.th_l and R[1] >= co.th_l:
+        return  # eq. 27's R = Th_L: the gain ≈ 0 of "stand-alone SINS", exactly 0 here (and no work)
     scalar_update(P, x, st.work, 1, -g, zn, R[0])
     scalar_update(P, x, st.work, 0, g, ze, R[1])

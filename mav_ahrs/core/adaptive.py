@@ -84,16 +84,16 @@ def adaptive_r(alpha, rn0, re0, rpsi0, alpha0, co, out, acc_scale=1.0):
 
 
 @njit
-def heading_variance(st, co, h_horiz, dt_mag):
+def heading_variance(st, co, h_horiz2, dt_mag):
     """The heading row's R for this epoch, from ``adaptive_r``'s R[2] (eq. 23, or 26; eq. 27's Th_L keeps the row
     off): with a magnetometer noise σ in gauss (``compass_noise_gauss``, the autopilot's EKF) its compass part is
-    σ_ψ² = atan(σ / |H_h|)² (``h_horiz`` = |H_h|, gauss) per sample at the EKF's nominal 10 Hz, × 0.1 s / Δt_mag;
+    σ_ψ² = atan(σ / |H_h|)² (``h_horiz2`` = |H_h|², gauss²) per sample at the EKF's nominal 10 Hz, × 0.1 s / Δt_mag;
     else with ``heading_rate_aware`` all of it × Δt_ref / Δt_mag (``ratescale.py``)."""
     r = st.R[2]
     if r >= co.th_l:
         return r
     if co.mag_noise > 0.0:  # σ in gauss: the heading σ on this sample's horizontal field (R[2] has no compass part)
-        sp = math.atan(co.mag_noise / h_horiz)
+        sp = math.atan(co.mag_noise / math.sqrt(h_horiz2))
         return r + sp * sp * (EKF_MAG_INTERVAL_S / dt_mag)
     if co.head_rate != 0.0 and co.r_ref_dt > 0.0:  # per sample at the reference rate
         return r * (co.r_ref_dt / dt_mag)

@@ -26,6 +26,34 @@ def accel_tilt(ax, ay, az):
 
 
 @njit
+def tilt_sincos(s, fy, fz):
+    """(sin θ, cos θ, sin γ, cos γ) of θ = asin(s) (s clipped to [−1, 1]) and γ = atan2(fy, fz), without the
+    trigonometry: cos θ = √(1 − s²) ≥ 0, and (sin γ, cos γ) the unit vector (fy, fz) ((0, 1) when it is 0, as
+    atan2(0, 0) = 0)."""
+    if s > 1.0:
+        s = 1.0
+    elif s < -1.0:
+        s = -1.0
+    rho = math.sqrt(fy * fy + fz * fz)
+    if rho > 0.0:
+        return s, math.sqrt(1.0 - s * s), fy / rho, fz / rho
+    return s, math.sqrt(1.0 - s * s), 0.0, 1.0
+
+
+@njit
+def acceltilt_sincos(ax, ay, az):
+    """``accel_tilt`` (eq. 2) as (sin θ, cos θ, sin γ, cos γ): θ = asin(f_x / |f|), γ = atan2(−f_y, −f_z)."""
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    return tilt_sincos(ax / n if n > 0.0 else 0.0, -ay, -az)
+
+
+@njit
+def level_field_sc(sp, cp, sr, cr, mx, my, mz):
+    """``level_field`` from the sines and cosines of pitch and roll (eqs. 3, 5)."""
+    return cp * mx + sr * sp * my + cr * sp * mz, cr * my - sr * mz
+
+
+@njit
 def level_field(pitch, roll, mx, my, mz):
     """Horizontal components (H^n_x, H^n_y) of the body field H^b levelled by pitch θ and roll γ (eqs. 3, 5):
     H^n = C_{b,pr}^n H^b with C_{b,pr}^n = R_y(θ) R_x(γ)."""

@@ -35,7 +35,8 @@ from .quat import quat_to_dcm_into
 STATE_FIELDS = [("n_reinit", "f8"), ("n_p_repair", "f8"), ("n_epoch", "f8")]
 # coefficients (Coefficients fields this module owns): the random walk of the unknown rate over an IMU gap
 # (rad/s/√s); the attitude variance floor and the tilt and heading ceilings (rad²)
-COEF_FIELDS = [("gap_rate_walk", "f8"), ("p_att_min", "f8"), ("p_tilt_max", "f8"), ("p_head_max", "f8")]
+COEF_FIELDS = [("gap_rate_walk", "f8"), ("p_att_min", "f8"), ("p_tilt_max", "f8"), ("p_head_max", "f8"),
+               ("p_lo", "f8", 9), ("p_hi", "f8", 9)]  # … and every variance's floor and ceiling (``p_bounds``)
 
 P_GB_MIN = 1e-14  # (rad/s)²: a bias variance floor (1e-7 rad/s, far below any gyro's instability)
 P_GS_MIN = 1e-14
@@ -76,6 +77,17 @@ def clip_state(st, v, vmax, k):
     return v, False
 
 
+def p_bounds(c) -> None:
+    """Fill the coefficients' floor and ceiling of each variance (``condition``): the attitude's p_att_min and its
+    tilt / heading ceilings; the gyro bias and scale variances' floors, and their ceilings at their prior or their
+    bound², whichever is larger (rad², (rad/s)², 1)."""
+    lo = [c.p_att_min] * 3 + [P_GB_MIN] * 3 + [P_GS_MIN] * 3
+    hi = ([c.p_tilt_max] * 2 + [c.p_head_max] + [max(c.p0_bias2, c.gb_max * c.gb_max)] * 3
+          + [max(c.p0_scale2, c.gs_max * c.gs_max)] * 3)
+    c.p_lo[:] = lo
+    c.p_hi[:] = hi
+
+
 @njit
 def condition(st, co):
     """Floors and ceilings of P's variances every epoch; every CHOLESKY_EVERY epochs the cross terms within their
@@ -84,14 +96,7 @@ def condition(st, co):
     P = st.P
     repaired = False
     for i in range(9):
-        if i < 2:
-            lo, hi = co.p_att_min, co.p_tilt_max
-        elif i == 2:
-            lo, hi = co.p_att_min, co.p_head_max
-        elif i < 6:
-            lo, hi = P_GB_MIN, max(co.p0_bias2, co.gb_max * co.gb_max)
-        else:
-            lo, hi = P_GS_MIN, max(co.p0_scale2, co.gs_max * co.gs_max)
+        lo, hi = co.p_lo[i], co.p_hi[i]
         v = P[i, i]
         if v < lo or v > hi:
             nv = min(max(v, lo), hi)
@@ -151,14 +156,12 @@ def positive_definite(P, W):
 
 @njit
 def finite(st):
-    """Are q, Ĝ_b, Ĝ_s and P's diagonal finite (a NaN anywhere in P reaches its diagonal within an epoch)?"""
-    for i in range(4):
-        if not math.isfinite(st.q[i]):
-            return False
+    """Are q, Ĝ_b, Ĝ_s and P's diagonal finite (a NaN anywhere in P reaches its diagonal within an epoch)?  One
+    test on their sum: a NaN or an infinity in any of them makes it non-finite (so does an overflow, which is no
+    state either)."""
+    s = st.q[0] + st.q[1] + st.q[2] + st.q[3]
     for i in range(3):
-        if not (math.isfinite(st.gb[i]) and math.isfinite(st.gs[i])):
-            return False
+        s += st.gb[i] + st.gs[i]
     for i in range(9):
-        if not math.isfinite(st.P[i, i]):
-            return False
-    return True
+        s += st.P[i, i]
+    return math.isfinite(s)

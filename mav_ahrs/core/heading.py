@@ -4,23 +4,11 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .compass import accel_tilt, level_field
+from .compass import acceltilt_sincos, level_field_sc, tilt_sincos
 from .guard import heading_gated
 from .kalman import att_form, scalar_update, scalar_update_att
 from .magrej import magnetic_disturbance
 from .adaptive import heading_variance
-
-
-@njit
-def wrap_angle(a):
-    """Wrap to (−π, π]."""
-    two_pi = 2.0 * math.pi
-    w = a - two_pi * math.floor((a + math.pi) / two_pi)
-    if w <= -math.pi:
-        w += two_pi
-    elif w > math.pi:
-        w -= two_pi
-    return w
 
 
 @njit
@@ -49,22 +37,26 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     ``heading_gate_sigma`` (a χ² test; sustained, it leads to the yaw recovery of guard.py)."""
     mx, my, mz = st.mag[0], st.mag[1], st.mag[2]
     if co.head_tilt != 0.0:
-        pitch = math.asin(max(-1.0, min(1.0, -C[2, 0])))
-        roll = math.atan2(C[2, 1], C[2, 2])
+        sp, cp, sr, cr = tilt_sincos(-C[2, 0], C[2, 1], C[2, 2])  # the filter's pitch and roll
     else:
-        pitch, roll = accel_tilt(ax, ay, az)  # eq. 2
-    hx, hy = level_field(pitch, roll, mx, my, mz)  # eqs. 3, 5
-    hnorm = math.sqrt(mx * mx + my * my + mz * mz)
-    h_horiz = math.sqrt(hx * hx + hy * hy)
-    if not h_horiz > co.head_min_horiz * hnorm:
+        sp, cp, sr, cr = acceltilt_sincos(ax, ay, az)  # eq. 2
+    hx, hy = level_field_sc(sp, cp, sr, cr, mx, my, mz)  # eqs. 3, 5
+    hnorm2 = mx * mx + my * my + mz * mz
+    h_horiz2 = hx * hx + hy * hy
+    if not h_horiz2 > co.head_min_horiz * co.head_min_horiz * hnorm2:  # |H_h| > head_min_horiz |H|, squared
         return
-    if co.mag_reject != 0.0 and magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
+    if co.mag_reject != 0.0 and magnetic_disturbance(st, co, C, mx, my, mz, math.sqrt(hnorm2)):
         return
-    psi_c = math.atan2(-hy, hx) + co.decl  # eq. 6 + declination
-    psi_hat = math.atan2(C[1, 0], C[0, 0])
-    dpsi = wrap_angle(psi_hat - psi_c)  # eq. 18
+    # eq. 18, δψ = ψ̂ − ψ_c with ψ̂ = atan2(C_10, C_00) and ψ_c = atan2(−H_y, H_x) + declination (eq. 6): the angle
+    # from the field's levelled bearing to the estimate's heading, in one atan2 of their products, wrapped
+    cd, sd = co.decl_cos, co.decl_sin
+    c = C[0, 0] * hx - C[1, 0] * hy  # cos(ψ̂ − ψ_c0) |…|
+    s = C[1, 0] * hx + C[0, 0] * hy  # sin(ψ̂ − ψ_c0) |…|
+    dpsi = math.atan2(s * cd - c * sd, c * cd + s * sd)
+    if dpsi == -math.pi:
+        dpsi = math.pi
     st.head_res = dpsi
-    r_psi = heading_variance(st, co, h_horiz, dt_mag)
+    r_psi = heading_variance(st, co, h_horiz2, dt_mag)
     if co.mag_reject != 0.0:
         r_psi += st.mag_soft_var  # a steady field shift's possible heading error (magrej.py, mag_soft_max_deg)
     P = st.P
@@ -89,6 +81,8 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
         heading_gated(st, co, dpsi, dt_mag)
         return
     st.head_rej_t = 0.0
+    if r_psi >= co.th_l:
+        return  # eq. 27's R = Th_L (high-acc mode without heading_in_high_acc): gain 0, as in accel_rows
     if co.head_tilt != 0.0:
         scalar_update_att(P, x, st.work, h0, h1, -1.0, dpsi, r_psi, co.head_tilt_upd == 0.0)
     else:

@@ -29,20 +29,25 @@ def quat_normalize(q):
     if not (n > 1e-12) or not math.isfinite(n):
         q[0], q[1], q[2], q[3] = math.nan, math.nan, math.nan, math.nan
         return
-    if q[0] < 0.0:
-        n = -n
-    q[0] /= n
-    q[1] /= n
-    q[2] /= n
-    q[3] /= n
+    inv = 1.0 / n if q[0] >= 0.0 else -1.0 / n
+    q[0] *= inv
+    q[1] *= inv
+    q[2] *= inv
+    q[3] *= inv
 
 
 @njit
 def rotvec_quat(vx, vy, vz):
-    """Quaternion (w, x, y, z) of the rotation vector v (rad): (cos(|v|/2), sin(|v|/2) v/|v|)."""
-    ang = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if ang < 1e-9:
-        return 1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz
+    """Quaternion (w, x, y, z) of the rotation vector v (rad): (cos(|v|/2), sin(|v|/2) v/|v|).  Below 0.05 rad
+    (every IMU step under 5 rad/s at 100 Hz, every correction) both from their series in a = |v|², to the a⁴
+    term: the first term left out is below 1e-22, so they are cos and sin to the last bit, without the square root
+    and the two trigonometric calls of the hot path."""
+    a = vx * vx + vy * vy + vz * vz
+    if a < 2.5e-3:
+        c = 1.0 - a * (1.0 / 8.0 - a * (1.0 / 384.0 - a * (1.0 / 46080.0 - a * (1.0 / 10321920.0))))
+        sn = 0.5 - a * (1.0 / 48.0 - a * (1.0 / 3840.0 - a * (1.0 / 645120.0 - a * (1.0 / 185794560.0))))
+        return c, sn * vx, sn * vy, sn * vz
+    ang = math.sqrt(a)
     sn = math.sin(0.5 * ang) / ang
     return math.cos(0.5 * ang), sn * vx, sn * vy, sn * vz
 

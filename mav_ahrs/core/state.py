@@ -117,6 +117,7 @@ CORE_COEF_FIELDS = [  # the core filter's coefficients; each option's are in its
     ("th_l", _F),  # Th_L, R in high-acceleration mode (eq. 27)
     ("alpha_mode", _F),  # α: 0 | |f| − g | (eq. 25), 1 |C f − (0, 0, −g)|
     ("decl", _F),  # magnetic declination, rad (east positive)
+    ("decl_cos", _F), ("decl_sin", _F),  # … its cosine and sine (heading.py)
     ("mag_noise", _F),  # magnetometer noise per axis, gauss: heading σ = atan(mag_noise / |H_h|) (0 = compass_std)
     ("wie", _F, 3),  # earth rate in NED, rad/s (zero when disabled)
     # initial alignment and P0
