@@ -270,6 +270,7 @@ ABLATION = [  # (label, changes): each mechanism of the default switched off (or
     ("rest_bias off", {"options.rest_bias": False}),
     ("gnss_accel off", {"options.gnss_accel": False}),
     ("GNSS span test off (gnss_span_s 0)", {"options.gnss_span_s": 0.0}),
+    ("GNSS doubts used at once (gnss_confirm_s 0)", {"options.gnss_confirm_s": 0.0}),
     ("vibration notch off (gyro_notch_min_ratio 0)", {"sensor.gyro_notch_min_ratio": 0.0}),
     ("notch without its attitude-size test", {"sensor.gyro_notch_max_att_deg": 0.0}),
     ("+ r_from_innovations", {"options.r_from_innovations": True}),

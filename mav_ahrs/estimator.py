@@ -38,6 +38,7 @@ STATS_FIELDS = {
     "gnss": "n_gnss", "skipped_gnss": "skip_gnss", "gnss_updates": "n_gnss_upd",
     "gnss_rejected": "n_gnss_rej", "gnss_distrusted": "n_gnss_distrust",  # pairs rejected; distrust episodes
     "gnss_span_rejected": "n_gnss_span",  # of those, by the span test (core/gnss.py)
+    "gnss_unconfirmed": "n_gnss_unconf",  # pairs that passed, dropped while waiting: a later span test failed
     "skipped_spike": "skip_spike", "reinit": "n_reinit", "p_repairs": "n_p_repair",
     "notches": "n_notch",  # vibration-line notches set (core/notch.py)
 }

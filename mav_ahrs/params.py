@@ -122,6 +122,8 @@ class OptionsParams:
     gnss_vel_std_m_s: float = 0.1  # per-axis σ of one GNSS velocity in that S (the receiver's accuracy if worse)
     gnss_span_max_s: float = 5.0  # after this long rejected by the span test GNSS is trusted again, s
     gnss_latency_std_s: float = 0.05  # σ of the latency error in that S, s
+    gnss_confirm_s: float = 0.0  # with the span test: when a doubt begins (a pass beyond half its gate) the pair
+    #   waits this long for the span tests after it, used if they pass, dropped if one rejects; s (0: never waits)
     heading_corrects_tilt: bool = False  # with heading_tilt: filter, true lets the heading row's full h correct the tilt
     #   too; false: the tilt is a consider state of that row (Schmidt), a magnetic error cannot tilt the attitude
     noise_from_rest: bool = False  # measure gyro ARW and accelerometer σ in a still alignment window (core/noise.py)
@@ -562,6 +564,7 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.gnss_vel_var = o.gnss_vel_std_m_s ** 2
     c.gnss_span_max = o.gnss_span_max_s
     c.gnss_lag_std = o.gnss_latency_std_s
+    c.gnss_confirm = o.gnss_confirm_s
     c.head_tilt_upd = 1.0 if o.heading_corrects_tilt else 0.0
     c.gap_rate_walk = p.timing.gap_rate_walk_rad_s_sqrt_s
     c.p_att_min = (0.01 * d2r) ** 2  # covariance.py: floor of the attitude variances, (0.01°)²

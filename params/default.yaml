@@ -110,6 +110,8 @@ options:
   gnss_vel_std_m_s: 0.1                   # one velocity's noise in that test (not the receiver's pessimistic accuracy)
   gnss_span_max_s: 5.0                    # disagreeing longer than a glitch lasts: GNSS is right, P grows
   gnss_latency_std_s: 0.05
+  gnss_confirm_s: 1.0                     # a doubt's first pairs wait one span for the tests after them: a
+                                          # ramp's first second is not absorbed (core/gnss.py)
 
 simulation:                               # an ArduPilot-SITL-like sensor for `simulate` with this set
   imu_rate_hz: 50.0

@@ -54,14 +54,15 @@ def test_a_gnss_velocity_3_m_s_off_barely_moves_the_tilt(clean):
 
 def test_a_gnss_velocity_ramp_is_caught_over_the_span(clean):
     """SITL's drifting glitch: 3 m/s over 3 s.  Each pair passes its own gate; the 1 s span test catches it, the
-    tilt coasts on the gyro meanwhile (it moves 0.85° here, 3.2° without the span test), and a clean flight never
-    trips it."""
+    tilt coasts on the gyro meanwhile, and the pairs of the ramp's first second, which the span test only doubts,
+    wait for its verdict and are dropped (gnss_unconfirmed) instead of pulling the tilt: it moves 0.66° here (0.85°
+    with those pairs used, 3.2° without the span test; the issue's target is 1°).  A clean flight never trips it."""
     sim0, r0 = clean
-    assert r0.stats["gnss_span_rejected"] == 0
+    assert r0.stats["gnss_span_rejected"] == 0 and r0.stats["gnss_unconfirmed"] == 0
     sim, r = _case((("gps-ramp", 40.0),))
-    assert r.stats["gnss_span_rejected"] >= 5
+    assert r.stats["gnss_span_rejected"] >= 5 and r.stats["gnss_unconfirmed"] >= 1
     win = r.valid & (r.t_s > sim.t_imu_s[0] + 40.0) & (r.t_s < sim.t_imu_s[0] + 60.0)
-    assert _tilt_moved(r, sim, r0, sim0)[win].max() < 1.5
+    assert _tilt_moved(r, sim, r0, sim0)[win].max() < 1.0
 
 
 def test_a_position_glitch_leaves_the_attitude_alone(clean):

@@ -150,6 +150,8 @@ def measurement_update(st, co, ax, ay, az, use_mag):
 def correct(st, co, x):
     """Closed loop: q ← q{Ψ} ⊗ q, Ĝ_b += X_b, Ĝ_s += X_s (X is zeroed at the next epoch)."""
     quat_rotate_nav(st.q, x[0], x[1], x[2])
+    for i in range(3):
+        st.psi_cum[i] += x[i]  # gnss.py: a waiting pair's residual is moved by the corrections since
     if co.acc_lp > 0.0:
         lowpass_rotate(st, x)
     for i in range(3):

@@ -27,6 +27,18 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.
   Meanwhile the tilt coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that
   accelerates).
+* **A doubt waits for its confirmation** (``gnss_confirm_s``, with the span test): a ramp's first second passes the
+  span test — the span back from its start holds little of it — but beyond half its gate (SPAN_DOUBT); used at
+  once, those pairs pull the tilt by a degree, after which the residual later spans see is smaller by what was
+  absorbed.  So, when a doubt begins (the last clean pass less than ``gnss_confirm_s`` ago) and the test's noise
+  model holds (its learnt scale ≤ 1: on a flight whose pairs are noisier than the model a doubt tells nothing),
+  the pair waits: it is used once the span tests of the next ``gnss_confirm_s`` passed, or as soon as one passes
+  clean, and dropped if one rejects (gnss_unconfirmed).  A doubt that lasts longer is no ramp's start: its pairs
+  are used as they come.  A pair used late saw the error then: its residual is moved by the Ψ corrections made
+  since (z − H ΔΨ, ``psi_cum``), and its row also sees the gyro bias error through the delay (Ψ_then = Ψ_now +
+  M X_b, M = ∫ C dt since, ``cint``; a dense row, kalman.scalar_update_h).  The tilt coasts on the gyro while
+  pairs wait.  A fixed delay for every pair was tried: it costs a clean flight what the gyro's random walk does in
+  the delay (docs/robustness.md).
 * **The receiver's own word**: a sample whose reported speed accuracy (GPS_RAW_INT vel_acc, dataflash GPA SAcc,
   ULog s_variance_m_s, DroneCAN Fix2's velocity covariance) is worse than ``gnss_max_speed_acc_m_s`` is not used
   (ArduPilot's GPS speed-accuracy check, 1 m/s).
@@ -37,9 +49,12 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .kalman import att_form, scalar_update2
+from .kalman import W_C, W_H, att_form, scalar_update2, scalar_update_h
 from .state import RING_DT_S, RING_N
 
+GQ_N = 64  # pairs waiting for their confirmation (``gnss_confirm_s``: 1 s at up to 50 Hz GNSS)
+GQ_W = 19  # … each τ1 s, z_N, z_E m/s², f̄_N, f̄_E, f̄_D m/s², R (m/s²)², Σ Ψ corrections then (3, rad),
+#   ∫ C dt then (9, s)
 GL_N = 64  # GNSS velocities that passed their pair's tests, held as the span test's references (12 s at 5 Hz)
 
 # option gnss_accel (FilterState fields this module owns; core/state.py collects them): ∫ C_b^{nc} f^b dt (m/s,
@@ -58,18 +73,27 @@ STATE_FIELDS = [
     ("gnss_span_t0", "f8"),  # IMU time the span test started rejecting (NaN: it is not), s
     ("gnss_span_nis", "f8"),  # the span test's recent d² per degree of freedom (its noise scale, ≥ 1)
     ("n_gnss_span", "f8"),  # pairs the span test rejected
+    ("gq", "f8", (GQ_N, GQ_W)), ("gq_head", "f8"), ("gq_count", "f8"),  # pairs waiting for their confirmation (below)
+    ("gnss_t_queued", "f8"),  # IMU time a pair last joined that queue, s
+    ("psi_cum", "f8", 3),  # Σ of the Ψ corrections applied so far (rad, n): a waiting pair's residual is moved by
+    #   what was corrected after it was measured
+    ("gnss_t_clean", "f8"),  # τ of the last pair the span test passed without doubt, s
+    ("cint", "f8", 9),  # ∫ C_b^{nc} dt (s, row-major): a waiting pair sees the gyro bias error through the delay
+    ("n_gnss_unconf", "f8"),  # pairs dropped unconfirmed (a span test failed while they waited)
 ]
 # coefficients (Coefficients fields this module owns): 0/1, latency s, R (m/s²)², timeout s, longest pair s; the
 # d² window s, its ceiling per dof, the time to resume s, the largest usable speed accuracy m/s
 COEF_FIELDS = [("gnss", "f8"), ("gnss_lag", "f8"), ("gnss_r", "f8"), ("gnss_timeout", "f8"), ("gnss_max_dt", "f8"),
                ("gnss_nis_tau", "f8"), ("gnss_nis_max", "f8"), ("gnss_resume_s", "f8"), ("gnss_sacc_max", "f8"),
                ("gnss_span", "f8"), ("gnss_span_gate", "f8"), ("gnss_vel_var", "f8"), ("gnss_span_max", "f8"),
-               ("gnss_lag_std", "f8")]  # the span test: s (0 = off), σ, (m/s)², s, s
+               ("gnss_lag_std", "f8"), ("gnss_confirm", "f8")]  # the span test: s (0 = off), σ, (m/s)², s, s;
+#   how long a doubt's pairs wait for their confirmation, s (0: never)
 
 SPAN_MAX_DT_S = 0.05  # no span test below a 20 Hz IMU: the rectangle rule's error in ∫ C f dt (0.3 m/s² median
 #   on a 4 Hz telemetry log) is then larger than the test's precision (chosen after seeing sitl_plane_vtol.tlog)
 SPAN_NIS_TAU_S = 30.0  # the span test learns how noisy real pairs are over this time constant, s
 SPAN_NIS_START = 1.0  # … starting from the model (it only ever widens the gate)
+SPAN_REJECT, SPAN_PASS, SPAN_DOUBT = 0, 1, 2  # the span test's verdicts
 GNSS_MAX_ACC_M_S2 = 60.0  # horizontal acceleration between two GNSS velocities beyond which the pair is not physics
 # (6 g; a multirotor manages < 3 g, an aerobatic aircraft 9 g only briefly): a damaged sample, never used
 
@@ -86,6 +110,8 @@ def reset_gnss_history(st):
     st.gl_count = 0.0
     st.gnss_span_t0 = math.nan
     st.gnss_span_nis = SPAN_NIS_START
+    st.gq_head = 0.0
+    st.gq_count = 0.0
 
 
 @njit
@@ -134,6 +160,10 @@ def gnss_rows(st, co, x, fn, fe, fd):
     """Integrate C f over this step, and when a pending GNSS velocity is due, update with the pair (eq. 17's rows
     extended by the Ψ_D terms).  Returns True while aided (a GNSS update younger than ``gnss_timeout_s``)."""
     dt = st.dt_last
+    C = st.work[W_C:W_C + 3, 0:3]
+    for i in range(3):
+        for j in range(3):
+            st.cint[3 * i + j] += C[i, j] * dt
     st.vcum[0] += fn * dt
     st.vcum[1] += fe * dt
     st.vcum[2] += fd * dt
@@ -143,7 +173,7 @@ def gnss_rows(st, co, x, fn, fe, fd):
     if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 <= co.gnss_span_max:
         return True  # the span test suspects GNSS: coast on the gyro (no δf rows at all) until it decides — the
         # accelerometer rows assume f = −g, wrong on any vehicle that is accelerating
-    return st.gnss_bad == 0.0 and st.t_last - st.gnss_t_used < co.gnss_timeout
+    return st.gnss_bad == 0.0 and st.t_last - max(st.gnss_t_used, st.gnss_t_queued) < co.gnss_timeout
 
 
 @njit
@@ -202,10 +232,14 @@ def _pair_update(st, co, x, span, d0, d1, d2):
         st.n_gnss_rej += 1.0
         st.t_gnss_rej = st.t_last
         return False
-    if co.gnss_span > 0.0 and st.dt_nom <= SPAN_MAX_DT_S:
-        ok = _span_ok(st, co, x, an, ae)
+    span_on = co.gnss_span > 0.0 and st.dt_nom <= SPAN_MAX_DT_S
+    verdict = SPAN_PASS
+    if span_on:
+        verdict = _span_ok(st, co, x, an, ae)
         _gl_push(st, an, ae)  # every velocity that passed the pair's tests is a later span's reference
-        if not ok:
+        if verdict == SPAN_REJECT:
+            st.n_gnss_unconf += st.gq_count  # the pairs waiting saw the same span: dropped
+            st.gq_count = 0.0
             return False
     # the window of d² per degree of freedom: trust, distrust, resume
     a = min(span / co.gnss_nis_tau, 1.0) if co.gnss_nis_tau > 0.0 else 1.0
@@ -225,11 +259,87 @@ def _pair_update(st, co, x, span, d0, d1, d2):
                 st.gnss_bad_t0 = math.nan
         if st.gnss_bad != 0.0:
             return True  # consistent pair by pair, so it moves on; but not used while distrusted
-    scalar_update2(P, x, st.work, 1, fbd, 2, -fbe, zn, r)
-    scalar_update2(P, x, st.work, 0, -fbd, 2, fbn, ze, r)
+    if span_on and co.gnss_confirm > 0.0:
+        if verdict == SPAN_PASS:
+            st.gnss_t_clean = st.gnss_t
+        elif st.gnss_span_nis <= 1.0 and st.gnss_t - st.gnss_t_clean <= co.gnss_confirm:
+            _gq_push(st, x, zn, ze, fbn, fbe, fbd, r)  # a doubt that began less than confirm_s ago: it waits
+            _gq_release(st, x, st.gnss_t - co.gnss_confirm)
+            return True
+        _gq_release(st, x, math.inf)  # a clean pass, or a doubt too long to be a ramp's start: the waiting pairs
+        # were confirmed, and this one is used now
+    _use_pair(st, x, zn, ze, fbn, fbe, fbd, r)
+    return True
+
+
+@njit
+def _use_pair(st, x, zn, ze, fbn, fbe, fbd, r):
+    """The update with one pair's two rows (h_N = [0, f_D, −f_E], h_E = [−f_D, 0, f_N], ``_pair_d2``)."""
+    scalar_update2(st.P, x, st.work, 1, fbd, 2, -fbe, zn, r)
+    scalar_update2(st.P, x, st.work, 0, -fbd, 2, fbn, ze, r)
     st.n_gnss_upd += 1.0
     st.gnss_t_used = st.t_last
-    return True
+
+
+@njit
+def _gq_push(st, x, zn, ze, fbn, fbe, fbd, r):
+    """A pair that passed its tests waits for its confirmation; when the queue is full its oldest is used."""
+    n = int(st.gq_count)
+    if n == GQ_N:
+        e = st.gq[int(st.gq_head) % GQ_N]
+        _use_waiting(st, x, e)
+        st.gq_head = float((int(st.gq_head) + 1) % GQ_N)
+        n -= 1
+    e = st.gq[(int(st.gq_head) + n) % GQ_N]
+    e[0] = st.gnss_t
+    e[1] = zn
+    e[2] = ze
+    e[3] = fbn
+    e[4] = fbe
+    e[5] = fbd
+    e[6] = r
+    e[7] = st.psi_cum[0]
+    e[8] = st.psi_cum[1]
+    e[9] = st.psi_cum[2]
+    for i in range(9):
+        e[10 + i] = st.cint[i]
+    st.gq_count = float(n + 1)
+    st.gnss_t_queued = st.t_last
+
+
+@njit
+def _gq_release(st, x, tau):
+    """Use the waiting pairs that ended at or before ``tau`` (every span test since passed them)."""
+    while st.gq_count > 0.0:
+        e = st.gq[int(st.gq_head)]
+        if e[0] > tau:
+            break
+        _use_waiting(st, x, e)
+        st.gq_head = float((int(st.gq_head) + 1) % GQ_N)
+        st.gq_count -= 1.0
+
+
+@njit
+def _use_waiting(st, x, e):
+    """A waiting pair's update, its residual moved by the corrections since it was measured: it saw the error then,
+    Ψ_then = Ψ_now + ΔΨ, so z_now = z − H ΔΨ."""
+    d0 = st.psi_cum[0] - e[7]
+    d1 = st.psi_cum[1] - e[8]
+    d2 = st.psi_cum[2] - e[9]
+    fbn, fbe, fbd = e[3], e[4], e[5]
+    zn = e[1] - (fbd * d1 - fbe * d2)
+    ze = e[2] - (-fbd * d0 + fbn * d2)
+    # and Ψ_then = Ψ_now + M X_b with M = ∫ C dt over the delay (Φ[Ψ, G_b] = −C dt): h = [h_Ψ, h_Ψ M]
+    h = st.work[W_H]
+    for row in range(2):
+        a0, a1, a2 = (0.0, fbd, -fbe) if row == 0 else (-fbd, 0.0, fbn)
+        h[0], h[1], h[2] = a0, a1, a2
+        for j in range(3):
+            h[3 + j] = (a0 * (st.cint[j] - e[10 + j]) + a1 * (st.cint[3 + j] - e[13 + j])
+                        + a2 * (st.cint[6 + j] - e[16 + j]))
+        scalar_update_h(st.P, x, st.work, 6, zn if row == 0 else ze, e[6])
+    st.n_gnss_upd += 1.0
+    st.gnss_t_used = st.t_last
 
 
 @njit
@@ -273,7 +383,8 @@ def _gl_push(st, an, ae):
 
 @njit
 def _span_ok(st, co, x, an, ae):
-    """The span test of the pending velocity (module docstring): False when the pair must not be used."""
+    """The span test of the pending velocity (module docstring): SPAN_REJECT, SPAN_PASS or SPAN_DOUBT (passed, but
+    beyond half the gate in σ: the start of a ramp looks like this)."""
     tau1 = st.gnss_t
     head = int(st.gl_head)
     k = -1
@@ -283,17 +394,17 @@ def _span_ok(st, co, x, an, ae):
             k = i
             break
     if k < 0:
-        return True  # no reference old enough yet
+        return SPAN_PASS  # no reference old enough yet
     e = st.gl[k]
     span = tau1 - e[0]
     if span > 2.0 * co.gnss_span:
-        return True  # no reference near enough (GNSS was missing): nothing to test against
+        return SPAN_PASS  # no reference near enough (GNSS was missing): nothing to test against
     ok0, a0, a1, a2 = ring_interp(st, e[0])
     if not ok0:
-        return True  # older than the ∫ C f dt held (after a gap or a reset)
+        return SPAN_PASS  # older than the ∫ C f dt held (after a gap or a reset)
     ok1, b0, b1, b2 = ring_interp(st, tau1)
     if not ok1:
-        return True
+        return SPAN_PASS
     fbn = (b0 - a0) / span
     fbe = (b1 - a1) / span
     fbd = (b2 - a2) / span
@@ -315,7 +426,7 @@ def _span_ok(st, co, x, an, ae):
         st.P[0, 0] += nu_e * nu_e / g2
         st.P[1, 1] += nu_n * nu_n / g2
         st.gnss_span_t0 = math.nan
-        return True
+        return SPAN_PASS
     # real pairs are noisier than this S (latency jitter, vibration, a 4 Hz telemetry IMU): the test is on d²
     # over its own recent level per dof (never below the model's 1), learnt from what it saw, clipped at the gate
     g2 = co.gnss_span_gate * co.gnss_span_gate
@@ -328,9 +439,9 @@ def _span_ok(st, co, x, an, ae):
         st.n_gnss_span += 1.0
         st.n_gnss_rej += 1.0
         st.t_gnss_rej = st.t_last
-        return False
+        return SPAN_REJECT
     st.gnss_span_t0 = math.nan
-    return True
+    return SPAN_DOUBT if d2m > 0.25 * g2 * scale else SPAN_PASS  # beyond half the gate (in σ): it may be a ramp
 
 
 @njit

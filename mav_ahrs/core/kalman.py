@@ -13,6 +13,7 @@ W_B = 9  # P hᵀ of a scalar update
 W_K = 10  # Kalman gain
 W_U = 11  # (I − K h) P hᵀ
 W_X = 12  # error state X of the epoch
+W_H = 13  # a dense row h (``scalar_update_h``)
 
 
 @njit
@@ -110,6 +111,38 @@ def scalar_update_att(P, x, W, h0, h1, h2, z, r, consider_tilt):
         K[0] = 0.0
         K[1] = 0.0
     innov = z - (h0 * x[0] + h1 * x[1] + h2 * x[2])
+    for i in range(n):
+        x[i] += K[i] * innov
+    for i in range(n):
+        u[i] = b[i] - K[i] * hb
+    joseph(P, b, K, u, r)
+    return innov / math.sqrt(S)
+
+
+@njit
+def scalar_update_h(P, x, W, n_h, z, r):
+    """``scalar_update`` with a dense row h = W[W_H] over the first ``n_h`` states (the rest 0): a delayed GNSS
+    pair's rows, which see the gyro bias errors through the delay (core/gnss.py)."""
+    n = 9
+    h = W[W_H]
+    b = W[W_B]
+    K = W[W_K]
+    u = W[W_U]
+    for i in range(n):
+        v = 0.0
+        for j in range(n_h):
+            v += P[i, j] * h[j]
+        b[i] = v
+    hb = 0.0
+    hx = 0.0
+    for j in range(n_h):
+        hb += h[j] * b[j]
+        hx += h[j] * x[j]
+    S = hb + r
+    inv = 1.0 / S
+    for i in range(n):
+        K[i] = b[i] * inv
+    innov = z - hx
     for i in range(n):
         x[i] += K[i] * innov
     for i in range(n):

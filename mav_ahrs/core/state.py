@@ -40,7 +40,7 @@ ST_REINIT = 5  # the state or P went non-finite: re-initialised from the sensors
 
 RING_N = 512  # option gnss_accel: ring entries (t, ∫C f dt N, E, D), one at most every RING_DT_S
 RING_DT_S = 0.01
-N_WORK = 13  # rows of the work space (see akf.W_*)
+N_WORK = 14  # rows of the work space (see kalman.W_*)
 
 _F = "f8"
 # The core filter's own state.  Each option's state is declared in its own module (``STATE_FIELDS`` there, beside the
