@@ -3,6 +3,11 @@
 The kernel is written in a subset of Python that numba compiles (scalars, float64 arrays, loops).  When numba is
 missing, or ``MAV_AHRS_NO_NUMBA=1`` is set, the very same functions run as plain Python: identical results, only
 slower (about 1000x).  ``JIT_ENABLED`` tells which one is in use.
+
+Compiled with NumPy's error model: a division by zero gives inf or NaN (which ``covariance.finite`` turns into a
+re-initialisation from the sensors) rather than a Python exception from inside the kernel, and numba need not
+test every divisor.  Plain Python would raise there instead; no input reaches such a division (the kernel's guards
+come first), so the two still agree on everything the tests and the logs exercise.
 """
 from __future__ import annotations
 
