@@ -41,7 +41,7 @@ def tilt_sincos(s, fy, fz):
 
 
 @njit
-def acceltilt_sincos(ax, ay, az):
+def accel_tilt_sincos(ax, ay, az):
     """``accel_tilt`` (eq. 2) as (sin θ, cos θ, sin γ, cos γ): θ = asin(f_x / |f|), γ = atan2(−f_y, −f_z)."""
     n = math.sqrt(ax * ax + ay * ay + az * az)
     return tilt_sincos(ax / n if n > 0.0 else 0.0, -ay, -az)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .compass import acceltilt_sincos, level_field_sc, tilt_sincos
+from .compass import accel_tilt_sincos, level_field_sc, tilt_sincos
 from .guard import heading_gated
 from .kalman import att_form, scalar_update, scalar_update_att
 from .magrej import magnetic_disturbance
@@ -39,7 +39,7 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     if co.head_tilt != 0.0:
         sp, cp, sr, cr = tilt_sincos(-C[2, 0], C[2, 1], C[2, 2])  # the filter's pitch and roll
     else:
-        sp, cp, sr, cr = acceltilt_sincos(ax, ay, az)  # eq. 2
+        sp, cp, sr, cr = accel_tilt_sincos(ax, ay, az)  # eq. 2
     hx, hy = level_field_sc(sp, cp, sr, cr, mx, my, mz)  # eqs. 3, 5
     hnorm2 = mx * mx + my * my + mz * mz
     h_horiz2 = hx * hx + hy * hy

@@ -96,33 +96,16 @@ def scalar_update_att(P, x, W, h0, h1, h2, z, r, consider_tilt):
     (Schmidt): their gain is zeroed, so the row corrects yaw (and the states correlated with it) but never the
     tilt, while S and the cross-covariances still carry the tilt's share of the residual.  The Joseph form
     P ← P − K bᵀ − b Kᵀ + S K Kᵀ (b = P hᵀ) holds for any gain, so P stays the covariance of what was done."""
-    n = 9
-    b = W[W_B]
-    K = W[W_K]
-    u = W[W_U]
-    for i in range(n):
-        b[i] = h0 * P[i, 0] + h1 * P[i, 1] + h2 * P[i, 2]
-    hb = h0 * b[0] + h1 * b[1] + h2 * b[2]
-    S = hb + r
-    inv = 1.0 / S
-    for i in range(n):
-        K[i] = b[i] * inv
-    if consider_tilt:
-        K[0] = 0.0
-        K[1] = 0.0
-    innov = z - (h0 * x[0] + h1 * x[1] + h2 * x[2])
-    for i in range(n):
-        x[i] += K[i] * innov
-    for i in range(n):
-        u[i] = b[i] - K[i] * hb
-    joseph(P, b, K, u, r)
-    return innov / math.sqrt(S)
+    h = W[W_H]
+    h[0], h[1], h[2] = h0, h1, h2
+    return scalar_update_h(P, x, W, 3, z, r, consider_tilt)
 
 
 @njit
-def scalar_update_h(P, x, W, n_h, z, r):
-    """``scalar_update`` with a dense row h = W[W_H] over the first ``n_h`` states (the rest 0): a delayed GNSS
-    pair's rows, which see the gyro bias errors through the delay (core/gnss.py)."""
+def scalar_update_h(P, x, W, n_h, z, r, consider_tilt=False):
+    """``scalar_update`` with a dense row h = W[W_H] over the first ``n_h`` states (the rest 0): the heading row
+    (``scalar_update_att``), a delayed GNSS pair's rows, which see the gyro bias errors through the delay
+    (core/gnss.py).  ``consider_tilt``: Ψ_N and Ψ_E get no gain (``scalar_update_att``)."""
     n = 9
     h = W[W_H]
     b = W[W_B]
@@ -142,6 +125,9 @@ def scalar_update_h(P, x, W, n_h, z, r):
     inv = 1.0 / S
     for i in range(n):
         K[i] = b[i] * inv
+    if consider_tilt:
+        K[0] = 0.0
+        K[1] = 0.0
     innov = z - hx
     for i in range(n):
         x[i] += K[i] * innov
