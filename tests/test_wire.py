@@ -400,3 +400,21 @@ def test_single_packet_datagrams_take_the_fast_path_the_scan_agrees_with():
             taken += 1
             assert one == (int(rows[0, 2]), int(rows[0, 3]))
     assert taken > 600
+
+
+def test_a_udp_link_asks_the_kernel_for_a_large_receive_buffer():
+    """The service wakes once per attitude period; a busy computer stalls it longer.  The link's socket asks for
+    4 MB (the kernel caps it at net.core.rmem_max and reports twice what it keeps), not Linux's 212 kB default,
+    so a burst or a flood of other traffic does not make the kernel drop the autopilot's datagrams meanwhile."""
+    import socket
+    from pathlib import Path
+
+    from mav_ahrs.live.links import RECEIVE_BUFFER_BYTES, open_link
+
+    m = open_link(f"udpin:127.0.0.1:{free_port()}", "master", 191, None, True)
+    try:
+        got = m.port.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+    finally:
+        m.close()
+    cap = int(Path("/proc/sys/net/core/rmem_max").read_text())
+    assert got >= 2 * min(RECEIVE_BUFFER_BYTES, cap)

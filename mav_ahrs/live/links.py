@@ -7,6 +7,7 @@ from pathlib import Path
 from ..errors import MavAhrsError
 
 GCS_SYSTEM_ID = 255  # our source system until the autopilot is known (then we take its system id)
+RECEIVE_BUFFER_BYTES = 4 << 20  # asked for on a UDP or TCP link's socket (the kernel caps it at net.core.rmem_max)
 
 
 def signing_key(key_file: str = "", passphrase: str = "") -> bytes | None:
@@ -84,9 +85,26 @@ def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_
         raise MavAhrsError(f"cannot open {role} {conn}: {reason}: {hint}") from None
     except Exception as e:  # serial.SerialException and friends
         raise MavAhrsError(f"cannot open {role} {conn}: {e}: check the device and permissions") from None
+    _large_receive_buffer(m)
     if hasattr(m, "destination_addr"):  # a TCP client: pymavlink prints (on stdout) each write to a closed peer;
         m.handle_disconnect = lambda: None  # the service's reader sees the loss on its next read and reopens
     if key is not None:
         m.setup_signing(key, sign_outgoing=True,
                         allow_unsigned_callback=(lambda mav, msg_id: True) if allow_unsigned else None)
     return m
+
+
+def _large_receive_buffer(m) -> None:
+    """Ask the kernel for a large receive buffer on a UDP or TCP link (a serial port has its own): the service
+    wakes once per attitude period, and a busy companion computer can stall it longer; with Linux's default
+    (212 kB, a few hundred datagrams) a burst or a flood of other traffic makes the kernel drop the autopilot's
+    datagrams meanwhile.  Best effort: the kernel caps it at net.core.rmem_max, and a refusal is not an error."""
+    import socket
+
+    sock = getattr(m, "port", None)
+    if not isinstance(sock, socket.socket):
+        return
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
+    except OSError:
+        pass
