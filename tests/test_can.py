@@ -371,8 +371,10 @@ def test_live_can_across_processes_with_sim_can():
     from conftest import ROOT
 
     group = f"239.74.{random.randint(1, 254)}.{random.randint(1, 254)}"
+    import signal
+
     svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--can", f"udp_multicast:{group}",
-                            "--duration", "7", "--params", "xsens_mti", "--status-interval", "0",
+                            "--duration", "60", "--params", "xsens_mti", "--status-interval", "0",
                             "--set", "environment.declination_deg=0"], cwd=ROOT,  # the WMM's at the fix instead
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -381,6 +383,8 @@ def test_live_can_across_processes_with_sim_can():
                              "--scenario", "low-dynamic", "--duration", "20", "--speed", "5"], cwd=ROOT,
                             capture_output=True, text=True, timeout=60)
         assert cp.returncode == 0, cp.stderr
+        time.sleep(0.5)  # the last frames in flight; then stopped (a fixed duration ends early on a busy machine)
+        svc.send_signal(signal.SIGINT)
         out, err = svc.communicate(timeout=60)
     finally:
         if svc.poll() is None:
