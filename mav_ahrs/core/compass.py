@@ -57,9 +57,7 @@ def level_field_sc(sp, cp, sr, cr, mx, my, mz):
 def level_field(pitch, roll, mx, my, mz):
     """Horizontal components (H^n_x, H^n_y) of the body field H^b levelled by pitch θ and roll γ (eqs. 3, 5):
     H^n = C_{b,pr}^n H^b with C_{b,pr}^n = R_y(θ) R_x(γ)."""
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cr, sr = math.cos(roll), math.sin(roll)
-    return cp * mx + sr * sp * my + cr * sp * mz, cr * my - sr * mz
+    return level_field_sc(math.sin(pitch), math.cos(pitch), math.sin(roll), math.cos(roll), mx, my, mz)
 
 
 @njit

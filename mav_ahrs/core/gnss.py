@@ -160,10 +160,11 @@ def gnss_rows(st, co, x, fn, fe, fd):
     """Integrate C f over this step, and when a pending GNSS velocity is due, update with the pair (eq. 17's rows
     extended by the Ψ_D terms).  Returns True while aided (a GNSS update younger than ``gnss_timeout_s``)."""
     dt = st.dt_last
-    C = st.work[W_C:W_C + 3, 0:3]
-    for i in range(3):
-        for j in range(3):
-            st.cint[3 * i + j] += C[i, j] * dt
+    if co.gnss_confirm > 0.0:  # ∫ C dt: only a waiting pair reads it
+        C = st.work[W_C:W_C + 3, 0:3]
+        for i in range(3):
+            for j in range(3):
+                st.cint[3 * i + j] += C[i, j] * dt
     st.vcum[0] += fn * dt
     st.vcum[1] += fe * dt
     st.vcum[2] += fd * dt
