@@ -111,6 +111,7 @@ class Estimator:
         plain = self.state.view(np.ndarray).view(STATE_DTYPE)
         self.v = {name: plain[name] for name in STATE_DTYPE.names}
         akf.reset_state(self._ks, self._kc)
+        self.st.lag_hat = self.coef.gnss_lag[0]  # the GNSS latency in use: the configured one until estimated
         self.time_s = float("nan")
         d2r = math.pi / 180.0
         self.set_trim(self.params.sensor.trim_roll_deg * d2r, self.params.sensor.trim_pitch_deg * d2r)
@@ -215,8 +216,12 @@ class Estimator:
 
     @property
     def stats(self) -> dict:
-        """Counters: accepted and skipped samples by reason, gaps, heading updates, gated innovations."""
-        return {name: int(self.v[field][0]) for name, field in STATS_FIELDS.items()}
+        """Counters: accepted and skipped samples by reason, gaps, heading updates, gated innovations; and the GNSS
+        latency in use (ms, estimated in flight with options.gnss_latency_search_s)."""
+        out = {name: int(self.v[field][0]) for name, field in STATS_FIELDS.items()}
+        out["gnss_latency_ms"] = int(round(1000.0 * float(self.v["lag_hat"][0])))  # in use (core/gnss_lag.py)
+        out["gnss_latency_moves"] = int(self.v["lag_moves"][0])  # 0: still the configured gnss_latency_s
+        return out
 
     def estimate(self) -> Estimate:
         """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics."""

@@ -121,7 +121,10 @@ class OptionsParams:
     gnss_span_gate_sigma: float = 5.0  # gate of that test on its S (χ²₂), σ
     gnss_vel_std_m_s: float = 0.1  # per-axis σ of one GNSS velocity in that S (the receiver's accuracy if worse)
     gnss_span_max_s: float = 5.0  # after this long rejected by the span test GNSS is trusted again, s
-    gnss_latency_std_s: float = 0.05  # σ of the latency error in that S, s
+    gnss_latency_std_s: float = 0.05  # σ of the latency error in the pair's R and the span test's S, s
+    gnss_latency_search_s: list = field(default_factory=lambda: [0.0, 0.0])  # [low, high]: the latency estimated in
+    #   flight on this range, starting from gnss_latency_s (core/gnss_lag.py); s (equal ends: not estimated)
+    gnss_latency_window_s: float = 60.0  # the window of that estimate's cost, s
     gnss_confirm_s: float = 0.0  # with the span test: when a doubt begins (a pass beyond half its gate) the pair
     #   waits this long for the span tests after it, used if they pass, dropped if one rejects; s (0: never waits)
     heading_corrects_tilt: bool = False  # with heading_tilt: filter, true lets the heading row's full h correct the tilt
@@ -237,7 +240,7 @@ CHOICES = {"options.heading_tilt": HEADING_TILT_SOURCES, "options.dynamic_scalar
 # keys that may be negative (everything else numeric must be >= 0)
 SIGNED_KEYS = {"declination_deg", "latitude_deg", "trim_roll_deg", "trim_pitch_deg"}
 # measurement σ's: an R of zero would divide by zero once P has converged
-POSITIVE_KEYS = {"acc_std_m_s2", "compass_std_deg", "gnss_acc_std_m_s2", "rest_rate_std_rad_s"}
+POSITIVE_KEYS = {"acc_std_m_s2", "compass_std_deg", "gnss_acc_std_m_s2", "rest_rate_std_rad_s", "gnss_latency_window_s"}
 _YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
 # key -> (low, high): inclusive bounds where "finite and >= 0" is not enough (the value makes the filter useless,
 # or is not physics); an open low bound is written as the smallest value that makes sense
@@ -378,6 +381,10 @@ def _check_relations(p: "Params", path: str) -> None:
         lo, hi = getattr(p.options, key)
         if lo > hi:
             raise ParamsError(f"{path}: options.{key} must be [floor, ceiling] with floor <= ceiling, got {[lo, hi]}")
+    lo, hi = p.options.gnss_latency_search_s
+    if not 0.0 <= lo <= hi <= 2.0:
+        raise ParamsError(f"{path}: options.gnss_latency_search_s must be [low, high] with 0 <= low <= high <= 2 s, "
+                          f"got {[lo, hi]}")
 
 
 def params_from_dict(data: Any, path: str = "<params>", start: "Params | None" = None) -> Params:
@@ -565,6 +572,8 @@ def derive_coefficients(p: Params) -> np.recarray:
     c.gnss_span_max = o.gnss_span_max_s
     c.gnss_lag_std = o.gnss_latency_std_s
     c.gnss_confirm = o.gnss_confirm_s
+    c.lag_lo, c.lag_hi = o.gnss_latency_search_s
+    c.lag_tau = o.gnss_latency_window_s
     c.head_tilt_upd = 1.0 if o.heading_corrects_tilt else 0.0
     c.gap_rate_walk = p.timing.gap_rate_walk_rad_s_sqrt_s
     c.p_att_min = (0.01 * d2r) ** 2  # covariance.py: floor of the attitude variances, (0.01°)²

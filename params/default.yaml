@@ -109,7 +109,9 @@ options:
   gnss_span_gate_sigma: 3.0               # a false alarm costs one pair; the tilt coasts on the gyro meanwhile
   gnss_vel_std_m_s: 0.1                   # one velocity's noise in that test (not the receiver's pessimistic accuracy)
   gnss_span_max_s: 5.0                    # disagreeing longer than a glitch lasts: GNSS is right, P grows
-  gnss_latency_std_s: 0.05
+  gnss_latency_std_s: 0.05                # σ of that latency in the pair's R and the span test's S
+  gnss_latency_search_s: [0.0, 0.4]       # the latency estimated in flight (core/gnss_lag.py): on a companion
+                                          # computer it is the receiver's, the autopilot's and the link's
   gnss_confirm_s: 1.0                     # a doubt's first pairs wait one span for the tests after them: a
                                           # ramp's first second is not absorbed (core/gnss.py)
 

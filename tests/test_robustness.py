@@ -55,14 +55,45 @@ def test_a_gnss_velocity_3_m_s_off_barely_moves_the_tilt(clean):
 def test_a_gnss_velocity_ramp_is_caught_over_the_span(clean):
     """SITL's drifting glitch: 3 m/s over 3 s.  Each pair passes its own gate; the 1 s span test catches it, the
     tilt coasts on the gyro meanwhile, and the pairs of the ramp's first second, which the span test only doubts,
-    wait for its verdict and are dropped (gnss_unconfirmed) instead of pulling the tilt: it moves 0.66° here (0.85°
-    with those pairs used, 3.2° without the span test; the issue's target is 1°).  A clean flight never trips it."""
+    wait for its verdict and are dropped (gnss_unconfirmed) instead of pulling the tilt: it moves 0.34° here (0.66°
+    before the latency was estimated, 0.85° with those pairs used, 3.2° without the span test; the target is 1°).  A clean flight never trips it."""
     sim0, r0 = clean
     assert r0.stats["gnss_span_rejected"] == 0 and r0.stats["gnss_unconfirmed"] == 0
     sim, r = _case((("gps-ramp", 40.0),))
     assert r.stats["gnss_span_rejected"] >= 5 and r.stats["gnss_unconfirmed"] >= 1
     win = r.valid & (r.t_s > sim.t_imu_s[0] + 40.0) & (r.t_s < sim.t_imu_s[0] + 60.0)
     assert _tilt_moved(r, sim, r0, sim0)[win].max() < 1.0
+
+
+def test_an_aircraft_gnss_ramp_is_held_off_until_it_is_over():
+    """The same ramp on the aircraft (seed 22, no value was chosen on it): after the span test's first rejections
+    the ramp's pairs pass just under its gate (d² 7-9 of 9) for two seconds, and used they pulled the tilt 1.3°.  A
+    rejection now lasts until the span test is back within half its gate (hysteresis), the pair's R holds its
+    latency error and the latency is estimated: 0.60° here."""
+    p = load_params("default")
+    out = []
+    for faults in ((), (("gps-ramp", 60.0),)):
+        sim = simulate_case(p, "high-dynamic", faults, seed=22, duration_s=85.0)
+        out.append((sim, run_sim(p, sim)))
+    (sim0, r0), (sim, r) = out
+    assert r.stats["gnss_span_rejected"] >= 5
+    win = r.valid & (r.t_s > sim.t_imu_s[0] + 60.0) & (r.t_s < sim.t_imu_s[0] + 80.0)
+    assert _tilt_moved(r, sim, r0, sim0)[win].max() < 1.0
+
+
+def test_the_gnss_latency_is_estimated_in_flight():
+    """The simulator's receiver lags 0.1 s, the default assumes 0.2 s: the estimate (core/gnss_lag.py) finds it
+    from the aircraft's manoeuvres, and with the true latency configured it stays there.  Without the search the
+    configured latency is kept."""
+    p = load_params("default")
+    for true_s, lo_ms, hi_ms in ((0.1, 75, 150), (0.2, 150, 250)):
+        q = p.replace(**{"simulation.gnss_latency_s": true_s})
+        sim = simulate_case(q, "high-dynamic", (), seed=SEED, duration_s=80.0)
+        r = run_sim(q, sim)
+        assert lo_ms <= r.stats["gnss_latency_ms"] <= hi_ms, (true_s, r.stats["gnss_latency_ms"])
+    q = p.replace(**{"options.gnss_latency_search_s": [0.0, 0.0]})
+    r = run_sim(q, simulate_case(q, "high-dynamic", (), seed=SEED, duration_s=80.0))
+    assert r.stats["gnss_latency_ms"] == 200 and r.stats["gnss_latency_moves"] == 0
 
 
 def test_a_position_glitch_leaves_the_attitude_alone(clean):

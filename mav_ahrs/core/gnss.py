@@ -21,7 +21,10 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   cleaner than one pair's.  So each pair is also tested over the span back to the newest velocity at least ``gnss_span_s``
   older that passed its own pair's tests, on its own S (P's tilt, two velocities' noise ``gnss_vel_std_m_s``, the
   integration error and a latency error times the change of acceleration).  Beyond
-  ``gnss_span_gate_sigma`` the pair is not used (gnss_span_rejected).  A receiver cannot keep an acceleration
+  ``gnss_span_gate_sigma`` the pair is not used (gnss_span_rejected), and once rejecting the test goes on
+  rejecting until d² is back within half the gate in σ (hysteresis, while its noise model holds: learnt scale ≤ 1):
+  a ramp whose first second pulled the tilt a little then passes just under the gate for seconds (d² 7-9 of 9 on
+  the aircraft), and used, those pairs pulled it by 2°.  A receiver cannot keep an acceleration
   error for long — its velocity would run away —, so after ``gnss_span_max_s`` of disagreement GNSS is right:
   the tilt variance grows by what the span's residual says and the pairs are used again.  The S is scaled by
   the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.
@@ -39,6 +42,8 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   M X_b, M = ∫ C dt since, ``cint``; a dense row, kalman.scalar_update_h).  The tilt coasts on the gyro while
   pairs wait.  A fixed delay for every pair was tried: it costs a clean flight what the gyro's random walk does in
   the delay (docs/robustness.md).
+* **The latency**: a pair's R holds a latency error of ``gnss_latency_std_s`` times da/dt (from the pair before),
+  and the latency itself is estimated in flight (``gnss_lag.py``, ``gnss_latency_search_s``).
 * **The receiver's own word**: a sample whose reported speed accuracy (GPS_RAW_INT vel_acc, dataflash GPA SAcc,
   ULog s_variance_m_s, DroneCAN Fix2's velocity covariance) is worse than ``gnss_max_speed_acc_m_s`` is not used
   (ArduPilot's GPS speed-accuracy check, 1 m/s).
@@ -50,10 +55,12 @@ import math
 
 from ._jit import njit
 from .kalman import W_C, W_H, att_form, scalar_update2, scalar_update_h
-from .state import RING_DT_S, RING_N
+from .gnss_lag import lag_due, lag_queue
+from .ring import ring_interp, ring_push
+from .state import RING_N
 
 GQ_N = 64  # pairs waiting for their confirmation (``gnss_confirm_s``: 1 s at up to 50 Hz GNSS)
-GQ_W = 19  # … each τ1 s, z_N, z_E m/s², f̄_N, f̄_E, f̄_D m/s², R (m/s²)², Σ Ψ corrections then (3, rad),
+GQ_W = 20  # … each τ1 s, z_N, z_E m/s², f̄_N, f̄_E, f̄_D m/s², R_N, R_E (m/s²)², Σ Ψ corrections then (3, rad),
 #   ∫ C dt then (9, s)
 GL_N = 64  # GNSS velocities that passed their pair's tests, held as the span test's references (12 s at 5 Hz)
 
@@ -80,6 +87,7 @@ STATE_FIELDS = [
     ("gnss_t_clean", "f8"),  # τ of the last pair the span test passed without doubt, s
     ("cint", "f8", 9),  # ∫ C_b^{nc} dt (s, row-major): a waiting pair sees the gyro bias error through the delay
     ("n_gnss_unconf", "f8"),  # pairs dropped unconfirmed (a span test failed while they waited)
+    ("gnss_a_prev", "f8", 2), ("gnss_t_a", "f8"),  # the previous pair's acceleration (a_N, a_E m/s²) and its end τ, s
 ]
 # coefficients (Coefficients fields this module owns): 0/1, latency s, R (m/s²)², timeout s, longest pair s; the
 # d² window s, its ceiling per dof, the time to resume s, the largest usable speed accuracy m/s
@@ -112,47 +120,7 @@ def reset_gnss_history(st):
     st.gnss_span_nis = SPAN_NIS_START
     st.gq_head = 0.0
     st.gq_count = 0.0
-
-
-@njit
-def ring_push(st, t):
-    """Record (t, ∫ C f dt) in the ring, at most one entry every RING_DT_S (older entries are overwritten)."""
-    if st.ring_count > 0.0 and t - st.ring_t_last < RING_DT_S:
-        return
-    k = int(st.ring_head)
-    e = st.ring[k]
-    e[0] = t
-    e[1] = st.vcum[0]
-    e[2] = st.vcum[1]
-    e[3] = st.vcum[2]
-    st.ring_head = float((k + 1) % RING_N)
-    st.ring_count = min(st.ring_count + 1.0, float(RING_N))
-    st.ring_t_last = t
-
-
-@njit
-def ring_interp(st, tau):
-    """(ok, ∫ C f dt at time tau): linear between ring entries, the newest point being the current integral at
-    t_last; ok is False when tau is outside the history held."""
-    n = int(st.ring_count)
-    if n == 0:
-        return False, 0.0, 0.0, 0.0
-    t_new = st.t_last
-    if tau > t_new:
-        return False, 0.0, 0.0, 0.0
-    # walk back from the current integral towards older entries
-    t_hi = t_new
-    v_hi0, v_hi1, v_hi2 = st.vcum[0], st.vcum[1], st.vcum[2]
-    head = int(st.ring_head)
-    for j in range(n):
-        e = st.ring[(head - 1 - j) % RING_N]
-        t_lo = e[0]
-        if t_lo <= tau:
-            w = 0.0 if t_hi <= t_lo else (tau - t_lo) / (t_hi - t_lo)
-            return True, e[1] + w * (v_hi0 - e[1]), e[2] + w * (v_hi1 - e[2]), e[3] + w * (v_hi2 - e[3])
-        t_hi = t_lo
-        v_hi0, v_hi1, v_hi2 = e[1], e[2], e[3]
-    return False, 0.0, 0.0, 0.0
+    st.gnss_t_a = -math.inf
 
 
 @njit
@@ -169,6 +137,8 @@ def gnss_rows(st, co, x, fn, fe, fd):
     st.vcum[1] += fe * dt
     st.vcum[2] += fd * dt
     ring_push(st, st.t_last)
+    if st.lag_pend != 0.0:
+        lag_due(st, co)
     if st.gnss_pend != 0.0 and st.gnss_t <= st.t_last:
         gnss_update(st, co, x)
     if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 <= co.gnss_span_max:
@@ -221,10 +191,17 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     fbd = d2 / span
     zn = -(fbn - an)
     ze = -(fbe - ae)
-    # R: the velocity-difference noise, and the discretisation of ∫ C f dt at the IMU step
+    # R: the velocity-difference noise, the discretisation of ∫ C f dt at the IMU step, and a latency error δ
+    # (``gnss_latency_std_s``): the pair's window is then off by δ and its mean acceleration by δ da/dt, da/dt from
+    # the pair before (the span test's S has the same term; at the onset of a pull-up a 0.1 s latency error is
+    # a 1.5 m/s² residual, three times the velocity-difference noise)
     e_int = _integration_error(st, co)
-    r = co.gnss_r + e_int * e_int
-    _, _, d2m = _pair_d2(P, x, fbn, fbe, fbd, zn, ze, r, r)
+    rn = co.gnss_r + e_int * e_int
+    re = rn
+    jn, je = _jerk(st, an, ae, span)
+    rn += (co.gnss_lag_std * jn) ** 2
+    re += (co.gnss_lag_std * je) ** 2
+    _, _, d2m = _pair_d2(P, x, fbn, fbe, fbd, zn, ze, rn, re)
     st.nis_acc += d2m
     st.nis_dof += 2.0
     gate = co.gnss_gate
@@ -242,6 +219,7 @@ def _pair_update(st, co, x, span, d0, d1, d2):
             st.n_gnss_unconf += st.gq_count  # the pairs waiting saw the same span: dropped
             st.gq_count = 0.0
             return False
+    lag_queue(st, co)  # a pair that passed its tests also tells the latency (gnss_lag.py)
     # the window of d² per degree of freedom: trust, distrust, resume
     a = min(span / co.gnss_nis_tau, 1.0) if co.gnss_nis_tau > 0.0 else 1.0
     st.gnss_nis += a * (0.5 * d2m - st.gnss_nis)
@@ -264,26 +242,26 @@ def _pair_update(st, co, x, span, d0, d1, d2):
         if verdict == SPAN_PASS:
             st.gnss_t_clean = st.gnss_t
         elif st.gnss_span_nis <= 1.0 and st.gnss_t - st.gnss_t_clean <= co.gnss_confirm:
-            _gq_push(st, x, zn, ze, fbn, fbe, fbd, r)  # a doubt that began less than confirm_s ago: it waits
+            _gq_push(st, x, zn, ze, fbn, fbe, fbd, rn, re)  # a doubt that began less than confirm_s ago: it waits
             _gq_release(st, x, st.gnss_t - co.gnss_confirm)
             return True
         _gq_release(st, x, math.inf)  # a clean pass, or a doubt too long to be a ramp's start: the waiting pairs
         # were confirmed, and this one is used now
-    _use_pair(st, x, zn, ze, fbn, fbe, fbd, r)
+    _use_pair(st, x, zn, ze, fbn, fbe, fbd, rn, re)
     return True
 
 
 @njit
-def _use_pair(st, x, zn, ze, fbn, fbe, fbd, r):
+def _use_pair(st, x, zn, ze, fbn, fbe, fbd, rn, re):
     """The update with one pair's two rows (h_N = [0, f_D, −f_E], h_E = [−f_D, 0, f_N], ``_pair_d2``)."""
-    scalar_update2(st.P, x, st.work, 1, fbd, 2, -fbe, zn, r)
-    scalar_update2(st.P, x, st.work, 0, -fbd, 2, fbn, ze, r)
+    scalar_update2(st.P, x, st.work, 1, fbd, 2, -fbe, zn, rn)
+    scalar_update2(st.P, x, st.work, 0, -fbd, 2, fbn, ze, re)
     st.n_gnss_upd += 1.0
     st.gnss_t_used = st.t_last
 
 
 @njit
-def _gq_push(st, x, zn, ze, fbn, fbe, fbd, r):
+def _gq_push(st, x, zn, ze, fbn, fbe, fbd, rn, re):
     """A pair that passed its tests waits for its confirmation; when the queue is full its oldest is used."""
     n = int(st.gq_count)
     if n == GQ_N:
@@ -298,12 +276,13 @@ def _gq_push(st, x, zn, ze, fbn, fbe, fbd, r):
     e[3] = fbn
     e[4] = fbe
     e[5] = fbd
-    e[6] = r
-    e[7] = st.psi_cum[0]
-    e[8] = st.psi_cum[1]
-    e[9] = st.psi_cum[2]
+    e[6] = rn
+    e[7] = re
+    e[8] = st.psi_cum[0]
+    e[9] = st.psi_cum[1]
+    e[10] = st.psi_cum[2]
     for i in range(9):
-        e[10 + i] = st.cint[i]
+        e[11 + i] = st.cint[i]
     st.gq_count = float(n + 1)
     st.gnss_t_queued = st.t_last
 
@@ -324,9 +303,9 @@ def _gq_release(st, x, tau):
 def _use_waiting(st, x, e):
     """A waiting pair's update, its residual moved by the corrections since it was measured: it saw the error then,
     Ψ_then = Ψ_now + ΔΨ, so z_now = z − H ΔΨ."""
-    d0 = st.psi_cum[0] - e[7]
-    d1 = st.psi_cum[1] - e[8]
-    d2 = st.psi_cum[2] - e[9]
+    d0 = st.psi_cum[0] - e[8]
+    d1 = st.psi_cum[1] - e[9]
+    d2 = st.psi_cum[2] - e[10]
     fbn, fbe, fbd = e[3], e[4], e[5]
     zn = e[1] - (fbd * d1 - fbe * d2)
     ze = e[2] - (-fbd * d0 + fbn * d2)
@@ -336,11 +315,25 @@ def _use_waiting(st, x, e):
         a0, a1, a2 = (0.0, fbd, -fbe) if row == 0 else (-fbd, 0.0, fbn)
         h[0], h[1], h[2] = a0, a1, a2
         for j in range(3):
-            h[3 + j] = (a0 * (st.cint[j] - e[10 + j]) + a1 * (st.cint[3 + j] - e[13 + j])
-                        + a2 * (st.cint[6 + j] - e[16 + j]))
-        scalar_update_h(st.P, x, st.work, 6, zn if row == 0 else ze, e[6])
+            h[3 + j] = (a0 * (st.cint[j] - e[11 + j]) + a1 * (st.cint[3 + j] - e[14 + j])
+                        + a2 * (st.cint[6 + j] - e[17 + j]))
+        scalar_update_h(st.P, x, st.work, 6, zn if row == 0 else ze, e[6] if row == 0 else e[7])
     st.n_gnss_upd += 1.0
     st.gnss_t_used = st.t_last
+
+
+@njit
+def _jerk(st, an, ae, span):
+    """da/dt (N, E; m/s³) from the previous pair's acceleration to this one's, and remember this one (0 when the
+    previous pair did not end where this one starts: after a rejection or a gap)."""
+    jn = je = 0.0
+    if abs(st.gnss_t_a - st.gnss_t_prev) < 1e-6:
+        jn = (an - st.gnss_a_prev[0]) / span
+        je = (ae - st.gnss_a_prev[1]) / span
+    st.gnss_a_prev[0] = an
+    st.gnss_a_prev[1] = ae
+    st.gnss_t_a = st.gnss_t
+    return jn, je
 
 
 @njit
@@ -434,8 +427,11 @@ def _span_ok(st, co, x, an, ae):
     scale = max(st.gnss_span_nis, 1.0)
     a = min((tau1 - st.gnss_t_prev) / SPAN_NIS_TAU_S, 1.0) if st.gnss_have_prev != 0.0 else 0.0
     st.gnss_span_nis += a * (min(0.5 * d2m, 0.5 * g2 * scale) - st.gnss_span_nis)
-    if d2m > g2 * scale:
-        if not math.isfinite(st.gnss_span_t0):
+    rejecting = math.isfinite(st.gnss_span_t0)
+    hold = 0.25 if rejecting and st.gnss_span_nis <= 1.0 else 1.0  # hysteresis: a rejection ends within half the
+    # gate in σ (module docstring)
+    if d2m > hold * g2 * scale:
+        if not rejecting:
             st.gnss_span_t0 = st.t_last
         st.n_gnss_span += 1.0
         st.n_gnss_rej += 1.0
@@ -449,6 +445,7 @@ def _span_ok(st, co, x, an, ae):
 def gnss_shift(st):
     """The pending GNSS sample becomes the first of the next pair."""
     st.gnss_t_prev = st.gnss_t
+    st.gnss_t_arr_prev = st.gnss_t_arr
     for i in range(3):
         st.gnss_v_prev[i] = st.gnss_v[i]
     st.gnss_have_prev = 1.0
@@ -462,7 +459,7 @@ def process_gnss(st, co, t, vn, ve, vd, sacc):
     if not (math.isfinite(t) and math.isfinite(vn) and math.isfinite(ve)):
         st.skip_gnss += 1.0
         return 0
-    tau = t - co.gnss_lag
+    tau = t - st.lag_hat  # the configured latency until the estimate moves (gnss_lag.py)
     if st.gnss_pend != 0.0:
         if tau <= st.gnss_t:
             st.skip_gnss += 1.0
@@ -474,6 +471,7 @@ def process_gnss(st, co, t, vn, ve, vd, sacc):
         st.skip_gnss += 1.0
         return 0
     st.gnss_t = tau
+    st.gnss_t_arr = t
     st.gnss_v[0] = vn
     st.gnss_v[1] = ve
     st.gnss_v[2] = vd if math.isfinite(vd) else 0.0

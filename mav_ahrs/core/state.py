@@ -71,7 +71,7 @@ CORE_FIELDS = [
     ("work", _F, (N_WORK, 9)),
 ]
 # the modules that own a part of the record (each its ``STATE_FIELDS``)
-OWNERS = ("align", "noise", "accel", "ratescale", "guard", "rest", "magrej", "lowpass", "gnss", "covariance",
+OWNERS = ("align", "noise", "accel", "ratescale", "guard", "rest", "magrej", "lowpass", "gnss", "gnss_lag", "covariance",
           "cause", "spike", "notch")
 
 
