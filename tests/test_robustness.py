@@ -84,7 +84,8 @@ def test_an_aircraft_gnss_ramp_is_held_off_until_it_is_over():
 def test_the_gnss_latency_is_estimated_in_flight():
     """The simulator's receiver lags 0.1 s, the default assumes 0.2 s: the estimate (core/gnss_lag.py) finds it
     from the aircraft's manoeuvres, and with the true latency configured it stays there.  Without the search the
-    configured latency is kept."""
+    configured latency is kept, and so it is below a 20 Hz IMU (a telemetry log's, where ∫ C f dt is too coarse:
+    a 4 Hz VTOL tlog ran to the range's end)."""
     p = load_params("default")
     for true_s, lo_ms, hi_ms in ((0.1, 75, 150), (0.2, 150, 250)):
         q = p.replace(**{"simulation.gnss_latency_s": true_s})
@@ -94,6 +95,9 @@ def test_the_gnss_latency_is_estimated_in_flight():
     q = p.replace(**{"options.gnss_latency_search_s": [0.0, 0.0]})
     r = run_sim(q, simulate_case(q, "high-dynamic", (), seed=SEED, duration_s=80.0))
     assert r.stats["gnss_latency_ms"] == 200 and r.stats["gnss_latency_moves"] == 0
+    q = p.replace(**{"simulation.gnss_latency_s": 0.1})
+    r = run_sim(q, simulate_case(q, "high-dynamic", (), seed=SEED, duration_s=80.0, rate_hz=10.0))
+    assert r.stats["gnss_latency_moves"] == 0
 
 
 def test_a_position_glitch_leaves_the_attitude_alone(clean):

@@ -199,8 +199,10 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     rn = co.gnss_r + e_int * e_int
     re = rn
     jn, je = _jerk(st, an, ae, span)
-    rn += (co.gnss_lag_std * jn) ** 2
-    re += (co.gnss_lag_std * je) ** 2
+    if st.dt_nom <= SPAN_MAX_DT_S:  # not below a 20 Hz IMU, as the span test: a telemetry log's arrival times
+        # jitter, and da/dt from two pairs is then noise (a 4 Hz VTOL tlog: 4.9 / 4.9 / 5.5° with it, 4.1 / 4.6 / 5.2)
+        rn += (co.gnss_lag_std * jn) ** 2
+        re += (co.gnss_lag_std * je) ** 2
     _, _, d2m = _pair_d2(P, x, fbn, fbe, fbd, zn, ze, rn, re)
     st.nis_acc += d2m
     st.nis_dof += 2.0
