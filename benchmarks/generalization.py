@@ -271,6 +271,8 @@ ABLATION = [  # (label, changes): each mechanism of the default switched off (or
     ("gnss_accel off", {"options.gnss_accel": False}),
     ("GNSS span test off (gnss_span_s 0)", {"options.gnss_span_s": 0.0}),
     ("GNSS doubts used at once (gnss_confirm_s 0)", {"options.gnss_confirm_s": 0.0}),
+    ("GNSS latency not estimated (gnss_latency_search_s [0, 0])", {"options.gnss_latency_search_s": [0.0, 0.0]}),
+    ("no latency error in the GNSS R and S (gnss_latency_std_s 0)", {"options.gnss_latency_std_s": 0.0}),
     ("vibration notch off (gyro_notch_min_ratio 0)", {"sensor.gyro_notch_min_ratio": 0.0}),
     ("notch without its attitude-size test", {"sensor.gyro_notch_max_att_deg": 0.0}),
     ("+ r_from_innovations", {"options.r_from_innovations": True}),
