@@ -100,6 +100,32 @@ def test_the_gnss_latency_is_estimated_in_flight():
     assert r.stats["gnss_latency_moves"] == 0
 
 
+def test_a_latency_move_re_times_the_gnss_samples_held():
+    """When the latency estimate moves, the samples already held (the pair's first sample, the span test's
+    references) are re-timed with it: no pair spans two latencies (without it, copter47's first pair after its move
+    had a 0.8 m/s² residual; with it 0.09).  Checked after every IMU sample of a streamed flight whose estimate
+    moves: the held sample's τ is its arrival minus the latency in use."""
+    q = load_params("default").replace(**{"simulation.gnss_latency_s": 0.1})
+    sim = simulate_case(q, "high-dynamic", (), seed=SEED, duration_s=80.0)
+    q = q.replace(**{"environment.declination_deg": float(np.degrees(sim.declination_rad))})
+    est = Estimator(q)
+    st = est.st
+    k, m, n_gnss = 0, 0, sim.t_gnss_s.size
+    worst = 0.0
+    for i, t in enumerate(sim.t_imu_s):
+        while k < n_gnss and sim.t_gnss_s[k] <= t:
+            est.update_gnss(sim.t_gnss_s[k], sim.vel_gnss_n_m_s[k])
+            k += 1
+        while m < sim.t_mag_s.size and sim.t_mag_s[m] <= t:
+            est.update_mag(sim.mag_gauss[m])
+            m += 1
+        est.update_imu(t, sim.gyr_rad_s[i], sim.acc_m_s2[i])
+        if st.gnss_have_prev:
+            worst = max(worst, abs((st.gnss_t_arr_prev - st.gnss_t_prev) - st.lag_hat))
+    assert st.lag_moves >= 1
+    assert worst < 1e-9
+
+
 def test_a_position_glitch_leaves_the_attitude_alone(clean):
     sim0, r0 = clean
     sim, r = _case((("gps-step", 40.0),))

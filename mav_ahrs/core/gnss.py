@@ -138,7 +138,7 @@ def gnss_rows(st, co, x, fn, fe, fd):
     st.vcum[2] += fd * dt
     ring_push(st, st.t_last)
     if st.lag_pend != 0.0:
-        lag_due(st, co)
+        retime(st, lag_due(st, co))
     if st.gnss_pend != 0.0 and st.gnss_t <= st.t_last:
         gnss_update(st, co, x)
     if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 <= co.gnss_span_max:
@@ -221,7 +221,7 @@ def _pair_update(st, co, x, span, d0, d1, d2):
             st.n_gnss_unconf += st.gq_count  # the pairs waiting saw the same span: dropped
             st.gq_count = 0.0
             return False
-    lag_queue(st, co)  # a pair that passed its tests also tells the latency (gnss_lag.py)
+    retime(st, lag_queue(st, co))  # a pair that passed its tests also tells the latency (gnss_lag.py)
     # the window of d² per degree of freedom: trust, distrust, resume
     a = min(span / co.gnss_nis_tau, 1.0) if co.gnss_nis_tau > 0.0 else 1.0
     st.gnss_nis += a * (0.5 * d2m - st.gnss_nis)
@@ -441,6 +441,22 @@ def _span_ok(st, co, x, an, ae):
         return SPAN_REJECT
     st.gnss_span_t0 = math.nan
     return SPAN_DOUBT if d2m > 0.25 * g2 * scale else SPAN_PASS  # beyond half the gate (in σ): it may be a ramp
+
+
+@njit
+def retime(st, d):
+    """The latency in use moved by ``d`` s (gnss_lag.py): every GNSS time held as τ = arrival − latency moves by −d
+    (the pending and the previous sample, the span test's references, the last clean pass, the waiting pairs), so
+    no pair spans two latencies."""
+    if d == 0.0:
+        return
+    st.gnss_t -= d
+    st.gnss_t_prev -= d
+    st.gnss_t_clean -= d
+    for i in range(GL_N):
+        st.gl[i, 0] -= d
+    for i in range(GQ_N):
+        st.gq[i, 0] -= d
 
 
 @njit

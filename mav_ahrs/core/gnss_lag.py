@@ -49,36 +49,40 @@ def lag_candidate(co, k):
 @njit
 def lag_queue(st, co):
     """The pair [previous, pending] passed its tests: hold it (its arrival times and acceleration) until the IMU
-    clock has passed every candidate window, the newest ending at the pending arrival − the range's low end."""
+    clock has passed every candidate window, the newest ending at the pending arrival − the range's low end.
+    Returns what ``lag_due`` returns for the pair held before, if this evaluated it."""
     if not co.lag_hi > co.lag_lo or st.dt_nom > LAG_MAX_DT_S:
-        return
+        return 0.0
     t0 = st.gnss_t_arr_prev
     t1 = st.gnss_t_arr
     span = t1 - t0
     if not span > 1e-3:
-        return
+        return 0.0
+    moved = 0.0
     if st.lag_pend != 0.0:
-        lag_due(st, co)  # the one held before, if it can be evaluated now (else it is dropped)
+        moved = lag_due(st, co)  # the one held before, if it can be evaluated now (else it is dropped)
     p = st.lag_p
     p[0] = t0
     p[1] = t1
     p[2] = (st.gnss_v[0] - st.gnss_v_prev[0]) / span
     p[3] = (st.gnss_v[1] - st.gnss_v_prev[1]) / span
     st.lag_pend = 1.0
+    return moved
 
 
 @njit
 def lag_due(st, co):
     """Add the pair held to J once the IMU clock has passed its newest window, and move the estimate when J says
-    so (module docstring)."""
+    so (module docstring).  Returns the move (new − old latency, s; 0 when it stayed): the caller re-times the GNSS
+    samples it holds (``gnss.retime``)."""
     p = st.lag_p
     t0, t1, an, ae = p[0], p[1], p[2], p[3]
     if st.t_last < t1 - co.lag_lo:
-        return
+        return 0.0
     st.lag_pend = 0.0
     span = t1 - t0
     if not (ring_interp(st, t0 - co.lag_hi)[0] and ring_interp(st, t1 - co.lag_lo)[0]):
-        return  # a window older than the ring (after an IMU gap or a reset): the pair says nothing
+        return 0.0  # a window older than the ring (after an IMU gap or a reset): the pair says nothing
     a = max(min(span / co.lag_tau, 1.0), 1.0 / (st.lag_n + 1.0))  # a running mean at first, then exponential
     for k in range(LAG_N):
         L = lag_candidate(co, k)
@@ -89,7 +93,7 @@ def lag_due(st, co):
         st.lag_j[k] += a * (zn * zn + ze * ze - st.lag_j[k])
     st.lag_n += 1.0
     if st.lag_n < LAG_MIN_PAIRS:
-        return
+        return 0.0
     best = 0
     for k in range(1, LAG_N):
         if st.lag_j[k] < st.lag_j[best]:
@@ -101,5 +105,8 @@ def lag_due(st, co):
     w = u - i
     j_now = (1.0 - w) * st.lag_j[i] + w * st.lag_j[i + 1]
     if st.lag_j[best] < (1.0 - LAG_MARGIN) * j_now:
+        old = st.lag_hat
         st.lag_hat = lag_candidate(co, best)
         st.lag_moves += 1.0
+        return st.lag_hat - old
+    return 0.0
