@@ -446,13 +446,14 @@ def _span_ok(st, co, x, an, ae):
 @njit
 def retime(st, d):
     """The latency in use moved by ``d`` s (gnss_lag.py): every GNSS time held as τ = arrival − latency moves by −d
-    (the pending and the previous sample, the span test's references, the last clean pass, the waiting pairs), so
-    no pair spans two latencies."""
+    (the pending and the previous sample, the span test's references, the last clean pass, the last pair's end, the
+    waiting pairs), so no pair spans two latencies."""
     if d == 0.0:
         return
     st.gnss_t -= d
     st.gnss_t_prev -= d
     st.gnss_t_clean -= d
+    st.gnss_t_a -= d
     for i in range(GL_N):
         st.gl[i, 0] -= d
     for i in range(GQ_N):
