@@ -888,7 +888,8 @@ def main(argv=None) -> int:
         from .core._jit import cache_is_cold
 
         if cache_is_cold():
-            print("mav-ahrs: compiling the estimator (first run only, about 25 s on 2 cores)", file=sys.stderr, flush=True)
+            print("mav-ahrs: compiling the estimator (first run only, about a minute on 2 cores)", file=sys.stderr,
+                  flush=True)
     try:
         return int(args.func(args) or 0)
     except MavAhrsError as e:

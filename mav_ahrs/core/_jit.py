@@ -49,7 +49,7 @@ if os.environ.get("MAV_AHRS_NO_NUMBA", "") not in ("1", "true", "yes"):
 
 def cache_is_cold() -> bool:
     """True when numba will compile the kernels on this run (no cached machine code yet: a first run, or the
-    kernel sources changed): about 25 s on a 2-core machine."""
+    kernel sources changed): about a minute on a 2-core machine (55 s here)."""
     if not JIT_ENABLED:
         return False
     from pathlib import Path
