@@ -220,6 +220,7 @@ class Params:
                 if isinstance(v, tuple) and isinstance(default, list):
                     v = list(v)
                 setattr(section, name, _check_value("replace()", key, default, v))
+        _check_relations(new, "replace()")  # the constraints between keys, as a params file's
         return new
 
     def to_dict(self) -> dict:
@@ -239,7 +240,7 @@ DYNAMIC_SCALARS = ("norm", "residual")
 CHOICES = {"options.heading_tilt": HEADING_TILT_SOURCES, "options.dynamic_scalar": DYNAMIC_SCALARS}
 # keys that may be negative (everything else numeric must be >= 0)
 SIGNED_KEYS = {"declination_deg", "latitude_deg", "trim_roll_deg", "trim_pitch_deg"}
-# measurement σ's: an R of zero would divide by zero once P has converged
+# measurement σ's (an R of zero would divide by zero once P has converged) and windows that divide
 POSITIVE_KEYS = {"acc_std_m_s2", "compass_std_deg", "gnss_acc_std_m_s2", "rest_rate_std_rad_s", "gnss_latency_window_s"}
 _YAML11_FLOAT = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
 # key -> (low, high): inclusive bounds where "finite and >= 0" is not enough (the value makes the filter useless,
@@ -347,7 +348,8 @@ def _check_value(path: str, key: str, default: Any, value: Any) -> Any:
         if value < 0 and key.split(".")[-1] not in SIGNED_KEYS:
             raise ParamsError(f"{where} must not be negative, got {short(value)}")
         if value == 0 and key.split(".")[-1] in POSITIVE_KEYS:
-            raise ParamsError(f"{where} must be positive (a measurement σ), got {short(value)}")
+            what = "a window" if key.endswith("_window_s") else "a measurement σ"
+            raise ParamsError(f"{where} must be positive ({what}), got {short(value)}")
         lo, hi = range_of(key)
         if not lo <= value <= hi:
             unit = unit_of(key)

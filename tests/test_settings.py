@@ -213,7 +213,8 @@ def test_a_replaced_value_is_checked_as_a_params_file_is():
     for ok in CHOICES["options.heading_tilt"]:
         assert p.replace(**{"options.heading_tilt": ok}).options.heading_tilt == ok
     for bad in ({"options.heading_tilt": "accel"}, {"options.no_such_key": 1.0}, {"adaptive.k": -1.0},
-                {"sensor.acc_std_m_s2": [0.5, 0.5]}):
+                {"sensor.acc_std_m_s2": [0.5, 0.5]}, {"options.gnss_latency_search_s": [0.4, 0.1]},
+                {"options.gnss_latency_search_s": [0.0, 3.0]}, {"options.gnss_latency_window_s": 0.0}):
         with pytest.raises(ParamsError):
             p.replace(**bad)
     assert p.replace(**{"sensor.acc_std_m_s2": (0.3, 0.3, 0.3)}).sensor.acc_std_m_s2 == [0.3, 0.3, 0.3]
