@@ -214,6 +214,32 @@ def test_garbage_inside_a_datagram_costs_no_valid_packet(tmp_path):
     assert "declination 12.80° from COMPASS_DEC" in out
 
 
+def test_a_stop_signal_handles_what_already_arrived(tmp_path):
+    """SIGINT is a stop, not a loss: datagrams the kernel already holds for the service are its run's.  The service
+    hears the autopilot's heartbeat and parameters, is paused (SIGSTOP) while the autopilot sends 2500 IMU samples,
+    more than one wake-up takes (sources.MAX_MESSAGES_PER_PUMP, 2000), then gets SIGINT and SIGCONT: all 2500 are
+    counted (without the drain, the loop stopped after the first wake-up's 2000; the 4 MB receive buffer holds them)."""
+    port = free_port()
+    svc = service(port, 60, "--allow-unsigned")
+    wait_bound(port)
+    ap = Autopilot(port, key=None)
+    try:
+        for _ in range(3):
+            ap.send(ap.m.heartbeat_encode(2, 3, 0, 0, 4, 3))
+            ap.send(ap.m.param_value_encode(b"COMPASS_DEC", 0.2234, 9, 4, 0))
+            time.sleep(0.3)
+        os.kill(svc.pid, signal.SIGSTOP)
+        for i in range(2500):
+            ap.send(ap.m.highres_imu_encode(int((5.0 + i / IMU_RATE) * 1e6), 0.01, 0.02, -9.8, 0.001, 0.002, 0.003,
+                                            0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0, 0x1FF, 0))
+        svc.send_signal(signal.SIGINT)
+    finally:
+        os.kill(svc.pid, signal.SIGCONT)
+    out, err = svc.communicate(timeout=60)
+    assert svc.returncode == 0, err
+    assert imu(out.strip().splitlines()[-1]) == 2500, out.strip().splitlines()[-1]
+
+
 def test_seeded_fuzz_of_datagrams(tmp_path):
     """Seeded: between the genuine packets, datagrams of random bytes, truncated and bit-flipped copies of real
     packets, oversized lengths, MAVLink 1 and 2 headers with random ids.  The service keeps running, never emits a

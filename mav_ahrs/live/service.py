@@ -224,6 +224,7 @@ class LiveService:
                 now = time.monotonic()
                 if stop["sig"]:
                     self.stop_reason = stop["sig"]
+                    self.source.drain()  # what already arrived is the run's (bounded: sources.DRAIN_S)
                     break
                 if c.duration_s and now - start >= c.duration_s:
                     self.stop_reason = f"duration {c.duration_s:g} s"

@@ -17,6 +17,7 @@ from .protocol import is_autopilot_heartbeat
 
 MAX_MESSAGES_PER_PUMP = 2000  # messages handled before the loop looks at its timers again
 SELECT_TIMEOUT_S = 0.005
+DRAIN_S = 0.5  # on a stop signal: what the link already holds is handled for at most this long (``drain``)
 REOPEN_DELAY_S = 0.5  # a lost autopilot link is reopened at most this often
 BUS_REOPEN_TRIES = 20  # a lost CAN bus: at once, then every 0.25 s, this many times per error
 BUS_REOPEN_DELAY_S = 0.25
@@ -94,6 +95,23 @@ class MavlinkSource:
             if self.svc.signing.save_error:
                 self.svc.hint_once("signing-save", f"cannot save the signing state ({self.svc.signing.save_error}): "
                                                    f"replay protection across a restart is lost until it can")
+
+    def drain(self, budget_s: float = DRAIN_S) -> None:
+        """On a stop signal: handle what the link already holds, without waiting for more (bounded by ``budget_s``:
+        a flood cannot hold the stop), so a SIGINT right after the autopilot's last datagram loses none of it."""
+        if self.down is not None:
+            return
+        end = time.monotonic() + budget_s
+        while time.monotonic() < end:
+            c0 = self.reader.chunks_read
+            try:
+                got = self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system)
+            except (OSError, EOFError):
+                return
+            for msg, addr in got:
+                self.handle(msg, time.monotonic(), addr)
+            if not got and self.reader.chunks_read == c0:
+                return
 
     def handle(self, msg, now: float, addr=None) -> None:
         svc, n, p, session = self.svc, self.svc.n, self.svc.proto, self.svc.session
@@ -208,16 +226,35 @@ class CanSource:
                 return
             if msg is None:
                 return
-            if msg.is_error_frame:
-                st.error_frames += 1
-                if st.error_frames % 100 == 1:
-                    svc.log(f"CAN error frame on {svc.cfg.can} ({st.error_frames} so far)")
-                continue
-            for ev in self.decoder.events(msg):
-                if svc.proto.imu_type is None and isinstance(ev, ImuSample):
-                    svc.proto.imu_type = f"CAN {svc.cfg.can_profile}"
-                    svc.log(f"using {svc.proto.imu_type} IMU frames")
-                svc.session.push(ev, ev.t_s if isinstance(ev, ImuSample) else None)  # the sample clock
+            self._frame(msg)
+
+    def _frame(self, msg) -> None:
+        """One frame off the bus: an error frame is counted, the rest decoded into the session's events."""
+        svc, st = self.svc, self.decoder.stats
+        if msg.is_error_frame:
+            st.error_frames += 1
+            if st.error_frames % 100 == 1:
+                svc.log(f"CAN error frame on {svc.cfg.can} ({st.error_frames} so far)")
+            return
+        for ev in self.decoder.events(msg):
+            if svc.proto.imu_type is None and isinstance(ev, ImuSample):
+                svc.proto.imu_type = f"CAN {svc.cfg.can_profile}"
+                svc.log(f"using {svc.proto.imu_type} IMU frames")
+            svc.session.push(ev, ev.t_s if isinstance(ev, ImuSample) else None)  # the sample clock
+
+    def drain(self, budget_s: float = DRAIN_S) -> None:
+        """On a stop signal: the frames the bus already holds (``MavlinkSource.drain``)."""
+        import can
+
+        end = time.monotonic() + budget_s
+        while time.monotonic() < end:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError):
+                return
+            if msg is None:
+                return
+            self._frame(msg)
 
     def reopen(self) -> None:
         from ..io.can import open_bus
