@@ -175,6 +175,24 @@ def test_live_attitude_matches_truth_and_replay(tmp_path):
                for m in warn)
 
 
+def test_the_warm_up_compiles_every_kernel_entry_the_service_calls():
+    """The service compiles (or loads) its kernels before the autopilot's first sample, GNSS included: a fresh
+    interpreter's dispatchers are empty until called, and after ``warm_up`` the IMU, compass and GNSS entry points
+    all hold their machine code (the GNSS one was compiled on the first GPS fix: a 0.6 s stall in flight)."""
+    code = ("import json; from mav_ahrs.live.service import LiveService; from mav_ahrs.live.config import RunConfig;"
+            "from mav_ahrs.params import load_params; import mav_ahrs.core.akf as akf;"
+            "from mav_ahrs.core._jit import JIT_ENABLED;"
+            "LiveService(RunConfig(), load_params('default')).warm_up();"
+            "print(json.dumps([JIT_ENABLED] + [len(getattr(f, 'signatures', [1])) for f in "
+            "(akf.process_imu, akf.process_mag, akf.process_gnss)]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    import json
+
+    jit, *compiled = json.loads(out.stdout.strip().splitlines()[-1])
+    assert jit and all(n >= 1 for n in compiled), (jit, compiled)  # numba is a runtime dependency
+
+
 def test_live_gnss_aided_matches_replay(tmp_path):
     """GPS_RAW_INT from the autopilot feeds the GNSS-compensated δf rows live (AHRS_GNSS = 1), and the recorded
     tlog replays to the same rows: a GNSS sample is used between the same two IMU samples in both.  The autopilot

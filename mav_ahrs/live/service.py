@@ -96,6 +96,8 @@ class LiveService:
         for k in range(300):
             if k % 10 == 0:
                 est.update_mag((0.2, 0.0, 0.4))
+            if k % 20 == 0:  # and the GNSS entry point: else compiled on the first GPS fix, a 0.6 s stall mid-flight
+                est.update_gnss(k * 0.01, (0.0, 0.0, 0.0))
             est.update_imu(k * 0.01, (0.0, 0.0, 0.0), (0.0, 0.0, -self.params.environment.gravity_m_s2))
             est.estimate()
         import numpy as np
