@@ -56,7 +56,7 @@ import math
 from ._jit import njit
 from .kalman import W_C, W_H, att_form, scalar_update2, scalar_update_h
 from .gnss_lag import lag_due, lag_queue
-from .ring import ring_interp, ring_push
+from .ring import FINE_MAX_DT_S, ring_interp, ring_push
 from .state import RING_N
 
 GQ_N = 64  # pairs waiting for their confirmation (``gnss_confirm_s``: 1 s at up to 50 Hz GNSS)
@@ -97,8 +97,8 @@ COEF_FIELDS = [("gnss", "f8"), ("gnss_lag", "f8"), ("gnss_r", "f8"), ("gnss_time
                ("gnss_lag_std", "f8"), ("gnss_confirm", "f8")]  # the span test: s (0 = off), σ, (m/s)², s, s;
 #   how long a doubt's pairs wait for their confirmation, s (0: never)
 
-SPAN_MAX_DT_S = 0.05  # no span test below a 20 Hz IMU: the rectangle rule's error in ∫ C f dt (0.3 m/s² median
-#   on a 4 Hz telemetry log) is then larger than the test's precision (chosen after seeing sitl_plane_vtol.tlog)
+SPAN_DOUBT_D2 = 0.25  # a span d² beyond this fraction of its gate (half the gate in σ) is a doubt; a rejection
+#   lasts until d² is back below it (hysteresis)
 SPAN_NIS_TAU_S = 30.0  # the span test learns how noisy real pairs are over this time constant, s
 SPAN_NIS_START = 1.0  # … starting from the model (it only ever widens the gate)
 SPAN_REJECT, SPAN_PASS, SPAN_DOUBT = 0, 1, 2  # the span test's verdicts
@@ -199,8 +199,9 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     rn = co.gnss_r + e_int * e_int
     re = rn
     jn, je = _jerk(st, an, ae, span)
-    if st.dt_nom <= SPAN_MAX_DT_S:  # not below a 20 Hz IMU, as the span test: a telemetry log's arrival times
-        # jitter, and da/dt from two pairs is then noise (a 4 Hz VTOL tlog: 4.9 / 4.9 / 5.5° with it, 4.1 / 4.6 / 5.2)
+    fine = st.dt_nom <= FINE_MAX_DT_S  # no latency term, no span test below a 20 Hz IMU (ring.py)
+    if fine:  # a telemetry log's arrival times jitter, and da/dt from two pairs is then noise (a 4 Hz VTOL tlog:
+        # 4.9 / 4.9 / 5.5° with the term, 4.1 / 4.6 / 5.2 without)
         rn += (co.gnss_lag_std * jn) ** 2
         re += (co.gnss_lag_std * je) ** 2
     _, _, d2m = _pair_d2(P, x, fbn, fbe, fbd, zn, ze, rn, re)
@@ -212,7 +213,7 @@ def _pair_update(st, co, x, span, d0, d1, d2):
         st.n_gnss_rej += 1.0
         st.t_gnss_rej = st.t_last
         return False
-    span_on = co.gnss_span > 0.0 and st.dt_nom <= SPAN_MAX_DT_S
+    span_on = co.gnss_span > 0.0 and fine
     verdict = SPAN_PASS
     if span_on:
         verdict = _span_ok(st, co, x, an, ae)
@@ -430,8 +431,7 @@ def _span_ok(st, co, x, an, ae):
     a = min((tau1 - st.gnss_t_prev) / SPAN_NIS_TAU_S, 1.0) if st.gnss_have_prev != 0.0 else 0.0
     st.gnss_span_nis += a * (min(0.5 * d2m, 0.5 * g2 * scale) - st.gnss_span_nis)
     rejecting = math.isfinite(st.gnss_span_t0)
-    hold = 0.25 if rejecting and st.gnss_span_nis <= 1.0 else 1.0  # hysteresis: a rejection ends within half the
-    # gate in σ (module docstring)
+    hold = SPAN_DOUBT_D2 if rejecting and st.gnss_span_nis <= 1.0 else 1.0  # hysteresis (module docstring)
     if d2m > hold * g2 * scale:
         if not rejecting:
             st.gnss_span_t0 = st.t_last
@@ -440,7 +440,7 @@ def _span_ok(st, co, x, an, ae):
         st.t_gnss_rej = st.t_last
         return SPAN_REJECT
     st.gnss_span_t0 = math.nan
-    return SPAN_DOUBT if d2m > 0.25 * g2 * scale else SPAN_PASS  # beyond half the gate (in σ): it may be a ramp
+    return SPAN_DOUBT if d2m > SPAN_DOUBT_D2 * g2 * scale else SPAN_PASS  # it may be a ramp's start
 
 
 @njit

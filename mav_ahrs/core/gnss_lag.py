@@ -20,13 +20,11 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .ring import ring_interp
+from .ring import FINE_MAX_DT_S, ring_interp
 
 LAG_N = 17  # candidate latencies on the search range (0.025 s apart on the default 0-0.4 s)
 LAG_MARGIN = 0.03  # J at the argmin must be this fraction below J at the current estimate for the estimate to move
 LAG_MIN_PAIRS = 50.0  # … and J must hold at least this many pairs (10 s at 5 Hz)
-LAG_MAX_DT_S = 0.05  # no search below a 20 Hz IMU: the rectangle rule's error in ∫ C f dt is then larger than what a
-#   latency changes (as for gnss.py's span test; a 4 Hz telemetry log ran to the range's end)
 
 STATE_FIELDS = [
     ("lag_j", "f8", LAG_N),  # J_k: the exponential mean of |z_k|² (m/s²)² at each candidate latency
@@ -51,7 +49,8 @@ def lag_queue(st, co):
     """The pair [previous, pending] passed its tests: hold it (its arrival times and acceleration) until the IMU
     clock has passed every candidate window, the newest ending at the pending arrival − the range's low end.
     Returns what ``lag_due`` returns for the pair held before, if this evaluated it."""
-    if not co.lag_hi > co.lag_lo or st.dt_nom > LAG_MAX_DT_S:
+    if not co.lag_hi > co.lag_lo or st.dt_nom > FINE_MAX_DT_S:  # no search below a 20 Hz IMU (ring.py: a 4 Hz
+        # telemetry log's estimate ran to the range's end)
         return 0.0
     t0 = st.gnss_t_arr_prev
     t1 = st.gnss_t_arr

@@ -5,6 +5,10 @@ from __future__ import annotations
 from ._jit import njit
 from .state import RING_DT_S, RING_N
 
+FINE_MAX_DT_S = 0.05  # the ring is fine enough for the GNSS span test, the latency term of a pair's R and the latency
+#   search only up to this IMU step (a 20 Hz IMU): beyond it the rectangle rule's error in ∫ C f dt (0.3 m/s² median on
+#   a 4 Hz telemetry log) is larger than what they resolve (chosen after seeing sitl_plane_vtol.tlog)
+
 
 @njit
 def ring_push(st, t):
