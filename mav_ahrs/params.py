@@ -121,7 +121,8 @@ class OptionsParams:
     gnss_span_gate_sigma: float = 5.0  # gate of that test on its S (χ²₂), σ
     gnss_vel_std_m_s: float = 0.1  # per-axis σ of one GNSS velocity in that S (the receiver's accuracy if worse)
     gnss_span_max_s: float = 5.0  # after this long rejected by the span test GNSS is trusted again, s
-    gnss_latency_std_s: float = 0.05  # σ of the latency error in the pair's R and the span test's S, s
+    gnss_latency_std_s: float = 0.05  # σ of the latency error in the pair's R and the span test's S, s, once the
+    # latency search holds its 50 pairs (until then the search range's spread, core/gnss_lag.py); 0: no latency term
     gnss_latency_search_s: list = field(default_factory=lambda: [0.0, 0.0])  # [low, high]: the latency estimated in
     #   flight on this range, starting from gnss_latency_s (core/gnss_lag.py); s (equal ends: not estimated)
     gnss_latency_window_s: float = 60.0  # the window of that estimate's cost, s

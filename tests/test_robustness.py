@@ -100,6 +100,37 @@ def test_the_gnss_latency_is_estimated_in_flight():
     assert r.stats["gnss_latency_moves"] == 0
 
 
+def test_until_the_latency_search_holds_its_pairs_a_pair_holds_the_search_range_in_its_r():
+    """Before the latency search has its 50 pairs, a pair's latency error is the search range's spread about the
+    latency in use (0.115 s for 0.2 s on 0-0.4 s), not the 0.05 s of a latency estimated: the first manoeuvres
+    are then not fused as if the configured latency were known (copter47's came before its 50 pairs).  On the
+    aircraft it falls to ``gnss_latency_std_s`` with the 50th pair, before the estimate's first move; with the
+    search off it is ``gnss_latency_std_s`` throughout."""
+    from mav_ahrs.core.gnss_lag import LAG_MIN_PAIRS, lag_std
+
+    q = load_params("default").replace(**{"simulation.gnss_latency_s": 0.1})
+    sim = simulate_case(q, "high-dynamic", (), seed=SEED, duration_s=80.0)
+    q = q.replace(**{"environment.declination_deg": float(np.degrees(sim.declination_rad))})
+    for search, want in (([0.0, 0.4], {(False, 0.1155), (True, 0.05)}), ([0.2, 0.2], {(True, 0.05)})):
+        est = Estimator(q.replace(**{"options.gnss_latency_search_s": search}))
+        st, co = est.st, est.coef[0]
+        k, m, n_gnss, seen = 0, 0, sim.t_gnss_s.size, set()
+        for i, t in enumerate(sim.t_imu_s):
+            while k < n_gnss and sim.t_gnss_s[k] <= t:
+                est.update_gnss(sim.t_gnss_s[k], sim.vel_gnss_n_m_s[k])
+                k += 1
+            while m < sim.t_mag_s.size and sim.t_mag_s[m] <= t:
+                est.update_mag(sim.mag_gauss[m])
+                m += 1
+            est.update_imu(t, sim.gyr_rad_s[i], sim.acc_m_s2[i])
+            if i % 5 == 0:
+                held = st.lag_n >= LAG_MIN_PAIRS or search[0] == search[1]
+                seen.add((bool(held), round(lag_std(st, co), 4)))
+                assert st.lag_moves == 0 or st.lag_n >= LAG_MIN_PAIRS
+        assert seen == want, (search, seen)
+    assert st.lag_moves == 0
+
+
 def test_a_latency_move_re_times_the_gnss_samples_held():
     """When the latency estimate moves, the samples already held (the pair's first sample, the span test's
     references) are re-timed with it: no pair spans two latencies (without it, copter47's first pair after its move

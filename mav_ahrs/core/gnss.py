@@ -43,7 +43,8 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   pairs wait.  A fixed delay for every pair was tried: it costs a clean flight what the gyro's random walk does in
   the delay (docs/robustness.md).
 * **The latency**: a pair's R holds a latency error of ``gnss_latency_std_s`` times da/dt (from the pair before),
-  and the latency itself is estimated in flight (``gnss_lag.py``, ``gnss_latency_search_s``).
+  and the latency itself is estimated in flight (``gnss_lag.py``, ``gnss_latency_search_s``); until the search
+  holds its 50 pairs the error is the search range's spread instead (``gnss_lag.lag_std``).
 * **The receiver's own word**: a sample whose reported speed accuracy (GPS_RAW_INT vel_acc, dataflash GPA SAcc,
   ULog s_variance_m_s, DroneCAN Fix2's velocity covariance) is worse than ``gnss_max_speed_acc_m_s`` is not used
   (ArduPilot's GPS speed-accuracy check, 1 m/s).
@@ -55,7 +56,7 @@ import math
 
 from ._jit import njit
 from .kalman import W_C, W_H, att_form, scalar_update2, scalar_update_h
-from .gnss_lag import lag_due, lag_queue
+from .gnss_lag import lag_due, lag_queue, lag_std
 from .ring import FINE_MAX_DT_S, ring_interp, ring_push
 from .state import RING_N
 
@@ -202,8 +203,9 @@ def _pair_update(st, co, x, span, d0, d1, d2):
     fine = st.dt_nom <= FINE_MAX_DT_S  # no latency term, no span test below a 20 Hz IMU (ring.py)
     if fine:  # a telemetry log's arrival times jitter, and da/dt from two pairs is then noise (a 4 Hz VTOL tlog:
         # 4.9 / 4.9 / 5.5° with the term, 4.1 / 4.6 / 5.2 without)
-        rn += (co.gnss_lag_std * jn) ** 2
-        re += (co.gnss_lag_std * je) ** 2
+        sl = lag_std(st, co)
+        rn += (sl * jn) ** 2
+        re += (sl * je) ** 2
     _, _, d2m = _pair_d2(P, x, fbn, fbe, fbd, zn, ze, rn, re)
     st.nis_acc += d2m
     st.nis_dof += 2.0
@@ -412,8 +414,9 @@ def _span_ok(st, co, x, an, ae):
     # error of the pair; a latency error δ moves the span's mean acceleration by δ Δa / span
     e_int = _integration_error(st, co)
     r0 = 2.0 * co.gnss_vel_var / (span * span) + e_int * e_int
-    ln = co.gnss_lag_std * (an - e[3]) / span
-    le = co.gnss_lag_std * (ae - e[4]) / span
+    sl = lag_std(st, co)
+    ln = sl * (an - e[3]) / span
+    le = sl * (ae - e[4]) / span
     nu_n, nu_e, d2m = _pair_d2(st.P, x, fbn, fbe, fbd, zn, ze, r0 + ln * ln, r0 + le * le)
     if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 > co.gnss_span_max:
         # GNSS has disagreed with the IMU for longer than a receiver can hold an acceleration error: it is right,

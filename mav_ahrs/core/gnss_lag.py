@@ -45,6 +45,23 @@ def lag_candidate(co, k):
 
 
 @njit
+def lag_std(st, co):
+    """σ of the latency error, s: ``gnss_latency_std_s`` once J holds LAG_MIN_PAIRS pairs; until then nothing is
+    known beyond the search range, and it is the RMS distance of a latency uniform on the range from the one in
+    use, if larger (0.115 s for 0.2 s on 0-0.4 s).  Search off, below a 20 Hz IMU, or ``gnss_latency_std_s`` 0 (no
+    latency term): ``gnss_latency_std_s``.  (Whether J
+    is flat, straight and level flight, was tried as a second condition: at rest J's candidates differ by more
+    than the 3 % margin from the accelerometer's noise alone, so it told nothing.)"""
+    lo = co.lag_lo
+    hi = co.lag_hi
+    if not hi > lo or st.dt_nom > FINE_MAX_DT_S or st.lag_n >= LAG_MIN_PAIRS or co.gnss_lag_std == 0.0:
+        return co.gnss_lag_std
+    a = max(hi - st.lag_hat, 0.0)
+    b = max(st.lag_hat - lo, 0.0)
+    return max(co.gnss_lag_std, math.sqrt((a * a * a + b * b * b) / (3.0 * (hi - lo))))
+
+
+@njit
 def lag_queue(st, co):
     """The pair [previous, pending] passed its tests: hold it (its arrival times and acceleration) until the IMU
     clock has passed every candidate window, the newest ending at the pending arrival − the range's low end.
