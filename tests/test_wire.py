@@ -195,7 +195,8 @@ def test_a_spoofed_system_id_and_unsigned_packets_are_refused(tmp_path):
 
 def test_garbage_inside_a_datagram_costs_no_valid_packet(tmp_path):
     """Unsigned link.  Every IMU datagram carries random bytes and a bad-CRC packet *in front of* the valid one:
-    the scanner resyncs at the next magic byte, every sample arrives (pymavlink lost the packet behind garbage)."""
+    the scanner resyncs at the next magic byte, every sample arrives (pymavlink lost the packet behind garbage).
+    All 800: the 7-9 this test used to lose were the samples behind the first heartbeat (the test below)."""
     rng = np.random.default_rng(4)
     ap = Autopilot(0, key=None, seconds=4.0)
     hb = ap.m.heartbeat_encode(2, 3, 0, 0, 4, 3).pack(ap.m)
@@ -209,7 +210,7 @@ def test_garbage_inside_a_datagram_costs_no_valid_packet(tmp_path):
 
     ap.send = send
     summary, _, out = run_case(tmp_path, key_args=False, ap=ap)
-    assert imu(summary) >= 0.99 * N_GENUINE, summary
+    assert imu(summary) == N_GENUINE, summary
     assert count(summary, "bad packets") >= 0.9 * N_GENUINE
     assert "declination 12.80° from COMPASS_DEC" in out
 
@@ -238,6 +239,70 @@ def test_a_stop_signal_handles_what_already_arrived(tmp_path):
     out, err = svc.communicate(timeout=60)
     assert svc.returncode == 0, err
     assert imu(out.strip().splitlines()[-1]) == 2500, out.strip().splitlines()[-1]
+
+
+def _in_process_service():
+    from mav_ahrs.io.mavconn import mavutil
+    from mav_ahrs.live.config import RunConfig
+    from mav_ahrs.live.service import LiveService
+    from mav_ahrs.params import load_params
+
+    port = free_port()
+    svc = LiveService(RunConfig(master=f"udpin:127.0.0.1:{port}", status_interval_s=0, declination_timeout_s=0.0),
+                      load_params("default"), log=lambda s: None)
+    svc.open()
+    ap = mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    return svc, ap, port
+
+
+def _send_imu(ap, k0, k):
+    for i in range(k0, k0 + k):
+        ap.mav.highres_imu_send(int((5.0 + i / IMU_RATE) * 1e6), 0.01, 0.02, -9.8, 0.001, 0.002, 0.003,
+                                0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0, 0x1FF, 0)
+    time.sleep(0.05)
+
+
+def test_the_samples_behind_the_first_heartbeat_in_one_wake_up_are_kept():
+    """The autopilot's first heartbeat and the samples right behind it arrive in one wake-up (or, after a slow
+    start, a backlog): the reader chose the autopilot only once the wake-up's batch was handled, and dropped every
+    sample read with the heartbeat (9 of 800 in test_garbage_inside_a_datagram, 570 of 800 behind a cold first
+    compile).  Now what follows the heartbeat in the same read is the chosen autopilot's: all 40 are counted, and
+    a ground station's heartbeat in front chooses nothing."""
+    svc, ap, port = _in_process_service()
+    try:
+        from mav_ahrs.io.mavconn import mavutil
+
+        gcs = mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255)
+        gcs.mav.heartbeat_send(6, 8, 0, 0, 0, 3)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+        ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
+        _send_imu(ap, 0, 40)
+        svc.source.pump()
+        assert svc.proto.target_system == 1
+        assert svc.session.n.imu == 40, svc.session.n.imu
+    finally:
+        svc.close()
+
+
+def test_what_a_stop_leaves_unread_is_counted_and_said():
+    """The stop's drain is bounded (sources.DRAIN_S: a flood cannot hold the stop); when it runs out, what is still
+    waiting is counted and the summary says so: no silent loss.  In one process: 300 IMU datagrams wait, a drain
+    with no time left handles none and counts all 300; the next 200 are all handled by a drain with time."""
+    svc, ap, _ = _in_process_service()
+    try:
+        ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
+        time.sleep(0.05)
+        svc.source.pump()
+        assert svc.proto.target_system == 1
+        _send_imu(ap, 0, 300)
+        svc.source.drain(budget_s=0.0)
+        assert svc.n.left_at_stop == 300 and svc.session.n.imu == 0
+        _send_imu(ap, 300, 200)
+        svc.source.drain()
+        assert svc.session.n.imu == 200 and svc.n.left_at_stop == 300
+        svc.stop_reason = "SIGINT"
+        assert "300 datagrams left unread at the stop" in svc.summary_line()
+    finally:
+        svc.close()
 
 
 def test_seeded_fuzz_of_datagrams(tmp_path):

@@ -70,13 +70,6 @@ def njit(func):
     return func
 
 
-def njit_inline(func):
-    """As ``njit``, inlined into its callers at numba's IR level (small helpers on the hot path)."""
-    if JIT_ENABLED:
-        return _numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy", inline="always")(func)
-    return func
-
-
 def kernel_view(records, dtype):
     """What the kernel is handed for a record array of ``dtype`` (``core.state``): a plain structured ndarray of
     that dtype under numba (its dispatcher types a recarray, or an ndarray of ``np.record`` dtype, 5-20x slower per

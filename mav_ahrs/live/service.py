@@ -28,7 +28,7 @@ from .console import Console, LineLimiter
 from .encode import Outgoing
 from .links import open_link, signing_key
 from .protocol import AutopilotProtocol
-from .sources import CanSource, MavlinkSource
+from .sources import DRAIN_S, CanSource, MavlinkSource
 from .telemetry import TelemetrySink
 
 
@@ -40,6 +40,7 @@ class LinkCounters:
     bad_fields: int = 0  # messages whose fields are non-finite or out of range (``mavmsg.field_problem``)
     link_gaps: int = 0  # the autopilot link silent for longer than silence_report_s
     longest_gap_s: float = 0.0
+    left_at_stop: int = 0  # datagrams (CAN frames) still waiting when a stop signal's drain ran out of time
     link_errors: int = 0
     sent: dict = field(default_factory=dict)
     warnings: int = 0
@@ -325,6 +326,8 @@ class LiveService:
                 f"{st['gnss_rejected']} rejected), {st['skipped_spike']} spikes, {st['reinit']} re-initialisations, "
                 f"{self.proto.requests} stream requests, {n.warnings} warnings, "
                 f"{self.log.held_back} repeated lines held back"
+                + (f", {n.left_at_stop} datagrams left unread at the stop (the drain's {DRAIN_S:g} s ran out)"
+                   if n.left_at_stop else "")
                 + (f", {self.console.dropped} output lines dropped (stdout not read)"
                    if self.console is not None and self.console.dropped else "")
                 + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))

@@ -17,7 +17,10 @@ from .protocol import is_autopilot_heartbeat
 
 MAX_MESSAGES_PER_PUMP = 2000  # messages handled before the loop looks at its timers again
 SELECT_TIMEOUT_S = 0.005
-DRAIN_S = 0.5  # on a stop signal: what the link already holds is handled for at most this long (``drain``)
+DRAIN_S = 5.0  # on a stop signal: what the link already holds is handled for at most this long (``drain``): a
+# backlog behind a stalled service (a loaded machine: 0.5 s cut 9 of 800 samples in a test) is the run's, and a
+# flood cannot hold the stop longer than this
+LEFT_COUNT_S = 0.2  # ... and after it, what is still waiting is counted (read and dropped) for at most this long
 REOPEN_DELAY_S = 0.5  # a lost autopilot link is reopened at most this often
 BUS_REOPEN_TRIES = 20  # a lost CAN bus: at once, then every 0.25 s, this many times per error
 BUS_REOPEN_DELAY_S = 0.25
@@ -83,7 +86,8 @@ class MavlinkSource:
                 if t0 >= self.batch_off_until:
                     batch_wait(self.svc, t0)
                 c0 = self.reader.chunks_read
-                for msg, addr in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system):
+                for msg, addr in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system,
+                                                   is_autopilot_heartbeat):
                     self.handle(msg, time.monotonic(), addr)
                 if self.reader.chunks_read - c0 > FLOOD_DATAGRAMS_PER_S * max(time.monotonic() - t0, 1e-3):
                     self.batch_off_until = time.monotonic() + FLOOD_HOLD_S  # a flood: waiting would let the
@@ -105,13 +109,14 @@ class MavlinkSource:
         while time.monotonic() < end:
             c0 = self.reader.chunks_read
             try:
-                got = self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system)
+                got = self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system, is_autopilot_heartbeat)
             except (OSError, EOFError):
                 return
             for msg, addr in got:
                 self.handle(msg, time.monotonic(), addr)
             if not got and self.reader.chunks_read == c0:
                 return
+        self.svc.n.left_at_stop += self.reader.discard(LEFT_COUNT_S)  # the budget ran out: say what was left
 
     def handle(self, msg, now: float, addr=None) -> None:
         svc, n, p, session = self.svc, self.svc.n, self.svc.proto, self.svc.session
@@ -255,6 +260,14 @@ class CanSource:
             if msg is None:
                 return
             self._frame(msg)
+        end = time.monotonic() + LEFT_COUNT_S  # the budget ran out: count what was left
+        while time.monotonic() < end:
+            try:
+                if self.bus.recv(timeout=0.0) is None:
+                    return
+            except (can.CanError, OSError):
+                return
+            self.svc.n.left_at_stop += 1
 
     def reopen(self) -> None:
         from ..io.can import open_bus

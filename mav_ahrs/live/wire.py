@@ -280,7 +280,26 @@ class WireReader:
             if data:
                 yield (data if isinstance(data, (bytes, bytearray)) else bytes(data)), None, False
 
-    def read(self, max_packets: int, target: int) -> list:
+    def discard(self, budget_s: float) -> int:
+        """Read and drop what the link holds, for at most ``budget_s``; returns how many datagrams (UDP) or reads
+        (a stream) that was: what a stop left unread, counted."""
+        n = 0
+        end = time.monotonic() + budget_s
+        try:
+            while time.monotonic() < end:
+                got = sum(1 for _ in self._chunks(1000))
+                if got == 0:
+                    break
+                n += got
+        except (OSError, EOFError):
+            pass
+        return n
+
+    def read(self, max_packets: int, target: int, choose=None) -> list:
+        """Up to ``max_packets`` (message, address) of system ``target`` (0: none chosen yet, heartbeats only).
+        ``choose(heartbeat)``: True for the heartbeat the caller will follow when none is chosen; what comes after
+        it in this read is then read as that system's (a wake-up's first batch held the autopilot's first heartbeat
+        and the samples behind it, and those were dropped: 9 of 800 in a test, every sample of a backlog)."""
         out = []
         now = time.monotonic()
         for data, addr, whole in self._chunks(max_packets):
@@ -293,6 +312,8 @@ class WireReader:
                     got = self._packet(data, one[0], one[1], target, addr)
                     if got is not None:
                         out.append((got, addr))
+                        if target == 0 and one[1] == 0 and choose is not None and choose(got):
+                            target = got.get_srcSystem()
                     if len(out) >= max_packets:
                         break
                     continue
@@ -304,10 +325,12 @@ class WireReader:
                 self.n.bad_packets += resyncs
                 for r in range(k):
                     start, total = int(self.rows[r, 0]), int(self.rows[r, 1])
-                    got = self._packet(buf[start:start + total], int(self.rows[r, 2]), int(self.rows[r, 3]),
-                                       target, addr)
+                    mid = int(self.rows[r, 3])
+                    got = self._packet(buf[start:start + total], int(self.rows[r, 2]), mid, target, addr)
                     if got is not None:
                         out.append((got, addr))
+                        if target == 0 and mid == 0 and choose is not None and choose(got):
+                            target = got.get_srcSystem()
                 if k < self.rows.shape[0] or used >= arr.size:
                     break
                 arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
