@@ -100,6 +100,21 @@ def test_the_gnss_latency_is_estimated_in_flight():
     assert r.stats["gnss_latency_moves"] == 0
 
 
+def _streamed(est, sim):
+    """Feed a simulated flight to ``est`` sample by sample (GNSS and compass before the IMU sample they precede);
+    yields each IMU sample's index after its update."""
+    k, m, n_gnss = 0, 0, sim.t_gnss_s.size
+    for i, t in enumerate(sim.t_imu_s):
+        while k < n_gnss and sim.t_gnss_s[k] <= t:
+            est.update_gnss(sim.t_gnss_s[k], sim.vel_gnss_n_m_s[k])
+            k += 1
+        while m < sim.t_mag_s.size and sim.t_mag_s[m] <= t:
+            est.update_mag(sim.mag_gauss[m])
+            m += 1
+        est.update_imu(t, sim.gyr_rad_s[i], sim.acc_m_s2[i])
+        yield i
+
+
 def test_until_the_latency_search_holds_its_pairs_a_pair_holds_the_search_range_in_its_r():
     """Before the latency search has its 50 pairs, a pair's latency error is the search range's spread about the
     latency in use (0.115 s for 0.2 s on 0-0.4 s), not the 0.05 s of a latency estimated: the first manoeuvres
@@ -114,15 +129,8 @@ def test_until_the_latency_search_holds_its_pairs_a_pair_holds_the_search_range_
     for search, want in (([0.0, 0.4], {(False, 0.1155), (True, 0.05)}), ([0.2, 0.2], {(True, 0.05)})):
         est = Estimator(q.replace(**{"options.gnss_latency_search_s": search}))
         st, co = est.st, est.coef[0]
-        k, m, n_gnss, seen = 0, 0, sim.t_gnss_s.size, set()
-        for i, t in enumerate(sim.t_imu_s):
-            while k < n_gnss and sim.t_gnss_s[k] <= t:
-                est.update_gnss(sim.t_gnss_s[k], sim.vel_gnss_n_m_s[k])
-                k += 1
-            while m < sim.t_mag_s.size and sim.t_mag_s[m] <= t:
-                est.update_mag(sim.mag_gauss[m])
-                m += 1
-            est.update_imu(t, sim.gyr_rad_s[i], sim.acc_m_s2[i])
+        seen = set()
+        for i in _streamed(est, sim):
             if i % 5 == 0:
                 held = st.lag_n >= LAG_MIN_PAIRS or search[0] == search[1]
                 seen.add((bool(held), round(lag_std(st, co), 4)))
@@ -141,16 +149,8 @@ def test_a_latency_move_re_times_the_gnss_samples_held():
     q = q.replace(**{"environment.declination_deg": float(np.degrees(sim.declination_rad))})
     est = Estimator(q)
     st = est.st
-    k, m, n_gnss = 0, 0, sim.t_gnss_s.size
     worst = 0.0
-    for i, t in enumerate(sim.t_imu_s):
-        while k < n_gnss and sim.t_gnss_s[k] <= t:
-            est.update_gnss(sim.t_gnss_s[k], sim.vel_gnss_n_m_s[k])
-            k += 1
-        while m < sim.t_mag_s.size and sim.t_mag_s[m] <= t:
-            est.update_mag(sim.mag_gauss[m])
-            m += 1
-        est.update_imu(t, sim.gyr_rad_s[i], sim.acc_m_s2[i])
+    for _ in _streamed(est, sim):
         if st.gnss_have_prev:
             worst = max(worst, abs((st.gnss_t_arr_prev - st.gnss_t_prev) - st.lag_hat))
     assert st.lag_moves >= 1
