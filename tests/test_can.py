@@ -300,6 +300,12 @@ def test_live_dronecan_virtual_bus(tmp_path, mavlink_reference):
         if m.arbitration_id & 0x7F == 10 and rel in (5.0,):
             if errors["n"] == 0:
                 errors["n"] = 1
+                # the bus fails once the service has read what was sent, and nothing is sent until it is open
+                # again: the frames a reopen loses were a matter of timing (9-63 IMU samples; with 63 the pitch
+                # missed the reference's bound by 0.007° in a loaded fresh-clone run)
+                deadline = time.monotonic() + 10.0
+                while not svc.bus.queue.empty() and time.monotonic() < deadline:
+                    time.sleep(0.001)
                 real = svc.bus.recv
 
                 def failing(timeout=None):
@@ -307,6 +313,8 @@ def test_live_dronecan_virtual_bus(tmp_path, mavlink_reference):
                     raise can.CanOperationError("bus-off")
 
                 svc.bus.recv = failing
+                while svc.decoder.stats.reopened == 0 and time.monotonic() < deadline:
+                    time.sleep(0.001)
 
     svc, lis, lines = run_live_can(tmp_path, "dc1", dronecan_messages(s, faults=CanFaults(**FAULTS)),
                                    extra=inject)
