@@ -49,9 +49,9 @@ def lag_std(st, co):
     """σ of the latency error, s: ``gnss_latency_std_s`` once J holds LAG_MIN_PAIRS pairs; until then nothing is
     known beyond the search range, and it is the RMS distance of a latency uniform on the range from the one in
     use, if larger (0.115 s for 0.2 s on 0-0.4 s).  Search off, below a 20 Hz IMU, or ``gnss_latency_std_s`` 0 (no
-    latency term): ``gnss_latency_std_s``.  (Whether J
-    is flat, straight and level flight, was tried as a second condition: at rest J's candidates differ by more
-    than the 3 % margin from the accelerometer's noise alone, so it told nothing.)"""
+    latency term): ``gnss_latency_std_s``.  (Whether J is flat, straight and level flight, was tried as a second
+    condition: at rest J's candidates differ by more than the 3 % margin from the accelerometer's noise alone, so
+    it told nothing.)"""
     lo = co.lag_lo
     hi = co.lag_hi
     if not hi > lo or st.dt_nom > FINE_MAX_DT_S or st.lag_n >= LAG_MIN_PAIRS or co.gnss_lag_std == 0.0:

@@ -326,8 +326,8 @@ class LiveService:
                 f"{st['gnss_rejected']} rejected), {st['skipped_spike']} spikes, {st['reinit']} re-initialisations, "
                 f"{self.proto.requests} stream requests, {n.warnings} warnings, "
                 f"{self.log.held_back} repeated lines held back"
-                + (f", {n.left_at_stop} datagrams left unread at the stop (the drain's {DRAIN_S:g} s ran out)"
-                   if n.left_at_stop else "")
+                + (f", {n.left_at_stop} {'CAN frames' if self.decoder is not None else 'datagrams'} left unread at "
+                   f"the stop (the drain's {DRAIN_S:g} s ran out)" if n.left_at_stop else "")
                 + (f", {self.console.dropped} output lines dropped (stdout not read)"
                    if self.console is not None and self.console.dropped else "")
                 + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))

@@ -18,8 +18,7 @@ from .protocol import is_autopilot_heartbeat
 MAX_MESSAGES_PER_PUMP = 2000  # messages handled before the loop looks at its timers again
 SELECT_TIMEOUT_S = 0.005
 DRAIN_S = 5.0  # on a stop signal: what the link already holds is handled for at most this long (``drain``): a
-# backlog behind a stalled service (a loaded machine: 0.5 s cut 9 of 800 samples in a test) is the run's, and a
-# flood cannot hold the stop longer than this
+# backlog behind a stalled service is the run's (0.5 s cut it), and a flood cannot hold the stop longer than this
 LEFT_COUNT_S = 0.2  # ... and after it, what is still waiting is counted (read and dropped) for at most this long
 REOPEN_DELAY_S = 0.5  # a lost autopilot link is reopened at most this often
 BUS_REOPEN_TRIES = 20  # a lost CAN bus: at once, then every 0.25 s, this many times per error

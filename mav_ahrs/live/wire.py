@@ -309,11 +309,7 @@ class WireReader:
             if whole:
                 one = self._single(data)
                 if one is not None:  # the common case: a datagram that is exactly one good packet
-                    got = self._packet(data, one[0], one[1], target, addr)
-                    if got is not None:
-                        out.append((got, addr))
-                        if target == 0 and one[1] == 0 and choose is not None and choose(got):
-                            target = got.get_srcSystem()
+                    target = self._keep(out, self._packet(data, one[0], one[1], target, addr), addr, target, choose)
                     if len(out) >= max_packets:
                         break
                     continue
@@ -325,12 +321,9 @@ class WireReader:
                 self.n.bad_packets += resyncs
                 for r in range(k):
                     start, total = int(self.rows[r, 0]), int(self.rows[r, 1])
-                    mid = int(self.rows[r, 3])
-                    got = self._packet(buf[start:start + total], int(self.rows[r, 2]), mid, target, addr)
-                    if got is not None:
-                        out.append((got, addr))
-                        if target == 0 and mid == 0 and choose is not None and choose(got):
-                            target = got.get_srcSystem()
+                    got = self._packet(buf[start:start + total], int(self.rows[r, 2]), int(self.rows[r, 3]),
+                                       target, addr)
+                    target = self._keep(out, got, addr, target, choose)
                 if k < self.rows.shape[0] or used >= arr.size:
                     break
                 arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
@@ -340,6 +333,17 @@ class WireReader:
             if len(out) >= max_packets:
                 break
         return out
+
+    @staticmethod
+    def _keep(out: list, got, addr, target: int, choose) -> int:
+        """Append a packet ``_packet`` kept; returns the system followed from now on in this read: the chosen
+        autopilot's once its heartbeat came (``read``)."""
+        if got is None:
+            return target
+        out.append((got, addr))
+        if target == 0 and choose is not None and got.get_type() == "HEARTBEAT" and choose(got):
+            return got.get_srcSystem()
+        return target
 
     def _single(self, d: bytes):
         """(header length, msg id) when the datagram ``d`` is exactly one packet with a good CRC, else None (then
