@@ -305,6 +305,32 @@ def test_what_a_stop_leaves_unread_is_counted_and_said():
         svc.close()
 
 
+def test_a_silence_is_timed_as_the_link_saw_it_behind_a_stalled_service():
+    """A service behind its link (a loaded machine, a stall) read the datagrams from before and after a silence in
+    one go, and timed the silence from its reads: 3.3 s for the 5 s of test_faults_silence_garbage_other_systems_nan
+    on a loaded CI machine.  UDP datagrams carry the kernel's arrival stamps: here the service does not read while
+    the link is silent for 1.2 s and then for 0.6 s more; it reports a 1.2 s gap, and that it read the first
+    datagrams about 1.9 s after they arrived (in the summary too)."""
+    svc, ap, _ = _in_process_service()
+    try:
+        assert svc.source.reader.stamped  # Linux
+        ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
+        time.sleep(0.05)
+        svc.source.pump()
+        _send_imu(ap, 0, 20)
+        time.sleep(1.2)  # the link silent; the service reads nothing
+        _send_imu(ap, 20, 20)
+        time.sleep(0.6)  # the service stalled: all 40 wait in the socket
+        svc.source.drain()
+        assert svc.session.n.imu == 40
+        assert svc.n.link_gaps == 1 and 1.15 < svc.n.longest_gap_s < 1.4, svc.n.longest_gap_s
+        assert 0.6 < svc.source.reader.n.longest_wait_s < 2.5
+        svc.stop_reason = "SIGINT"
+        assert re.search(r"datagrams read up to (1|2)\.\d\d s after arrival", svc.summary_line()), svc.summary_line()
+    finally:
+        svc.close()
+
+
 def test_seeded_fuzz_of_datagrams(tmp_path):
     """Seeded: between the genuine packets, datagrams of random bytes, truncated and bit-flipped copies of real
     packets, oversized lengths, MAVLink 1 and 2 headers with random ids.  The service keeps running, never emits a

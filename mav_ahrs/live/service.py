@@ -309,6 +309,13 @@ class LiveService:
                 f"{g.unsigned} unsigned rejected" + (f", {g.unsigned_accepted} unsigned accepted"
                                                      if g.unsigned_accepted else ""))
 
+    def read_wait(self) -> str:
+        """The summary's clause on how far behind its link the service read (UDP with the kernel's arrival stamps)."""
+        r = getattr(self.source, "reader", None)
+        if r is None or not getattr(r, "stamped", False):
+            return ""
+        return f"datagrams read up to {r.n.longest_wait_s:.2f} s after arrival, "
+
     def summary_line(self) -> str:
         n, sn = self.n, self.session.n
         st = self.est.stats
@@ -320,7 +327,8 @@ class LiveService:
                 f"{st['skipped_saturated']} saturated, {st['skipped_time']} out-of-order samples; "
                 f"{bad_packets} bad packets, {n.bad_fields + self.session.vehicle.rejected} bad fields, "
                 f"{self.signing_summary()}, {other_systems} from other "
-                f"systems, {self.spoof_counts()}; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), {n.link_errors} link errors, "
+                f"systems, {self.spoof_counts()}; {n.link_gaps} link gaps (longest {n.longest_gap_s:.1f} s), "
+                f"{self.read_wait()}{n.link_errors} link errors, "
                 f"{st['imu_gaps']} IMU time jumps, "
                 f"{sn.reboots} reboots, {st['gnss']} GNSS velocities ({st['gnss_updates']} used, "
                 f"{st['gnss_rejected']} rejected), {st['skipped_spike']} spikes, {st['reinit']} re-initialisations, "

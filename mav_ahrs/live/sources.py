@@ -20,6 +20,7 @@ SELECT_TIMEOUT_S = 0.005
 DRAIN_S = 5.0  # on a stop signal: what the link already holds is handled for at most this long (``drain``): a
 # backlog behind a stalled service is the run's (0.5 s cut it), and a flood cannot hold the stop longer than this
 LEFT_COUNT_S = 0.2  # ... and after it, what is still waiting is counted (read and dropped) for at most this long
+BEHIND_REPORT_S = 0.5  # a datagram read this long after its arrival: the service says it is behind
 REOPEN_DELAY_S = 0.5  # a lost autopilot link is reopened at most this often
 BUS_REOPEN_TRIES = 20  # a lost CAN bus: at once, then every 0.25 s, this many times per error
 BUS_REOPEN_DELAY_S = 0.25
@@ -85,9 +86,12 @@ class MavlinkSource:
                 if t0 >= self.batch_off_until:
                     batch_wait(self.svc, t0)
                 c0 = self.reader.chunks_read
-                for msg, addr in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system,
-                                                   is_autopilot_heartbeat):
-                    self.handle(msg, time.monotonic(), addr)
+                for msg, addr, t in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system,
+                                                      is_autopilot_heartbeat):
+                    self.handle(msg, t, addr)
+                if self.reader.wait_s > BEHIND_REPORT_S:
+                    self.svc.log(f"read datagrams {self.reader.wait_s:.1f} s after they arrived: the service is "
+                                 f"behind its link (a stall, or a machine too slow for this rate: a lower --imu-rate)")
                 if self.reader.chunks_read - c0 > FLOOD_DATAGRAMS_PER_S * max(time.monotonic() - t0, 1e-3):
                     self.batch_off_until = time.monotonic() + FLOOD_HOLD_S  # a flood: waiting would let the
                     # socket's buffer overflow and the kernel drop the autopilot's datagrams with the rest
@@ -111,8 +115,8 @@ class MavlinkSource:
                 got = self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system, is_autopilot_heartbeat)
             except (OSError, EOFError):
                 return
-            for msg, addr in got:
-                self.handle(msg, time.monotonic(), addr)
+            for msg, addr, t in got:
+                self.handle(msg, t, addr)
             if not got and self.reader.chunks_read == c0:
                 return
         self.svc.n.left_at_stop += self.reader.discard(LEFT_COUNT_S)  # the budget ran out: say what was left

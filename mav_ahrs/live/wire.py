@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import hashlib
 import socket
+import struct
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +52,31 @@ RELOCK_S = 5.0  # udpin: the autopilot's address may change only after this long
 SIGNING_EPOCH_S = 1420070400  # 1 Jan 2015 GMT: signing timestamps count 10 µs units from here
 NEW_STREAM_SLACK = 60 * 100_000  # a new stream's timestamp may lag the local clock by one minute (10 µs units)
 PERSIST_EVERY_S = 10.0
+SO_TIMESTAMPNS = 35  # Linux (asm-generic, x86, ARM): the kernel stamps each datagram's arrival (CLOCK_REALTIME);
+# the control message's type is the same number.  Not in Python's socket module.
+ANC_SIZE = socket.CMSG_SPACE(16) if hasattr(socket, "CMSG_SPACE") else 0
+
+
+def arrival_stamps(sock) -> bool:
+    """Ask the kernel to stamp each datagram's arrival on ``sock`` (Linux); False where it cannot (the read's own
+    time stands in, which a service behind its link reads late: a silence looks shorter by the backlog)."""
+    if not sys.platform.startswith("linux") or not ANC_SIZE or not hasattr(sock, "recvmsg"):
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def _arrival(anc, mono_minus_real: float, now: float) -> float:
+    """A datagram's arrival on the monotonic clock from its SCM_TIMESTAMPNS control message (a 64- or 32-bit
+    timespec); ``now`` when there is none.  Never later than ``now``: a wall-clock step cannot put it ahead."""
+    for level, kind, data in anc:
+        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
+            s, ns = struct.unpack("qq" if len(data) >= 16 else "ii", data[:16] if len(data) >= 16 else data[:8])
+            return min(now, s + ns * 1e-9 + mono_minus_real)
+    return now
 
 
 @njit
@@ -215,12 +242,15 @@ class WireCounters:
     undecodable: int = 0
     spoofed: int = 0  # udpin: datagrams from another address than the autopilot's, carrying its system id
     other_address: int = 0  # udpin: other datagrams from another address (dropped unread)
+    longest_wait_s: float = 0.0  # UDP with arrival stamps: the longest a datagram waited to be read (a backlog)
 
 
 class WireReader:
     """Packets from one pymavlink link's transport (see the module docstring).  ``read(max_packets, target)``
-    returns [(msg, sender address)] with msg a decoded pymavlink message; packets of systems other than
-    ``target`` (when known) are counted, not decoded, except heartbeats while no target is known."""
+    returns [(msg, sender address, arrival s)] with msg a decoded pymavlink message and its arrival on the
+    monotonic clock (UDP: the kernel's stamp, so a silence and the reply lock are timed as the link saw them, not as
+    a service behind it read them; a stream: the read's time); packets of systems other than ``target`` (when
+    known) are counted, not decoded, except heartbeats while no target is known."""
 
     def __init__(self, link, signing: SigningCheck | None = None):
         from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -244,18 +274,26 @@ class WireReader:
         self.udp = hasattr(link, "udp_server")
         self.tcp = hasattr(link, "destination_addr") and not self.udp  # pymavlink's mavtcp: a TCP client
         self.server = bool(getattr(link, "udp_server", False))
+        self.stamped = self.udp and arrival_stamps(link.port)
+        self.wait_s = 0.0  # the longest a datagram of the last ``read`` had waited (with arrival stamps)
         self.pending = b""
         self.chunks_read = 0  # datagrams (or stream reads) taken off the link, ever
         if self.server:
             link.clients.clear()
 
     def _chunks(self, budget: int):
-        """Raw chunks: (bytes, address, whole datagram?); ``chunks_read`` counts them (the batching's flood test)."""
+        """Raw chunks: (bytes, address, whole datagram?, arrival s on the monotonic clock); ``chunks_read`` counts
+        them (the batching's flood test)."""
+        now = time.monotonic()
         if self.udp:
-            sock = self.link.port
+            sock, stamped = self.link.port, self.stamped
+            mono_minus_real = now - time.time()
             for _ in range(budget):
                 try:
-                    data, addr = sock.recvfrom(MAX_DATAGRAM)
+                    if stamped:
+                        data, anc, _flags, addr = sock.recvmsg(MAX_DATAGRAM, ANC_SIZE)
+                    else:
+                        data, addr = sock.recvfrom(MAX_DATAGRAM)
                 except (BlockingIOError, InterruptedError):
                     return
                 except ConnectionRefusedError:  # udpout with nobody listening yet
@@ -263,7 +301,14 @@ class WireReader:
                 if not self.server and getattr(self.link, "broadcast", False):
                     self.link.last_address = addr
                 self.chunks_read += 1
-                yield data, addr, True
+                if stamped:
+                    t = _arrival(anc, mono_minus_real, now)
+                    if now - t > self.wait_s:
+                        self.wait_s = now - t
+                        self.n.longest_wait_s = max(self.n.longest_wait_s, self.wait_s)
+                else:
+                    t = now
+                yield data, addr, True, t
         elif self.tcp:  # the socket itself: pymavlink's recv says nothing of an EOF but a print, and returns b""
             sock = self.link.port
             if sock is None:
@@ -274,11 +319,11 @@ class WireReader:
                 return
             if not data:  # readable and empty: the peer closed
                 raise EOFError("EOF on TCP socket")
-            yield data, None, False
+            yield data, None, False, now
         else:
             data = self.link.recv(4096)
             if data:
-                yield (data if isinstance(data, (bytes, bytearray)) else bytes(data)), None, False
+                yield (data if isinstance(data, (bytes, bytearray)) else bytes(data)), None, False, now
 
     def discard(self, budget_s: float) -> int:
         """Read and drop what the link holds, for at most ``budget_s``; returns how many datagrams (UDP) or reads
@@ -301,15 +346,16 @@ class WireReader:
         it in this read is then read as that system's (a wake-up's first batch held the autopilot's first heartbeat
         and the samples behind it, and those were dropped: 9 of 800 in a test, every sample of a backlog)."""
         out = []
-        now = time.monotonic()
-        for data, addr, whole in self._chunks(max_packets):
-            if self.locked_addr is not None and addr != self.locked_addr and now - self.locked_seen <= RELOCK_S:
+        self.wait_s = 0.0
+        for data, addr, whole, t in self._chunks(max_packets):
+            if self.locked_addr is not None and addr != self.locked_addr and t - self.locked_seen <= RELOCK_S:
                 self._foreign(data, target)  # udpin, locked: only the autopilot's address is read
                 continue
             if whole:
                 one = self._single(data)
                 if one is not None:  # the common case: a datagram that is exactly one good packet
-                    target = self._keep(out, self._packet(data, one[0], one[1], target, addr), addr, target, choose)
+                    target = self._keep(out, self._packet(data, one[0], one[1], target, addr), addr, t, target,
+                                        choose)
                     if len(out) >= max_packets:
                         break
                     continue
@@ -323,7 +369,7 @@ class WireReader:
                     start, total = int(self.rows[r, 0]), int(self.rows[r, 1])
                     got = self._packet(buf[start:start + total], int(self.rows[r, 2]), int(self.rows[r, 3]),
                                        target, addr)
-                    target = self._keep(out, got, addr, target, choose)
+                    target = self._keep(out, got, addr, t, target, choose)
                 if k < self.rows.shape[0] or used >= arr.size:
                     break
                 arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
@@ -335,12 +381,12 @@ class WireReader:
         return out
 
     @staticmethod
-    def _keep(out: list, got, addr, target: int, choose) -> int:
+    def _keep(out: list, got, addr, t: float, target: int, choose) -> int:
         """Append a packet ``_packet`` kept; returns the system followed from now on in this read: the chosen
         autopilot's once its heartbeat came (``read``)."""
         if got is None:
             return target
-        out.append((got, addr))
+        out.append((got, addr, t))
         if target == 0 and choose is not None and got.get_type() == "HEARTBEAT" and choose(got):
             return got.get_srcSystem()
         return target
