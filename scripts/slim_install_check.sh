@@ -17,7 +17,9 @@ timeout 120 "$PY" -m pip wheel --quiet --disable-pip-version-check --no-deps -w 
 step "a fresh venv with the wheel, no extras"
 timeout 30 "$PY" -m venv "$T/venv"
 V="$T/venv/bin"
-timeout 240 "$V/python" -m pip install --quiet --disable-pip-version-check "$T"/wheel/mav_ahrs-*.whl \
+# --no-compile: pip's byte-compiling of every installed module (numpy, numba, pymavlink's dialects) was 20 of its
+# 29 s here; what the commands import is compiled when they import it
+timeout 240 "$V/python" -m pip install --quiet --disable-pip-version-check --no-compile "$T"/wheel/mav_ahrs-*.whl \
     >"$T/pip.txt" 2>&1 || { cat "$T/pip.txt"; echo "slim install check: pip could not install the wheel"; exit 1; }
 "$V/python" - <<'EOF'
 import importlib.util, sys
@@ -33,7 +35,7 @@ timeout 180 "$V/mav-ahrs" replay "$OLDPWD/sitl_logs/high_dynamic.bin" --csv "$T/
 grep -q "vs truth" "$T/replay.txt" || { cat "$T/replay.txt"; echo "slim install check: replay printed no score"; exit 1; }
 step "the live service against sim-autopilot on 127.0.0.1"
 PORT=$(( 20000 + RANDOM % 20000 ))
-timeout 60 "$V/mav-ahrs" sim-autopilot --out "udpout:127.0.0.1:$PORT" --scenario stationary --duration 6 \
+timeout 60 "$V/mav-ahrs" sim-autopilot --out "udpout:127.0.0.1:$PORT" --scenario stationary --duration 4 \
     --wait-gcs 30 --no-params >"$T/ap.txt" 2>&1 &
 AP=$!
 timeout 60 "$V/mav-ahrs" run --master "udpin:127.0.0.1:$PORT" --duration 20 --csv "$T/live.csv" >"$T/run.txt" 2>&1 &

@@ -69,14 +69,7 @@ def arrival_stamps(sock) -> bool:
     return True
 
 
-def _arrival(anc, mono_minus_real: float, now: float) -> float:
-    """A datagram's arrival on the monotonic clock from its SCM_TIMESTAMPNS control message (a 64- or 32-bit
-    timespec); ``now`` when there is none.  Never later than ``now``: a wall-clock step cannot put it ahead."""
-    for level, kind, data in anc:
-        if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS:
-            s, ns = struct.unpack("qq" if len(data) >= 16 else "ii", data[:16] if len(data) >= 16 else data[:8])
-            return min(now, s + ns * 1e-9 + mono_minus_real)
-    return now
+_TIMESPEC64, _TIMESPEC32 = struct.Struct("qq"), struct.Struct("ii")  # the kernel's timespec: 64-bit, or old 32-bit
 
 
 @njit
@@ -301,8 +294,12 @@ class WireReader:
                 if not self.server and getattr(self.link, "broadcast", False):
                     self.link.last_address = addr
                 self.chunks_read += 1
-                if stamped:
-                    t = _arrival(anc, mono_minus_real, now)
+                if stamped and anc:  # SO_TIMESTAMPNS is the one control message this socket asked for
+                    d = anc[0][2]
+                    sec, ns = (_TIMESPEC64 if len(d) >= 16 else _TIMESPEC32).unpack_from(d)
+                    t = sec + ns * 1e-9 + mono_minus_real
+                    if t > now:  # a wall-clock step cannot put an arrival ahead of the read
+                        t = now
                     if now - t > self.wait_s:
                         self.wait_s = now - t
                         self.n.longest_wait_s = max(self.n.longest_wait_s, self.wait_s)
