@@ -126,7 +126,8 @@ def measure(rate: float, seconds: float, attitude_rate: float, latency: float | 
 
 def matrix(seconds: float) -> int:
     """Issue 23's table, one run: per input rate, per-sample mode (every sample answered), the default batched
-    mode at 50 Hz and at 200 Hz output, and the floor (a bare receiver answering at the output rate)."""
+    mode at 50 Hz and at 200 Hz output, and the floor: a bare receiver woken per datagram beside per-sample mode,
+    one waking once per the service's wake period and draining the socket beside the batched modes."""
     print(f"# service CPU per IMU message, µs (after the first {WARM_S:g} s), HIGHRES_IMU over UDP on 127.0.0.1; "
           f"latency IMU sent -> its ATTITUDE_QUATERNION received, ms")
     print(f"{'input':>6s} {'mode':34s} {'CPU µs':>7s} {'drops':>6s} {'p50':>7s} {'p99':>7s} {'floor µs':>9s}")
@@ -139,7 +140,10 @@ def matrix(seconds: float) -> int:
             r = measure(rate, seconds, att, latency)
             lat = r["lat_ms"]
             every = max(1, int(round(rate / att)))
-            f = floor(rate, seconds, 1, every) if latency == 0.0 else float("nan")
+            # per sample: the receiver woken per datagram, answering every one; batched: the receiver waking once per
+            # the service's wake period (one output period, at most 0.05 s) and answering once
+            f = floor(rate, seconds, 1, every) if latency == 0.0 else floor(rate, seconds, 1, every,
+                                                                             min(1.0 / att, 0.05))
             p50, p99 = (np.percentile(lat, 50), np.percentile(lat, 99)) if lat.size else (np.nan, np.nan)
             print(f"{rate:6.0f} {label:34s} {r['cpu_us']:7.1f} {r['n'] - r['received']:6d} {p50:7.2f} {p99:7.2f} "
                   f"{f:9.1f}", flush=True)
@@ -159,10 +163,11 @@ def main() -> int:
                     help="the whole table: 1000/400/200 Hz input, per sample and batched at 50/200 Hz, the floor")
     ap.add_argument("--floor-rx", type=int, default=0, help=argparse.SUPPRESS)  # internal: the bare receiver
     ap.add_argument("--floor-every", type=int, default=1, help=argparse.SUPPRESS)  # ... answering every k-th
+    ap.add_argument("--floor-period", type=float, default=0.0, help=argparse.SUPPRESS)  # ... or batched
     ap.add_argument("--no-floor", action="store_true", help="skip the bare-receiver floor measurement")
     args = ap.parse_args()
     if args.floor_rx:
-        return floor_receiver(args.floor_rx, args.seconds + 3, args.floor_every)
+        return floor_receiver(args.floor_rx, args.seconds + 3, args.floor_every, args.floor_period)
     if args.matrix:
         return matrix(args.seconds)
     r = measure(args.rate, args.seconds, args.attitude_rate or args.rate, None if args.latency < 0 else args.latency,
@@ -179,9 +184,13 @@ def main() -> int:
     print(r["summary"])
     print(f"in one process, without the wake-ups: {in_process():.1f} µs per IMU message (every sample answered)")
     if not args.no_floor:
-        every = max(1, int(round(args.rate / (args.attitude_rate or args.rate))))
-        f = floor(args.rate, args.seconds, args.burst, every)
-        print(f"floor, a bare Python receiver answering every {every}. datagram: {f:.1f} µs per datagram; the "
+        att = args.attitude_rate or args.rate
+        every = max(1, int(round(args.rate / att)))
+        period = 0.0 if args.latency == 0.0 else args.latency if args.latency > 0 else min(1.0 / att, 0.05)
+        f = floor(args.rate, args.seconds, args.burst, every, period)
+        how = (f"waking every {period * 1e3:g} ms and answering once" if period > 0
+               else f"woken per datagram, answering every {every}. datagram")
+        print(f"floor, a bare Python receiver {how}: {f:.1f} µs per datagram; the "
               f"service's own share: {r['cpu_us'] - f:.1f} µs per IMU message")
     return 0
 
@@ -226,9 +235,10 @@ def in_process(n: int = 20000) -> float:
     return spent / (n - 2000) * 1e6
 
 
-def floor_receiver(port: int, seconds: float, every: int = 1) -> int:
-    """The floor's receiver: select + recvfrom until empty, a 60-byte answer to every ``every``-th datagram; prints
-    CPU µs per datagram."""
+def floor_receiver(port: int, seconds: float, every: int = 1, period: float = 0.0) -> int:
+    """The floor's receiver: select + recvfrom until empty, a 60-byte answer to every ``every``-th datagram; with
+    ``period`` > 0 the batched floor instead: a sleep of ``period``, recvfrom until empty, one answer per wake-up
+    (what the service's default does, minus all its work).  Prints CPU µs per datagram."""
     import select
 
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -237,26 +247,36 @@ def floor_receiver(port: int, seconds: float, every: int = 1) -> int:
     n, n0, c0 = 0, 0, None
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        if select.select([s], [], [], 0.005)[0]:
+        if period > 0.0:
+            time.sleep(period)
+            ready, last = True, None
+        else:
+            ready = bool(select.select([s], [], [], 0.005)[0])
+        if ready:
             while True:
                 try:
                     d, a = s.recvfrom(65535)
                 except BlockingIOError:
                     break
                 n += 1
-                if n % every == 0:
+                if period > 0.0:
+                    last = (d, a)
+                elif n % every == 0:
                     s.sendto(d[:60], a)
+            if period > 0.0 and last is not None:
+                s.sendto(last[0][:60], last[1])
         if c0 is None and n >= 1000:
             c0, n0 = time.process_time(), n
     print(f"{(time.process_time() - c0) / max(n - n0, 1) * 1e6:.2f}" if c0 is not None else "nan", flush=True)
     return 0
 
 
-def floor(rate: float, seconds: float, burst: int, every: int = 1) -> float:
-    """CPU µs per datagram of the bare receiver, fed as the service is (same loop, same answers read)."""
+def floor(rate: float, seconds: float, burst: int, every: int = 1, period: float = 0.0) -> float:
+    """CPU µs per datagram of the bare receiver, fed as the service is (same loop, same answers read); ``period``:
+    the batched receiver (``floor_receiver``)."""
     port = free_port()
     rx = subprocess.Popen([sys.executable, __file__, "--floor-rx", str(port), "--seconds", str(seconds),
-                           "--floor-every", str(every)],
+                           "--floor-every", str(every), "--floor-period", str(period)],
                           stdout=subprocess.PIPE, text=True)
     time.sleep(0.5)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
