@@ -15,11 +15,19 @@ step() { echo "slim install check: $1 ($(( $(date +%s) - start )) s)"; }
 step "building the wheel"
 timeout 120 "$PY" -m pip wheel --quiet --disable-pip-version-check --no-deps -w "$T/wheel" . >/dev/null
 step "a fresh venv with the wheel, no extras"
-timeout 30 "$PY" -m venv "$T/venv"
+# a venv without its own pip, installed into by this pip (pip >= 22.3: --python): ensurepip's copy of pip was 7 s
+# here; an older pip gets the venv's own
+timeout 30 "$PY" -m venv --without-pip "$T/venv"
 V="$T/venv/bin"
+if "$PY" -m pip --python "$V/python" --version >/dev/null 2>&1; then
+    PIP=("$PY" -m pip --python "$V/python")
+else
+    timeout 60 "$V/python" -m ensurepip --quiet >/dev/null
+    PIP=("$V/python" -m pip)
+fi
 # --no-compile: pip's byte-compiling of every installed module (numpy, numba, pymavlink's dialects) was 20 of its
 # 29 s here; what the commands import is compiled when they import it
-timeout 240 "$V/python" -m pip install --quiet --disable-pip-version-check --no-compile "$T"/wheel/mav_ahrs-*.whl \
+timeout 240 "${PIP[@]}" install --quiet --disable-pip-version-check --no-compile "$T"/wheel/mav_ahrs-*.whl \
     >"$T/pip.txt" 2>&1 || { cat "$T/pip.txt"; echo "slim install check: pip could not install the wheel"; exit 1; }
 "$V/python" - <<'EOF'
 import importlib.util, sys
