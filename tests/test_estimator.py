@@ -169,3 +169,26 @@ def test_the_tlog_scanner_reads_the_same_without_numba(tmp_path):
         assert cp.returncode == 0, cp.stderr
         out[flag] = np.load(path)
     assert out["0"].shape[0] == 2001 and np.array_equal(out["0"], out["1"])
+
+
+def test_the_kernel_cache_is_keyed_by_the_sources_even_when_numba_was_imported_first(tmp_path):
+    """The numba cache lives in a directory keyed by a hash of every compiled source (``core/_jit.py``: numba alone
+    would keep a caller compiled against an edited callee).  numba reads NUMBA_CACHE_DIR when it is imported, so a
+    script that imported numba before mav_ahrs had its kernels cached in ``__pycache__`` beside the sources
+    instead, with the stale-callee problem; now numba's config is set too.  Both import orders give the same
+    directory, under XDG_CACHE_HOME."""
+    code = ("import os, sys\n"
+            "if sys.argv[1] == 'numba-first':\n    import numba\n"
+            "import mav_ahrs.core._jit as j\nimport numba\n"
+            "print(os.environ['NUMBA_CACHE_DIR']); print(numba.config.CACHE_DIR)")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    dirs = []
+    for order in ("numba-first", "mav-ahrs-first"):
+        cp = subprocess.run([sys.executable, "-c", code, order], cwd=ROOT, env=env, capture_output=True, text=True,
+                            timeout=60)
+        assert cp.returncode == 0, cp.stderr
+        env_dir, config_dir = cp.stdout.split()
+        assert env_dir == config_dir and env_dir.startswith(str(tmp_path / "mav-ahrs" / "numba")), cp.stdout
+        dirs.append(env_dir)
+    assert dirs[0] == dirs[1]

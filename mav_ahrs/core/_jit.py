@@ -14,26 +14,34 @@ from __future__ import annotations
 import os
 
 def _cache_dir_for_sources() -> None:
-    """numba's on-disk cache notices edits to a function's own file only, not to the kernel modules it calls (an
-    edit of adaptive.py would leave akf.run_batch compiled from the old one).  Key the cache directory by a hash of
-    every kernel source instead, unless NUMBA_CACHE_DIR is set already."""
+    """numba's on-disk cache notices edits to a function's own file only, not to the modules it calls (an edit of
+    adaptive.py would leave akf.run_batch compiled from the old one, one of io/tlogfile.py live.wire's scan).  Key
+    the cache directory by a hash of every package source that compiles (``@njit``; 28 files, 5 ms) instead, unless
+    NUMBA_CACHE_DIR is set already.  numba reads that variable when it is imported: when a script imported it before
+    us, its config is set too (else its cache went to ``__pycache__``, with the stale-callee problem)."""
+    import sys
+
     if "NUMBA_CACHE_DIR" in os.environ:
         return
     import hashlib
     from pathlib import Path
 
-    here = Path(__file__).resolve().parent
+    package = Path(__file__).resolve().parent.parent
     h = hashlib.sha1()
-    for f in sorted(here.glob("*.py")):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
+    for f in sorted(package.rglob("*.py")):
+        b = f.read_bytes()
+        if b"@njit" in b:
+            h.update(f.relative_to(package).as_posix().encode())
+            h.update(b)
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "mav-ahrs" / "numba"
     try:
         d = base / h.hexdigest()[:16]
         d.mkdir(parents=True, exist_ok=True)
         os.environ["NUMBA_CACHE_DIR"] = str(d)
     except OSError:  # pragma: no cover - a read-only home: numba falls back to __pycache__
-        pass
+        return
+    if "numba" in sys.modules:  # imported before us: its config has read the environment already
+        sys.modules["numba"].config.CACHE_DIR = str(d)
 
 
 JIT_ENABLED = False
