@@ -52,15 +52,21 @@ RELOCK_S = 5.0  # udpin: the autopilot's address may change only after this long
 SIGNING_EPOCH_S = 1420070400  # 1 Jan 2015 GMT: signing timestamps count 10 µs units from here
 NEW_STREAM_SLACK = 60 * 100_000  # a new stream's timestamp may lag the local clock by one minute (10 µs units)
 PERSIST_EVERY_S = 10.0
-SO_TIMESTAMPNS = 35  # Linux (asm-generic, x86, ARM): the kernel stamps each datagram's arrival (CLOCK_REALTIME);
-# the control message's type is the same number.  Not in Python's socket module.
+SO_TIMESTAMPNS = 35  # Linux (asm-generic, x86, ARM, RISC-V, MIPS, PowerPC): the kernel stamps each datagram's
+# arrival (CLOCK_REALTIME); the control message's type is the same number.  Not in Python's socket module; SPARC,
+# PA-RISC and Alpha number it otherwise, and go without
+STAMP_MACHINES = ("x86_64", "amd64", "i386", "i686", "aarch64", "arm64", "armv6l", "armv7l", "armv8l", "riscv64",
+                  "mips", "mips64", "ppc64le", "ppc64")
 ANC_SIZE = socket.CMSG_SPACE(16) if hasattr(socket, "CMSG_SPACE") else 0
 
 
 def arrival_stamps(sock) -> bool:
     """Ask the kernel to stamp each datagram's arrival on ``sock`` (Linux); False where it cannot (the read's own
     time stands in, which a service behind its link reads late: a silence looks shorter by the backlog)."""
-    if not sys.platform.startswith("linux") or not ANC_SIZE or not hasattr(sock, "recvmsg"):
+    import platform
+
+    if (not sys.platform.startswith("linux") or platform.machine().lower() not in STAMP_MACHINES or not ANC_SIZE
+            or not hasattr(sock, "recvmsg")):
         return False
     try:
         sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
@@ -294,7 +300,7 @@ class WireReader:
                 if not self.server and getattr(self.link, "broadcast", False):
                     self.link.last_address = addr
                 self.chunks_read += 1
-                if stamped and anc:  # SO_TIMESTAMPNS is the one control message this socket asked for
+                if stamped and anc and anc[0][1] == SO_TIMESTAMPNS:  # the one control message asked for
                     d = anc[0][2]
                     sec, ns = (_TIMESPEC64 if len(d) >= 16 else _TIMESPEC32).unpack_from(d)
                     t = sec + ns * 1e-9 + mono_minus_real
