@@ -310,7 +310,8 @@ def test_a_silence_is_timed_as_the_link_saw_it_behind_a_stalled_service():
     one go, and timed the silence from its reads: 3.3 s for the 5 s of test_faults_silence_garbage_other_systems_nan
     on a loaded CI machine.  UDP datagrams carry the kernel's arrival stamps: here the service does not read while
     the link is silent for 1.2 s and then for 0.6 s more; it reports a 1.2 s gap, and that it read the first
-    datagrams about 1.9 s after they arrived (in the summary too)."""
+    datagrams about 1.9 s after they arrived (in the summary too); a 1.5 s stall while datagrams keep coming is no
+    gap at all."""
     svc, ap, _ = _in_process_service()
     try:
         assert svc.source.reader.stamped  # Linux
@@ -325,6 +326,12 @@ def test_a_silence_is_timed_as_the_link_saw_it_behind_a_stalled_service():
         assert svc.session.n.imu == 40
         assert svc.n.link_gaps == 1 and 1.15 < svc.n.longest_gap_s < 1.4, svc.n.longest_gap_s
         assert 0.6 < svc.source.reader.n.longest_wait_s < 2.5
+        # and a stall alone is no silence: 1.5 s of datagrams arriving while the service does not read (it reported
+        # the link silent for the stall's length, wrongly, when it timed its reads)
+        for k in range(30):
+            _send_imu(ap, 40 + 5 * k, 5)
+        svc.source.drain()
+        assert svc.session.n.imu == 190 and svc.n.link_gaps == 1, (svc.session.n.imu, svc.n.link_gaps)
         svc.stop_reason = "SIGINT"
         assert re.search(r"datagrams read up to (1|2)\.\d\d s after arrival", svc.summary_line()), svc.summary_line()
     finally:
