@@ -275,6 +275,7 @@ class WireReader:
         self.server = bool(getattr(link, "udp_server", False))
         self.stamped = self.udp and arrival_stamps(link.port)
         self.wait_s = 0.0  # the longest a datagram of the last ``read`` had waited (with arrival stamps)
+        self.last_arrival = 0.0  # the arrival of the last datagram read (monotonic s)
         self.pending = b""
         self.chunks_read = 0  # datagrams (or stream reads) taken off the link, ever
         if self.server:
@@ -304,8 +305,13 @@ class WireReader:
                     d = anc[0][2]
                     sec, ns = (_TIMESPEC64 if len(d) >= 16 else _TIMESPEC32).unpack_from(d)
                     t = sec + ns * 1e-9 + mono_minus_real
-                    if t > now:  # a wall-clock step cannot put an arrival ahead of the read
+                    # a wall-clock step while a datagram waited cannot put its arrival ahead of the read, nor
+                    # before the datagram read ahead of it
+                    if t > now:
                         t = now
+                    if t < self.last_arrival:
+                        t = self.last_arrival
+                    self.last_arrival = t
                     if now - t > self.wait_s:
                         self.wait_s = now - t
                         self.n.longest_wait_s = max(self.n.longest_wait_s, self.wait_s)
