@@ -283,6 +283,37 @@ def test_the_samples_behind_the_first_heartbeat_in_one_wake_up_are_kept():
         svc.close()
 
 
+def test_an_imu_message_that_comes_late_is_the_one_asked_for_from_then_on():
+    """--imu-message auto: HIGHRES_IMU did not come within imu_timeout_s, so the service asked for SCALED_IMU; then
+    the HIGHRES_IMU stream came after all (a loaded machine, a slow autopilot), and the service took it.  Its later
+    requests (after a reboot, a reconnect) asked for SCALED_IMU still, the autopilot streamed that, and the service
+    took none of it: a fresh-clone CI run's test_tcp_link_and_losing_it saw no sample after the reconnect.  Now
+    the requests ask for the message in use."""
+    from mav_ahrs.io.mavmsg import IMU_MSG_IDS
+
+    svc, ap, _ = _in_process_service()
+    try:
+        ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
+        time.sleep(0.05)
+        svc.source.pump()
+        now = time.monotonic()
+        svc.source.tick(now + 5.0, now)  # nothing within imu_timeout_s: the next candidate is asked for
+        _send_imu(ap, 0, 10)  # ... and the first one comes after all
+        svc.source.pump()
+        assert svc.proto.imu_type == "HIGHRES_IMU" and svc.session.n.imu == 10
+        while ap.recv_match(blocking=False) is not None:
+            pass
+        svc.request_streams(time.monotonic())
+        time.sleep(0.05)
+        asked = []
+        while (m := ap.recv_match(blocking=False)) is not None:
+            if m.get_type() == "COMMAND_LONG" and m.command == 511:  # MAV_CMD_SET_MESSAGE_INTERVAL
+                asked.append(int(m.param1))
+        assert asked and asked[0] == IMU_MSG_IDS["HIGHRES_IMU"], asked
+    finally:
+        svc.close()
+
+
 def test_what_a_stop_leaves_unread_is_counted_and_said():
     """The stop's drain is bounded (sources.DRAIN_S: a flood cannot hold the stop); when it runs out, what is still
     waiting is counted and the summary says so: no silent loss.  In one process: 300 IMU datagrams wait, a drain

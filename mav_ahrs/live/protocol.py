@@ -45,7 +45,7 @@ class AutopilotProtocol:
     def request_streams(self, mav, now: float) -> None:
         """Ask for the IMU stream (and GPS_RAW_INT with gnss_accel) and for the vehicle's parameters."""
         ts, tc = self.target_system, self.target_component
-        name = self.candidates[self.cand_idx]
+        name = self.imu_type or self.candidates[self.cand_idx]  # the message in use, once one has come
         mav.command_long_send(ts, tc, MAV_CMD_SET_MESSAGE_INTERVAL, 0, IMU_MSG_IDS[name],
                               int(1e6 / self.imu_rate_hz), 0, 0, 0, 0, 0)
         if name in RAW_SENSOR_STREAM:
@@ -67,6 +67,9 @@ class AutopilotProtocol:
             if kind not in self.candidates:
                 return False
             self.imu_type = kind
+            self.cand_idx = self.candidates.index(kind)  # it may be an earlier candidate than the one last asked
+            # for (it came late): the requests from now on ask for it (a rebooted autopilot was asked for the
+            # fallback, streamed that, and the service took none of it)
             self.log(f"using {kind}")
         return kind == self.imu_type
 
