@@ -14,17 +14,34 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _udp_bound(port: int) -> bool | None:
+    """Whether some socket has bound UDP ``port`` (any address), from /proc/net/udp without touching the port; None
+    where there is no /proc."""
+    try:
+        text = Path("/proc/net/udp").read_text()
+    except OSError:
+        return None
+    want = f":{port:04X}"
+    return any(line.split()[1].endswith(want) for line in text.splitlines()[1:] if len(line.split()) > 1)
+
+
 def wait_bound(port: int, timeout: float = 30.0) -> None:
-    """Until something has bound UDP ``port`` on 127.0.0.1 (a probe bind fails); AssertionError after timeout."""
+    """Until something has bound UDP ``port`` on 127.0.0.1; AssertionError after timeout.  Read from /proc/net/udp:
+    a probe bind held the port for an instant every 20 ms, and a service whose own free-port check (or bind) fell
+    in that instant found it busy and stopped (a fresh-clone CI run: "nothing bound within 30 s")."""
     t_end = time.time() + timeout
     while time.time() < t_end:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
+        bound = _udp_bound(port)
+        if bound:
             return
-        finally:
-            s.close()
+        if bound is None:  # no /proc: the probe bind
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                return
+            finally:
+                s.close()
         time.sleep(0.02)
     raise AssertionError(f"nothing bound 127.0.0.1:{port} within {timeout:g} s")
 
