@@ -255,6 +255,13 @@ def _in_process_service():
     return svc, ap, port
 
 
+def _follow(svc, ap):
+    """The autopilot's heartbeat, read: the service follows system 1."""
+    ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
+    time.sleep(0.05)
+    svc.source.pump()
+
+
 def _send_imu(ap, k0, k):
     for i in range(k0, k0 + k):
         ap.mav.highres_imu_send(int((5.0 + i / IMU_RATE) * 1e6), 0.01, 0.02, -9.8, 0.001, 0.002, 0.003,
@@ -293,9 +300,7 @@ def test_an_imu_message_that_comes_late_is_the_one_asked_for_from_then_on():
 
     svc, ap, _ = _in_process_service()
     try:
-        ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
-        time.sleep(0.05)
-        svc.source.pump()
+        _follow(svc, ap)
         now = time.monotonic()
         svc.source.tick(now + 5.0, now)  # nothing within imu_timeout_s: the next candidate is asked for
         _send_imu(ap, 0, 10)  # ... and the first one comes after all
@@ -320,9 +325,7 @@ def test_what_a_stop_leaves_unread_is_counted_and_said():
     with no time left handles none and counts all 300; the next 200 are all handled by a drain with time."""
     svc, ap, _ = _in_process_service()
     try:
-        ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
-        time.sleep(0.05)
-        svc.source.pump()
+        _follow(svc, ap)
         assert svc.proto.target_system == 1
         _send_imu(ap, 0, 300)
         svc.source.drain(budget_s=0.0)
@@ -346,9 +349,7 @@ def test_a_silence_is_timed_as_the_link_saw_it_behind_a_stalled_service():
     svc, ap, _ = _in_process_service()
     try:
         assert svc.source.reader.stamped  # Linux
-        ap.mav.heartbeat_send(2, 3, 0, 0, 4, 3)
-        time.sleep(0.05)
-        svc.source.pump()
+        _follow(svc, ap)
         _send_imu(ap, 0, 20)
         time.sleep(1.2)  # the link silent; the service reads nothing
         _send_imu(ap, 20, 20)

@@ -350,7 +350,8 @@ class WireReader:
         return n
 
     def read(self, max_packets: int, target: int, choose=None) -> list:
-        """Up to ``max_packets`` (message, address) of system ``target`` (0: none chosen yet, heartbeats only).
+        """Up to ``max_packets`` (message, address, arrival s) of system ``target`` (0: none chosen yet, heartbeats
+        only).
         ``choose(heartbeat)``: True for the heartbeat the caller will follow when none is chosen; what comes after
         it in this read is then read as that system's (a wake-up's first batch held the autopilot's first heartbeat
         and the samples behind it, and those were dropped: 9 of 800 in a test, every sample of a backlog)."""

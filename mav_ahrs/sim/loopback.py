@@ -22,7 +22,8 @@ def _udp_bound(port: int) -> bool | None:
     except OSError:
         return None
     want = f":{port:04X}"
-    return any(line.split()[1].endswith(want) for line in text.splitlines()[1:] if len(line.split()) > 1)
+    rows = (line.split() for line in text.splitlines()[1:])
+    return any(len(f) > 1 and f[1].endswith(want) for f in rows)  # local_address is the second field
 
 
 def wait_bound(port: int, timeout: float = 30.0) -> None:
