@@ -125,6 +125,23 @@ def clock_step(st, t, jump_s, confirm):
 
 
 @njit
+def clock_run(st, t, lo, hi, jump_s, confirm):
+    """``clock_step`` on t[lo], t[lo+1], … until a verdict is not ACCEPT (the live fast lane's blocks).  Returns (the
+    first index not accepted, or ``hi``; its verdict, or ACCEPT; the accepted clock before that step; the last
+    finite time stamp stepped)."""
+    last = math.nan
+    for i in range(lo, hi):
+        before = st[0]
+        ti = t[i]
+        if math.isfinite(ti):
+            last = ti
+        v = clock_step(st, ti, jump_s, confirm)
+        if v != ACCEPT:
+            return i, v, before, last
+    return hi, ACCEPT, st[0], last
+
+
+@njit
 def _verdicts(t, jump_s, confirm, reboot_at, dropped):
     st = np.zeros(N_STATE)
     st[0] = np.nan

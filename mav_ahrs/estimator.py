@@ -262,6 +262,19 @@ class Estimator:
             return -1
         return 1 if self.gnss_aided else 0
 
+    def update_block(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info) -> tuple:
+        """IMU rows lo..hi of contiguous arrays, exactly as ``update_mag`` (where ``has_mag``) and ``update_imu`` one
+        row at a time, in the compiled batch loop (``run_rows``'s): each row's status in ``out_info[:, I_STATUS]``,
+        ``out_q`` the board's attitude (no trim); ``time_s`` the last row whose sample was accepted.  Returns (that
+        row or −1, the rows skipped as bad samples)."""
+        if hi <= lo:
+            return -1, 0
+        last, bad = akf.run_block(t, gyr, acc, mag, has_mag, gnss, has_gnss, lo, hi, self._ks, self._kc, out_q,
+                                  out_info)
+        if last >= 0:
+            self.time_s = float(t[last])
+        return last, bad
+
     def run_rows(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info) -> None:
         """Batch over rows lo..hi of contiguous arrays into ``out_q`` / ``out_info`` (the vehicle attitude, trim of
         now); the state carries on."""

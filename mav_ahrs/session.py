@@ -71,6 +71,7 @@ class Session:
         self._run: list = []  # events held while the clock rule decides on a run of IMU time stamps
         self.segment = 0
         self.ap_att: AutopilotAttitude | None = None
+        self._block = None  # ``push_imu_block``'s output arrays (``_Block``)
         self.declination_source = "params environment.declination_deg"
         self.compass_noise_source = "params"  # where the heading row's σ came from (vehicle.py)
 
@@ -139,25 +140,7 @@ class Session:
                 self.latest_imu_t = ev.t_s
             before = self._clk[0]
             v = clock.clock_step(self._clk, ev.t_s, clock.JUMP_S, clock.CONFIRM_SAMPLES)
-            if v == clock.ACCEPT:
-                self._imu(ev)
-            elif v == clock.HOLD:
-                self._run.append(ev)
-            elif v in (clock.CONFIRM_REBOOT, clock.CONFIRM_GAP):
-                run, self._run = self._run + [ev], []
-                if v == clock.CONFIRM_REBOOT:
-                    first = next(e.t_s for e in run if isinstance(e, ImuSample) and math.isfinite(e.t_s))
-                    self.reboot(f"IMU time {before:.3f} -> {first:.3f} s", from_imu_clock=True)
-                for e in run:
-                    self._dispatch(e)
-            else:  # REJECT_*: the held run had bad time stamps: its samples are skipped (NaN time), counted
-                run, self._run = self._run, []
-                for e in run:
-                    self._dispatch(e, drop=True)
-                if v == clock.REJECT_HOLD:
-                    self._run.append(ev)
-                else:
-                    self._imu(ev)
+            self._verdict(ev, v, before)
             return
         if isinstance(ev, GnssSample):  # stamped at arrival: the latest IMU time seen (the readers' rule)
             t = ev.t_s if ev.t_s is not None else self.latest_imu_t
@@ -169,6 +152,90 @@ class Session:
             self._run.append(ev)
         else:
             self._dispatch(ev)
+
+    def _verdict(self, ev: ImuSample, v: int, before: float) -> None:
+        """What the clock rule's verdict ``v`` on sample ``ev`` means (``before``: the accepted clock before it)."""
+        if v == clock.ACCEPT:
+            self._imu(ev)
+        elif v == clock.HOLD:
+            self._run.append(ev)
+        elif v in (clock.CONFIRM_REBOOT, clock.CONFIRM_GAP):
+            run, self._run = self._run + [ev], []
+            if v == clock.CONFIRM_REBOOT:
+                first = next(e.t_s for e in run if isinstance(e, ImuSample) and math.isfinite(e.t_s))
+                self.reboot(f"IMU time {before:.3f} -> {first:.3f} s", from_imu_clock=True)
+            for e in run:
+                self._dispatch(e)
+        else:  # REJECT_*: the held run had bad time stamps: its samples are skipped (NaN time), counted
+            run, self._run = self._run, []
+            for e in run:
+                self._dispatch(e, drop=True)
+            if v == clock.REJECT_HOLD:
+                self._run.append(ev)
+            else:
+                self._imu(ev)
+
+    # ------------------------------------------------------------------ live blocks (the fast lane)
+    def blocks_ok(self) -> bool:
+        """May ``push_imu_block`` take samples now?  The gate is open, no run of IMU samples is held by the clock rule,
+        and every sink says when it next wants an estimate (``next_due_s``) or takes rows (``on_rows``)."""
+        return (self.gate_open and self.deadline is not None and not self._run and not self.pending
+                and all(hasattr(s, "next_due_s") or hasattr(s, "on_rows") for s in self.sinks))
+
+    def push_imu_block(self, t, gyr, acc, mag, has_mag, n: int) -> None:
+        """IMU samples 0..n of arrays (sensor time s, rad/s, m/s², gauss, whether the field is new), exactly as
+        ``push`` of each would handle them (``blocks_ok`` must hold): the clock rule in one compiled pass, the
+        accepted run through the estimator's compiled loop (``_feed_block``); a sample the rule does not simply
+        accept takes ``push``'s own path from there."""
+        if self._block is None or self._block.q.shape[0] < n:
+            self._block = _Block(max(n, 64))
+        i = 0
+        while i < n:
+            if not self.blocks_ok():
+                for k in range(i, n):
+                    self.push(ImuSample(float(t[k]), (float(gyr[k, 0]), float(gyr[k, 1]), float(gyr[k, 2])),
+                                        (float(acc[k, 0]), float(acc[k, 1]), float(acc[k, 2])),
+                                        (float(mag[k, 0]), float(mag[k, 1]), float(mag[k, 2])) if has_mag[k] else None),
+                              float(t[k]))
+                return
+            j, v, before, last = clock.clock_run(self._clk, t, i, n, clock.JUMP_S, clock.CONFIRM_SAMPLES)
+            m = j if v == clock.ACCEPT else j + 1  # samples whose step ran (the last one's verdict is v)
+            self.n.imu += m - i
+            if math.isfinite(last):
+                self.latest_imu_t = last
+            self._feed_block(t, gyr, acc, mag, has_mag, i, j)
+            if v != clock.ACCEPT:
+                ev = ImuSample(float(t[j]), (float(gyr[j, 0]), float(gyr[j, 1]), float(gyr[j, 2])),
+                               (float(acc[j, 0]), float(acc[j, 1]), float(acc[j, 2])),
+                               (float(mag[j, 0]), float(mag[j, 1]), float(mag[j, 2])) if has_mag[j] else None)
+                self._verdict(ev, v, before)
+            i = m
+
+    def _feed_block(self, t, gyr, acc, mag, has_mag, lo: int, hi: int) -> None:
+        """Rows lo..hi (accepted by the clock rule) into the estimator, as ``_feed`` one at a time: each run ends at
+        the first row at or past the time a sink wants its next estimate (``next_due_s``), whose estimate then goes
+        out; row sinks (``on_rows``) get every row."""
+        if hi <= lo:
+            return
+        b, est = self._block, self.est
+        est_sinks = [s for s in self.sinks if hasattr(s, "next_due_s")]
+        row_sinks = [s for s in self.sinks if hasattr(s, "on_rows") and not hasattr(s, "next_due_s")]
+        while lo < hi:
+            t_due = min([s.next_due_s() for s in est_sinks]) if est_sinks else math.inf
+            at = np.flatnonzero(t[lo:hi] >= t_due)
+            end = lo + int(at[0]) + 1 if at.size else hi
+            last, bad = est.update_block(t, gyr, acc, mag, has_mag, b.gnss, b.has_gnss, lo, end, b.q, b.info)
+            self.n.rejected += bad
+            for s in row_sinks:
+                s.on_rows(t[lo:end], est.vehicle_quaternion(b.q[lo:end]), b.info[lo:end])
+            if last == end - 1 and t[last] >= t_due:
+                st = int(b.info[last, L.I_STATUS])
+                due = [s for s in est_sinks if s.due(est.time_s)]
+                if due:
+                    e = est.estimate()
+                    for s in due:
+                        s.on_estimate(e, st)
+            lo = end
 
     def push_mavlink(self, msg) -> None:
         """One MAVLink message of the followed autopilot (after the link's own checks): an IMU message's sample on
@@ -349,3 +416,14 @@ def drive_events(session: Session, events) -> None:
     for ev in events:
         session.push(ev, ev.t_s if isinstance(ev, ImuSample) and math.isfinite(ev.t_s) else None)
     session.finish()
+
+
+class _Block:
+    """``push_imu_block``'s arrays: the compiled loop's outputs, and no GNSS rows (a GNSS velocity is no plain IMU
+    datagram: it ends the lane's run and goes in on its own)."""
+
+    def __init__(self, n: int):
+        self.gnss = np.zeros((n, 5))
+        self.has_gnss = np.zeros(n, dtype=bool)
+        self.q = np.zeros((n, 4))
+        self.info = np.zeros((n, L.N_INFO))

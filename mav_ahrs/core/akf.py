@@ -320,3 +320,21 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
         out_info[i, I_NIS] = st.nis_acc
         out_info[i, I_NDOF] = st.nis_dof
         out_info[i, I_CAUSE] = cause_bits(st, co)
+
+
+@njit
+def run_block(t, gyr, acc, mag, has_mag, gnss, has_gnss, lo, hi, state, coef, out_q, out_info):
+    """``run_batch`` over rows lo..hi of the arrays (the live fast lane's blocks: one call, no slicing in Python).
+    Returns (the last row whose sample was accepted and is emitted — not held, not re-initialised —, or −1; the rows
+    skipped as bad samples)."""
+    run_batch(t[lo:hi], gyr[lo:hi], acc[lo:hi], mag[lo:hi], has_mag[lo:hi], gnss[lo:hi], has_gnss[lo:hi], state,
+              coef, out_q[lo:hi], out_info[lo:hi])
+    last = -1
+    bad = 0
+    for i in range(lo, hi):
+        s = out_info[i, I_STATUS]
+        if s < 0:
+            bad += 1
+        elif s != ST_HELD and s != ST_REINIT:
+            last = i
+    return last, bad

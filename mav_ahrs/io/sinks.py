@@ -48,6 +48,20 @@ class CsvSink:
         self.write(e.time_s, e.q_nb, e.euler_rad, MODE_IDS[e.mode], e.alpha_m_s2,
                    e.gyro_bias_rad_s, e.p_diag[2], e.p_diag[0] + e.p_diag[1], status, e.recoveries)
 
+    def on_rows(self, t_s, q_nb, info) -> None:
+        """A live block's rows (``Session.push_imu_block``): those ``on_estimate`` writes one at a time (accepted,
+        aligned), as ``result_table`` picks them for a replay."""
+        st = info[:, L.I_STATUS]
+        rows = np.flatnonzero((st == L.ST_OK) | (st == L.ST_ALIGNED) | (st == L.ST_GAP))
+        if rows.size == 0:
+            return
+        inf, q = info[rows], q_nb[rows]
+        self.f.write(table.csv_bytes(table.table_arrays(t_s[rows], q, quat_to_euler(q), inf[:, L.I_MODE],
+                                                        inf[:, L.I_ALPHA], inf[:, L.I_GB:L.I_GB + 3],
+                                                        inf[:, L.I_PDIAG + 2], inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1],
+                                                        inf[:, L.I_STATUS], inf[:, L.I_RECOV])))
+        self.rows += int(rows.size)
+
     def close(self) -> None:
         self.f.close()
 

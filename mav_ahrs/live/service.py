@@ -105,6 +105,17 @@ class LiveService:
 
         ids, extras = crc_table()
         scan_packets(np.zeros(16, np.uint8), 16, ids, extras, True, np.zeros((4, 5), np.int64))
+        from . import fastlane  # the fast lane's kernels, and its blocks through replay's compiled loop
+        from ..session import _Block
+        from .. import clock
+
+        fastlane.warm_up()
+        clock.clock_run(clock.new_state(), np.zeros(2), 0, 2, clock.JUMP_S, clock.CONFIRM_SAMPLES)
+        b = _Block(4)
+        acc = np.zeros((4, 3))
+        acc[:, 2] = -self.params.environment.gravity_m_s2
+        est.update_block(3.0 + 0.01 * np.arange(4), np.zeros((4, 3)), acc, np.zeros((4, 3)), np.zeros(4, bool),
+                         b.gnss, b.has_gnss, 0, 4, b.q, b.info)
         import gc
 
         gc.collect()
@@ -314,7 +325,8 @@ class LiveService:
         r = getattr(self.source, "reader", None)
         if r is None or not getattr(r, "stamped", False):
             return ""
-        return f"datagrams read up to {r.n.longest_wait_s:.2f} s after arrival, "
+        return (f"datagrams read up to {r.n.longest_wait_s:.2f} s after arrival, "
+                f"{r.n.fast_lane} IMU samples through the fast lane, ")
 
     def summary_line(self) -> str:
         n, sn = self.n, self.session.n

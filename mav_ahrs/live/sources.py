@@ -55,6 +55,12 @@ class MavlinkSource:
         self.down = None  # the error that closed the link, while it could not be reopened yet
         self.att_clock = clock.new_state()  # the clock rule on ATTITUDE time: a restarted autopilot, for the protocol
         self.batch_off_until = 0.0  # monotonic time until which a flood keeps the per-datagram wake-ups
+        self.lane = None  # the fast lane's receiver (``_lane``), its sample arrays, the locked address's sockaddr
+        self.lane_buf = None
+        self.lane_lock = None
+        self.lane_ids = None
+        self.lane_steady = False  # a steady stream: fixed-cadence wake-ups (``_steady_wake``)
+        self.lane_next = 0.0
 
     @property
     def link(self):
@@ -81,14 +87,22 @@ class MavlinkSource:
             self.reopen(self.down)
             return
         try:
+            if self.lane_steady and self._steady_wake():
+                return
             if self.link.select(SELECT_TIMEOUT_S):  # a stream's buffer holds at most an incomplete packet
                 t0 = time.monotonic()
                 if t0 >= self.batch_off_until:
                     batch_wait(self.svc, t0)
                 c0 = self.reader.chunks_read
-                for msg, addr, t in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system,
-                                                      is_autopilot_heartbeat):
-                    self.handle(msg, t, addr)
+                lane = self._lane()
+                if lane is not None:
+                    self._pump_lane(lane)
+                    self.lane_steady = self.svc.wake_period_s > 0.0 and time.monotonic() >= self.batch_off_until
+                    self.lane_next = t0 + self.svc.wake_period_s
+                else:
+                    for msg, addr, t in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system,
+                                                          is_autopilot_heartbeat):
+                        self.handle(msg, t, addr)
                 if self.reader.wait_s > BEHIND_REPORT_S:
                     self.svc.log(f"read datagrams {self.reader.wait_s:.1f} s after they arrived: the service is "
                                  f"behind its link (a stall, or a machine too slow for this rate: a lower --imu-rate)")
@@ -102,6 +116,119 @@ class MavlinkSource:
             if self.svc.signing.save_error:
                 self.svc.hint_once("signing-save", f"cannot save the signing state ({self.svc.signing.save_error}): "
                                                    f"replay protection across a restart is lost until it can")
+
+    # ------------------------------------------------------------------ the fast lane (``fastlane.py``)
+    def _lane(self):
+        """The fast lane's receiver for this link, or None where the per-datagram path must read it (a stream, no
+        recvmmsg or arrival stamps, a signed link, a broadcast udpout, ``svc.fast_lane`` off)."""
+        r = self.reader
+        if not self.svc.cfg.fast_lane or not r.udp or not r.stamped or self.svc.signing is not None:
+            return None
+        if not r.server and getattr(self.link, "broadcast", False):
+            return None
+        sock = self.link.port
+        if self.lane is None or self.lane.sock is not sock:
+            from . import fastlane
+
+            if not fastlane.available():
+                return None
+            self.lane = fastlane.MmsgReceiver(sock)
+            self.lane_buf = _LaneBlock(fastlane.SLOTS)
+        return self.lane
+
+    def _steady_wake(self) -> bool:
+        """A steady stream through the fast lane: one wake-up per period on a fixed cadence, no ``select`` before it
+        (two wake-ups per period cost more than the period's work at 1 kHz).  False, and back to ``select``, when
+        nothing came in a period (the stream stopped), a flood began, or the lane is off."""
+        svc = self.svc
+        lane = self._lane()
+        if lane is None or svc.wake_period_s <= 0.0:
+            self.lane_steady = False
+            return False
+        wait = self.lane_next - time.monotonic()
+        if wait > 0.0:
+            if svc.stop_flag.get("sig"):
+                return True
+            time.sleep(min(wait, svc.wake_period_s))
+        t0 = time.monotonic()
+        self.lane_next = max(self.lane_next + svc.wake_period_s, t0)
+        c0 = self.reader.chunks_read
+        self._pump_lane(lane)
+        got = self.reader.chunks_read - c0
+        if self.reader.wait_s > BEHIND_REPORT_S:
+            svc.log(f"read datagrams {self.reader.wait_s:.1f} s after they arrived: the service is "
+                    f"behind its link (a stall, or a machine too slow for this rate: a lower --imu-rate)")
+        if got > FLOOD_DATAGRAMS_PER_S * max(time.monotonic() - t0, svc.wake_period_s):
+            self.batch_off_until = time.monotonic() + FLOOD_HOLD_S
+        self.lane_steady = got > 0 and time.monotonic() >= self.batch_off_until
+        return True
+
+    def _lane_target(self) -> int:
+        """The system whose plain IMU datagrams the lane may take now (0: none, everything goes the full path)."""
+        svc, p, r = self.svc, self.svc.proto, self.reader
+        if not p.target_system or p.imu_type != "HIGHRES_IMU" or svc.record_f is not None:
+            return 0
+        if self.last_msg_wall is None or (r.server and r.locked_addr is None):
+            return 0
+        if not svc.session.blocks_ok():
+            return 0
+        return p.target_system
+
+    def _pump_lane(self, lane) -> None:
+        """``pump``'s reading through the fast lane: recvmmsg, the arrivals, the plain IMU datagrams as blocks, and
+        everything else through the full per-datagram path, in arrival order."""
+        from . import fastlane
+        from ..io.tlogfile import crc_table
+
+        r, b = self.reader, self.lane_buf
+        r.wait_s = 0.0
+        got = 0
+        while got < MAX_MESSAGES_PER_PUMP:
+            k = lane.recv(MAX_MESSAGES_PER_PUMP - got)
+            if k == 0:
+                break
+            now = time.monotonic()
+            r.last_arrival, wait = fastlane.arrivals(lane.ctl, lane.flags, k, now, now - time.time(),
+                                                     r.last_arrival, b.arr_t)
+            if wait > r.wait_s:
+                r.wait_s = wait
+                r.n.longest_wait_s = max(r.n.longest_wait_s, wait)
+            r.chunks_read += k
+            i = 0
+            while i < k:
+                target = self._lane_target()
+                if target:
+                    if self.lane_lock is None or self.lane_lock[0] != r.locked_addr:
+                        self.lane_lock = (r.locked_addr, fastlane.sockaddr_bytes(r.locked_addr) if r.server
+                                          else lane.names[i].copy())
+                    if self.lane_ids is None:
+                        self.lane_ids = crc_table()
+                    j, n, last = fastlane.ingest(lane.buf, lane.lens, lane.flags, lane.names, i, k, b.arr_t,
+                                                 self.lane_lock[1], target, fastlane.HIGHRES_IMU_ID,
+                                                 self.lane_ids[0], self.lane_ids[1], self.last_msg_wall,
+                                                 self.svc.cfg.silence_report_s, b.t, b.gyr, b.acc, b.mag,
+                                                 b.has_mag, 0)
+                    if n:
+                        r.n.fast_lane += n
+                        if r.server:
+                            r.locked_seen = last  # what ``lock_reply`` does for each of them
+                        self.last_msg_wall = last
+                        self.last_imu_wall = last
+                        self.svc.session.push_imu_block(b.t, b.gyr, b.acc, b.mag, b.has_mag, n)
+                    i = j
+                    if i >= k:
+                        break
+                if not r.server and getattr(self.link, "broadcast", False):
+                    self.link.last_address = lane.address(i)
+                out = []
+                r.datagram(lane.datagram(i), lane.address(i), True, float(b.arr_t[i]), self.svc.proto.target_system,
+                           is_autopilot_heartbeat, out)
+                for msg, addr, t in out:
+                    self.handle(msg, t, addr)
+                i += 1
+            got += k
+            if k < lane.slots:
+                break
 
     def drain(self, budget_s: float = DRAIN_S) -> None:
         """On a stop signal: handle what the link already holds, without waiting for more (bounded by ``budget_s``:
@@ -298,3 +425,17 @@ class CanSource:
             self.bus.shutdown()
         except Exception:
             pass
+
+
+class _LaneBlock:
+    """The fast lane's arrays for one recvmmsg call: each datagram's arrival, and the samples ``ingest`` took."""
+
+    def __init__(self, n: int):
+        import numpy as np
+
+        self.arr_t = np.zeros(n)
+        self.t = np.zeros(n)
+        self.gyr = np.zeros((n, 3))
+        self.acc = np.zeros((n, 3))
+        self.mag = np.zeros((n, 3))
+        self.has_mag = np.zeros(n, dtype=bool)

@@ -50,6 +50,10 @@ class TelemetrySink:
     def on_reboot(self) -> None:
         self.next_att_t = self.next_nvf_t = -1e18
 
+    def next_due_s(self) -> float:
+        """The sensor time from which ``on_estimate`` sends something (``Session.push_imu_block`` stops there)."""
+        return min(self.next_att_t, self.next_nvf_t)
+
     def due(self, t_s: float) -> bool:
         """Will ``on_estimate`` at sensor time ``t_s`` send anything?  (The session builds the estimate only then.)"""
         return t_s >= self.next_att_t or t_s >= self.next_nvf_t

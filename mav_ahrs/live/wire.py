@@ -242,6 +242,7 @@ class WireCounters:
     spoofed: int = 0  # udpin: datagrams from another address than the autopilot's, carrying its system id
     other_address: int = 0  # udpin: other datagrams from another address (dropped unread)
     longest_wait_s: float = 0.0  # UDP with arrival stamps: the longest a datagram waited to be read (a backlog)
+    fast_lane: int = 0  # IMU datagrams the fast lane took (``fastlane.py``)
 
 
 class WireReader:
@@ -358,37 +359,39 @@ class WireReader:
         out = []
         self.wait_s = 0.0
         for data, addr, whole, t in self._chunks(max_packets):
-            if self.locked_addr is not None and addr != self.locked_addr and t - self.locked_seen <= RELOCK_S:
-                self._foreign(data, target)  # udpin, locked: only the autopilot's address is read
-                continue
-            if whole:
-                one = self._single(data)
-                if one is not None:  # the common case: a datagram that is exactly one good packet
-                    target = self._keep(out, self._packet(data, one[0], one[1], target, addr), addr, t, target,
-                                        choose)
-                    if len(out) >= max_packets:
-                        break
-                    continue
-            buf = data if whole else self.pending + data
-            arr = np.frombuffer(buf, dtype=np.uint8)
-            while True:
-                k, skipped, resyncs, used = scan_packets(arr, arr.size, self.ids, self.extras, whole, self.rows)
-                self.n.bytes_skipped += skipped
-                self.n.bad_packets += resyncs
-                for r in range(k):
-                    start, total = int(self.rows[r, 0]), int(self.rows[r, 1])
-                    got = self._packet(buf[start:start + total], int(self.rows[r, 2]), int(self.rows[r, 3]),
-                                       target, addr)
-                    target = self._keep(out, got, addr, t, target, choose)
-                if k < self.rows.shape[0] or used >= arr.size:
-                    break
-                arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
-            if not whole:
-                rest = buf[used:]
-                self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
+            target = self.datagram(data, addr, whole, t, target, choose, out)
             if len(out) >= max_packets:
                 break
         return out
+
+    def datagram(self, data: bytes, addr, whole: bool, t: float, target: int, choose, out: list) -> int:
+        """One datagram (or stream read) arrived at ``t``: its packets that are kept, appended to ``out`` as
+        (message, address, arrival); returns the system followed from now on (``read``'s ``choose``)."""
+        if self.locked_addr is not None and addr != self.locked_addr and t - self.locked_seen <= RELOCK_S:
+            self._foreign(data, target)  # udpin, locked: only the autopilot's address is read
+            return target
+        if whole:
+            one = self._single(data)
+            if one is not None:  # the common case: a datagram that is exactly one good packet
+                return self._keep(out, self._packet(data, one[0], one[1], target, addr), addr, t, target, choose)
+        buf = data if whole else self.pending + data
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        while True:
+            k, skipped, resyncs, used = scan_packets(arr, arr.size, self.ids, self.extras, whole, self.rows)
+            self.n.bytes_skipped += skipped
+            self.n.bad_packets += resyncs
+            for r in range(k):
+                start, total = int(self.rows[r, 0]), int(self.rows[r, 1])
+                got = self._packet(buf[start:start + total], int(self.rows[r, 2]), int(self.rows[r, 3]),
+                                   target, addr)
+                target = self._keep(out, got, addr, t, target, choose)
+            if k < self.rows.shape[0] or used >= arr.size:
+                break
+            arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
+        if not whole:
+            rest = buf[used:]
+            self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
+        return target
 
     @staticmethod
     def _keep(out: list, got, addr, t: float, target: int, choose) -> int:
