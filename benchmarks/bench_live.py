@@ -57,7 +57,8 @@ def cpu_seconds(pid: int) -> float:
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def measure(rate: float, seconds: float, attitude_rate: float, latency: float | None, burst: int = 1) -> dict:
+def measure(rate: float, seconds: float, attitude_rate: float, latency: float | None, burst: int = 1,
+            fast_lane: bool = True) -> dict:
     """One run of ``mav-ahrs run`` fed HIGHRES_IMU at ``rate``: sent, received, answered, latency (ms) and CPU µs
     per IMU message after the warm-up.  ``latency``: the service's --latency (None: its default)."""
     p = load_params("xsens_mti")
@@ -68,7 +69,8 @@ def measure(rate: float, seconds: float, attitude_rate: float, latency: float | 
     svc = subprocess.Popen([sys.executable, "-m", "mav_ahrs.cli", "run", "--master", f"udpin:127.0.0.1:{port}",
                             "--attitude-rate", str(attitude_rate), "--imu-rate", str(rate),
                             "--duration", str(seconds + 8), "--status-interval", "0", "--declination-timeout", "0.2",
-                            "--params", "xsens_mti"] + ([] if latency is None else ["--latency", str(latency)]),
+                            "--params", "xsens_mti"] + ([] if latency is None else ["--latency", str(latency)])
+                           + ([] if fast_lane else ["--no-fast-lane"]),
                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
     time.sleep(1.5)
     mu = mavutil()
@@ -126,18 +128,20 @@ def measure(rate: float, seconds: float, attitude_rate: float, latency: float | 
 
 def matrix(seconds: float) -> int:
     """Issue 23's table, one run: per input rate, per-sample mode (every sample answered), the default batched
-    mode at 50 Hz and at 200 Hz output, and the floor: a bare receiver woken per datagram beside per-sample mode,
+    mode at 50 Hz (and the same without the fast lane) and at 200 Hz output, and the floor: a bare receiver woken
+    per datagram beside per-sample mode,
     one waking once per the service's wake period and draining the socket beside the batched modes."""
     print(f"# service CPU per IMU message, µs (after the first {WARM_S:g} s), HIGHRES_IMU over UDP on 127.0.0.1; "
           f"latency IMU sent -> its ATTITUDE_QUATERNION received, ms")
     print(f"{'input':>6s} {'mode':34s} {'CPU µs':>7s} {'drops':>6s} {'p50':>7s} {'p99':>7s} {'floor µs':>9s}")
     for rate in (1000.0, 400.0, 200.0):
-        for label, att, latency in (("per sample (--latency 0), every sample answered", rate, 0.0),
-                                    ("batched (default), 50 Hz output", 50.0, None),
-                                    ("batched (default), 200 Hz output", 200.0, None)):
+        for label, att, latency, lane in (("per sample (--latency 0), every sample answered", rate, 0.0, True),
+                                          ("batched (default), 50 Hz output", 50.0, None, True),
+                                          ("  the same, --no-fast-lane", 50.0, None, False),
+                                          ("batched (default), 200 Hz output", 200.0, None, True)):
             if att > rate:
                 continue
-            r = measure(rate, seconds, att, latency)
+            r = measure(rate, seconds, att, latency, fast_lane=lane)
             lat = r["lat_ms"]
             every = max(1, int(round(rate / att)))
             # per sample: the receiver woken per datagram, answering every one; batched: the receiver waking once per

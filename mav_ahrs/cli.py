@@ -373,6 +373,8 @@ def cmd_run(args) -> int:
         cfg.allow_unsigned = True
     if args.reset_signing_state:
         cfg.reset_signing_state = True
+    if args.no_fast_lane:
+        cfg.fast_lane = False
     validate(cfg)
     params = load_params(cfg.params, args.set or ())
     return run_service(cfg, params)
@@ -718,6 +720,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the longest a sample waits before it is processed, s: the service wakes once per this and "
                         "handles everything that arrived (default: one attitude period, at most 0.05; 0: wake per datagram, the "
                         "lowest latency and the most CPU); the estimates are the same")
+    p.add_argument("--no-fast-lane", action="store_true",
+                   help="read every UDP datagram through the per-datagram path (default: the plain HIGHRES_IMU "
+                        "datagrams are read many per system call and estimated in blocks); the estimates are the same")
     p.add_argument("--warn-threshold", dest="warn_threshold_deg", type=float, default=None,
                    help="STATUSTEXT warning above this difference to the autopilot, deg (default 10)")
     p.add_argument("--warn-interval", dest="warn_interval_s", type=float, default=None,
