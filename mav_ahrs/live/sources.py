@@ -218,8 +218,6 @@ class MavlinkSource:
                     i = j
                     if i >= k:
                         break
-                if not r.server and getattr(self.link, "broadcast", False):
-                    self.link.last_address = lane.address(i)
                 out = []
                 r.datagram(lane.datagram(i), lane.address(i), True, float(b.arr_t[i]), self.svc.proto.target_system,
                            is_autopilot_heartbeat, out)
