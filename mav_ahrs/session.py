@@ -72,6 +72,7 @@ class Session:
         self.segment = 0
         self.ap_att: AutopilotAttitude | None = None
         self._block = None  # ``push_imu_block``'s output arrays (``_Block``)
+        self._kinds = None  # ``_sink_kinds``' answer and the sinks it was for
         self.declination_source = "params environment.declination_deg"
         self.compass_noise_source = "params"  # where the heading row's σ came from (vehicle.py)
 
@@ -179,8 +180,17 @@ class Session:
     def blocks_ok(self) -> bool:
         """May ``push_imu_block`` take samples now?  The gate is open, no run of IMU samples is held by the clock rule,
         and every sink says when it next wants an estimate (``next_due_s``) or takes rows (``on_rows``)."""
-        return (self.gate_open and self.deadline is not None and not self._run and not self.pending
-                and all(hasattr(s, "next_due_s") or hasattr(s, "on_rows") for s in self.sinks))
+        return self.gate_open and self.deadline is not None and not self._run and self._sink_kinds()[2]
+
+    def _sink_kinds(self) -> tuple:
+        """(the sinks that say when they want an estimate, those that take rows, may every sink take blocks?),
+        worked out again only when the sinks change."""
+        key = tuple(map(id, self.sinks))
+        if self._kinds is None or self._kinds[0] != key:
+            est = [s for s in self.sinks if hasattr(s, "next_due_s")]
+            rows = [s for s in self.sinks if hasattr(s, "on_rows") and not hasattr(s, "next_due_s")]
+            self._kinds = (key, (est, rows, len(est) + len(rows) == len(self.sinks)))
+        return self._kinds[1]
 
     def push_imu_block(self, t, gyr, acc, mag, has_mag, n: int) -> None:
         """IMU samples 0..n of arrays (sensor time s, rad/s, m/s², gauss, whether the field is new), exactly as
@@ -218,8 +228,7 @@ class Session:
         if hi <= lo:
             return
         b, est = self._block, self.est
-        est_sinks = [s for s in self.sinks if hasattr(s, "next_due_s")]
-        row_sinks = [s for s in self.sinks if hasattr(s, "on_rows") and not hasattr(s, "next_due_s")]
+        est_sinks, row_sinks, _ = self._sink_kinds()
         while lo < hi:
             t_due = min([s.next_due_s() for s in est_sinks]) if est_sinks else math.inf
             at = np.flatnonzero(t[lo:hi] >= t_due)

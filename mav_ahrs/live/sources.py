@@ -163,6 +163,17 @@ class MavlinkSource:
         self.lane_steady = got > 0 and time.monotonic() >= self.batch_off_until
         return True
 
+    def _lane_lock(self):
+        """The sockaddr the lane's datagrams must come from: the autopilot's locked address (udpin), or on a udpout
+        link the address we send to (the full path takes any other sender)."""
+        r = self.reader
+        addr = r.locked_addr if r.server else getattr(self.link, "destination_addr", None)
+        if self.lane_lock is None or self.lane_lock[0] != addr:
+            from . import fastlane
+
+            self.lane_lock = (addr, fastlane.sockaddr_bytes(addr))
+        return self.lane_lock[1]
+
     def _lane_target(self) -> int:
         """The system whose plain IMU datagrams the lane may take now (0: none, everything goes the full path)."""
         svc, p, r = self.svc, self.svc.proto, self.reader
@@ -183,47 +194,49 @@ class MavlinkSource:
         r, b = self.reader, self.lane_buf
         r.wait_s = 0.0
         got = 0
+        silence = self.svc.cfg.silence_report_s
+        if self.lane_ids is None:
+            self.lane_ids = crc_table()
+        ids, extras = self.lane_ids
         while got < MAX_MESSAGES_PER_PUMP:
-            k = lane.recv(MAX_MESSAGES_PER_PUMP - got)
+            k = lane.recv_raw(MAX_MESSAGES_PER_PUMP - got)
             if k == 0:
                 break
             now = time.monotonic()
-            r.last_arrival, wait = fastlane.arrivals(lane.ctl, lane.flags, k, now, now - time.time(),
-                                                     r.last_arrival, b.arr_t)
+            target = self._lane_target()
+            lock = self._lane_lock() if target else fastlane.NO_NAME
+            r.last_arrival, wait, i, n, last = fastlane.take(
+                lane.meta, k, lane.off_len, lane.off_flags, lane.off_namelen, lane.off_ctllen, lane.lens,
+                lane.flags, lane.namelens, lane.ctl, now, now - time.time(), r.last_arrival, b.arr_t, lane.buf,
+                lane.names, lock, target, fastlane.HIGHRES_IMU_ID, ids, extras, self.last_msg_wall or 0.0, silence,
+                b.t, b.gyr, b.acc, b.mag, b.has_mag)
             if wait > r.wait_s:
                 r.wait_s = wait
                 r.n.longest_wait_s = max(r.n.longest_wait_s, wait)
             r.chunks_read += k
-            i = 0
-            while i < k:
-                target = self._lane_target()
-                if target:
-                    if self.lane_lock is None or self.lane_lock[0] != r.locked_addr:
-                        self.lane_lock = (r.locked_addr, fastlane.sockaddr_bytes(r.locked_addr) if r.server
-                                          else lane.names[i].copy())
-                    if self.lane_ids is None:
-                        self.lane_ids = crc_table()
-                    j, n, last = fastlane.ingest(lane.buf, lane.lens, lane.flags, lane.names, i, k, b.arr_t,
-                                                 self.lane_lock[1], target, fastlane.HIGHRES_IMU_ID,
-                                                 self.lane_ids[0], self.lane_ids[1], self.last_msg_wall,
-                                                 self.svc.cfg.silence_report_s, b.t, b.gyr, b.acc, b.mag,
-                                                 b.has_mag, 0)
-                    if n:
-                        r.n.fast_lane += n
-                        if r.server:
-                            r.locked_seen = last  # what ``lock_reply`` does for each of them
-                        self.last_msg_wall = last
-                        self.last_imu_wall = last
-                        self.svc.session.push_imu_block(b.t, b.gyr, b.acc, b.mag, b.has_mag, n)
-                    i = j
-                    if i >= k:
-                        break
-                out = []
+            while True:
+                if n:
+                    r.n.fast_lane += n
+                    if r.server:
+                        r.locked_seen = last  # what ``lock_reply`` does for each of them
+                    self.last_msg_wall = last
+                    self.last_imu_wall = last
+                    self.svc.session.push_imu_block(b.t, b.gyr, b.acc, b.mag, b.has_mag, n)
+                if i >= k:
+                    break
+                out = []  # datagram i is no plain IMU packet: the full path
                 r.datagram(lane.datagram(i), lane.address(i), True, float(b.arr_t[i]), self.svc.proto.target_system,
                            is_autopilot_heartbeat, out)
                 for msg, addr, t in out:
                     self.handle(msg, t, addr)
                 i += 1
+                n = 0
+                target = self._lane_target() if i < k else 0
+                if target:
+                    i, n, last = fastlane.ingest(lane.buf, lane.lens, lane.flags, lane.names, i, k, b.arr_t,
+                                                 self._lane_lock(), target, fastlane.HIGHRES_IMU_ID, ids,
+                                                 extras, self.last_msg_wall, silence, b.t, b.gyr, b.acc, b.mag,
+                                                 b.has_mag, 0)
             got += k
             if k < lane.slots:
                 break
