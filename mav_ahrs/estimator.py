@@ -269,8 +269,8 @@ class Estimator:
         row or −1, the rows skipped as bad samples)."""
         if hi <= lo:
             return -1, 0
-        last, bad = akf.run_block(t, gyr, acc, mag, has_mag, gnss, has_gnss, lo, hi, self._ks, self._kc, out_q,
-                                  out_info)
+        last, bad = akf.run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, self._ks, self._kc, out_q, out_info,
+                                  lo, hi)
         if last >= 0:
             self.time_s = float(t[last])
         return last, bad
@@ -280,8 +280,7 @@ class Estimator:
         now); the state carries on."""
         if hi <= lo:
             return
-        akf.run_batch(t[lo:hi], gyr[lo:hi], acc[lo:hi], mag[lo:hi], has_mag[lo:hi], gnss[lo:hi], has_gnss[lo:hi],
-                      self._ks, self._kc, out_q[lo:hi], out_info[lo:hi])
+        akf.run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, self._ks, self._kc, out_q, out_info, lo, hi)
         self.time_s = float(t[hi - 1])
         if self._trimmed:
             out_q[lo:hi] = self.vehicle_quaternion(out_q[lo:hi])

@@ -287,16 +287,18 @@ def process_imu(state, coef, t, gx, gy, gz, ax, ay, az):
 
 
 @njit
-def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out_info):
-    """Offline loop over N IMU samples: ``has_mag[i]`` says a magnetometer sample ``mag[i]`` arrived before IMU
+def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out_info, lo, hi):
+    """Offline loop over IMU samples lo..hi: ``has_mag[i]`` says a magnetometer sample ``mag[i]`` arrived before IMU
     sample i, ``has_gnss[i]`` likewise a GNSS velocity ``gnss[i]`` = (arrival time s, v_N, v_E, v_D m/s).  Fills
-    ``out_q`` (N, 4) and ``out_info`` (N, N_INFO) (state.I_*); the state is advanced, so a batch can continue a
-    live run and vice versa."""
+    rows lo..hi of ``out_q`` (N, 4) and ``out_info`` (N, N_INFO) (state.I_*); the state is advanced, so a batch can
+    continue a live run and vice versa (the live fast lane's blocks are such runs).  Returns (the last row whose
+    sample was accepted and is emitted — not held, not re-initialised —, or −1; the rows skipped as bad samples)."""
     st, co = state[0], coef[0]
     q, P, gb = st.q, st.P, st.gb
-    n = t.shape[0]
     wide = gnss.shape[1] > 4  # a fifth column: the receiver's speed accuracy, m/s
-    for i in range(n):
+    last = -1
+    bad = 0
+    for i in range(lo, hi):
         if has_mag[i]:
             _process_mag(st, co, mag[i, 0], mag[i, 1], mag[i, 2])
         if has_gnss[i]:
@@ -320,21 +322,8 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
         out_info[i, I_NIS] = st.nis_acc
         out_info[i, I_NDOF] = st.nis_dof
         out_info[i, I_CAUSE] = cause_bits(st, co)
-
-
-@njit
-def run_block(t, gyr, acc, mag, has_mag, gnss, has_gnss, lo, hi, state, coef, out_q, out_info):
-    """``run_batch`` over rows lo..hi of the arrays (the live fast lane's blocks: one call, no slicing in Python).
-    Returns (the last row whose sample was accepted and is emitted — not held, not re-initialised —, or −1; the rows
-    skipped as bad samples)."""
-    run_batch(t[lo:hi], gyr[lo:hi], acc[lo:hi], mag[lo:hi], has_mag[lo:hi], gnss[lo:hi], has_gnss[lo:hi], state,
-              coef, out_q[lo:hi], out_info[lo:hi])
-    last = -1
-    bad = 0
-    for i in range(lo, hi):
-        s = out_info[i, I_STATUS]
-        if s < 0:
+        if status < 0:
             bad += 1
-        elif s != ST_HELD and s != ST_REINIT:
+        elif status != ST_HELD and status != ST_REINIT:
             last = i
     return last, bad
