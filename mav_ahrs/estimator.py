@@ -302,8 +302,7 @@ class BatchResult:
     @property
     def valid(self) -> np.ndarray:
         """Rows that are real filter outputs: sample accepted and filter aligned."""
-        st = self.status
-        return (st == L.ST_OK) | (st == L.ST_ALIGNED) | (st == L.ST_GAP)  # not ST_HELD, ST_REINIT
+        return L.valid_status(self.status)
 
     @property
     def mode(self) -> np.ndarray:

@@ -203,10 +203,7 @@ class Session:
         while i < n:
             if not self.blocks_ok():
                 for k in range(i, n):
-                    self.push(ImuSample(float(t[k]), (float(gyr[k, 0]), float(gyr[k, 1]), float(gyr[k, 2])),
-                                        (float(acc[k, 0]), float(acc[k, 1]), float(acc[k, 2])),
-                                        (float(mag[k, 0]), float(mag[k, 1]), float(mag[k, 2])) if has_mag[k] else None),
-                              float(t[k]))
+                    self.push(_sample(t, gyr, acc, mag, has_mag, k), float(t[k]))
                 return
             j, v, before, last = clock.clock_run(self._clk, t, i, n, clock.JUMP_S, clock.CONFIRM_SAMPLES)
             m = j if v == clock.ACCEPT else j + 1  # samples whose step ran (the last one's verdict is v)
@@ -215,10 +212,7 @@ class Session:
                 self.latest_imu_t = last
             self._feed_block(t, gyr, acc, mag, has_mag, i, j)
             if v != clock.ACCEPT:
-                ev = ImuSample(float(t[j]), (float(gyr[j, 0]), float(gyr[j, 1]), float(gyr[j, 2])),
-                               (float(acc[j, 0]), float(acc[j, 1]), float(acc[j, 2])),
-                               (float(mag[j, 0]), float(mag[j, 1]), float(mag[j, 2])) if has_mag[j] else None)
-                self._verdict(ev, v, before)
+                self._verdict(_sample(t, gyr, acc, mag, has_mag, j), v, before)
             i = m
 
     def _feed_block(self, t, gyr, acc, mag, has_mag, lo: int, hi: int) -> None:
@@ -425,6 +419,13 @@ def drive_events(session: Session, events) -> None:
     for ev in events:
         session.push(ev, ev.t_s if isinstance(ev, ImuSample) and math.isfinite(ev.t_s) else None)
     session.finish()
+
+
+def _sample(t, gyr, acc, mag, has_mag, k: int) -> ImuSample:
+    """Row k of ``push_imu_block``'s arrays as the ``ImuSample`` ``push`` takes."""
+    return ImuSample(float(t[k]), (float(gyr[k, 0]), float(gyr[k, 1]), float(gyr[k, 2])),
+                     (float(acc[k, 0]), float(acc[k, 1]), float(acc[k, 2])),
+                     (float(mag[k, 0]), float(mag[k, 1]), float(mag[k, 2])) if has_mag[k] else None)
 
 
 class _Block:

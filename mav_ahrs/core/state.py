@@ -38,6 +38,12 @@ ST_HELD = 4  # accepted but held one sample by the spike test (spike.py): its ou
 ST_SKIP_SPIKE = -4  # a single-sample spike (spike.py): skipped
 ST_REINIT = 5  # the state or P went non-finite: re-initialised from the sensors (covariance.py), nothing emitted
 
+
+def valid_status(status):
+    """Rows that are real filter outputs (an array of ST_* codes): sample accepted and filter aligned; not
+    ST_ALIGNING, ST_HELD, ST_REINIT nor a skipped sample."""
+    return (status == ST_OK) | (status == ST_ALIGNED) | (status == ST_GAP)
+
 RING_N = 512  # option gnss_accel: ring entries (t, ∫C f dt N, E, D), one at most every RING_DT_S
 RING_DT_S = 0.01
 N_WORK = 14  # rows of the work space (see kalman.W_*)

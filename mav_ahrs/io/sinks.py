@@ -51,16 +51,10 @@ class CsvSink:
     def on_rows(self, t_s, q_nb, info) -> None:
         """A live block's rows (``Session.push_imu_block``): those ``on_estimate`` writes one at a time (accepted,
         aligned), as ``result_table`` picks them for a replay."""
-        st = info[:, L.I_STATUS]
-        rows = np.flatnonzero((st == L.ST_OK) | (st == L.ST_ALIGNED) | (st == L.ST_GAP))
-        if rows.size == 0:
-            return
-        inf, q = info[rows], q_nb[rows]
-        self.f.write(table.csv_bytes(table.table_arrays(t_s[rows], q, quat_to_euler(q), inf[:, L.I_MODE],
-                                                        inf[:, L.I_ALPHA], inf[:, L.I_GB:L.I_GB + 3],
-                                                        inf[:, L.I_PDIAG + 2], inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1],
-                                                        inf[:, L.I_STATUS], inf[:, L.I_RECOV])))
-        self.rows += int(rows.size)
+        rows = rows_table(t_s, q_nb, info)
+        if rows.shape[0]:
+            self.f.write(table.csv_bytes(rows))
+            self.rows += int(rows.shape[0])
 
     def close(self) -> None:
         self.f.close()
@@ -70,11 +64,17 @@ def result_table(result) -> np.ndarray:
     """The rows of accepted IMU samples once aligned, in ``table.COLUMNS`` order; ``time_s`` is the log's own
     sample time."""
     b = result.batch
-    rows = np.flatnonzero(b.valid)
-    inf = b.info[rows]
-    return table.table_arrays(b.t_s[rows], b.q_nb[rows], quat_to_euler(b.q_nb[rows]), inf[:, L.I_MODE],
-                              inf[:, L.I_ALPHA], inf[:, L.I_GB:L.I_GB + 3], inf[:, L.I_PDIAG + 2],
-                              inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1], inf[:, L.I_STATUS], inf[:, L.I_RECOV])
+    return rows_table(b.t_s, b.q_nb, b.info)
+
+
+def rows_table(t_s, q_nb, info) -> np.ndarray:
+    """``result_table`` of per-sample arrays (time s, attitude, the kernel's info columns): the valid rows only
+    (``BatchResult.valid``)."""
+    rows = np.flatnonzero(L.valid_status(info[:, L.I_STATUS]))
+    inf, q = info[rows], q_nb[rows]
+    return table.table_arrays(t_s[rows], q, quat_to_euler(q), inf[:, L.I_MODE], inf[:, L.I_ALPHA],
+                              inf[:, L.I_GB:L.I_GB + 3], inf[:, L.I_PDIAG + 2], inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1],
+                              inf[:, L.I_STATUS], inf[:, L.I_RECOV])
 
 
 def _score_dict(s):

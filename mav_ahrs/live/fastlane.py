@@ -49,7 +49,6 @@ SO_TIMESTAMPNS = 35
 HIGHRES_IMU_ID = 105
 HIGHRES_PAYLOAD = 63  # with its extension (id): MAVLink 2 truncates trailing zeros, so shorter payloads are padded
 HIGHRES_MAG_BITS = (1 << 6) | (1 << 7) | (1 << 8)  # io.mavmsg's
-NO_NAME = np.zeros(NAME_BYTES, np.uint8)  # a sockaddr no sender has (``take`` without a target: nothing taken)
 
 
 class _Iovec(ctypes.Structure):
@@ -121,9 +120,9 @@ class MmsgReceiver:
         self._recvmmsg.restype = ctypes.c_int
         self._addr = ctypes.addressof(self.msgs)
 
-    def recv_raw(self, most: int) -> int:
-        """Take up to ``most`` waiting datagrams without blocking; their count (0: none waiting).  OSError on a
-        real socket error (as ``recvmsg`` raises).  The lengths and flags are still in ``meta`` (``take``)."""
+    def recv(self, most: int) -> int:
+        """Take up to ``most`` waiting datagrams without blocking; their count (0: none waiting), their lengths and
+        flags in ``lens``, ``flags``, ``namelens``.  OSError on a real socket error (as ``recvmsg`` raises)."""
         most = max(1, min(most, self.slots))
         k = self._recvmmsg(self.fd, self._addr, most, MSG_DONTWAIT, None)
         if k < 0:
@@ -131,14 +130,8 @@ class MmsgReceiver:
             if e in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR, errno.ECONNREFUSED):
                 return 0  # nothing waiting; a udpout with nobody listening yet (as ``_chunks``)
             raise OSError(e, os.strerror(e))
-        return k
-
-    def recv(self, most: int) -> int:
-        """``recv_raw``, and the kernel's lengths and flags read into ``lens``, ``flags``, ``namelens``."""
-        k = self.recv_raw(most)
-        if k:
-            _unpack_meta(self.meta, k, self.off_len, self.off_flags, self.off_namelen, self.off_ctllen, self.lens,
-                         self.flags, self.namelens)
+        _unpack_meta(self.meta, k, self.off_len, self.off_flags, self.off_namelen, self.off_ctllen, self.lens,
+                     self.flags, self.namelens)
         return k
 
     def datagram(self, i: int) -> bytes:
@@ -168,8 +161,7 @@ def sockaddr_bytes(addr, width: int = NAME_BYTES) -> np.ndarray:
         if len(addr) == 2:
             raw = (socket.AF_INET.to_bytes(2, sys.byteorder) + int(port).to_bytes(2, "big")
                    + socket.inet_pton(socket.AF_INET, host))
-            out[:len(raw)] = np.frombuffer(raw, np.uint8)
-            out[len(raw):16] = 0  # sin_zero
+            out[:len(raw)] = np.frombuffer(raw, np.uint8)  # then sin_zero's zeros
     except (TypeError, ValueError, OSError, IndexError):
         out[:] = 0
     return out
@@ -225,23 +217,6 @@ def arrivals(ctl, flags, k, now, mono_minus_real, last_arrival, out_t):
             t = now
         out_t[i] = t
     return last_arrival, wait
-
-
-@njit
-def take(meta, k, off_len, off_flags, off_namelen, off_ctllen, lens, flags, namelens, ctl, now, mono_minus_real,
-         last_arrival, arr_t, buf, names, lock_name, target, imu_id, ids, extras, last_msg, silence_s, out_t, out_gyr,
-         out_acc, out_mag, out_has_mag):
-    """What a wake-up's ``recv`` returned, in one call: the kernel's answers (``_unpack_meta``), every datagram's
-    arrival (``arrivals``) and, when ``target`` is not 0, the plain IMU datagrams from the first on (``ingest``).
-    Returns (the last arrival, the longest wait, the first datagram not taken, rows filled, the last taken one's
-    arrival)."""
-    _unpack_meta(meta, k, off_len, off_flags, off_namelen, off_ctllen, lens, flags, namelens)
-    last_arrival, wait = arrivals(ctl, flags, k, now, mono_minus_real, last_arrival, arr_t)
-    if target == 0:
-        return last_arrival, wait, 0, 0, last_msg
-    j, n, last = ingest(buf, lens, flags, names, 0, k, arr_t, lock_name, target, imu_id, ids, extras, last_msg,
-                        silence_s, out_t, out_gyr, out_acc, out_mag, out_has_mag, 0)
-    return last_arrival, wait, j, n, last
 
 
 @njit
@@ -316,8 +291,3 @@ def warm_up() -> None:
     ingest(buf, np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, NAME_BYTES), np.uint8), 0, 1, t,
            np.zeros(NAME_BYTES, np.uint8), 1, HIGHRES_IMU_ID, ids, extras, 0.0, math.inf, np.zeros(4),
            np.zeros((4, 3)), np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4, np.bool_), 0)
-    z = np.zeros(1, np.int64)
-    take(np.zeros((1, 64), np.uint8), 0, 56, 48, 8, 40, z, z.copy(), z.copy(), np.zeros((1, CTL_BYTES), np.uint8), 1.0,
-         0.0, 0.0, t, buf, np.zeros((1, NAME_BYTES), np.uint8), np.zeros(NAME_BYTES, np.uint8), 1, HIGHRES_IMU_ID,
-         ids, extras, 0.0, math.inf, np.zeros(4), np.zeros((4, 3)), np.zeros((4, 3)), np.zeros((4, 3)),
-         np.zeros(4, np.bool_))

@@ -58,7 +58,6 @@ class MavlinkSource:
         self.lane = None  # the fast lane's receiver (``_lane``), its sample arrays, the locked address's sockaddr
         self.lane_buf = None
         self.lane_lock = None
-        self.lane_ids = None
         self.lane_steady = False  # a steady stream: fixed-cadence wake-ups (``_steady_wake``)
         self.lane_next = 0.0
 
@@ -103,12 +102,7 @@ class MavlinkSource:
                     for msg, addr, t in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system,
                                                           is_autopilot_heartbeat):
                         self.handle(msg, t, addr)
-                if self.reader.wait_s > BEHIND_REPORT_S:
-                    self.svc.log(f"read datagrams {self.reader.wait_s:.1f} s after they arrived: the service is "
-                                 f"behind its link (a stall, or a machine too slow for this rate: a lower --imu-rate)")
-                if self.reader.chunks_read - c0 > FLOOD_DATAGRAMS_PER_S * max(time.monotonic() - t0, 1e-3):
-                    self.batch_off_until = time.monotonic() + FLOOD_HOLD_S  # a flood: waiting would let the
-                    # socket's buffer overflow and the kernel drop the autopilot's datagrams with the rest
+                self._after_read(c0, max(time.monotonic() - t0, 1e-3))
         except (OSError, EOFError) as e:  # a TCP autopilot went away, a serial adapter was unplugged, ...
             self.reopen(e)
         if self.svc.signing is not None:
@@ -154,14 +148,20 @@ class MavlinkSource:
         self.lane_next = max(self.lane_next + svc.wake_period_s, t0)
         c0 = self.reader.chunks_read
         self._pump_lane(lane)
-        got = self.reader.chunks_read - c0
-        if self.reader.wait_s > BEHIND_REPORT_S:
-            svc.log(f"read datagrams {self.reader.wait_s:.1f} s after they arrived: the service is "
-                    f"behind its link (a stall, or a machine too slow for this rate: a lower --imu-rate)")
-        if got > FLOOD_DATAGRAMS_PER_S * max(time.monotonic() - t0, svc.wake_period_s):
-            self.batch_off_until = time.monotonic() + FLOOD_HOLD_S
-        self.lane_steady = got > 0 and time.monotonic() >= self.batch_off_until
+        self._after_read(c0, max(time.monotonic() - t0, svc.wake_period_s))
+        self.lane_steady = self.reader.chunks_read > c0 and time.monotonic() >= self.batch_off_until
         return True
+
+    def _after_read(self, c0: int, span_s: float) -> None:
+        """After a wake-up's reading (``c0``: ``chunks_read`` before it; ``span_s``: the time it covered): say when
+        the service reads behind its link, and stop batching for a while on a flood."""
+        r = self.reader
+        if r.wait_s > BEHIND_REPORT_S:
+            self.svc.log(f"read datagrams {r.wait_s:.1f} s after they arrived: the service is "
+                         f"behind its link (a stall, or a machine too slow for this rate: a lower --imu-rate)")
+        if r.chunks_read - c0 > FLOOD_DATAGRAMS_PER_S * span_s:
+            self.batch_off_until = time.monotonic() + FLOOD_HOLD_S  # a flood: waiting would let the
+            # socket's buffer overflow and the kernel drop the autopilot's datagrams with the rest
 
     def _lane_lock(self):
         """The sockaddr the lane's datagrams must come from: the autopilot's locked address (udpin), or on a udpout
@@ -189,54 +189,44 @@ class MavlinkSource:
         """``pump``'s reading through the fast lane: recvmmsg, the arrivals, the plain IMU datagrams as blocks, and
         everything else through the full per-datagram path, in arrival order."""
         from . import fastlane
-        from ..io.tlogfile import crc_table
 
         r, b = self.reader, self.lane_buf
         r.wait_s = 0.0
         got = 0
-        silence = self.svc.cfg.silence_report_s
-        if self.lane_ids is None:
-            self.lane_ids = crc_table()
-        ids, extras = self.lane_ids
         while got < MAX_MESSAGES_PER_PUMP:
-            k = lane.recv_raw(MAX_MESSAGES_PER_PUMP - got)
+            k = lane.recv(MAX_MESSAGES_PER_PUMP - got)
             if k == 0:
                 break
             now = time.monotonic()
-            target = self._lane_target()
-            lock = self._lane_lock() if target else fastlane.NO_NAME
-            r.last_arrival, wait, i, n, last = fastlane.take(
-                lane.meta, k, lane.off_len, lane.off_flags, lane.off_namelen, lane.off_ctllen, lane.lens,
-                lane.flags, lane.namelens, lane.ctl, now, now - time.time(), r.last_arrival, b.arr_t, lane.buf,
-                lane.names, lock, target, fastlane.HIGHRES_IMU_ID, ids, extras, self.last_msg_wall or 0.0, silence,
-                b.t, b.gyr, b.acc, b.mag, b.has_mag)
+            r.last_arrival, wait = fastlane.arrivals(lane.ctl, lane.flags, k, now, now - time.time(),
+                                                     r.last_arrival, b.arr_t)
             if wait > r.wait_s:
                 r.wait_s = wait
                 r.n.longest_wait_s = max(r.n.longest_wait_s, wait)
             r.chunks_read += k
-            while True:
-                if n:
-                    r.n.fast_lane += n
-                    if r.server:
-                        r.locked_seen = last  # what ``lock_reply`` does for each of them
-                    self.last_msg_wall = last
-                    self.last_imu_wall = last
-                    self.svc.session.push_imu_block(b.t, b.gyr, b.acc, b.mag, b.has_mag, n)
-                if i >= k:
-                    break
+            i = 0
+            while i < k:
+                target = self._lane_target()
+                if target:
+                    i, n, last = fastlane.ingest(lane.buf, lane.lens, lane.flags, lane.names, i, k, b.arr_t,
+                                                 self._lane_lock(), target, fastlane.HIGHRES_IMU_ID, r.ids,
+                                                 r.extras, self.last_msg_wall, self.svc.cfg.silence_report_s, b.t,
+                                                 b.gyr, b.acc, b.mag, b.has_mag, 0)
+                    if n:
+                        r.n.fast_lane += n
+                        if r.server:
+                            r.locked_seen = last  # what ``lock_reply`` does for each of them
+                        self.last_msg_wall = last
+                        self.last_imu_wall = last
+                        self.svc.session.push_imu_block(b.t, b.gyr, b.acc, b.mag, b.has_mag, n)
+                    if i >= k:
+                        break
                 out = []  # datagram i is no plain IMU packet: the full path
                 r.datagram(lane.datagram(i), lane.address(i), True, float(b.arr_t[i]), self.svc.proto.target_system,
                            is_autopilot_heartbeat, out)
                 for msg, addr, t in out:
                     self.handle(msg, t, addr)
                 i += 1
-                n = 0
-                target = self._lane_target() if i < k else 0
-                if target:
-                    i, n, last = fastlane.ingest(lane.buf, lane.lens, lane.flags, lane.names, i, k, b.arr_t,
-                                                 self._lane_lock(), target, fastlane.HIGHRES_IMU_ID, ids,
-                                                 extras, self.last_msg_wall, silence, b.t, b.gyr, b.acc, b.mag,
-                                                 b.has_mag, 0)
             got += k
             if k < lane.slots:
                 break
