@@ -3,9 +3,13 @@
 
     python benchmarks/bench_filter.py [--samples N] [--repeat R]
 
-Rows: the batch estimator (``estimate_batch``: the compiled kernel over arrays), one live ``Estimator.update_imu``
-call (+ ``update_mag`` where a sample arrived), and ``vqf.VQF.updateBatch`` (9D, C++) on the same gyro/acc/mag.
-Compilation is excluded (warm-up run first).  Needs the bench extra: ``pip install -e .[bench]``.
+Rows: the batch estimator (``estimate_batch``: the compiled kernel over arrays) with the paper's filter
+(``params/xsens_mti.yaml``, every option off) and with the default set (``params/default.yaml``: its notch, spike
+test, rest update, compass rejection, GNSS ring and low-passed δf rows on), one live ``Estimator.update_imu`` call
+(+ ``update_mag`` where a sample arrived), and ``vqf.VQF.updateBatch`` (9D, C++) on the same gyro/acc/mag.  The
+batch rows and vqf's run in turns, repeat by repeat, so a noisy moment of the machine falls on all of them alike;
+each row is its best repeat.  Compilation is excluded (warm-up run first).  Needs the bench extra:
+``pip install -e .[bench]``.
 """
 from __future__ import annotations
 
@@ -59,10 +63,32 @@ def main() -> int:
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, numpy "
           f"{np.__version__}, numba {'on' if JIT_ENABLED else 'OFF'}, {n} samples at {1 / dt:.0f} Hz "
           f"(high-dynamic, magnetometer every sample), best of {args.repeat}")
+    pd = load_params("default")
     estimate_batch(t[:1000], gyr[:1000], acc[:1000], mag[:1000], has[:1000], p)  # compile / warm up
-    rows = []
-    sec = best_of(lambda: estimate_batch(t, gyr, acc, mag, has, p), args.repeat)
-    rows.append(("mav-ahrs estimate_batch (liwang2013)", sec / n * 1e6))
+    try:
+        import vqf
+    except ImportError:
+        vqf = None
+        print("vqf not installed: pip install -e .[bench] for the side-by-side row")
+    g64 = np.ascontiguousarray(gyr, dtype=np.float64)
+    a64 = np.ascontiguousarray(acc, dtype=np.float64)
+    m64 = np.ascontiguousarray(mag * 100.0, dtype=np.float64)  # µT, although vqf only needs the direction
+
+    def run_vqf():
+        v = vqf.VQF(dt)
+        v.updateBatch(g64, a64, m64)
+
+    turns = [("mav-ahrs estimate_batch, xsens_mti (the paper's filter)",
+              lambda: estimate_batch(t, gyr, acc, mag, has, p)),
+             ("mav-ahrs estimate_batch, default set", lambda: estimate_batch(t, gyr, acc, mag, has, pd))]
+    if vqf is not None:
+        run_vqf()
+        turns.append((f"vqf {getattr(vqf, '__version__', '')} VQF.updateBatch (9D, C++)", run_vqf))
+    best = [np.inf] * len(turns)
+    for _ in range(args.repeat):
+        for k, (_, fn) in enumerate(turns):
+            best[k] = min(best[k], best_of(fn, 1))
+    rows = [(name, best[k] / n * 1e6) for k, (name, _) in enumerate(turns)]
 
     m = min(args.live_samples, n)
     est = Estimator(p)
@@ -77,7 +103,7 @@ def main() -> int:
             e.update_imu(t[i], gl[i], al[i])
 
     sec = best_of(live, args.repeat)
-    rows.append(("mav-ahrs Estimator.update_mag+update_imu", sec / m * 1e6))
+    rows.append(("mav-ahrs Estimator.update_mag+update_imu (xsens_mti)", sec / m * 1e6))
 
     def live_est():
         e = Estimator(p)
@@ -88,28 +114,12 @@ def main() -> int:
 
     sec = best_of(live_est, max(1, args.repeat // 2))
     rows.append(("  ... + estimate() every sample", sec / m * 1e6))
-    try:
-        import vqf
-    except ImportError:
-        print("vqf not installed: pip install -e .[bench] for the side-by-side row")
-    else:
-        g32 = np.ascontiguousarray(gyr, dtype=np.float64)
-        a32 = np.ascontiguousarray(acc, dtype=np.float64)
-        m32 = np.ascontiguousarray(mag * 100.0, dtype=np.float64)  # µT, although vqf only needs the direction
-
-        def run_vqf():
-            v = vqf.VQF(dt)
-            v.updateBatch(g32, a32, m32)
-
-        run_vqf()
-        sec = best_of(run_vqf, args.repeat)
-        rows.append((f"vqf {getattr(vqf, '__version__', '')} VQF.updateBatch (9D, C++)", sec / n * 1e6))
     w = max(len(r[0]) for r in rows)
     print(f"{'':{w}s}  µs/sample")
     for name, us in rows:
         print(f"{name:{w}s}  {us:9.3f}")
-    if len(rows) == 4:
-        print(f"ratio batch / vqf: {rows[0][1] / rows[3][1]:.2f}x")
+    if vqf is not None:
+        print(f"ratio batch / vqf: xsens_mti {rows[0][1] / rows[2][1]:.2f}x, default set {rows[1][1] / rows[2][1]:.2f}x")
     return 0
 
 

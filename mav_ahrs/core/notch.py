@@ -7,8 +7,8 @@ airframe does not have.  ArduPilot's harmonic notch removes the motor line from 
 the same for the samples we get, with the line found from the data:
 
 * every NOTCH_HOP samples (once NOTCH_N are held, IMU rate ≤ ``gyro_notch_max_rate_hz``), each axis's power is
-  evaluated on the bins k fs/NOTCH_N (Goertzel over a Hann-windowed ring of the raw rates) between NOTCH_FMIN_HZ and
-  0.45 fs;
+  evaluated on the bins k fs/NOTCH_N (a 128-point FFT of a Hann-windowed ring of the raw rates, two axes in one
+  complex transform) between NOTCH_FMIN_HZ and 0.45 fs;
 * a bin whose power is more than ``gyro_notch_min_ratio`` times the median bin's is a vibration line: that axis
   gets a second-order notch there (RBJ, Q = NOTCH_Q); one below a quarter of the ratio releases it.  A vehicle's
   own motion is broadband: over the real Copter 3.3 flight (49 Hz) the strongest bin of any 128-sample window
@@ -30,12 +30,12 @@ import math
 
 from ._jit import njit
 
-# the ring of raw rates, the bins' power (scratch), each axis's notch (Hz, 0 = none), its biquad; the Hann window
-# and the windowed axis (scratch) (FilterState fields this module owns; core/state.py collects them)
+# the ring of raw rates, the bins' power per axis and a sorted copy (scratch), each axis's notch (Hz, 0 = none), its
+# biquad; the Hann window, the FFT's real and imaginary parts (scratch), its twiddles and bit-reversed indices (FilterState fields this module owns; core/state.py collects them)
 STATE_FIELDS = [
-    ("nt_ring", "f8", (128, 3)), ("nt_head", "f8"), ("nt_count", "f8"), ("nt_since", "f8"), ("nt_pow", "f8", 64),
-    ("nt_f", "f8", 3), ("nt_coef", "f8", (3, 5)), ("nt_mem", "f8", (3, 4)), ("n_notch", "f8"),
-    ("nt_win", "f8", 128), ("nt_x", "f8", 128), ("nt_x2", "f8", 8),
+    ("nt_ring", "f8", (128, 3)), ("nt_head", "f8"), ("nt_count", "f8"), ("nt_since", "f8"), ("nt_pow", "f8", (3, 64)),
+    ("nt_med", "f8", 64), ("nt_f", "f8", 3), ("nt_coef", "f8", (3, 5)), ("nt_mem", "f8", (3, 4)), ("n_notch", "f8"),
+    ("nt_win", "f8", 128), ("nt_x", "f8", 128), ("nt_y", "f8", 128), ("nt_tw", "f8", (64, 2)), ("nt_rev", "f8", 128),
 ]
 # coefficients (Coefficients fields this module owns): a line this many times the median bin (0 = off); the
 # highest rate it acts at, Hz
@@ -43,6 +43,7 @@ COEF_FIELDS = [("notch_ratio", "f8"), ("notch_max_rate", "f8"), ("notch_max_att"
 #   attitude oscillation A/(2πf) a line may have to be vibration, rad (0 = no such test)
 
 NOTCH_N = 128  # ring of raw rates per axis (5 s at 25 Hz)
+NOTCH_BITS = 7  # log2(NOTCH_N): the FFT's stages
 NOTCH_HOP = 64  # samples between evaluations (two per ring)
 NOTCH_FMIN_HZ = 2.0  # below this a line is motion (a multirotor's attitude loop, a pendulum)
 NOTCH_Q = 2.0
@@ -59,72 +60,84 @@ def notch_push(st, co, gx, gy, gz):
     dt = st.dt_nom
     if st.nt_count >= NOTCH_N and st.nt_since >= NOTCH_HOP and dt > 0.0 and 1.0 / dt <= co.notch_max_rate:
         st.nt_since = 0.0
-        for axis in range(3):
-            _detect(st, co, axis, 1.0 / dt)
+        fs = 1.0 / dt
+        kmin = max(int(math.ceil(NOTCH_FMIN_HZ * NOTCH_N / fs)), 1)
+        nb = int(0.45 * NOTCH_N) - kmin + 1
+        if nb >= 8:
+            _spectra(st)
+            for axis in range(3):
+                _detect(st, co, axis, fs, kmin, nb)
     return _apply(st, 0, gx), _apply(st, 1, gy), _apply(st, 2, gz)
 
 
 @njit
-def _detect(st, co, axis, fs):
-    """The strongest bin against the median bin on one axis; set or release that axis's notch."""
+def _window(st, axis, out):
+    """The ring's axis oldest first, demeaned and Hann-windowed, into ``out`` in bit-reversed order (the FFT's)."""
     head = int(st.nt_head)
     mean = 0.0
     for i in range(NOTCH_N):
         mean += st.nt_ring[i, axis]
     mean /= NOTCH_N
-    kmin = max(int(math.ceil(NOTCH_FMIN_HZ * NOTCH_N / fs)), 1)
-    kmax = int(0.45 * NOTCH_N)
-    nb = kmax - kmin + 1
-    if nb < 8:
-        return
-    pw = st.nt_pow
-    xw = st.nt_x
-    for i in range(NOTCH_N):  # oldest first, demeaned, Hann-windowed
-        xw[i] = (st.nt_ring[(head + i) % NOTCH_N, axis] - mean) * st.nt_win[i]
+    for i in range(NOTCH_N):
+        out[int(st.nt_rev[i])] = (st.nt_ring[(head + i) % NOTCH_N, axis] - mean) * st.nt_win[i]
+
+
+@njit
+def _fft(re, im, tw):
+    """In-place radix-2 FFT of NOTCH_N points (input in bit-reversed order); tw[k] = e^(−2πik/N) as (cos, −sin)."""
+    half = 1
+    while half < NOTCH_N:
+        step = NOTCH_N // (2 * half)
+        for start in range(0, NOTCH_N, 2 * half):
+            for j in range(half):
+                wr = tw[j * step, 0]
+                wi = tw[j * step, 1]
+                a = start + j
+                b = a + half
+                tr = wr * re[b] - wi * im[b]
+                ti = wr * im[b] + wi * re[b]
+                re[b] = re[a] - tr
+                im[b] = im[a] - ti
+                re[a] += tr
+                im[a] += ti
+        half *= 2
+
+
+@njit
+def _spectra(st):
+    """|X_k|² of the three windowed axes for k < NOTCH_N/2 into nt_pow[axis] (the DFT power a Goertzel filter at
+    bin k gives): axes x and y in one complex FFT (z = x + i y, X_k = (Z_k + Z*_{N−k})/2, Y_k = (Z_k − Z*_{N−k})/2i),
+    z in a second.  Two 128-point FFTs instead of 55 Goertzel passes per axis: a tenth of the work."""
+    re, im, tw, pw = st.nt_x, st.nt_y, st.nt_tw, st.nt_pow
+    _window(st, 0, re)
+    _window(st, 1, im)
+    _fft(re, im, tw)
+    for k in range(1, NOTCH_N // 2):
+        ar, ai = re[k], im[k]
+        br, bi = re[NOTCH_N - k], -im[NOTCH_N - k]  # Z*_{N−k}
+        pw[0, k] = 0.25 * ((ar + br) ** 2 + (ai + bi) ** 2)
+        pw[1, k] = 0.25 * ((ar - br) ** 2 + (ai - bi) ** 2)
+    _window(st, 2, re)
+    for i in range(NOTCH_N):
+        im[i] = 0.0
+    _fft(re, im, tw)
+    for k in range(1, NOTCH_N // 2):
+        pw[2, k] = re[k] * re[k] + im[k] * im[k]
+
+
+@njit
+def _detect(st, co, axis, fs, kmin, nb):
+    """The strongest bin in kmin .. kmin+nb−1 against the median bin on one axis; set or release its notch."""
+    pw = st.nt_med  # scratch: the bins' power, partitioned for the median
     best = 0.0
     kbest = kmin
-    for k0 in range(0, nb, 4):  # Goertzel, four bins per pass over the ring: four independent recurrences keep
-        # the pipeline full (one bin at a time waits on its own chain: 3x slower)
-        c = st.nt_x2  # scratch: the four bins' coefficients
-        for j in range(4):
-            c[j] = 2.0 * math.cos(2.0 * math.pi * (kmin + min(k0 + j, nb - 1)) / NOTCH_N)
-        c0, c1, c2, c3 = c[0], c[1], c[2], c[3]
-        a1 = a2 = b1 = b2 = d1 = d2 = e1 = e2 = 0.0
-        for i in range(NOTCH_N):
-            x = xw[i]
-            a0 = x + c0 * a1 - a2
-            a2 = a1
-            a1 = a0
-            b0 = x + c1 * b1 - b2
-            b2 = b1
-            b1 = b0
-            d0 = x + c2 * d1 - d2
-            d2 = d1
-            d1 = d0
-            e0 = x + c3 * e1 - e2
-            e2 = e1
-            e1 = e0
-        c[4] = a1 * a1 + a2 * a2 - c0 * a1 * a2
-        c[5] = b1 * b1 + b2 * b2 - c1 * b1 * b2
-        c[6] = d1 * d1 + d2 * d2 - c2 * d1 * d2
-        c[7] = e1 * e1 + e2 * e2 - c3 * e1 * e2
-        for j in range(4):
-            kk = k0 + j
-            if kk < nb:
-                p = c[4 + j]
-                pw[kk] = p
-                if p > best:
-                    best = p
-                    kbest = kmin + kk
-    # the median bin (insertion sort of nb ≤ 64 values, in place: pw is scratch)
-    for i in range(1, nb):
-        v = pw[i]
-        j = i - 1
-        while j >= 0 and pw[j] > v:
-            pw[j + 1] = pw[j]
-            j -= 1
-        pw[j + 1] = v
-    med = pw[nb // 2]
+    for kk in range(nb):
+        p = st.nt_pow[axis, kmin + kk]
+        pw[kk] = p
+        if p > best:
+            best = p
+            kbest = kmin + kk
+    med = _kth(pw, nb, nb // 2)  # the median bin
     if not med > 0.0:
         return
     ratio = best / med
@@ -139,6 +152,31 @@ def _detect(st, co, axis, fs):
     elif (ratio < 0.25 * co.notch_ratio or (co.notch_max_att > 0.0 and att > 2.0 * co.notch_max_att)) \
             and st.nt_f[axis] > 0.0:
         st.nt_f[axis] = 0.0
+
+
+@njit
+def _kth(a, n, k):
+    """The k-th smallest of a[0:n] (Hoare's selection, in place: a is scratch) — the value a sort would put at k."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
 
 
 @njit
@@ -181,6 +219,13 @@ def _apply(st, axis, x):
 def notch_reset(st):
     for i in range(NOTCH_N):
         st.nt_win[i] = 0.5 - 0.5 * math.cos(2.0 * math.pi * i / (NOTCH_N - 1))
+        r = 0
+        for b in range(NOTCH_BITS):
+            r |= ((i >> b) & 1) << (NOTCH_BITS - 1 - b)
+        st.nt_rev[i] = r
+    for k in range(NOTCH_N // 2):
+        st.nt_tw[k, 0] = math.cos(2.0 * math.pi * k / NOTCH_N)
+        st.nt_tw[k, 1] = -math.sin(2.0 * math.pi * k / NOTCH_N)
     st.nt_head = 0.0
     st.nt_count = 0.0
     st.nt_since = 0.0
