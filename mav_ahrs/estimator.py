@@ -204,10 +204,8 @@ class Estimator:
     @property
     def gnss_aided(self) -> bool:
         """The δf rows use the GNSS-velocity acceleration (option gnss_accel, a recent GNSS update, GNSS not
-        distrusted): the kernel's own rule (``gnss.gnss_rows``)."""
-        co = self._kc[0]
-        return bool(co["gnss"] != 0.0 and self.v["gnss_bad"][0] == 0.0
-                    and self.v["t_last"][0] - self.v["gnss_t_used"][0] < co["gnss_timeout"])
+        distrusted): the kernel's own rule (``gnss.gnss_aiding``, what ``gnss_rows`` decides)."""
+        return bool(akf.gnss_aided_now(self._ks, self._kc))
 
     @property
     def quaternion(self) -> np.ndarray:
@@ -224,23 +222,28 @@ class Estimator:
         return out
 
     def estimate(self) -> Estimate:
-        """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics."""
-        bits = self.cause_bits
+        """The public estimate: the vehicle's attitude (trim applied) and the filter's diagnostics (read in one
+        compiled call, ``akf.snapshot``: the live path builds one per output)."""
+        s = np.empty(L.N_SNAP)
+        akf.snapshot(self._ks, self._kc, s)
+        bits = int(s[L.S_CAUSE])
+        aided = s[L.S_AIDED] != 0.0
+        q = s[L.S_Q:L.S_Q + 4]
         return Estimate(
             time_s=self.time_s,
-            q_nb=self.vehicle_quaternion(self.v["q"][0]),
-            mode=self.mode,
-            alpha_m_s2=self.alpha_m_s2,
-            gyro_bias_rad_s=self.v["gb"][0].copy(),
-            gyro_scale=self.v["gs"][0].copy(),
-            rate_rad_s=self.v["w"][0].copy(),
-            p_diag=self.v["P"][0].diagonal().copy(),
-            aligned=self.aligned,
-            rest=self.rest_detected,
-            mag_disturbed=self.magnetic_disturbance_detected,
-            gnss_aided=self.gnss_aided,
-            recoveries=int(self.v["n_recover"][0]),
-            gnss_state=self._gnss_state(bits),
+            q_nb=quat_mul(q, self._q_trim_inv) if self._trimmed else q,
+            mode=L.MODE_NAMES[int(s[L.S_MODE])],
+            alpha_m_s2=float(s[L.S_ALPHA]),
+            gyro_bias_rad_s=s[L.S_GB:L.S_GB + 3],
+            gyro_scale=s[L.S_GS:L.S_GS + 3],
+            rate_rad_s=s[L.S_W:L.S_W + 3],
+            p_diag=s[L.S_PDIAG:L.S_PDIAG + 9],
+            aligned=s[L.S_ALIGNED] != 0.0,
+            rest=s[L.S_REST] != 0.0,
+            mag_disturbed=s[L.S_MAG_DIST] != 0.0,
+            gnss_aided=aided,
+            recoveries=int(s[L.S_RECOV]),
+            gnss_state=self._gnss_state(bits, aided),
             cause=cause_text(bits),
         )
 
@@ -253,34 +256,37 @@ class Estimator:
     @property
     def gnss_state(self) -> int:
         """1 GNSS-aided, 0 not, −1 rejected: a pair gated or GNSS distrusted in the last CAUSE_WINDOW_S."""
-        return self._gnss_state(self.cause_bits)
+        return self._gnss_state(self.cause_bits, self.gnss_aided)
 
-    def _gnss_state(self, cause_bits: int) -> int:
-        if self._kc[0]["gnss"] == 0.0:
-            return 0
+    @staticmethod
+    def _gnss_state(cause_bits: int, aided: bool) -> int:
+        """Without option gnss_accel neither the cause bit nor ``aided`` is ever set: 0."""
         if cause_bits & CAUSE_GNSS:
             return -1
-        return 1 if self.gnss_aided else 0
+        return 1 if aided else 0
 
-    def update_block(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info) -> tuple:
+    def update_block(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info,
+                     t_stop: float = math.inf) -> tuple:
         """IMU rows lo..hi of contiguous arrays, exactly as ``update_mag`` (where ``has_mag``) and ``update_imu`` one
-        row at a time, in the compiled batch loop (``run_rows``'s): each row's status in ``out_info[:, I_STATUS]``,
-        ``out_q`` the board's attitude (no trim); ``time_s`` the last row whose sample was accepted.  Returns (that
-        row or −1, the rows skipped as bad samples)."""
+        row at a time, in the compiled batch loop (``run_rows``'s), stopping after the first row at or past
+        ``t_stop`` (s): each row's status in ``out_info[:, I_STATUS]``, ``out_q`` the board's attitude (no trim);
+        ``time_s`` the last row whose sample was accepted.  Returns (that row or −1, the rows skipped as bad samples,
+        the end of the rows run)."""
         if hi <= lo:
-            return -1, 0
-        last, bad = akf.run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, self._ks, self._kc, out_q, out_info,
-                                  lo, hi)
+            return -1, 0, lo
+        last, bad, end = akf.run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, self._ks, self._kc, out_q,
+                                       out_info, lo, hi, t_stop)
         if last >= 0:
             self.time_s = float(t[last])
-        return last, bad
+        return last, bad, end
 
     def run_rows(self, t, gyr, acc, mag, has_mag, gnss, has_gnss, lo: int, hi: int, out_q, out_info) -> None:
         """Batch over rows lo..hi of contiguous arrays into ``out_q`` / ``out_info`` (the vehicle attitude, trim of
         now); the state carries on."""
         if hi <= lo:
             return
-        akf.run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, self._ks, self._kc, out_q, out_info, lo, hi)
+        akf.run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, self._ks, self._kc, out_q, out_info, lo, hi,
+                      math.inf)
         self.time_s = float(t[hi - 1])
         if self._trimmed:
             out_q[lo:hi] = self.vehicle_quaternion(out_q[lo:hi])

@@ -225,9 +225,8 @@ class Session:
         est_sinks, row_sinks, _ = self._sink_kinds()
         while lo < hi:
             t_due = min([s.next_due_s() for s in est_sinks]) if est_sinks else math.inf
-            at = np.flatnonzero(t[lo:hi] >= t_due)
-            end = lo + int(at[0]) + 1 if at.size else hi
-            last, bad = est.update_block(t, gyr, acc, mag, has_mag, b.gnss, b.has_gnss, lo, end, b.q, b.info)
+            last, bad, end = est.update_block(t, gyr, acc, mag, has_mag, b.gnss, b.has_gnss, lo, hi, b.q, b.info,
+                                              t_due)
             self.n.rejected += bad
             for s in row_sinks:
                 s.on_rows(t[lo:end], est.vehicle_quaternion(b.q[lo:end]), b.info[lo:end])

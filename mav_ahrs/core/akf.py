@@ -27,7 +27,7 @@ from ._jit import njit
 from .accel import accel_rows, innovation_r
 from .adaptive import accel_variance_nav, adaptive_r, dynamic_scalar
 from .align import align_step, clear_alignment, init_covariance
-from .gnss import gnss_rows, process_gnss as _process_gnss, reset_gnss_history
+from .gnss import gnss_aiding, gnss_rows, process_gnss as _process_gnss, reset_gnss_history
 from .heading import heading_row
 from .kalman import W_C, W_X
 from .lowpass import lowpass_residual, lowpass_rotate
@@ -41,8 +41,9 @@ from .cause import cause_bits
 from .covariance import condition, finite, gap_step
 from .notch import notch_push, notch_reset
 from .spike import came_back, hold, jump, remember
-from .state import (I_ALPHA, I_CAUSE, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN, ST_GAP,
-                    ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME)
+from .state import (I_ALPHA, I_CAUSE, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN,
+                    S_AIDED, S_ALIGNED, S_ALPHA, S_CAUSE, S_GB, S_GS, S_MAG_DIST, S_MODE, S_PDIAG, S_Q, S_RECOV, S_REST,
+                    S_W, ST_GAP, ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME)
 
 
 @njit
@@ -171,6 +172,36 @@ def likely_cause_bits(state, coef):
 
 
 @njit
+def gnss_aided_now(state, coef):
+    """Are the δf rows GNSS-aided now (option gnss_accel, ``gnss.gnss_aiding``)?"""
+    st, co = state[0], coef[0]
+    return co.gnss != 0.0 and gnss_aiding(st, co)
+
+
+@njit
+def snapshot(state, coef, out):
+    """One estimate's values into ``out`` (state.S_*, N_SNAP floats) in one call: the live path's estimate at the
+    output rate reads them from here instead of one state field at a time."""
+    st, co = state[0], coef[0]
+    for k in range(4):
+        out[S_Q + k] = st.q[k]
+    for k in range(3):
+        out[S_GB + k] = st.gb[k]
+        out[S_GS + k] = st.gs[k]
+        out[S_W + k] = st.w[k]
+    for k in range(9):
+        out[S_PDIAG + k] = st.P[k, k]
+    out[S_MODE] = st.mode
+    out[S_ALPHA] = st.alpha
+    out[S_ALIGNED] = st.aligned
+    out[S_REST] = st.rest
+    out[S_MAG_DIST] = st.mag_dist
+    out[S_AIDED] = 1.0 if co.gnss != 0.0 and gnss_aiding(st, co) else 0.0
+    out[S_RECOV] = st.n_recover
+    out[S_CAUSE] = cause_bits(st, co)
+
+
+@njit
 def process_gnss(state, coef, t, vn, ve, vd, sacc):
     """Queue one GNSS velocity (NED, m/s) that arrived at IMU time ``t`` with the receiver's speed accuracy ``sacc``
     (m/s, NaN: none) (option gnss_accel, ``gnss.py``)."""
@@ -287,12 +318,14 @@ def process_imu(state, coef, t, gx, gy, gz, ax, ay, az):
 
 
 @njit
-def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out_info, lo, hi):
+def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out_info, lo, hi, t_stop):
     """Offline loop over IMU samples lo..hi: ``has_mag[i]`` says a magnetometer sample ``mag[i]`` arrived before IMU
     sample i, ``has_gnss[i]`` likewise a GNSS velocity ``gnss[i]`` = (arrival time s, v_N, v_E, v_D m/s).  Fills
     rows lo..hi of ``out_q`` (N, 4) and ``out_info`` (N, N_INFO) (state.I_*); the state is advanced, so a batch can
-    continue a live run and vice versa (the live fast lane's blocks are such runs).  Returns (the last row whose
-    sample was accepted and is emitted — not held, not re-initialised —, or −1; the rows skipped as bad samples)."""
+    continue a live run and vice versa (the live fast lane's blocks are such runs).  The loop stops early after the
+    first row with ``t[i] >= t_stop`` (the live path's next output is due there; ``inf``: never).  Returns (the last
+    row whose sample was accepted and is emitted — not held, not re-initialised —, or −1; the rows skipped as bad
+    samples; the end of the rows run, ``hi`` or one past the stop row)."""
     st, co = state[0], coef[0]
     q, P, gb = st.q, st.P, st.gb
     wide = gnss.shape[1] > 4  # a fifth column: the receiver's speed accuracy, m/s
@@ -326,4 +359,6 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
             bad += 1
         elif status != ST_HELD and status != ST_REINIT:
             last = i
-    return last, bad
+        if t[i] >= t_stop:
+            return last, bad, i + 1
+    return last, bad, hi

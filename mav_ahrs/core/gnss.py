@@ -142,6 +142,13 @@ def gnss_rows(st, co, x, fn, fe, fd):
         retime(st, lag_due(st, co))
     if st.gnss_pend != 0.0 and st.gnss_t <= st.t_last:
         gnss_update(st, co, x)
+    return gnss_aiding(st, co)
+
+
+@njit
+def gnss_aiding(st, co):
+    """``gnss_rows``' verdict for the state as it is: do the GNSS rows stand in for the accelerometer rows?  (A GNSS
+    update or a queued pair younger than ``gnss_timeout_s``, GNSS not distrusted; or the span test deciding.)"""
     if math.isfinite(st.gnss_span_t0) and st.t_last - st.gnss_span_t0 <= co.gnss_span_max:
         return True  # the span test suspects GNSS: coast on the gyro (no δf rows at all) until it decides — the
         # accelerometer rows assume f = −g, wrong on any vehicle that is accelerating

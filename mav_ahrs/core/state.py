@@ -165,6 +165,22 @@ I_NDOF = 20  # ... and their degrees of freedom
 I_CAUSE = 21  # cause.py's bits: what we can see that explains a disagreement with the autopilot
 N_INFO = 22
 
+# ---- one estimate's values (``akf.snapshot``, for ``Estimator.estimate``) ----
+S_Q = 0  # 0..3 the board's q_nb
+S_GB = 4  # 4..6 gyro bias estimate, rad/s
+S_GS = 7  # 7..9 gyro scale estimate
+S_W = 10  # 10..12 the corrected body rate, rad/s
+S_PDIAG = 13  # 13..21 diag(P)
+S_MODE = 22
+S_ALPHA = 23  # dynamic scalar α, m/s²
+S_ALIGNED = 24
+S_REST = 25
+S_MAG_DIST = 26
+S_AIDED = 27  # 1: the δf rows are GNSS-aided (gnss.gnss_aiding, with option gnss_accel)
+S_RECOV = 28
+S_CAUSE = 29  # cause.py's bits
+N_SNAP = 30
+
 
 def new_state() -> np.recarray:
     """A zeroed FilterState (a 1-element record array; the kernel works on ``state[0]``)."""
