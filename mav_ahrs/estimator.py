@@ -227,7 +227,7 @@ class Estimator:
         s = np.empty(L.N_SNAP)
         akf.snapshot(self._ks, self._kc, s)
         bits = int(s[L.S_CAUSE])
-        aided = s[L.S_AIDED] != 0.0
+        aided = bool(s[L.S_AIDED] != 0.0)
         q = s[L.S_Q:L.S_Q + 4]
         return Estimate(
             time_s=self.time_s,
@@ -238,9 +238,9 @@ class Estimator:
             gyro_scale=s[L.S_GS:L.S_GS + 3],
             rate_rad_s=s[L.S_W:L.S_W + 3],
             p_diag=s[L.S_PDIAG:L.S_PDIAG + 9],
-            aligned=s[L.S_ALIGNED] != 0.0,
-            rest=s[L.S_REST] != 0.0,
-            mag_disturbed=s[L.S_MAG_DIST] != 0.0,
+            aligned=bool(s[L.S_ALIGNED] != 0.0),
+            rest=bool(s[L.S_REST] != 0.0),
+            mag_disturbed=bool(s[L.S_MAG_DIST] != 0.0),
             gnss_aided=aided,
             recoveries=int(s[L.S_RECOV]),
             gnss_state=self._gnss_state(bits, aided),

@@ -28,6 +28,34 @@ def test_live_updates_equal_batch(mti):
     assert np.allclose(e.p_diag, batch.info[-1, L.I_PDIAG:L.I_PDIAG + 9])
 
 
+def test_the_estimate_is_the_state_as_it_is():
+    """``estimate()`` reads the state in one compiled call (``akf.snapshot``): it must say what the state's fields
+    and the getters say, in plain Python types, with the trim applied."""
+    from mav_ahrs.core.cause import cause_text
+    from mav_ahrs.params import load_params
+
+    p = load_params("default").replace(**{"sensor.trim_roll_deg": 2.0, "sensor.trim_pitch_deg": -1.0})
+    d, mag, has = simulate_arrays("multirotor", 3, p, duration_s=40)
+    est = Estimator(p)
+    n = d.t_imu_s.size
+    gnss = np.full((n, 4), np.nan)
+    has_g = np.zeros(n, bool)
+    rows = np.minimum(np.searchsorted(d.t_imu_s, d.t_gnss_s), n - 1)  # the simulated receiver's reports
+    gnss[rows, 0] = d.t_imu_s[rows]
+    gnss[rows, 1:] = d.vel_gnss_n_m_s
+    has_g[rows] = True
+    estimate_batch(d.t_imu_s, d.gyr_rad_s, d.acc_m_s2, mag, has, estimator=est, gnss=gnss, has_gnss=has_g)
+    e, st = est.estimate(), est.st
+    assert np.array_equal(e.q_nb, est.vehicle_quaternion(st.q)) and not np.array_equal(e.q_nb, st.q)
+    assert np.array_equal(e.gyro_bias_rad_s, st.gb) and np.array_equal(e.gyro_scale, st.gs)
+    assert np.array_equal(e.rate_rad_s, st.w) and np.array_equal(e.p_diag, np.diag(st.P))
+    assert e.mode == L.MODE_NAMES[int(st.mode)] and e.alpha_m_s2 == st.alpha and e.recoveries == int(st.n_recover)
+    assert e.aligned is True and e.rest is est.rest_detected
+    assert e.mag_disturbed is est.magnetic_disturbance_detected and e.gnss_aided is est.gnss_aided
+    assert e.gnss_state == est.gnss_state and e.cause == cause_text(est.cause_bits)
+    assert est.stats["gnss_updates"] > 50 and e.gnss_aided  # GNSS-aided at the end of the run
+
+
 def test_output_is_always_a_unit_quaternion_and_P_spd(mti):
     d, mag, has = simulate_arrays("high-dynamic", 6, mti, duration_s=60)
     est = Estimator(mti)
