@@ -183,6 +183,163 @@ def test_the_lane_takes_the_plain_imu_datagrams_and_the_full_path_everything_els
     assert a == b and a.count(b"\n") > 1500
 
 
+def _stream_packets():
+    """A stream's worth of traffic as byte strings: HIGHRES_IMU at 200 Hz of system 1 with heartbeats, parameters,
+    ATTITUDE, garbage, a cut packet, another system's samples and unsigned MAVLink 1 samples among them."""
+    from mav_ahrs.io.mavconn import mavutil
+
+    mv = mavutil().mavlink
+    enc = mv.MAVLink(None, srcSystem=1, srcComponent=1)
+    enc1 = mv.MAVLink(None, srcSystem=1, srcComponent=1)
+    enc1.WIRE_PROTOCOL_VERSION = "1.0"
+    other = mv.MAVLink(None, srcSystem=7, srcComponent=1)
+
+    def imu(e, i):
+        return e.highres_imu_encode(int((5.0 + i / 200.0) * 1e6), 0.01 * np.sin(i / 30), 0.02, -9.8,
+                                    0.001, 0.3 * np.sin(i / 50), 0.003, 0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0,
+                                    0x1FF if i % 4 == 0 else 0x3F, 0).pack(e)
+
+    out = [mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc),
+           enc.param_value_encode(b"COMPASS_DEC", 0.2234, 9, 1, 0).pack(enc)]
+    for i in range(2000):
+        out.append(imu(enc, i))
+        if i % 50 == 7:
+            out.append(enc.attitude_encode(int((5.0 + i / 200.0) * 1e3), 0.01, 0.0, 0.1, 0, 0, 0).pack(enc))
+        if i % 200 == 11:
+            out.append(mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc))
+        if i % 333 == 5:
+            out.append(b"\xfd\x03garbage")
+        if i % 250 == 3:
+            out.append(imu(enc, 100000 + i)[:30])  # a cut packet (the next one resynchronises)
+        if i % 410 == 9:
+            out.append(imu(other, i))  # another system
+        if i % 290 == 13:
+            out.append(imu(enc1, 200000 + i))  # MAVLink 1
+    return out
+
+
+class _Tcp:
+    """The autopilot's end of a TCP link on 127.0.0.1: the service connects (``tcp:``), the test writes."""
+
+    def __init__(self):
+        self.srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.srv.bind(("127.0.0.1", 0))
+        self.srv.listen(1)
+        self.master = f"tcp:127.0.0.1:{self.srv.getsockname()[1]}"
+        self.peer = None
+
+    def connected(self):
+        self.peer, _ = self.srv.accept()
+
+    def write(self, b: bytes, pump):
+        self.peer.sendall(b)
+
+    def drain(self):
+        pass  # the service's telemetry waits in the socket's large buffer
+
+    def close(self):
+        for s in (self.peer, self.srv):
+            if s is not None:
+                s.close()
+
+
+class _Pty:
+    """The autopilot's end of a serial link: a pseudo-terminal in raw mode, the service on its other side."""
+
+    def __init__(self):
+        import os
+        import tty
+
+        self.m, self.s = os.openpty()
+        tty.setraw(self.m)
+        tty.setraw(self.s)
+        os.set_blocking(self.m, False)  # a terminal's input queue holds 4 KiB: the service must read to take more
+        self.master = f"{os.ttyname(self.s)},921600"
+
+    def connected(self):
+        pass
+
+    def write(self, b: bytes, pump):
+        import os
+
+        for _ in range(1000):  # bounded: the service reads 4 KiB per pump
+            self.drain()
+            try:
+                b = b[os.write(self.m, b):]
+            except BlockingIOError:
+                pass
+            if not b:
+                return
+            time.sleep(0.001)
+            pump()
+        raise AssertionError("the service does not read its serial link")
+
+    def drain(self):
+        """Take what the service sent (its telemetry): a terminal's output queue is 4 KiB too."""
+        import os
+
+        try:
+            while os.read(self.m, 65536):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def close(self):
+        import os
+
+        os.close(self.m)
+        os.close(self.s)
+
+
+@pytest.mark.parametrize("link", ["tcp", "serial"])
+def test_the_lane_on_a_stream_gives_what_the_per_packet_path_gives(tmp_path, link):
+    """Over a real TCP connection on 127.0.0.1 and a real pseudo-terminal (pyserial's), one service with the lane
+    and one without, fed the same byte stream in the same pieces — cut anywhere, packets split across reads —: the
+    CSVs are byte for byte the same, so are the counters; the lane took the plain samples."""
+    from mav_ahrs.live.config import RunConfig
+    from mav_ahrs.live.service import LiveService
+
+    stream_bytes = b"".join(_stream_packets())
+    rng = np.random.default_rng(5)
+    cuts = np.sort(rng.choice(np.arange(1, len(stream_bytes)), size=len(stream_bytes) // 700, replace=False))
+    pieces = [stream_bytes[a:b] for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(stream_bytes)])]
+    res = {}
+    for fast in (False, True):
+        end = _Tcp() if link == "tcp" else _Pty()
+        svc = LiveService(RunConfig(master=end.master, status_interval_s=0, declination_timeout_s=0.0,
+                                    csv=str(tmp_path / f"{fast}.csv"), fast_lane=fast, latency_s=0.02),
+                          load_params("default"), log=lambda s: None)
+        svc.open()
+        try:
+            end.connected()
+            for k, piece in enumerate(pieces):
+                end.write(piece, svc.source.pump)
+                if k % 3 == 2:  # three pieces per read or so: the reads' borders fall anywhere in a packet
+                    time.sleep(0.002)
+                    svc.source.pump()
+                    end.drain()
+            for _ in range(20):
+                time.sleep(0.005)
+                svc.source.pump()
+                end.drain()
+            svc.session.finish()
+            r = svc.source.reader
+            # (not the resyncs, ``bad_packets``: a run of garbage split by a read's end counts twice, and where the
+            # kernel ends a read is up to it, not the same in the two runs; the bytes skipped are the same)
+            res[fast] = (svc.session.n, svc.est.stats, svc.n.bad_fields, r.n.other_system, r.n.bytes_skipped,
+                         r.n.bad_packets > 0, r.n.fast_lane)
+        finally:
+            svc.close()
+            end.close()
+    slow, lane = res[False], res[True]
+    assert slow[6] == 0 and lane[6] >= 1900, (slow[6], lane[6])  # the plain samples went through the lane
+    assert slow[:6] == lane[:6], (slow, lane)
+    assert slow[0].imu >= 2000 and slow[3] > 0 and slow[4] > 0 and slow[5]
+    a, b = (tmp_path / "False.csv").read_bytes(), (tmp_path / "True.csv").read_bytes()
+    assert a == b and a.count(b"\n") > 1500
+
+
 def test_sockaddr_bytes_is_what_the_kernel_writes():
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))

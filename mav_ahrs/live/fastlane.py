@@ -1,5 +1,5 @@
-"""The live service's fast lane for the IMU stream over UDP: many datagrams per system call, the plain IMU packets
-decoded in compiled code, their samples into the estimator as one block (issue 23).
+"""The live service's fast lane for the IMU stream: over UDP many datagrams per system call, on any link the plain
+IMU packets decoded in compiled code, their samples into the estimator as one block (issue 23).
 
 At 1 kHz the service spent ~45 µs of Python per IMU datagram beyond the bare receive (decoding, the source's and
 the session's rules, two compiled calls per sample).  Here, once per wake-up:
@@ -16,9 +16,14 @@ the session's rules, two compiled calls per sample).  Here, once per wake-up:
   path (``WireReader.datagram`` and ``MavlinkSource.handle``), and the lane goes on after it.  So every rule of the
   slow path still holds for everything but the plain IMU packets, in arrival order.
 
+On a serial or TCP stream the unit is the packet, not the datagram: ``wire.scan_packets`` already finds a read's
+packets in compiled code, and ``ingest_rows`` takes each run of plain IMU packets among them (the same rules, the
+locked address aside: a stream has one peer) as a block; every other packet takes the full path, in order
+(``WireReader.stream`` and ``MavlinkSource._take_rows``).
+
 HIGHRES_IMU only (the 1 kHz stream ArduPilot and PX4 send a companion computer); the SCALED_IMU family and RAW_IMU,
-MAVLink 1, signed links, a recording (``--record``), a serial or TCP link, and machines without ``recvmmsg`` or
-arrival stamps take the per-datagram path, as before.  Live still equals replay row for row
+MAVLink 1, signed links, a recording (``--record``), and UDP on machines without ``recvmmsg`` or arrival stamps
+take the per-datagram path, as before.  Live still equals replay row for row
 (``tests/test_live_equals_replay.py``); ``tests/test_fastlane.py`` checks the lane against the per-datagram path on
 the same datagrams.
 """
@@ -253,29 +258,60 @@ def ingest(buf, lens, flags, names, lo, k, arr_t, lock_name, target, imu_id, ids
         total, hdr, plen, pid, ok = _packet_at(b[:L], 0, ids, extras)
         if ok != 1 or total != L:
             break
-        # the payload, zero-padded to its full length (MAVLink 2 truncation)
-        m = min(plen, HIGHRES_PAYLOAD)
-        for j in range(m):
-            p[j] = b[10 + j]
-        for j in range(m, HIGHRES_PAYLOAD):
-            p[j] = 0
-        f = p[8:60].view(np.float32)  # xacc yacc zacc xgyro ygyro zgyro xmag ymag zmag (then baro, temperature)
-        out_t[n] = float(np.uint64(_i64(p, 0))) * 1e-6
-        out_acc[n, 0] = f[0]
-        out_acc[n, 1] = f[1]
-        out_acc[n, 2] = f[2]
-        out_gyr[n, 0] = f[3]
-        out_gyr[n, 1] = f[4]
-        out_gyr[n, 2] = f[5]
-        out_mag[n, 0] = f[6]
-        out_mag[n, 1] = f[7]
-        out_mag[n, 2] = f[8]
-        upd = np.int64(p[60]) | (np.int64(p[61]) << 8)
-        out_has_mag[n] = not (upd != 0 and (upd & HIGHRES_MAG_BITS) == 0)
+        _sample(b, 0, plen, p, n, out_t, out_gyr, out_acc, out_mag, out_has_mag)
         last_msg = t
         n += 1
         i += 1
     return i, n - n0, last_msg
+
+
+@njit
+def ingest_rows(buf, rows, r, k, t, target, imu_id, last_msg, silence_s, out_t, out_gyr, out_acc, out_mag,
+                out_has_mag, n0):
+    """A serial or TCP stream's lane (``MavlinkSource._take_rows``): from row ``r`` of ``wire.scan_packets``'s rows
+    (start, total, header, id, CRC state) of ``buf``, every packet that is one unsigned MAVLink 2 HIGHRES_IMU of
+    ``target`` with a good CRC, read at ``t`` (one read: one arrival), and not after a silence to report, into rows
+    ``n0``.. of the sample arrays.  Returns (the first row it did not take, samples filled, the last arrival)."""
+    n = n0
+    p = np.zeros(HIGHRES_PAYLOAD, np.uint8)
+    while r < k and n < out_t.shape[0]:
+        o = rows[r, 0]
+        if rows[r, 4] != 1 or rows[r, 3] != imu_id or rows[r, 2] != 10:
+            break
+        if buf[o] != 0xFD or buf[o + 2] != 0 or np.int64(buf[o + 5]) != target:
+            break
+        if t - last_msg > silence_s:  # a silence the source reports: its packet takes the full path
+            break
+        _sample(buf, o, np.int64(buf[o + 1]), p, n, out_t, out_gyr, out_acc, out_mag, out_has_mag)
+        last_msg = t
+        n += 1
+        r += 1
+    return r, n - n0, last_msg
+
+
+@njit
+def _sample(b, o, plen, p, n, out_t, out_gyr, out_acc, out_mag, out_has_mag):
+    """Row ``n`` of the sample arrays from the MAVLink 2 HIGHRES_IMU packet at ``b[o:]`` (payload length ``plen``;
+    ``p`` scratch), as ``io.mavmsg.imu_sample_from_msg`` reads it: the payload zero-padded to its full length
+    (MAVLink 2 truncation), µs → s, the field new unless fields_updated says otherwise."""
+    m = min(plen, HIGHRES_PAYLOAD)
+    for j in range(m):
+        p[j] = b[o + 10 + j]
+    for j in range(m, HIGHRES_PAYLOAD):
+        p[j] = 0
+    f = p[8:60].view(np.float32)  # xacc yacc zacc xgyro ygyro zgyro xmag ymag zmag (then baro, temperature)
+    out_t[n] = float(np.uint64(_i64(p, 0))) * 1e-6
+    out_acc[n, 0] = f[0]
+    out_acc[n, 1] = f[1]
+    out_acc[n, 2] = f[2]
+    out_gyr[n, 0] = f[3]
+    out_gyr[n, 1] = f[4]
+    out_gyr[n, 2] = f[5]
+    out_mag[n, 0] = f[6]
+    out_mag[n, 1] = f[7]
+    out_mag[n, 2] = f[8]
+    upd = np.int64(p[60]) | (np.int64(p[61]) << 8)
+    out_has_mag[n] = not (upd != 0 and (upd & HIGHRES_MAG_BITS) == 0)
 
 
 def warm_up() -> None:
@@ -291,3 +327,5 @@ def warm_up() -> None:
     ingest(buf, np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, NAME_BYTES), np.uint8), 0, 1, t,
            np.zeros(NAME_BYTES, np.uint8), 1, HIGHRES_IMU_ID, ids, extras, 0.0, math.inf, np.zeros(4),
            np.zeros((4, 3)), np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4, np.bool_), 0)
+    ingest_rows(buf[0], np.zeros((1, 5), np.int64), 0, 1, 1.0, 1, HIGHRES_IMU_ID, 0.0, math.inf, np.zeros(4),
+                np.zeros((4, 3)), np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4, np.bool_), 0)

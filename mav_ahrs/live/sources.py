@@ -60,6 +60,7 @@ class MavlinkSource:
         self.lane_lock = None
         self.lane_steady = False  # a steady stream: fixed-cadence wake-ups (``_steady_wake``)
         self.lane_next = 0.0
+        self._stream_t = 0.0  # the arrival of the stream read the lane is on (``_pump_stream``)
 
     @property
     def link(self):
@@ -98,6 +99,8 @@ class MavlinkSource:
                     self._pump_lane(lane)
                     self.lane_steady = self.svc.wake_period_s > 0.0 and time.monotonic() >= self.batch_off_until
                     self.lane_next = t0 + self.svc.wake_period_s
+                elif self._stream_lane():
+                    self._pump_stream()
                 else:
                     for msg, addr, t in self.reader.read(MAX_MESSAGES_PER_PUMP, self.svc.proto.target_system,
                                                           is_autopilot_heartbeat):
@@ -129,6 +132,50 @@ class MavlinkSource:
             self.lane = fastlane.MmsgReceiver(sock)
             self.lane_buf = _LaneBlock(fastlane.SLOTS)
         return self.lane
+
+    def _stream_lane(self) -> bool:
+        """May a serial or TCP link's reads go through the fast lane (``_pump_stream``)?  A stream, the kernels
+        compiled (without numba the per-packet path is as fast), no signing, ``fast_lane`` on, an autopilot
+        followed (before that only its heartbeat matters, ``read``'s choice)."""
+        from ..core._jit import JIT_ENABLED
+
+        svc = self.svc
+        return (not self.reader.udp and JIT_ENABLED and svc.cfg.fast_lane and svc.signing is None
+                and svc.proto.target_system != 0)
+
+    def _pump_stream(self) -> None:
+        """``pump``'s reading of a stream through the fast lane: each read's runs of plain IMU packets as blocks
+        (``_take_rows``), every other packet through the full path (``handle``), in order."""
+        r = self.reader
+        r.wait_s = 0.0
+        target = self.svc.proto.target_system
+        if self.lane_buf is None:
+            self.lane_buf = _LaneBlock(r.rows.shape[0])
+        for data, _addr, _whole, t in r._chunks(MAX_MESSAGES_PER_PUMP):
+            self._stream_t = t
+            r.stream(data, target, self._take_rows, self._handle_now)
+
+    def _handle_now(self, msg) -> None:
+        self.handle(msg, self._stream_t, None)
+
+    def _take_rows(self, arr, rows, r: int, k: int) -> int:
+        """``WireReader.stream``'s offer: the run of plain IMU packets from row ``r`` on, as a block; returns the
+        first row not taken."""
+        target = self._lane_target()
+        if not target:
+            return r
+        from . import fastlane
+
+        b = self.lane_buf
+        r2, n, last = fastlane.ingest_rows(arr, rows, r, k, self._stream_t, target, fastlane.HIGHRES_IMU_ID,
+                                           self.last_msg_wall, self.svc.cfg.silence_report_s, b.t, b.gyr, b.acc,
+                                           b.mag, b.has_mag, 0)
+        if n:
+            self.reader.n.fast_lane += n
+            self.last_msg_wall = last
+            self.last_imu_wall = last
+            self.svc.session.push_imu_block(b.t, b.gyr, b.acc, b.mag, b.has_mag, n)
+        return r2
 
     def _steady_wake(self) -> bool:
         """A steady stream through the fast lane: one wake-up per period on a fixed cadence, no ``select`` before it

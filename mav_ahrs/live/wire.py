@@ -393,6 +393,35 @@ class WireReader:
             self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
         return target
 
+    def stream(self, data: bytes, target: int, take, other) -> None:
+        """A serial or TCP read for the fast lane: ``datagram``'s stream branch with the packets handed on as they
+        come.  ``take(arr, rows, r, k)`` is offered each row ``r`` of the ``k`` found in ``arr`` (``scan_packets``'
+        rows) and returns the first row it did not take (a run of plain IMU packets, ``fastlane.ingest_rows``); that
+        row's packet goes through ``_packet`` and, if kept, to ``other(message)``.  ``target``: the system followed
+        (set: the lane runs only then)."""
+        buf = self.pending + data
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        rows = self.rows
+        while True:
+            k, skipped, resyncs, used = scan_packets(arr, arr.size, self.ids, self.extras, False, rows)
+            self.n.bytes_skipped += skipped
+            self.n.bad_packets += resyncs
+            r = 0
+            while r < k:
+                r = take(arr, rows, r, k)
+                if r >= k:
+                    break
+                start, total = int(rows[r, 0]), int(rows[r, 1])
+                got = self._packet(buf[start:start + total], int(rows[r, 2]), int(rows[r, 3]), target, None)
+                if got is not None:
+                    other(got)
+                r += 1
+            if k < rows.shape[0] or used >= arr.size:
+                break
+            arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
+        rest = buf[used:]
+        self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
+
     @staticmethod
     def _keep(out: list, got, addr, t: float, target: int, choose) -> int:
         """Append a packet ``_packet`` kept; returns the system followed from now on in this read: the chosen
