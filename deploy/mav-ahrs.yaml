@@ -9,7 +9,7 @@ imu_message: auto                     # auto | HIGHRES_IMU | SCALED_IMU | SCALED
 imu_rate_hz: 50.0                     # asked for with SET_MESSAGE_INTERVAL (REQUEST_DATA_STREAM as fallback)
 attitude_rate_hz: 50.0                # ATTITUDE_QUATERNION
 latency_s: -1                         # the longest a sample waits: -1 = one attitude period (20 ms), 0 = per datagram
-fast_lane: true                       # UDP, 64-bit Linux: plain HIGHRES_IMU datagrams read and estimated in blocks
+fast_lane: true                       # plain HIGHRES_IMU packets decoded and estimated in blocks (UDP, serial, TCP)
 telemetry_rate_hz: 5.0                # NAMED_VALUE_FLOAT
 warn_threshold_deg: 10.0              # STATUSTEXT when we differ from the autopilot's ATTITUDE by more
 warn_interval_s: 10.0

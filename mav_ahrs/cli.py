@@ -721,8 +721,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "handles everything that arrived (default: one attitude period, at most 0.05; 0: wake per datagram, the "
                         "lowest latency and the most CPU); the estimates are the same")
     p.add_argument("--no-fast-lane", action="store_true",
-                   help="read every UDP datagram through the per-datagram path (default: the plain HIGHRES_IMU "
-                        "datagrams are read many per system call and estimated in blocks); the estimates are the same")
+                   help="read every packet through the per-packet path (default: the plain HIGHRES_IMU packets are "
+                        "decoded and estimated in blocks, on UDP read many datagrams per system call); the estimates "
+                        "are the same")
     p.add_argument("--warn-threshold", dest="warn_threshold_deg", type=float, default=None,
                    help="STATUSTEXT warning above this difference to the autopilot, deg (default 10)")
     p.add_argument("--warn-interval", dest="warn_interval_s", type=float, default=None,

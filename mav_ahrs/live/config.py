@@ -47,9 +47,9 @@ class RunConfig:
     #   this (what arrived meanwhile waits in the socket's buffer) and handles all of it; -1 (default) = one
     #   output period (1 / attitude_rate_hz), at most 50 ms; 0 = wake per datagram (lowest latency, most CPU).
     #   Same estimates.
-    fast_lane: bool = True  # UDP on 64-bit Linux: the plain HIGHRES_IMU datagrams read many per system call and
-    #   decoded and estimated in blocks (live/fastlane.py); false: every datagram through the per-datagram path.
-    #   Same estimates.
+    fast_lane: bool = True  # the plain HIGHRES_IMU packets decoded and estimated in blocks (live/fastlane.py): on UDP
+    #   (64-bit Linux) read many datagrams per system call, on a serial or TCP link taken from each read; false:
+    #   every packet through the per-packet path.  Same estimates.
 
 
 # numeric settings: (low, high) inclusive; rates must be > 0 (low given as the smallest sensible value)
