@@ -321,12 +321,15 @@ class LiveService:
                                                      if g.unsigned_accepted else ""))
 
     def read_wait(self) -> str:
-        """The summary's clause on how far behind its link the service read (UDP with the kernel's arrival stamps)."""
+        """The summary's clause on how far behind its link the service read (UDP with the kernel's arrival stamps)
+        and how many samples the fast lane took (any MAVLink link)."""
         r = getattr(self.source, "reader", None)
-        if r is None or not getattr(r, "stamped", False):
+        if r is None:
             return ""
-        return (f"datagrams read up to {r.n.longest_wait_s:.2f} s after arrival, "
-                f"{r.n.fast_lane} IMU samples through the fast lane, ")
+        lane = f"{r.n.fast_lane} IMU samples through the fast lane, "
+        if not getattr(r, "stamped", False):
+            return lane
+        return f"datagrams read up to {r.n.longest_wait_s:.2f} s after arrival, " + lane
 
     def summary_line(self) -> str:
         n, sn = self.n, self.session.n
