@@ -109,12 +109,9 @@ def _service(port, fast: bool, csv):
     return svc
 
 
-def test_the_lane_takes_the_plain_imu_datagrams_and_the_full_path_everything_else(tmp_path):
-    """Over real UDP, one in-process service with the lane and one without, fed the same datagrams in the same
-    wake-ups: HIGHRES_IMU at 200 Hz with heartbeats, parameters, ATTITUDE, a GPS fix, garbage, a datagram of two
-    packets, an unsigned MAVLink 1 sample, another system's samples and spoofed ones from another address among
-    them.  The CSVs are byte for byte the same, so are the counters; the lane took the plain samples (and only
-    those)."""
+def _encoders():
+    """The dialect, encoders of system 1 (MAVLink 2 and 1) and of system 7, and ``imu(encoder, i)``: HIGHRES_IMU
+    sample i of a 200 Hz stream, its field new every fourth sample."""
     from mav_ahrs.io.mavconn import mavutil
 
     mv = mavutil().mavlink
@@ -127,6 +124,17 @@ def test_the_lane_takes_the_plain_imu_datagrams_and_the_full_path_everything_els
         return e.highres_imu_encode(int((5.0 + i / 200.0) * 1e6), 0.01 * np.sin(i / 30), 0.02, -9.8,
                                     0.001, 0.3 * np.sin(i / 50), 0.003, 0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0,
                                     0x1FF if i % 4 == 0 else 0x3F, 0).pack(e)
+
+    return mv, enc, enc1, other, imu
+
+
+def test_the_lane_takes_the_plain_imu_datagrams_and_the_full_path_everything_else(tmp_path):
+    """Over real UDP, one in-process service with the lane and one without, fed the same datagrams in the same
+    wake-ups: HIGHRES_IMU at 200 Hz with heartbeats, parameters, ATTITUDE, a GPS fix, garbage, a datagram of two
+    packets, an unsigned MAVLink 1 sample, another system's samples and spoofed ones from another address among
+    them.  The CSVs are byte for byte the same, so are the counters; the lane took the plain samples (and only
+    those)."""
+    mv, enc, enc1, other, imu = _encoders()
 
     wakes = [[mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc),
               enc.param_value_encode(b"COMPASS_DEC", 0.2234, 9, 1, 0).pack(enc)]]
@@ -186,18 +194,7 @@ def test_the_lane_takes_the_plain_imu_datagrams_and_the_full_path_everything_els
 def _stream_packets():
     """A stream's worth of traffic as byte strings: HIGHRES_IMU at 200 Hz of system 1 with heartbeats, parameters,
     ATTITUDE, garbage, a cut packet, another system's samples and unsigned MAVLink 1 samples among them."""
-    from mav_ahrs.io.mavconn import mavutil
-
-    mv = mavutil().mavlink
-    enc = mv.MAVLink(None, srcSystem=1, srcComponent=1)
-    enc1 = mv.MAVLink(None, srcSystem=1, srcComponent=1)
-    enc1.WIRE_PROTOCOL_VERSION = "1.0"
-    other = mv.MAVLink(None, srcSystem=7, srcComponent=1)
-
-    def imu(e, i):
-        return e.highres_imu_encode(int((5.0 + i / 200.0) * 1e6), 0.01 * np.sin(i / 30), 0.02, -9.8,
-                                    0.001, 0.3 * np.sin(i / 50), 0.003, 0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0,
-                                    0x1FF if i % 4 == 0 else 0x3F, 0).pack(e)
+    mv, enc, enc1, other, imu = _encoders()
 
     out = [mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc),
            enc.param_value_encode(b"COMPASS_DEC", 0.2234, 9, 1, 0).pack(enc)]
