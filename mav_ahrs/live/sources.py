@@ -9,6 +9,7 @@ import struct
 import time
 
 from .. import clock
+from ..core._jit import JIT_ENABLED
 from ..errors import MavAhrsError
 from ..io.mavmsg import IMU_MESSAGES, field_problem
 from ..samples import ImuSample
@@ -137,8 +138,6 @@ class MavlinkSource:
         """May a serial or TCP link's reads go through the fast lane (``_pump_stream``)?  A stream, the kernels
         compiled (without numba the per-packet path is as fast), no signing, ``fast_lane`` on, an autopilot
         followed (before that only its heartbeat matters, ``read``'s choice)."""
-        from ..core._jit import JIT_ENABLED
-
         svc = self.svc
         return (not self.reader.udp and JIT_ENABLED and svc.cfg.fast_lane and svc.signing is None
                 and svc.proto.target_system != 0)

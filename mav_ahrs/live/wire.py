@@ -374,23 +374,12 @@ class WireReader:
             one = self._single(data)
             if one is not None:  # the common case: a datagram that is exactly one good packet
                 return self._keep(out, self._packet(data, one[0], one[1], target, addr), addr, t, target, choose)
-        buf = data if whole else self.pending + data
-        arr = np.frombuffer(buf, dtype=np.uint8)
-        while True:
-            k, skipped, resyncs, used = scan_packets(arr, arr.size, self.ids, self.extras, whole, self.rows)
-            self.n.bytes_skipped += skipped
-            self.n.bad_packets += resyncs
+        rows = self.rows
+        for buf, _arr, k in self._scan(data if whole else self.pending + data, whole):
             for r in range(k):
-                start, total = int(self.rows[r, 0]), int(self.rows[r, 1])
-                got = self._packet(buf[start:start + total], int(self.rows[r, 2]), int(self.rows[r, 3]),
-                                   target, addr)
+                start, total = int(rows[r, 0]), int(rows[r, 1])
+                got = self._packet(buf[start:start + total], int(rows[r, 2]), int(rows[r, 3]), target, addr)
                 target = self._keep(out, got, addr, t, target, choose)
-            if k < self.rows.shape[0] or used >= arr.size:
-                break
-            arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
-        if not whole:
-            rest = buf[used:]
-            self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
         return target
 
     def stream(self, data: bytes, target: int, take, other) -> None:
@@ -399,13 +388,8 @@ class WireReader:
         rows) and returns the first row it did not take (a run of plain IMU packets, ``fastlane.ingest_rows``); that
         row's packet goes through ``_packet`` and, if kept, to ``other(message)``.  ``target``: the system followed
         (set: the lane runs only then)."""
-        buf = self.pending + data
-        arr = np.frombuffer(buf, dtype=np.uint8)
         rows = self.rows
-        while True:
-            k, skipped, resyncs, used = scan_packets(arr, arr.size, self.ids, self.extras, False, rows)
-            self.n.bytes_skipped += skipped
-            self.n.bad_packets += resyncs
+        for buf, arr, k in self._scan(self.pending + data, False):
             r = 0
             while r < k:
                 r = take(arr, rows, r, k)
@@ -416,11 +400,24 @@ class WireReader:
                 if got is not None:
                     other(got)
                 r += 1
-            if k < rows.shape[0] or used >= arr.size:
+
+    def _scan(self, buf: bytes, whole: bool):
+        """``scan_packets`` over ``buf`` (a whole datagram, or a stream's pending bytes and its new read), a batch of
+        ``rows`` at a time: yields (the bytes the batch's row offsets refer to, them as uint8, the rows found) with the
+        rows in ``self.rows``; counts the bytes skipped and the resyncs.  A stream's incomplete packet at the end waits
+        in ``pending`` (once the caller has taken every batch)."""
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        while True:
+            k, skipped, resyncs, used = scan_packets(arr, arr.size, self.ids, self.extras, whole, self.rows)
+            self.n.bytes_skipped += skipped
+            self.n.bad_packets += resyncs
+            yield buf, arr, k
+            if k < self.rows.shape[0] or used >= arr.size:
                 break
             arr, buf = arr[used:], buf[used:]  # more packets than rows: go on with the rest
-        rest = buf[used:]
-        self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
+        if not whole:
+            rest = buf[used:]
+            self.pending = rest[-MAX_STREAM_BUFFER:] if len(rest) > MAX_STREAM_BUFFER else rest
 
     @staticmethod
     def _keep(out: list, got, addr, t: float, target: int, choose) -> int:
