@@ -109,55 +109,15 @@ def _service(port, fast: bool, csv):
     return svc
 
 
-def _encoders():
-    """The dialect, encoders of system 1 (MAVLink 2 and 1) and of system 7, and ``imu(encoder, i)``: HIGHRES_IMU
-    sample i of a 200 Hz stream, its field new every fourth sample."""
-    from mav_ahrs.io.mavconn import mavutil
-
-    mv = mavutil().mavlink
-    enc = mv.MAVLink(None, srcSystem=1, srcComponent=1)
-    enc1 = mv.MAVLink(None, srcSystem=1, srcComponent=1)
-    enc1.WIRE_PROTOCOL_VERSION = "1.0"
-    other = mv.MAVLink(None, srcSystem=7, srcComponent=1)
-
-    def imu(e, i):
-        return e.highres_imu_encode(int((5.0 + i / 200.0) * 1e6), 0.01 * np.sin(i / 30), 0.02, -9.8,
-                                    0.001, 0.3 * np.sin(i / 50), 0.003, 0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0,
-                                    0x1FF if i % 4 == 0 else 0x3F, 0).pack(e)
-
-    return mv, enc, enc1, other, imu
-
-
 def test_the_lane_takes_the_plain_imu_datagrams_and_the_full_path_everything_else(tmp_path):
     """Over real UDP, one in-process service with the lane and one without, fed the same datagrams in the same
     wake-ups: HIGHRES_IMU at 200 Hz with heartbeats, parameters, ATTITUDE, a GPS fix, garbage, a datagram of two
     packets, an unsigned MAVLink 1 sample, another system's samples and spoofed ones from another address among
     them.  The CSVs are byte for byte the same, so are the counters; the lane took the plain samples (and only
     those)."""
-    mv, enc, enc1, other, imu = _encoders()
-
-    wakes = [[mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc),
-              enc.param_value_encode(b"COMPASS_DEC", 0.2234, 9, 1, 0).pack(enc)]]
     spoof_at = set(range(300, 2000, 97))
-    for w in range(100):  # 20 samples per wake-up, something else in most of them
-        d = []
-        for i in range(20 * w, 20 * w + 20):
-            d.append(imu(enc, i))
-            if i % 50 == 7:
-                d.append(enc.attitude_encode(int((5.0 + i / 200.0) * 1e3), 0.01, 0.0, 0.1, 0, 0, 0).pack(enc))
-            if i % 200 == 11:
-                d.append(mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc))
-            if i % 333 == 5:
-                d.append(b"\xfd\x03garbage" + imu(enc, i)[:20])
-            if i % 250 == 3:
-                d.append(imu(enc, 100000 + i)[:30] + imu(enc, 100001 + i))  # a cut packet, then a whole one
-            if i % 410 == 9:
-                d.append(imu(other, i))  # another system
-            if i % 290 == 13:
-                d.append(imu(enc1, 200000 + i))  # MAVLink 1
-            if i in spoof_at:
-                d.append(b"SPOOF" + imu(enc, 300000 + i))  # marker: sent from another address
-        wakes.append(d)
+    first, per_sample = _traffic(spoof_at)
+    wakes = [first] + [sum(per_sample[20 * w:20 * w + 20], []) for w in range(100)]  # 20 samples per wake-up
     res = {}
     for fast in (False, True):
         port = free_port()
@@ -191,28 +151,45 @@ def test_the_lane_takes_the_plain_imu_datagrams_and_the_full_path_everything_els
     assert a == b and a.count(b"\n") > 1500
 
 
-def _stream_packets():
-    """A stream's worth of traffic as byte strings: HIGHRES_IMU at 200 Hz of system 1 with heartbeats, parameters,
-    ATTITUDE, garbage, a cut packet, another system's samples and unsigned MAVLink 1 samples among them."""
-    mv, enc, enc1, other, imu = _encoders()
+def _traffic(spoof_at=()):
+    """(the first packets: a heartbeat and COMPASS_DEC; per sample i of 2000, the byte strings sent with it):
+    HIGHRES_IMU at 200 Hz of system 1 with ATTITUDE, heartbeats, garbage, a cut packet followed by a whole one,
+    another system's samples and unsigned MAVLink 1 samples among them; at ``spoof_at`` a sample marked b"SPOOF"
+    (the UDP test sends it from another address)."""
+    from mav_ahrs.io.mavconn import mavutil
 
-    out = [mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc),
-           enc.param_value_encode(b"COMPASS_DEC", 0.2234, 9, 1, 0).pack(enc)]
-    for i in range(2000):
-        out.append(imu(enc, i))
+    mv = mavutil().mavlink
+    enc = mv.MAVLink(None, srcSystem=1, srcComponent=1)
+    enc1 = mv.MAVLink(None, srcSystem=1, srcComponent=1)
+    enc1.WIRE_PROTOCOL_VERSION = "1.0"
+    other = mv.MAVLink(None, srcSystem=7, srcComponent=1)
+
+    def imu(e, i):  # the field new every fourth sample
+        return e.highres_imu_encode(int((5.0 + i / 200.0) * 1e6), 0.01 * np.sin(i / 30), 0.02, -9.8,
+                                    0.001, 0.3 * np.sin(i / 50), 0.003, 0.2, 0.0, 0.4, 1013.0, 0, 0, 25.0,
+                                    0x1FF if i % 4 == 0 else 0x3F, 0).pack(e)
+
+    first = [mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc),
+             enc.param_value_encode(b"COMPASS_DEC", 0.2234, 9, 1, 0).pack(enc)]
+    per_sample = []
+    for i in range(2000):  # something else with most of the samples
+        d = [imu(enc, i)]
         if i % 50 == 7:
-            out.append(enc.attitude_encode(int((5.0 + i / 200.0) * 1e3), 0.01, 0.0, 0.1, 0, 0, 0).pack(enc))
+            d.append(enc.attitude_encode(int((5.0 + i / 200.0) * 1e3), 0.01, 0.0, 0.1, 0, 0, 0).pack(enc))
         if i % 200 == 11:
-            out.append(mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc))
+            d.append(mv.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(enc))
         if i % 333 == 5:
-            out.append(b"\xfd\x03garbage")
+            d.append(b"\xfd\x03garbage" + imu(enc, i)[:20])
         if i % 250 == 3:
-            out.append(imu(enc, 100000 + i)[:30])  # a cut packet (the next one resynchronises)
+            d.append(imu(enc, 100000 + i)[:30] + imu(enc, 100001 + i))  # a cut packet, then a whole one
         if i % 410 == 9:
-            out.append(imu(other, i))  # another system
+            d.append(imu(other, i))  # another system
         if i % 290 == 13:
-            out.append(imu(enc1, 200000 + i))  # MAVLink 1
-    return out
+            d.append(imu(enc1, 200000 + i))  # MAVLink 1
+        if i in spoof_at:
+            d.append(b"SPOOF" + imu(enc, 300000 + i))  # marker: sent from another address
+        per_sample.append(d)
+    return first, per_sample
 
 
 class _Tcp:
@@ -297,7 +274,8 @@ def test_the_lane_on_a_stream_gives_what_the_per_packet_path_gives(tmp_path, lin
     from mav_ahrs.live.config import RunConfig
     from mav_ahrs.live.service import LiveService
 
-    stream_bytes = b"".join(_stream_packets())
+    first, per_sample = _traffic()  # (no spoofing from another address: a stream has one peer)
+    stream_bytes = b"".join(first + sum(per_sample, []))
     rng = np.random.default_rng(5)
     cuts = np.sort(rng.choice(np.arange(1, len(stream_bytes)), size=len(stream_bytes) // 700, replace=False))
     pieces = [stream_bytes[a:b] for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(stream_bytes)])]
