@@ -56,6 +56,33 @@ def test_the_estimate_is_the_state_as_it_is():
     assert est.stats["gnss_updates"] > 50 and e.gnss_aided  # GNSS-aided at the end of the run
 
 
+@pytest.mark.parametrize("why", ["a pair queued", "the span test deciding"])
+def test_gnss_aided_is_what_the_kernel_does(why):
+    """``gnss_aided`` (and with it ``AHRS_GNSS``) says whether the δf rows are GNSS-aided as the kernel decides it
+    (``gnss.gnss_aiding``): a pair waiting in the confirmation queue, or the span test deciding (the tilt coasts),
+    hold the accelerometer rows off, and the estimate must say so."""
+    from mav_ahrs.params import load_params
+
+    p = load_params("default")
+    est = Estimator(p)
+    n = 400
+    t = np.arange(n) * 0.01
+    estimate_batch(t, np.zeros((n, 3)), np.tile([0.0, 0.0, -9.80665], (n, 1)), np.tile([0.2, 0.0, 0.45], (n, 1)),
+                   None, estimator=est)
+    assert est.aligned and not est.gnss_aided
+    est.update_imu(t[-1] + 0.01, [0.0, 0.0, 0.0], [0.0, 0.0, -9.80665])
+    assert est.st.nis_dof == 2.0  # not aided: the accelerometer pair was used (no compass sample came)
+    st = est.st
+    if why == "a pair queued":
+        st.gnss_t_queued = st.t_last
+    else:
+        st.gnss_span_t0 = st.t_last
+    est.update_imu(t[-1] + 0.02, [0.0, 0.0, 0.0], [0.0, 0.0, -9.80665])
+    assert est.st.nis_dof == 0.0  # the kernel held the accelerometer rows off: aided
+    e = est.estimate()
+    assert est.gnss_aided and e.gnss_aided and e.gnss_state == 1
+
+
 def test_output_is_always_a_unit_quaternion_and_P_spd(mti):
     d, mag, has = simulate_arrays("high-dynamic", 6, mti, duration_s=60)
     est = Estimator(mti)
