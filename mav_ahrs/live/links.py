@@ -5,6 +5,7 @@ import hashlib
 from pathlib import Path
 
 from ..errors import MavAhrsError
+from .txqueue import TxQueue
 
 GCS_SYSTEM_ID = 255  # our source system until the autopilot is known (then we take its system id)
 RECEIVE_BUFFER_BYTES = 4 << 20  # asked for on a UDP or TCP link's socket (the kernel caps it at net.core.rmem_max)
@@ -53,11 +54,13 @@ def check_link_string(conn: str, role: str) -> None:
     raise MavAhrsError(f"{role} {conn}: not a connection string mav-ahrs knows (forms: {forms})")
 
 
-def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_unsigned: bool, retries: int = 2):
+def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_unsigned: bool, retries: int = 2,
+              counters=None):
     """Open a pymavlink connection; failures become one-line errors (exit 2).  A TCP client tries ``retries``
     times, 1 s apart (1: once, without waiting).  pymavlink's own reconnect (``autoreconnect``) is off: it would
     block the service's loop for seconds inside a read or a write; the service reopens a lost link itself
-    (``live/sources.py``)."""
+    (``live/sources.py``).  A serial or TCP link writes through a ``txqueue.TxQueue`` (never blocks; what the link
+    does not take is dropped whole and counted in ``counters.tx_dropped``)."""
     check_link_string(conn, role)
     from ..io.mavconn import mavutil
     from .wire import exclusive_bind_check
@@ -86,6 +89,7 @@ def open_link(conn: str, role: str, component_id: int, key: bytes | None, allow_
     except Exception as e:  # serial.SerialException and friends
         raise MavAhrsError(f"cannot open {role} {conn}: {e}: check the device and permissions") from None
     _large_receive_buffer(m)
+    TxQueue.install(m, counters)
     if hasattr(m, "destination_addr"):  # a TCP client: pymavlink prints (on stdout) each write to a closed peer;
         m.handle_disconnect = lambda: None  # the service's reader sees the loss on its next read and reopens
     if key is not None:

@@ -42,6 +42,7 @@ class LinkCounters:
     longest_gap_s: float = 0.0
     left_at_stop: int = 0  # datagrams (CAN frames) still waiting when a stop signal's drain ran out of time
     link_errors: int = 0
+    tx_dropped: int = 0  # packets a serial or TCP link did not take (``txqueue``): dropped whole, oldest first
     sent: dict = field(default_factory=dict)
     warnings: int = 0
 
@@ -135,12 +136,13 @@ class LiveService:
             self.source = CanSource(self)
             self.proto.target_system = c.system_id
         else:
-            self.links = [open_link(c.master, "--master", c.component_id, self.key, c.allow_unsigned)]
+            self.links = [open_link(c.master, "--master", c.component_id, self.key, c.allow_unsigned,
+                                    counters=self.n)]
             if self.signing is not None:
                 self.links[0].mav.signing.timestamp = self.signing.outgoing_timestamp()
             self.source = MavlinkSource(self)
         for o in c.out:
-            self.links.append(open_link(o, "--out", c.component_id, self.key, True))
+            self.links.append(open_link(o, "--out", c.component_id, self.key, True, counters=self.n))
         if c.record:
             try:
                 self.record_f = open(c.record, "wb")
@@ -166,6 +168,7 @@ class LiveService:
         self.session.sinks.append(self.telemetry)
 
     def close(self) -> None:
+        self.flush_links()  # a last try, without waiting
         if isinstance(self.source, CanSource):
             self.source.close()
         if self.signing is not None:
@@ -193,6 +196,13 @@ class LiveService:
             except OSError:
                 pass  # a ground station that is not there yet (udpout) must not stop the service
         self.n.sent[kind] = self.n.sent.get(kind, 0) + 1
+
+    def flush_links(self) -> None:
+        """What a serial or TCP link did not take yet (``txqueue``): as far as it takes it now, never waiting."""
+        for link in self.links:
+            tx = getattr(link, "tx", None)
+            if tx is not None and tx.q:
+                tx.flush()
 
     def set_identity(self, sysid: int) -> None:
         for link in self.links:
@@ -251,6 +261,7 @@ class LiveService:
                     if self.proto.target_system:
                         self.send(self.proto.heartbeat(self.mav))
                 self.source.tick(now, start)
+                self.flush_links()
                 self.waiting_hints(now, start)
                 if now >= next_status:
                     next_status = now + c.status_interval_s
@@ -278,6 +289,10 @@ class LiveService:
                                            f"connection string (heartbeats of ground stations and companion computers"
                                            + (f", and of systems other than {c.target_system}" if c.target_system
                                               else "") + " do not count)")
+        if self.n.tx_dropped:
+            self.hint_once("tx", f"a link is not taking what we send ({self.n.tx_dropped} packets dropped so far, "
+                                 f"oldest first; the IMU is still read): check that its far end reads, its flow "
+                                 f"control and baud rate, or lower --attitude-rate")
         g = self.signing.n if self.signing is not None else None
         if g is not None and g.unsigned:
             self.hint_once("unsigned", f"refusing unsigned MAVLink on {c.master} ({g.unsigned} packets so far): "
@@ -351,6 +366,7 @@ class LiveService:
                 f"{self.log.held_back} repeated lines held back"
                 + (f", {n.left_at_stop} {'CAN frames' if self.decoder is not None else 'datagrams'} left unread at "
                    f"the stop (the drain's {DRAIN_S:g} s ran out)" if n.left_at_stop else "")
+                + (f", {n.tx_dropped} packets dropped (a link did not take them)" if n.tx_dropped else "")
                 + (f", {self.console.dropped} output lines dropped (stdout not read)"
                    if self.console is not None and self.console.dropped else "")
                 + (f"; CAN: {self.decoder.stats.describe()}" if self.decoder is not None else ""))

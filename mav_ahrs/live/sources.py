@@ -359,7 +359,7 @@ class MavlinkSource:
                 pass
         time.sleep(REOPEN_DELAY_S)
         try:
-            m = open_link(c.master, "--master", c.component_id, svc.key, c.allow_unsigned, retries=1)
+            m = open_link(c.master, "--master", c.component_id, svc.key, c.allow_unsigned, retries=1, counters=svc.n)
         except MavAhrsError:
             return
         self.down = None
