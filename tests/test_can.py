@@ -41,6 +41,47 @@ def close_to(rms, ref):
     return (rms <= np.maximum(ref * 1.15, ref + 0.05)).all()
 
 
+def test_fast_decoder_equals_dronecans():
+    """RawIMU and the magnetometer decoded with ``struct`` and ``binascii.crc_hqx`` (``io/can.py::_fast_payload``)
+    against dronecan's own transport and DSDL, frame for frame: the seeded faulty stream, then the same frames
+    damaged at random (bits flipped anywhere — tail bytes, CRC, payload —, frames cut short, lost or repeated,
+    float16 NaN and infinity) — the same events, to the last bit, and the same drops by reason."""
+    import random
+
+    import can
+
+    from mav_ahrs.io.can import DroneCanDecoder
+    from mav_ahrs.sim.canlog import CanFaults, dronecan_messages
+
+    s = sim(duration=6)
+    frames = list(dronecan_messages(s, faults=CanFaults(**FAULTS)))
+    rng = random.Random(7)
+    damaged = []
+    for m in frames:
+        d = bytearray(m.data)
+        r = rng.random()
+        if r < 0.03:
+            d[rng.randrange(len(d))] ^= 1 << rng.randrange(8)
+        elif r < 0.04:
+            d = d[:rng.randrange(1, len(d) + 1)]
+        elif r < 0.05:
+            continue
+        elif r < 0.06:
+            damaged.append(m)
+        elif r < 0.07 and len(d) > 3:
+            d[rng.randrange(len(d) - 2)] = 0x7C  # a float16 high byte of NaN / infinity
+        damaged.append(can.Message(arbitration_id=m.arbitration_id, data=bytes(d), is_extended_id=True,
+                                   timestamp=m.timestamp))
+    for stream, least in ((frames, 550), (damaged, 300)):
+        fast, ref = DroneCanDecoder(), DroneCanDecoder(fast=False)
+        a = [fast.events(m) for m in stream]
+        b = [ref.events(m) for m in stream]
+        assert repr(a) == repr(b)  # repr: NaN equal to NaN, every float to the last bit
+        assert fast.stats == ref.stats, (fast.stats, ref.stats)
+        assert fast.stats.imu > least
+    assert fast.stats.dropped_total > ref.stats.imu // 20  # the damage was seen
+
+
 def test_decoder_drops_and_counts_every_broken_transfer():
     from mav_ahrs.io.can import DroneCanDecoder
     from mav_ahrs.sim.canlog import CanFaults, dronecan_messages

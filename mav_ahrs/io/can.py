@@ -6,9 +6,12 @@ A GNSS node's Fix2 (any node: the receiver is not the IMU node) with a 3-D fix g
 ``gnss_accel`` rows, stamped on arrival with the latest IMU time (a Fix2 ``timestamp`` is network time, which an
 IMU node's RawIMU clock need not share), and its first position the WMM declination (``vehicle``).
 
-DroneCAN frames are reassembled and decoded with the ``dronecan`` package's own transport and DSDL (multi-frame
-transfers, transfer CRC seeded by the data type signature, toggle bit, transfer id, float16); python-can does the
-I/O.  Everything that cannot be trusted is dropped and counted by reason (``CanStats``), never passed on.
+DroneCAN frames are reassembled as the ``dronecan`` package's TransferManager does; RawIMU and the magnetometer,
+which come at the sensor's rate, are checked (tail flags, toggle bit, transfer id, the transfer CRC seeded by the
+data type signature) and decoded with ``struct`` (``_fast_payload``: 619 → 128 µs of CPU per 1 kHz IMU sample on
+python-can's virtual bus, the same values and drops as dronecan's DSDL, which stays the reference and decodes Fix2);
+python-can does the I/O.  Everything that cannot be trusted is dropped and counted by reason (``CanStats``), never
+passed on.
 """
 from __future__ import annotations
 
@@ -94,6 +97,62 @@ class _Decoder:
         return [] if s is None else s if isinstance(s, list) else [s]
 
 
+class _BadTransfer(Exception):
+    def __init__(self, reason: str):
+        self.reason = reason
+
+
+_RAW_IMU = struct.Struct("<f3e3f3e3f")  # after the 7-byte timestamp: 47 bytes, the covariance (tail) not read
+_MAG2 = struct.Struct("<x3e")  # sensor_id, then the field; the covariance not read
+_MAG = struct.Struct("<3e")
+
+
+def _fast_payload(dtid: int, frames, base_crc: int):
+    """(transfer id, values) of a complete RawIMU / MagneticFieldStrength(2) transfer (``frames``: each frame's
+    bytes), checked as dronecan's
+    ``Transfer.from_frames`` checks it (the tail bytes' transfer id, start/end and toggle bits; a multi-frame
+    transfer's CRC-16-CCITT seeded by the data type's signature: ``binascii.crc_hqx`` is that CRC) and decoded with
+    ``struct``: every field these messages carry is byte-aligned, so DSDL's bit packing is plain little-endian here
+    (float16 as IEEE half).  25× faster than dronecan's bit-string DSDL, the same values to the last bit and the
+    same drop reasons (``tests/test_can.py::test_fast_decoder_equals_dronecans``).  Raises _BadTransfer."""
+    import binascii
+
+    last = len(frames) - 1
+    tid = frames[0][-1] & 0x1F
+    toggle = 0
+    for i, f in enumerate(frames):
+        tail = f[-1]
+        if tail & 0x1F != tid:
+            raise _BadTransfer("bad transfer id")
+        if bool(tail & 0x80) != (i == 0) or bool(tail & 0x40) != (i == last):
+            raise _BadTransfer("malformed transfer")
+        if tail & 0x20 != toggle:
+            raise _BadTransfer("toggle error")
+        toggle ^= 0x20
+    payload = b"".join([f[:-1] for f in frames])
+    if last:
+        if len(payload) < 2:
+            raise _BadTransfer("malformed transfer")
+        if binascii.crc_hqx(payload[2:], base_crc) != payload[0] | payload[1] << 8:
+            raise _BadTransfer("bad CRC")
+        payload = payload[2:]
+    try:
+        if dtid == RAW_IMU_DTID:
+            return tid, (int.from_bytes(payload[:7], "little"), *_RAW_IMU.unpack_from(payload, 7))
+        return tid, (_MAG2 if dtid == MAG2_DTID else _MAG).unpack_from(payload)
+    except struct.error:
+        raise _BadTransfer("malformed transfer") from None
+
+
+def _dsdl_values(dtid: int, p) -> tuple:
+    """``_fast_payload``'s values from dronecan's decoded RawIMU / MagneticFieldStrength(2)."""
+    if dtid == RAW_IMU_DTID:
+        return (int(p.timestamp.usec), float(p.integration_interval), *(float(v) for v in p.rate_gyro_latest),
+                *(float(v) for v in p.rate_gyro_integral), *(float(v) for v in p.accelerometer_latest),
+                *(float(v) for v in p.accelerometer_integral))
+    return tuple(float(v) for v in p.magnetic_field_ga)
+
+
 class DroneCanDecoder(_Decoder):
     """Feed python-can messages, get ``ImuSample``s (magnetometer samples attached to the next IMU sample).
 
@@ -101,25 +160,26 @@ class DroneCanDecoder(_Decoder):
     dropped as ``other node``.
     """
 
-    def __init__(self, node_id: int = 0):
+    def __init__(self, node_id: int = 0, fast: bool = True):
         import dronecan
 
         self.dronecan = dronecan
-        self.tm = dronecan.transport.TransferManager()
+        self.fast = fast  # RawIMU and the magnetometer through ``_fast_payload`` (False: dronecan's DSDL, the reference)
+        self.active: dict = {}  # transfer key -> the frames' bytes so far (dronecan's TransferManager, on bytes)
         self.node_id = node_id
         self.stats = CanStats()
         self.pending_mag: dict = {}  # node -> the latest magnetometer sample not yet attached to an IMU sample
         self.last_tid: dict = {}  # (node, dtid) -> (tid, time)
         self.partial_started: dict = {}  # transfer key -> first frame time
         self.fix_sent = False  # the first 3-D fix's position was passed on (for the WMM declination)
+        kind = dronecan.dsdl.CompoundType.KIND_MESSAGE
+        self.base_crc = {d: dronecan.DATATYPES[(d, kind)].base_crc for d in (RAW_IMU_DTID, MAG2_DTID, MAG_DTID)}
 
     def _cleanup(self, now: float) -> None:
         old = [k for k, t in self.partial_started.items() if now - t > TRANSFER_TIMEOUT_S]
         for k in old:
             self.partial_started.pop(k, None)
-            if k in self.tm.active_transfers:
-                del self.tm.active_transfers[k]
-                self.tm.active_transfer_timestamps.pop(k, None)
+            if self.active.pop(k, None) is not None:
                 self.stats.drop("incomplete transfer")
 
     def _transfer(self, msg):
@@ -140,59 +200,73 @@ class DroneCanDecoder(_Decoder):
         if self.node_id and src != self.node_id and dtid != FIX2_DTID:
             st.drop("other node")
             return None
-        frame = self.dronecan.transport.Frame(can_id, bytes(msg.data), ts_monotonic=ts, ts_real=ts)
-        key = frame.transfer_key
-        if frame.start_of_transfer and key in self.tm.active_transfers:
-            st.drop("incomplete transfer")  # restarted before its end: the earlier frames are lost
-        if frame.start_of_transfer and not frame.end_of_transfer:
-            self.partial_started[key] = ts
-        elif not frame.start_of_transfer and key not in self.tm.active_transfers:
+        data = bytes(msg.data)
+        tail = data[-1]
+        key = (can_id, tail & 0x1F)  # dronecan's transfer key: the CAN id and the transfer id
+        active = self.active
+        if tail & 0x80:  # start of transfer
+            if key in active:
+                st.drop("incomplete transfer")  # restarted before its end: the earlier frames are lost
+            if not tail & 0x40:
+                self.partial_started[key] = ts
+            active[key] = [data]
+        elif key not in active:
             st.drop("orphan frame")  # a frame whose start we never saw (missing first frame, stale)
             return None
-        frames = self.tm.receive_frame(frame)
-        self._cleanup(ts)
+        else:
+            active[key].append(data)
+        frames = active.pop(key) if tail & 0x40 else None  # end of transfer: complete
+        if self.partial_started:
+            self._cleanup(ts)
         if frames is None:
             return None
         self.partial_started.pop(key, None)
-        tr = self.dronecan.transport.Transfer()
-        try:
-            tr.from_frames(frames)
-        except Exception as e:  # TransferError (toggle, CRC, tail flags), DSDL unpack errors
-            text = str(e).lower()
-            reason = ("bad CRC" if "crc" in text else "toggle error" if "toggle" in text
-                      else "bad transfer id" if "transfer id" in text else "malformed transfer")
-            st.drop(reason)
-            return None
+        if dtid == FIX2_DTID or not self.fast:  # a GNSS fix (a few per second): dronecan's own DSDL
+            tr = self.dronecan.transport.Transfer()
+            try:
+                tr.from_frames([self.dronecan.transport.Frame(can_id, d, ts_monotonic=ts, ts_real=ts) for d in frames])
+            except Exception as e:  # TransferError (toggle, CRC, tail flags), DSDL unpack errors
+                text = str(e).lower()
+                st.drop("bad CRC" if "crc" in text else "toggle error" if "toggle" in text
+                        else "bad transfer id" if "transfer id" in text else "malformed transfer")
+                return None
+            tid, p = tr.transfer_id, (tr.payload if dtid == FIX2_DTID else _dsdl_values(dtid, tr.payload))
+        else:  # the IMU's and the compass's, at the sensor's rate: ``_fast_payload``
+            try:
+                tid, p = _fast_payload(dtid, frames, self.base_crc[dtid])
+            except _BadTransfer as e:
+                st.drop(e.reason)
+                return None
         # transfer id must advance (duplicates / stale retransmissions dropped)
         k = (src, dtid)
         last = self.last_tid.get(k)
         if last is not None and ts - last[1] < TRANSFER_TIMEOUT_S:
-            d = (tr.transfer_id - last[0]) % 32
+            d = (tid - last[0]) % 32
             if d == 0 or d > 16:
                 st.drop("stale transfer id")
                 return None
-        self.last_tid[k] = (tr.transfer_id, ts)
+        self.last_tid[k] = (tid, ts)
         st.transfers += 1
-        p = tr.payload
         if dtid == FIX2_DTID:
             return self._fix2(p)
         if dtid in (MAG2_DTID, MAG_DTID):
-            self.pending_mag[src] = tuple(float(v) for v in p.magnetic_field_ga)
+            self.pending_mag[src] = p
             st.mag += 1
             return None
-        # RawIMU
+        # RawIMU: (timestamp µs, integration_interval, rate_gyro_latest ×3, rate_gyro_integral ×3,
+        # accelerometer_latest ×3, accelerometer_integral ×3)
         if not self.node_id:
             self.node_id = src  # the first IMU node seen
-        dt = float(p.integration_interval)
+        dt = p[1]
         if dt > 0 and math.isfinite(dt):
-            gyr = tuple(float(v) / dt for v in p.rate_gyro_integral)
-            acc = tuple(float(v) / dt for v in p.accelerometer_integral)
+            gyr = (p[5] / dt, p[6] / dt, p[7] / dt)
+            acc = (p[11] / dt, p[12] / dt, p[13] / dt)
         else:
-            gyr = tuple(float(v) for v in p.rate_gyro_latest)
-            acc = tuple(float(v) for v in p.accelerometer_latest)
+            gyr = p[2:5]
+            acc = p[8:11]
         st.imu += 1
         mag = self.pending_mag.pop(src, None)
-        return ImuSample(int(p.timestamp.usec) * 1e-6, gyr, acc, mag)
+        return ImuSample(p[0] * 1e-6, gyr, acc, mag)
 
 
     def _fix2(self, p):
