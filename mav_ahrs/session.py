@@ -427,6 +427,46 @@ def _sample(t, gyr, acc, mag, has_mag, k: int) -> ImuSample:
                      (float(mag[k, 0]), float(mag[k, 1]), float(mag[k, 2])) if has_mag[k] else None)
 
 
+class ImuRun:
+    """A source's consecutive IMU samples of one wake-up (``add``), handed to the session as one block
+    (``push_imu_block``, the estimator's compiled loop) by ``flush`` — which the source calls before any other event,
+    so the order is kept, and at the end of its wake-up.  Where blocks may not be taken now (``blocks_ok``: the
+    gate closed, a run held by the clock rule), each sample goes through ``push`` as it would have one by one.  The
+    CAN source's path (``live/sources.py``); the same estimates and counters as per-sample pushes
+    (``tests/test_can.py::test_can_blocks_give_what_samples_give``)."""
+
+    def __init__(self, n: int = 256):
+        self.t = np.zeros(n)
+        self.gyr = np.zeros((n, 3))
+        self.acc = np.zeros((n, 3))
+        self.mag = np.zeros((n, 3))
+        self.has_mag = np.zeros(n, dtype=bool)
+        self.k = 0
+
+    def add(self, session: "Session", ev: ImuSample) -> None:
+        k = self.k
+        self.t[k] = ev.t_s
+        self.gyr[k] = ev.gyr_rad_s
+        self.acc[k] = ev.acc_m_s2
+        if ev.mag_gauss is not None:
+            self.mag[k] = ev.mag_gauss
+        self.has_mag[k] = ev.mag_gauss is not None
+        self.k = k + 1
+        if self.k == self.t.size:
+            self.flush(session)
+
+    def flush(self, session: "Session") -> None:
+        n, self.k = self.k, 0
+        if not n:
+            return
+        if session.blocks_ok():
+            session.push_imu_block(self.t, self.gyr, self.acc, self.mag, self.has_mag, n)
+            return
+        for k in range(n):
+            ev = _sample(self.t, self.gyr, self.acc, self.mag, self.has_mag, k)
+            session.push(ev, ev.t_s)
+
+
 class _Block:
     """``push_imu_block``'s arrays: the compiled loop's outputs, and no GNSS rows (a GNSS velocity is no plain IMU
     datagram: it ends the lane's run and goes in on its own)."""

@@ -82,6 +82,57 @@ def test_fast_decoder_equals_dronecans():
     assert fast.stats.dropped_total > ref.stats.imu // 20  # the damage was seen
 
 
+@pytest.mark.parametrize("wake", [7, 61, 500])
+def test_can_blocks_give_what_samples_give(tmp_path, wake, monkeypatch):
+    """The CAN source's path (``session.ImuRun``: a wake-up's IMU samples as one block through the compiled loop, any
+    other event flushing the run before it) against ``push`` of each event: the seeded faulty DroneCAN stream with
+    GNSS fixes, the wake-ups every ``wake`` frames — the estimates a telemetry-like sink gets, the CSV's bytes, the
+    counters and the estimator's statistics are the same."""
+    from mav_ahrs.io.can import DroneCanDecoder
+    from mav_ahrs.io.sinks import CsvSink
+    from mav_ahrs.params import load_params
+    from mav_ahrs.samples import ImuSample
+    from mav_ahrs.session import ImuRun, Session
+    from mav_ahrs.sim.canlog import CanFaults, dronecan_messages
+    from test_fastlane import Every
+
+    frames = list(dronecan_messages(sim(duration=20), faults=CanFaults(**FAULTS)))
+    p = load_params("default")
+    out = {}
+    in_blocks = [0]
+    push_block = Session.push_imu_block
+
+    def counted(self, t, gyr, acc, mag, has_mag, n):
+        in_blocks[0] += n
+        return push_block(self, t, gyr, acc, mag, has_mag, n)
+
+    monkeypatch.setattr(Session, "push_imu_block", counted)
+    for mode in ("sample", "block"):
+        dec, run = DroneCanDecoder(), ImuRun(64)
+        tel, csv = Every(), CsvSink(tmp_path / f"{mode}.csv")
+        ses = Session(p, sinks=[tel, csv])
+        for k, m in enumerate(frames):
+            for ev in dec.events(m):
+                if mode == "sample":
+                    ses.push(ev, ev.t_s if isinstance(ev, ImuSample) else None)
+                elif isinstance(ev, ImuSample):
+                    run.add(ses, ev)
+                else:
+                    run.flush(ses)
+                    ses.push(ev)
+            if mode == "block" and k % wake == wake - 1:
+                run.flush(ses)
+        run.flush(ses)
+        ses.finish()
+        csv.close()
+        out[mode] = (tel.rows, vars(ses.n), ses.est.stats)
+    assert len(out["sample"][0]) > 300 and out["sample"][1]["imu"] > 1900
+    assert in_blocks[0] > 1500  # the block path was taken (no sample went through it in the per-sample run)
+    assert repr(out["block"]) == repr(out["sample"])
+    a, b = (tmp_path / "sample.csv").read_bytes(), (tmp_path / "block.csv").read_bytes()
+    assert a == b and a.count(b"\n") > 1900
+
+
 def test_decoder_drops_and_counts_every_broken_transfer():
     from mav_ahrs.io.can import DroneCanDecoder
     from mav_ahrs.sim.canlog import CanFaults, dronecan_messages

@@ -13,6 +13,7 @@ from ..core._jit import JIT_ENABLED
 from ..errors import MavAhrsError
 from ..io.mavmsg import IMU_MESSAGES, field_problem
 from ..samples import ImuSample
+from ..session import ImuRun
 from .links import open_link
 from .protocol import is_autopilot_heartbeat
 
@@ -385,6 +386,7 @@ class CanSource:
         c = svc.cfg
         self.decoder = make_decoder(c.can_profile, c.can_node)
         self.bus = open_bus(c.can)
+        self.run = ImuRun()  # the IMU samples of one wake-up, into the estimator as one block
 
     def describe(self) -> str:
         return f"reading {self.svc.cfg.can_profile} IMU frames on CAN bus {self.svc.cfg.can}"
@@ -402,13 +404,15 @@ class CanSource:
                 if k == 0 and msg is not None:
                     batch_wait(svc, time.monotonic())  # then take what arrived meanwhile without waiting
             except (can.CanError, OSError) as e:
+                self.run.flush(svc.session)  # what was read before the error
                 st.bus_errors += 1
                 svc.log(f"CAN bus error on {svc.cfg.can}: {e}; reopening")
                 self.reopen()
                 return
             if msg is None:
-                return
+                break
             self._frame(msg)
+        self.run.flush(svc.session)
 
     def _frame(self, msg) -> None:
         """One frame off the bus: an error frame is counted, the rest decoded into the session's events."""
@@ -419,24 +423,31 @@ class CanSource:
                 svc.log(f"CAN error frame on {svc.cfg.can} ({st.error_frames} so far)")
             return
         for ev in self.decoder.events(msg):
-            if svc.proto.imu_type is None and isinstance(ev, ImuSample):
-                svc.proto.imu_type = f"CAN {svc.cfg.can_profile}"
-                svc.log(f"using {svc.proto.imu_type} IMU frames")
-            svc.session.push(ev, ev.t_s if isinstance(ev, ImuSample) else None)  # the sample clock
+            if isinstance(ev, ImuSample):
+                if svc.proto.imu_type is None:
+                    svc.proto.imu_type = f"CAN {svc.cfg.can_profile}"
+                    svc.log(f"using {svc.proto.imu_type} IMU frames")
+                self.run.add(svc.session, ev)  # on the sample clock, as ``push(ev, ev.t_s)``
+            else:
+                self.run.flush(svc.session)  # the samples before it first: arrival order
+                svc.session.push(ev)
 
     def drain(self, budget_s: float = DRAIN_S) -> None:
         """On a stop signal: the frames the bus already holds (``MavlinkSource.drain``)."""
         import can
 
         end = time.monotonic() + budget_s
-        while time.monotonic() < end:
-            try:
-                msg = self.bus.recv(timeout=0.0)
-            except (can.CanError, OSError):
-                return
-            if msg is None:
-                return
-            self._frame(msg)
+        try:
+            while time.monotonic() < end:
+                try:
+                    msg = self.bus.recv(timeout=0.0)
+                except (can.CanError, OSError):
+                    return
+                if msg is None:
+                    return
+                self._frame(msg)
+        finally:
+            self.run.flush(self.svc.session)
         end = time.monotonic() + LEFT_COUNT_S  # the budget ran out: count what was left
         while time.monotonic() < end:
             try:
