@@ -41,6 +41,40 @@ def close_to(rms, ref):
     return (rms <= np.maximum(ref * 1.15, ref + 0.05)).all()
 
 
+def test_fast_encoder_equals_dronecans():
+    """The simulator's RawIMU and MagneticFieldStrength2 frames (``sim/canlog.py``: numpy and ``struct``) are
+    dronecan's own encoder's, byte for byte, with every fault of the stream, integrated or not; and its float16
+    recipe (saturated, libuavcan's rounding) gives dronecan's bits on values it meets at the edges."""
+    import dronecan
+
+    from mav_ahrs.sim.canlog import CanFaults, dronecan_messages, f16_bits
+
+    s = sim(duration=4)
+    for integrate in (True, False):
+        a = [(m.arbitration_id, bytes(m.data), m.timestamp)
+             for m in dronecan_messages(s, faults=CanFaults(**FAULTS), integrate=integrate)]
+        b = [(m.arbitration_id, bytes(m.data), m.timestamp)
+             for m in dronecan_messages(s, faults=CanFaults(**FAULTS), integrate=integrate, dsdl=True)]
+        assert len(a) > 2000 and a == b
+    rng = np.random.default_rng(3)
+    edge = np.concatenate([[0.0, -0.0, 1e-8, -1e-8, 6e-5, 6.1e-5, 65504.0, 65519.0, 65520.0, 1e6, -1e6, np.inf,
+                            -np.inf, np.nan, 2049.0, 2051.0, 0.1, 1 / 3], rng.normal(0, 30, 2000),
+                           10.0 ** rng.uniform(-9, 6, 2000) * rng.choice([-1, 1], 2000)])
+    ref = [dronecan.transport.f16_from_f32(dronecan.transport.cast(float(v), _F16_TYPE)) for v in edge]
+    assert f16_bits(edge).tolist() == ref
+
+
+class _F16Type:  # what dronecan's ``cast`` reads of a saturated float16 field
+    from dronecan.dsdl import PrimitiveType as _P
+
+    cast_mode = _P.CAST_MODE_SATURATED
+    kind = _P.KIND_FLOAT
+    value_range = (-65504.0, 65504.0)
+
+
+_F16_TYPE = _F16Type()
+
+
 def test_fast_decoder_equals_dronecans():
     """RawIMU and the magnetometer decoded with ``struct`` and ``binascii.crc_hqx`` (``io/can.py::_fast_payload``)
     against dronecan's own transport and DSDL, frame for frame: the seeded faulty stream, then the same frames

@@ -1,5 +1,6 @@
 """The simulator on a CAN bus: DroneCAN RawIMU / MagneticFieldStrength2 frames from the IMU node and, with GNSS
-in the simulation, Fix2 frames from a GNSS node (built with the ``dronecan`` package's own encoder) or
+in the simulation, Fix2 frames from a GNSS node (RawIMU and the magnetometer encoded here, byte for byte as the
+``dronecan`` package's own encoder does; Fix2 with it) or
 plain-profile frames, as python-can messages, optionally with broken transfers mixed in;
 written as candump/ASC/BLF logs with the truth beside them (``<stem>.truth.csv``)."""
 from __future__ import annotations
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.can import MAG2_DTID, RAW_IMU_DTID
 from .logs import BOOT_OFFSET_S, gnss_rows
 from .sensors import SimData
 
@@ -36,8 +38,79 @@ def _message(can, arb_id, data, ts):
     return can.Message(arbitration_id=arb_id, data=bytes(data), is_extended_id=True, timestamp=ts)
 
 
+# ------------------------------------------------------------------ RawIMU and MagneticFieldStrength2, encoded here
+# dronecan's encoder builds a DSDL object and a bit string per transfer (≈ 80 µs per IMU sample); these give its
+# bytes, frame for frame (``tests/test_can.py::test_fast_encoder_equals_dronecans``), in a few µs.
+_F32_MAX = 3.4028234663852886e38
+_F16_MAX = 65504.0
+
+
+def f16_bits(x) -> np.ndarray:
+    """float16 bit patterns of ``x`` as dronecan encodes a saturated float16 (libuavcan's conversion: saturate to
+    ±65504, round to float32, then its truncate-and-round-up bit recipe, not IEEE round-to-even), vectorised."""
+    v = np.asarray(x, dtype=np.float64)
+    v = np.where(v > _F16_MAX, _F16_MAX, np.where(v < -_F16_MAX, -_F16_MAX, v))  # NaN stays NaN
+    u = v.astype(np.float32).view(np.uint32).astype(np.uint64)
+    sign = u & 0x80000000
+    u ^= sign
+    special = np.where(u > 0x7F800000, np.uint64(0x7FFF), np.uint64(0x7C00))
+    m = (u & np.uint64(0xFFFFF000)).astype(np.uint32).view(np.float32) * np.float32(2.0 ** -112)  # magic 15 << 23
+    r = np.minimum(m.view(np.uint32).astype(np.uint64) + np.uint64(0x1000), np.uint64(31 << 23))
+    out = np.where(u >= 0x7F800000, special, (r >> np.uint64(13)) & np.uint64(0xFFFF))
+    return (out | (sign >> np.uint64(16))).astype(np.uint16)
+
+
+def _f32(x) -> np.ndarray:
+    v = np.asarray(x, dtype=np.float64)
+    return np.where(v > _F32_MAX, _F32_MAX, np.where(v < -_F32_MAX, -_F32_MAX, v)).astype("<f4")
+
+
+_RAW_IMU_ROW = np.dtype([("usec", "<u8"), ("dt", "<f4"), ("gl", "<u2", 3), ("gi", "<f4", 3), ("al", "<u2", 3),
+                         ("ai", "<f4", 3)])
+
+
+def raw_imu_payloads(usec, dt, gyr_latest, gyr_integral, acc_latest, acc_integral) -> list:
+    """RawIMU payloads (no covariance: the tail array is empty), one per row of the arrays: the 56-bit timestamp in
+    µs, the integration interval (s) and the integrals as float32, the latest values as float16."""
+    n = len(usec)
+    a = np.zeros(n, _RAW_IMU_ROW)
+    a["usec"] = np.clip(np.asarray(usec, dtype=np.int64), 0, (1 << 56) - 1)
+    a["dt"] = _f32(dt)
+    a["gl"] = f16_bits(gyr_latest)
+    a["gi"] = _f32(gyr_integral)
+    a["al"] = f16_bits(acc_latest)
+    a["ai"] = _f32(acc_integral)
+    raw = a.view(np.uint8).reshape(n, _RAW_IMU_ROW.itemsize)
+    return [bytes(raw[i, :7]) + bytes(raw[i, 8:]) for i in range(n)]  # the timestamp's 7 bytes, then the rest
+
+
+def mag2_payloads(mag_gauss, sensor_id: int = 0) -> list:
+    """MagneticFieldStrength2 payloads (no covariance): sensor_id, the field as float16 (gauss)."""
+    bits = f16_bits(mag_gauss).astype("<u2")
+    return [bytes((sensor_id,)) + bits[i].tobytes() for i in range(bits.shape[0])]
+
+
+def transfer_frames(dtid: int, node_id: int, priority: int, tid: int, payload: bytes, base_crc: int) -> tuple:
+    """(CAN id, [frame data]) of one DroneCAN message transfer on classic CAN, as dronecan's ``to_frames``: over 7
+    bytes, the transfer CRC (CRC-16-CCITT seeded by the data type's ``base_crc``) first, 7 bytes a frame, each with
+    its tail byte (start, end, toggle from 0, transfer id)."""
+    import binascii
+
+    mid = (priority << 24) | (dtid << 8) | node_id
+    if len(payload) > 7:
+        crc = binascii.crc_hqx(payload, base_crc)
+        payload = bytes((crc & 0xFF, crc >> 8)) + payload
+    out = []
+    toggle = 0
+    for k in range(0, len(payload), 7):
+        tail = (0x80 if k == 0 else 0) | (0x40 if k + 7 >= len(payload) else 0) | toggle | (tid & 0x1F)
+        out.append(payload[k:k + 7] + bytes((tail,)))
+        toggle ^= 0x20
+    return mid, out
+
+
 def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults | None = None, seed: int = 0,
-                      integrate: bool = True):
+                      integrate: bool = True, dsdl: bool = False):
     """Yield python-can messages in time order: one RawIMU per IMU sample (timestamp = the sample time on the
     sensor's clock, integrals over the sample interval when ``integrate``), one MagneticFieldStrength2 per
     magnetometer sample before the IMU sample it belongs to; one Fix2 (3-D fix, NED velocity, position) from
@@ -48,43 +121,70 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
     f = faults or CanFaults()
     rng = random.Random(seed)
     ahrs = dronecan.uavcan.equipment.ahrs
+    kind = dronecan.dsdl.CompoundType.KIND_MESSAGE
+    crc_imu, crc_mag = (dronecan.DATATYPES[(d, kind)].base_crc for d in (RAW_IMU_DTID, MAG2_DTID))
     mag_idx = dict(zip(np.searchsorted(sim.t_imu_s, sim.t_mag_s).tolist(), range(sim.t_mag_s.size)))
     tid_imu = tid_mag = tid_other = tid_gnss = 0
     gnss = gnss_rows(sim)
     t0 = sim.t_imu_s[0]
+    n = sim.t_imu_s.size
+    dts = np.diff(sim.t_imu_s, prepend=np.nan)
+    dts[0] = sim.t_imu_s[1] - sim.t_imu_s[0]
+    usec = [int(round((float(t) - t0 + BOOT_OFFSET_S) * 1e6)) for t in sim.t_imu_s]
+    g_all, a_all = sim.gyr_rad_s, sim.acc_m_s2
+    if integrate:
+        imu_payloads = raw_imu_payloads(usec, dts, g_all, g_all * dts[:, None], a_all, a_all * dts[:, None])
+    else:
+        imu_payloads = raw_imu_payloads(usec, np.zeros(n), g_all, np.zeros((n, 3)), a_all, np.zeros((n, 3)))
+    mag_payloads = mag2_payloads(sim.mag_gauss)
+
+    def transfer(payload_obj, payload_bytes, dtid, crc, tid, node=node_id):
+        if dsdl:  # dronecan's own encoder: the reference the bytes are checked against
+            fr = dronecan.transport.Transfer(transfer_id=tid, source_node_id=node, payload=payload_obj(),
+                                             transfer_priority=IMU_PRIORITY).to_frames()
+            return fr[0].message_id, [bytes(x.bytes) for x in fr]
+        return transfer_frames(dtid, node, IMU_PRIORITY, tid, payload_bytes, crc)
+
     prev_frames = None
-    for i in range(sim.t_imu_s.size):
+    for i in range(n):
         t = sim.t_imu_s[i]
         ts = 1_700_000_000.0 + (t - t0)  # the bus's wall clock
-        dt = float(sim.t_imu_s[i] - sim.t_imu_s[i - 1]) if i else float(sim.t_imu_s[1] - sim.t_imu_s[0])
+        dt = float(dts[i])
         if i in gnss:
             for fr in _fix2_frames(dronecan, gnss[i], tid_gnss):
                 yield _message(can, fr.message_id, fr.bytes, ts)
             tid_gnss = (tid_gnss + 1) % 32
         if i in mag_idx:
-            m = ahrs.MagneticFieldStrength2()
-            m.sensor_id = 0
-            m.magnetic_field_ga = [float(v) for v in sim.mag_gauss[mag_idx[i]]]
-            for fr in dronecan.transport.Transfer(transfer_id=tid_mag, source_node_id=node_id, payload=m,
-                                                  transfer_priority=IMU_PRIORITY).to_frames():
-                yield _message(can, fr.message_id, fr.bytes, ts)
+            j = mag_idx[i]
+
+            def mag_obj(j=j):
+                m = ahrs.MagneticFieldStrength2()
+                m.sensor_id = 0
+                m.magnetic_field_ga = [float(v) for v in sim.mag_gauss[j]]
+                return m
+
+            mid_m, frs = transfer(mag_obj, mag_payloads[j], MAG2_DTID, crc_mag, tid_mag)
+            for b in frs:
+                yield _message(can, mid_m, b, ts)
             tid_mag = (tid_mag + 1) % 32
-        r = ahrs.RawIMU()
-        r.timestamp.usec = int(round((t - t0 + BOOT_OFFSET_S) * 1e6))
-        g, a = sim.gyr_rad_s[i], sim.acc_m_s2[i]
-        r.rate_gyro_latest = [float(v) for v in g]
-        r.accelerometer_latest = [float(v) for v in a]
-        if integrate:
-            r.integration_interval = dt
-            r.rate_gyro_integral = [float(v) * dt for v in g]
-            r.accelerometer_integral = [float(v) * dt for v in a]
-        else:
-            r.integration_interval = 0.0
-        frames = dronecan.transport.Transfer(transfer_id=tid_imu, source_node_id=node_id, payload=r,
-                                             transfer_priority=IMU_PRIORITY).to_frames()
+
+        def imu_obj(i=i, t=t, dt=dt):
+            r = ahrs.RawIMU()
+            r.timestamp.usec = usec[i]
+            g, a = g_all[i], a_all[i]
+            r.rate_gyro_latest = [float(v) for v in g]
+            r.accelerometer_latest = [float(v) for v in a]
+            if integrate:
+                r.integration_interval = dt
+                r.rate_gyro_integral = [float(v) * dt for v in g]
+                r.accelerometer_integral = [float(v) * dt for v in a]
+            else:
+                r.integration_interval = 0.0
+            return r
+
+        mid, frs = transfer(imu_obj, imu_payloads[i], RAW_IMU_DTID, crc_imu, tid_imu)
         tid_imu = (tid_imu + 1) % 32
-        out = [bytearray(fr.bytes) for fr in frames]
-        mid = frames[0].message_id
+        out = [bytearray(b) for b in frs]
         broken = None
         if f.bad_crc_every and i % f.bad_crc_every == 3:
             broken = [bytearray(b) for b in out]
@@ -103,16 +203,19 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
                 yield _message(can, mid, b, ts)
         interleave = None
         if f.interleave_every and i % f.interleave_every == 9:
-            mm = ahrs.MagneticFieldStrength2()
-            mm.magnetic_field_ga = [9.0, 9.0, 9.0]
-            interleave = dronecan.transport.Transfer(transfer_id=tid_other, source_node_id=42, payload=mm,
-                                                     transfer_priority=IMU_PRIORITY).to_frames()
+            def other_mag():
+                mm = ahrs.MagneticFieldStrength2()
+                mm.magnetic_field_ga = [9.0, 9.0, 9.0]
+                return mm
+
+            interleave = transfer(other_mag, mag2_payloads([[9.0, 9.0, 9.0]])[0], MAG2_DTID, crc_mag, tid_other,
+                                  node=42)
             tid_other = (tid_other + 1) % 32
         for k, b in enumerate(out):
             yield _message(can, mid, b, ts)
             if interleave is not None and k == 1:
-                for fr in interleave:
-                    yield _message(can, fr.message_id, fr.bytes, ts)
+                for b2 in interleave[1]:
+                    yield _message(can, interleave[0], b2, ts)
         if f.stale_every and prev_frames is not None and i % f.stale_every == 11:
             for b in prev_frames[1]:
                 yield _message(can, prev_frames[0], b, ts)  # the previous transfer again: a stale transfer id
@@ -121,13 +224,17 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
             yield _message(can, (IMU_PRIORITY << 24) | (1030 << 8) | node_id, bytes(rng.getrandbits(8)
                                                                                for _ in range(8)), ts)
         if f.other_node_every and i % f.other_node_every == 17:
-            o = ahrs.RawIMU()
-            o.timestamp.usec = 1
-            o.rate_gyro_latest = [5.0, 5.0, 5.0]
-            o.accelerometer_latest = [30.0, 30.0, 30.0]
-            for fr in dronecan.transport.Transfer(transfer_id=tid_other, source_node_id=42, payload=o,
-                                                  transfer_priority=IMU_PRIORITY).to_frames():
-                yield _message(can, fr.message_id, fr.bytes, ts)
+            def other_imu():
+                o = ahrs.RawIMU()
+                o.timestamp.usec = 1
+                o.rate_gyro_latest = [5.0, 5.0, 5.0]
+                o.accelerometer_latest = [30.0, 30.0, 30.0]
+                return o
+
+            pl = raw_imu_payloads([1], [0.0], [[5.0] * 3], [[0.0] * 3], [[30.0] * 3], [[0.0] * 3])[0]
+            mid_o, frs = transfer(other_imu, pl, RAW_IMU_DTID, crc_imu, tid_other, node=42)
+            for b in frs:
+                yield _message(can, mid_o, b, ts)
             tid_other = (tid_other + 1) % 32
 
 
