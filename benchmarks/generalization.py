@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 from mav_ahrs.broad import (broad_rmse, find_trials, load_trial, ned_to_enu, run_mav_ahrs, vqf_quat,  # noqa: E402
                             vqf_quat_held)
 from mav_ahrs.params import load_params  # noqa: E402
+from mav_ahrs.peers import peer_on_log  # noqa: E402
 from mav_ahrs.pipeline import replay_log  # noqa: E402
 
 STREAM_TRIAL = "07_undisturbed_fast_rotation_B"
@@ -186,31 +187,13 @@ def section_ardupilot(shared, params, name, holdout, jobs):
         print(f"   held out: ARW picked on {train} ({pick:g} rad/s/√Hz) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
     for label, lg, window, res in (("copter33 80-200 s vs ATT", L33, C33_WINDOW, replay_log(L33, params, C33_WINDOW)),
                                    ("copter47 vs SIM", L47, (None, None), replay_log(L47, params))):
-        r = vqf_on_log(lg, res.declination_rad, window)
+        r = peer_on_log("vqf", lg, res.declination_rad, window).rms_deg
         print(f"   VQF on the same samples (its defaults; the log's declination and trim applied): {label} "
               f"{r[2]:.2f} / {r[1]:.2f} / {r[0]:.2f}")
     given = params.sensor.gyro_arw_rad_s_sqrt_hz
     both = min(ARW_CHOICES, key=lambda v: cost[v]["copter33"][1] + cost[v]["copter47"][1])
     if given != both:
         print(f"   note: the set's ARW {given:g} is not the pick on both logs ({both:g})")
-
-
-def vqf_on_log(log, declination_rad, window):
-    """VQF (9D, its defaults) on a log's IMU and magnetometer samples, turned into what the log's reference is: true
-    north (the session's declination) and the vehicle frame (AHRS_TRIM_X/Y, as ATT and SIM are); RMS roll, pitch,
-    yaw against the truth where the log has it, else the autopilot's attitude, within ``window``."""
-    from mav_ahrs.broad import enu_to_ned
-    from mav_ahrs.core.quat import quat_conj, quat_from_euler, quat_mul
-    from mav_ahrs.evaluate import score
-    from mav_ahrs.samples import ParamValue
-
-    rate = 1.0 / float(np.median(np.diff(log.t_s)))
-    q = enu_to_ned(vqf_quat_held(log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag, rate))
-    q = quat_mul(quat_from_euler(0.0, 0.0, declination_rad), q)  # magnetic -> true north
-    trim = {ev.name: ev.value for _, ev in log.controls if isinstance(ev, ParamValue)}
-    q = quat_mul(q, quat_conj(quat_from_euler(trim.get("AHRS_TRIM_X", 0.0), trim.get("AHRS_TRIM_Y", 0.0), 0.0)))
-    ref = log.truth if log.truth is not None else log.autopilot
-    return score(log.t_s, q, np.ones(log.n_imu, bool), ref.name, ref.t_s, ref.euler_rad, window).rms_deg
 
 
 def _cost(rms_roll_pitch_yaw):
@@ -237,8 +220,6 @@ def section_can(params, name):
     node's Fix2 frames, without them, and VQF (no GNSS input) on the same samples, against the truth."""
     import dataclasses
 
-    from mav_ahrs.broad import enu_to_ned
-    from mav_ahrs.evaluate import score
     from mav_ahrs.io.can import read_can_log
 
     log = read_can_log(ROOT / "sitl_logs" / "high_dynamic_dronecan.log")
@@ -247,10 +228,8 @@ def section_can(params, name):
                       ("without GNSS", dataclasses.replace(log, gnss=None, has_gnss=None, controls=[]))):
         r = replay_log(lg, params).vs_truth.rms_deg
         print(f"   {name} {label:22s} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
-    q = enu_to_ned(vqf_quat_held(log.gyr_rad_s, log.acc_m_s2, log.mag_gauss, log.has_mag,
-                                 1.0 / float(np.median(np.diff(log.t_s)))))
-    rms = score(log.t_s, q, np.ones(log.n_imu, bool), log.truth.name, log.truth.t_s, log.truth.euler_rad).rms_deg
-    print(f"   VQF (no GNSS input; declination 0)   {rms[2]:.3f} / {rms[1]:.3f} / {rms[0]:.3f}")
+    rms = peer_on_log("vqf", log, replay_log(log, params).declination_rad).rms_deg
+    print(f"   VQF (no GNSS input; the session's declination) {rms[2]:.3f} / {rms[1]:.3f} / {rms[0]:.3f}")
 
 
 ABLATION = [  # (label, changes): each mechanism of the default switched off (or, last, an option switched on)

@@ -314,6 +314,11 @@ def cmd_compare(args) -> int:
     for s in strategies:
         if s not in L.STRATEGIES:
             raise MavAhrsError(f"--strategies: unknown strategy '{s}' (one of {', '.join(L.STRATEGIES)})")
+    peers = [p for p in (args.peers or "").split(",") if p]
+    if peers:
+        from .broad import check_peers
+
+        check_peers(peers)  # a missing extra: one line, before any work
     base = load_params(args.params, args.set or ())
     _check_window(args)
     _check_out_dir(args.json, "--json")
@@ -338,6 +343,11 @@ def cmd_compare(args) -> int:
             rows.append((STRATEGY_LABEL[s], sc))
         if res.vs_truth is not None and res.autopilot_vs_truth is not None:
             rows.append((f"autopilot ({log.autopilot.name})", res.autopilot_vs_truth))
+        if peers:
+            from .peers import PEER_LABELS, peer_on_log
+
+            for p in peers:
+                rows.append((PEER_LABELS[p], peer_on_log(p, log, res.declination_rad, window)))
         kind = "truth" if res.vs_truth is not None else "autopilot estimate"
         print(f"  RMS error (deg) against the {kind} ({ref_name}), {log.n_imu} IMU samples")
         if res.notes:
@@ -871,6 +881,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("logs", nargs="+", help="logs (.bin, .tlog, .ulg, CAN); a table per log")
     common_log(p)
     p.add_argument("--strategies", default=None, help="comma list (default all four)")
+    p.add_argument("--peers", default="", help="comma list of peer filters run on the log's same samples and scored "
+                                             "against the same reference: vqf, vqf-offline, madgwick, mahony, fusion "
+                                             "(their defaults; the bench extra)")
     p.add_argument("--json", default=None, help="write the table as JSON (a row per log and strategy)")
     p.add_argument("--csv", default=None, help="write the table as CSV")
     p.set_defaults(func=cmd_compare)

@@ -1,6 +1,7 @@
 """Bad input: one-line error naming what and where, exit code 2, no traceback; readable parts still replay."""
 import random
 
+import numpy as np
 import pytest
 
 from conftest import ROOT, run_cli
@@ -200,6 +201,39 @@ def test_benchmark_peers_limit_and_compare_tables(tmp_path):
     rows = json.loads((tmp_path / "c.json").read_text())
     assert len(rows) == 5 and rows[0]["reference"] == "SIM" and rows[0]["rms_yaw_deg"] < 0.1
     assert (tmp_path / "c.csv").read_text().splitlines()[0].startswith("log,row,reference")
+
+
+def test_compare_runs_the_peers_on_the_same_samples(tmp_path, monkeypatch, capsys):
+    """``compare --peers``: a row per peer filter, scored against the log's reference as our rows are; an unknown
+    peer or a missing package is one line before any work; the peers get the rows the estimator would use, from
+    the first magnetometer sample on (VQF's heading before it is its start, not an estimate)."""
+    import importlib.util
+    import json
+    from types import SimpleNamespace
+
+    from mav_ahrs import cli
+    from mav_ahrs.peers import peer_rows
+
+    cp = run_cli("compare", "sitl_logs/high_dynamic.bin", "--strategies", "liwang2013", "--peers", "vqf,ekf")
+    assert cp.returncode == 2 and "unknown peer 'ekf'" in cp.stderr and "Traceback" not in cp.stderr
+    cp = run_cli("compare", "sitl_logs/high_dynamic.bin", "--strategies", "liwang2013", "--peers", "vqf,madgwick",
+                 "--json", tmp_path / "c.json")
+    assert cp.returncode == 0, cp.stderr
+    rows = {r["row"]: r for r in json.loads((tmp_path / "c.json").read_text())}
+    vqf = rows["VQF (9D, defaults)"]
+    assert vqf["reference"] == "SIM" and vqf["n_reference"] > 1000 and "Madgwick (β 0.1)" in rows
+    assert all(0 < vqf[f"rms_{a}_deg"] < 20 for a in ("roll", "pitch", "yaw")), vqf
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "vqf" else real(name, *a))
+    assert cli.main(["compare", str(ROOT / "sitl_logs" / "stationary.bin"), "--peers", "vqf"]) == 2
+    err = capsys.readouterr()
+    assert "needs the 'vqf' package: pip install 'mav-ahrs[bench]'" in err.err and "RMS" not in err.out
+    nan = float("nan")
+    log = SimpleNamespace(t_s=np.array([0.0, 0.1, 0.2, 0.05, 0.3, 0.4, 0.5]),
+                          gyr_rad_s=np.array([[0, 0, 0], [0, 0, 0], [nan, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0],
+                                              [0, 0, 0]], float), acc_m_s2=np.zeros((7, 3)),
+                          mag_gauss=np.full((7, 3), 0.3), has_mag=np.array([0, 1, 0, 0, 0, 1, 0], bool))
+    assert peer_rows(log).tolist() == [False, True, False, False, True, True, True]
 
 
 def test_plot_path_is_checked_before_the_replay(tmp_path):
