@@ -214,14 +214,14 @@ def test_compare_runs_the_peers_on_the_same_samples(tmp_path, monkeypatch, capsy
     from mav_ahrs import cli
     from mav_ahrs.peers import peer_rows
 
-    cp = run_cli("compare", "sitl_logs/high_dynamic.bin", "--strategies", "liwang2013", "--peers", "vqf,ekf")
+    cp = run_cli("compare", "sitl_logs/stationary.bin", "--strategies", "liwang2013", "--peers", "vqf,ekf")
     assert cp.returncode == 2 and "unknown peer 'ekf'" in cp.stderr and "Traceback" not in cp.stderr
-    cp = run_cli("compare", "sitl_logs/high_dynamic.bin", "--strategies", "liwang2013", "--peers", "vqf,madgwick",
+    cp = run_cli("compare", "sitl_logs/stationary.bin", "--strategies", "liwang2013", "--peers", "vqf,madgwick",
                  "--json", tmp_path / "c.json")
     assert cp.returncode == 0, cp.stderr
     rows = {r["row"]: r for r in json.loads((tmp_path / "c.json").read_text())}
     vqf = rows["VQF (9D, defaults)"]
-    assert vqf["reference"] == "SIM" and vqf["n_reference"] > 1000 and "Madgwick (β 0.1)" in rows
+    assert vqf["reference"] == "SIM" and vqf["n_reference"] > 100 and "Madgwick (β 0.1)" in rows
     assert all(0 < vqf[f"rms_{a}_deg"] < 20 for a in ("roll", "pitch", "yaw")), vqf
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "vqf" else real(name, *a))

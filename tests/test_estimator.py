@@ -151,6 +151,70 @@ def test_initial_alignment_within_1deg_on_a_stationary_log(mti):
         assert np.abs(np.degrees(r.gyro_bias[i] - d.gyro_bias_rad_s[i])).max() < 0.25
 
 
+def _turning_start(rate_deg_s, bias_deg_s, seconds=3.0, hz=100.0, seed=4):
+    """A level IMU turning at a steady ``rate_deg_s`` (body axes) from t = 0, its gyro with ``bias_deg_s`` and
+    noise, the accelerometer and magnetometer the fixed gravity and field seen from the turning body, with noise."""
+    from mav_ahrs.core.quat import quat_from_rotvec, quat_to_dcm
+
+    rng = np.random.default_rng(seed)
+    n = int(seconds * hz)
+    t = np.arange(n) / hz
+    w = np.radians(np.asarray(rate_deg_s, float))
+    C = quat_to_dcm(quat_from_rotvec(np.outer(t, w)))  # body -> NED, turning at w from level and north
+    g_n = np.array([0.0, 0.0, -9.80665])  # specific force at rest, NED
+    m_n = np.array([0.22, 0.05, 0.45])  # gauss, a 62° dip (northern hemisphere: down)
+    acc = np.einsum("nji,j->ni", C, g_n) + rng.normal(0, 0.03, (n, 3))
+    mag = np.einsum("nji,j->ni", C, m_n) + rng.normal(0, 0.002, (n, 3))
+    gyr = w + np.radians(np.asarray(bias_deg_s, float)) + rng.normal(0, np.radians(0.3), (n, 3))
+    return t, gyr, acc, mag
+
+
+def test_a_slow_turn_in_the_alignment_window_is_not_taken_for_gyro_bias():
+    """A start that turns at 1 °/s passes the window's spread tests (its gyro is as steady as at rest); the gyro's
+    mean there is bias plus turn, and the accelerometer and magnetometer saw the turn.  The aligned bias is the
+    bias (the turn seen taken off, fused with the prior), not the mean (1 °/s off before); a still start still
+    takes the mean."""
+    p = load_params_default()
+    bias = (0.3, -0.2, 0.1)
+    for rate, tol in (((1.0, 0.0, 0.0), 0.3), ((0.0, 0.8, 0.0), 0.3), ((0.0, 0.0, 0.0), 0.1)):
+        t, gyr, acc, mag = _turning_start(rate, bias)
+        r = estimate_batch(t, gyr, acc, mag, np.ones(t.size, bool), p)
+        i = int(np.flatnonzero(r.status == L.ST_ALIGNED)[0])
+        err = np.degrees(r.gyro_bias[i]) - bias
+        assert np.abs(err).max() < tol, (rate, err)
+        sd = np.degrees(np.sqrt(r.info[i, L.I_PDIAG + 3:L.I_PDIAG + 6]))
+        assert (np.abs(err) < 3 * sd).all(), (rate, err, sd)  # and P says how well it knows it
+
+
+def test_the_low_passed_force_starts_as_the_mean_of_its_samples():
+    """The δf rows' low-pass (``core/lowpass.py``) is the running mean of its samples for its first time constant:
+    started from one sample it followed that sample's noise for a time constant (a parked PX4's pitch 0.3° off its
+    EKF2 for 3 s)."""
+    from mav_ahrs.core import lowpass
+
+    p = load_params_default()
+    est = Estimator(p)
+    ks = est._ks  # the kernel's state record (a structured array of one)
+    ks["dt_last"][0] = 0.01
+    ks["alp_set"][0] = 0.0
+    rng = np.random.default_rng(1)
+    x = rng.normal(0.0, 0.5, (250, 3)) + (0.1, -0.2, -9.8)
+    a = 0.01 / (p.options.acc_lowpass_s + 0.01)
+    for k in range(250):
+        before = ks["alp"][0].copy()
+        lowpass.lowpass_residual(ks[0], est._kc[0], *x[k])
+        if k < 200:  # acc_lowpass_s 2 s at 100 Hz: its first 200 samples are a running mean
+            assert np.allclose(ks["alp"][0], x[:k + 1].mean(axis=0), atol=1e-12), k
+        elif k > 200:  # then the low-pass of time constant acc_lowpass_s
+            assert np.allclose(ks["alp"][0], before + a * (x[k] - before), atol=1e-12), k
+
+
+def load_params_default():
+    from mav_ahrs.params import load_params
+
+    return load_params("default")
+
+
 def test_tilt_is_limited_by_the_accelerometer_bias(mti):
     """A documented physical limit, not a filter property: with Table 2's 2 mg accelerometer bias, the level
     attitude the filter converges to is off by bias/g (≈ 0.11° per 2 mg), as §2 of the paper says."""

@@ -6,7 +6,7 @@ from ._jit import njit
 
 # option acc_lowpass_s: low-passed C f^b in n_c, m/s² (FilterState fields this module owns; core/state.py
 # collects them)
-STATE_FIELDS = [("alp", "f8", 3), ("alp_set", "f8")]
+STATE_FIELDS = [("alp", "f8", 3), ("alp_set", "f8"), ("alp_n", "f8")]  # alp_n: samples since it started
 # coefficients (Coefficients fields this module owns): time constant, s (0 = off); 1: α from the low-passed
 # force (option alpha_lowpass)
 COEF_FIELDS = [("acc_lp", "f8"), ("alpha_lp", "f8")]
@@ -14,14 +14,22 @@ COEF_FIELDS = [("acc_lp", "f8"), ("alpha_lp", "f8")]
 
 @njit
 def lowpass_residual(st, co, fn, fe, fd):
-    """Update the low-passed specific force (time constant ``acc_lp`` s) and return the δf residuals (z_N, z_E)."""
+    """Update the low-passed specific force (time constant ``acc_lp`` s) and return the δf residuals (z_N, z_E).
+
+    It starts as the running mean of its samples until they span one time constant, then low-passes (VQF's
+    ``filterVec`` starts so): started from one sample, the filter would follow that sample's noise for a time
+    constant (a parked PX4's pitch 0.3° off its EKF2 for 3 s after the alignment)."""
     v = st.alp
     if st.alp_set == 0.0:
         v[0], v[1], v[2] = fn, fe, fd
         st.alp_set = 1.0
+        st.alp_n = 1.0
     else:
         dt = st.dt_last
         a = dt / (co.acc_lp + dt)
+        if st.alp_n * dt < co.acc_lp:  # still within its first time constant: the mean so far
+            st.alp_n += 1.0
+            a = max(a, 1.0 / st.alp_n)
         v[0] += a * (fn - v[0])
         v[1] += a * (fe - v[1])
         v[2] += a * (fd - v[2])
