@@ -184,6 +184,10 @@ def test_a_slow_turn_in_the_alignment_window_is_not_taken_for_gyro_bias():
         assert np.abs(err).max() < tol, (rate, err)
         sd = np.degrees(np.sqrt(r.info[i, L.I_PDIAG + 3:L.I_PDIAG + 6]))
         assert (np.abs(err) < 3 * sd).all(), (rate, err, sd)  # and P says how well it knows it
+    known = p.replace(**{"sensor.gyro_bias_init_rad_s": 0.0})  # a bias declared known (0): it stays 0, finite
+    t, gyr, acc, mag = _turning_start((1.0, 0.0, 0.0), bias)
+    r = estimate_batch(t, gyr, acc, mag, np.ones(t.size, bool), known)
+    assert np.isfinite(r.q_nb).all() and np.abs(np.degrees(r.gyro_bias)).max() < 0.01 and r.stats["reinit"] == 0
 
 
 def test_the_low_passed_force_starts_as_the_mean_of_its_samples():

@@ -145,6 +145,12 @@ def _bias_after_turn(st, co, w_obs, V, T):
     entry), of covariance R = V + σ²_ARW/T, fused with the prior N(0, P0): b = (P0⁻¹ + R⁻¹)⁻¹ R⁻¹ z into ``st.gb``,
     the posterior covariance into ``V``.  An axis the vectors saw well takes the measurement; one they hardly saw
     keeps the prior (0 ± P0)."""
+    if co.p0_bias2 <= 0.0:  # a bias known to be 0 (gyro_bias_init 0): it stays so
+        for i in range(3):
+            st.gb[i] = 0.0
+            for q in range(3):
+                V[i, q] = 0.0
+        return
     R = np.zeros((3, 3))
     z = np.zeros(3)
     for i in range(3):
