@@ -132,57 +132,58 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
     dts[0] = sim.t_imu_s[1] - sim.t_imu_s[0]
     usec = [int(round((float(t) - t0 + BOOT_OFFSET_S) * 1e6)) for t in sim.t_imu_s]
     g_all, a_all = sim.gyr_rad_s, sim.acc_m_s2
+    dt_all = dts if integrate else np.zeros(n)
     if integrate:
-        imu_payloads = raw_imu_payloads(usec, dts, g_all, g_all * dts[:, None], a_all, a_all * dts[:, None])
-    else:
-        imu_payloads = raw_imu_payloads(usec, np.zeros(n), g_all, np.zeros((n, 3)), a_all, np.zeros((n, 3)))
+        gi_all, ai_all = g_all * dts[:, None], a_all * dts[:, None]
+    else:  # no integrals: zeros (not 0 × a negative rate, which would be −0.0 on the wire)
+        gi_all = ai_all = np.zeros((n, 3))
+    imu_payloads = raw_imu_payloads(usec, dt_all, g_all, gi_all, a_all, ai_all)
     mag_payloads = mag2_payloads(sim.mag_gauss)
 
-    def transfer(payload_obj, payload_bytes, dtid, crc, tid, node=node_id):
-        if dsdl:  # dronecan's own encoder: the reference the bytes are checked against
-            fr = dronecan.transport.Transfer(transfer_id=tid, source_node_id=node, payload=payload_obj(),
-                                             transfer_priority=IMU_PRIORITY).to_frames()
-            return fr[0].message_id, [bytes(x.bytes) for x in fr]
-        return transfer_frames(dtid, node, IMU_PRIORITY, tid, payload_bytes, crc)
+    def dsdl_frames(obj, tid, node):
+        fr = dronecan.transport.Transfer(transfer_id=tid, source_node_id=node, payload=obj,
+                                         transfer_priority=IMU_PRIORITY).to_frames()
+        return fr[0].message_id, [bytes(x.bytes) for x in fr]
+
+    def imu_frames(tid, node, us, dt, gl, gi, al, ai, payload=None):
+        """(CAN id, frames) of one RawIMU: ours, or with ``dsdl`` dronecan's encoder (the reference)."""
+        if dsdl:
+            r = ahrs.RawIMU()
+            r.timestamp.usec = us
+            r.integration_interval = float(dt)
+            r.rate_gyro_latest, r.rate_gyro_integral = [float(v) for v in gl], [float(v) for v in gi]
+            r.accelerometer_latest, r.accelerometer_integral = [float(v) for v in al], [float(v) for v in ai]
+            return dsdl_frames(r, tid, node)
+        if payload is None:
+            payload = raw_imu_payloads([us], [dt], [gl], [gi], [al], [ai])[0]
+        return transfer_frames(RAW_IMU_DTID, node, IMU_PRIORITY, tid, payload, crc_imu)
+
+    def mag_frames(tid, node, field, payload=None):
+        """(CAN id, frames) of one MagneticFieldStrength2 (sensor 0): ours, or dronecan's with ``dsdl``."""
+        if dsdl:
+            m = ahrs.MagneticFieldStrength2()
+            m.sensor_id = 0
+            m.magnetic_field_ga = [float(v) for v in field]
+            return dsdl_frames(m, tid, node)
+        return transfer_frames(MAG2_DTID, node, IMU_PRIORITY, tid,
+                               mag2_payloads([field])[0] if payload is None else payload, crc_mag)
 
     prev_frames = None
     for i in range(n):
         t = sim.t_imu_s[i]
         ts = 1_700_000_000.0 + (t - t0)  # the bus's wall clock
-        dt = float(dts[i])
         if i in gnss:
             for fr in _fix2_frames(dronecan, gnss[i], tid_gnss):
                 yield _message(can, fr.message_id, fr.bytes, ts)
             tid_gnss = (tid_gnss + 1) % 32
         if i in mag_idx:
             j = mag_idx[i]
-
-            def mag_obj(j=j):
-                m = ahrs.MagneticFieldStrength2()
-                m.sensor_id = 0
-                m.magnetic_field_ga = [float(v) for v in sim.mag_gauss[j]]
-                return m
-
-            mid_m, frs = transfer(mag_obj, mag_payloads[j], MAG2_DTID, crc_mag, tid_mag)
+            mid_m, frs = mag_frames(tid_mag, node_id, sim.mag_gauss[j], mag_payloads[j])
             for b in frs:
                 yield _message(can, mid_m, b, ts)
             tid_mag = (tid_mag + 1) % 32
-
-        def imu_obj(i=i, t=t, dt=dt):
-            r = ahrs.RawIMU()
-            r.timestamp.usec = usec[i]
-            g, a = g_all[i], a_all[i]
-            r.rate_gyro_latest = [float(v) for v in g]
-            r.accelerometer_latest = [float(v) for v in a]
-            if integrate:
-                r.integration_interval = dt
-                r.rate_gyro_integral = [float(v) * dt for v in g]
-                r.accelerometer_integral = [float(v) * dt for v in a]
-            else:
-                r.integration_interval = 0.0
-            return r
-
-        mid, frs = transfer(imu_obj, imu_payloads[i], RAW_IMU_DTID, crc_imu, tid_imu)
+        mid, frs = imu_frames(tid_imu, node_id, usec[i], dt_all[i], g_all[i], gi_all[i], a_all[i], ai_all[i],
+                              imu_payloads[i])
         tid_imu = (tid_imu + 1) % 32
         out = [bytearray(b) for b in frs]
         broken = None
@@ -203,13 +204,7 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
                 yield _message(can, mid, b, ts)
         interleave = None
         if f.interleave_every and i % f.interleave_every == 9:
-            def other_mag():
-                mm = ahrs.MagneticFieldStrength2()
-                mm.magnetic_field_ga = [9.0, 9.0, 9.0]
-                return mm
-
-            interleave = transfer(other_mag, mag2_payloads([[9.0, 9.0, 9.0]])[0], MAG2_DTID, crc_mag, tid_other,
-                                  node=42)
+            interleave = mag_frames(tid_other, 42, (9.0, 9.0, 9.0))
             tid_other = (tid_other + 1) % 32
         for k, b in enumerate(out):
             yield _message(can, mid, b, ts)
@@ -224,15 +219,8 @@ def dronecan_messages(sim: SimData, node_id: int = IMU_NODE, faults: CanFaults |
             yield _message(can, (IMU_PRIORITY << 24) | (1030 << 8) | node_id, bytes(rng.getrandbits(8)
                                                                                for _ in range(8)), ts)
         if f.other_node_every and i % f.other_node_every == 17:
-            def other_imu():
-                o = ahrs.RawIMU()
-                o.timestamp.usec = 1
-                o.rate_gyro_latest = [5.0, 5.0, 5.0]
-                o.accelerometer_latest = [30.0, 30.0, 30.0]
-                return o
-
-            pl = raw_imu_payloads([1], [0.0], [[5.0] * 3], [[0.0] * 3], [[30.0] * 3], [[0.0] * 3])[0]
-            mid_o, frs = transfer(other_imu, pl, RAW_IMU_DTID, crc_imu, tid_other, node=42)
+            zero = (0.0, 0.0, 0.0)
+            mid_o, frs = imu_frames(tid_other, 42, 1, 0.0, (5.0, 5.0, 5.0), zero, (30.0, 30.0, 30.0), zero)
             for b in frs:
                 yield _message(can, mid_o, b, ts)
             tid_other = (tid_other + 1) % 32
