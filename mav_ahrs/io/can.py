@@ -109,12 +109,11 @@ _MAG = struct.Struct("<3e")
 
 def _fast_payload(dtid: int, frames, base_crc: int):
     """(transfer id, values) of a complete RawIMU / MagneticFieldStrength(2) transfer (``frames``: each frame's
-    bytes), checked as dronecan's
-    ``Transfer.from_frames`` checks it (the tail bytes' transfer id, start/end and toggle bits; a multi-frame
+    bytes), checked as dronecan's ``Transfer.from_frames`` checks it (the tail bytes' transfer id, start/end and toggle bits; a multi-frame
     transfer's CRC-16-CCITT seeded by the data type's signature: ``binascii.crc_hqx`` is that CRC) and decoded with
     ``struct``: every field these messages carry is byte-aligned, so DSDL's bit packing is plain little-endian here
-    (float16 as IEEE half).  25× faster than dronecan's bit-string DSDL, the same values to the last bit and the
-    same drop reasons (``tests/test_can.py::test_fast_decoder_equals_dronecans``).  Raises _BadTransfer."""
+    (float16 as IEEE half).  The same values to the last bit as dronecan's bit-string DSDL, and the same drop
+    reasons (``tests/test_can.py::test_fast_decoder_equals_dronecans``).  Raises _BadTransfer."""
     import binascii
 
     last = len(frames) - 1
@@ -165,22 +164,21 @@ class DroneCanDecoder(_Decoder):
 
         self.dronecan = dronecan
         self.fast = fast  # RawIMU and the magnetometer through ``_fast_payload`` (False: dronecan's DSDL, the reference)
-        self.active: dict = {}  # transfer key -> the frames' bytes so far (dronecan's TransferManager, on bytes)
+        self.active: dict = {}  # transfer key -> (its first frame's time, the frames' bytes so far): dronecan's
+        # TransferManager, on bytes; only transfers still waiting for their end stay here
         self.node_id = node_id
         self.stats = CanStats()
         self.pending_mag: dict = {}  # node -> the latest magnetometer sample not yet attached to an IMU sample
         self.last_tid: dict = {}  # (node, dtid) -> (tid, time)
-        self.partial_started: dict = {}  # transfer key -> first frame time
         self.fix_sent = False  # the first 3-D fix's position was passed on (for the WMM declination)
         kind = dronecan.dsdl.CompoundType.KIND_MESSAGE
         self.base_crc = {d: dronecan.DATATYPES[(d, kind)].base_crc for d in (RAW_IMU_DTID, MAG2_DTID, MAG_DTID)}
 
     def _cleanup(self, now: float) -> None:
-        old = [k for k, t in self.partial_started.items() if now - t > TRANSFER_TIMEOUT_S]
+        old = [k for k, (t0, _) in self.active.items() if now - t0 > TRANSFER_TIMEOUT_S]
         for k in old:
-            self.partial_started.pop(k, None)
-            if self.active.pop(k, None) is not None:
-                self.stats.drop("incomplete transfer")
+            del self.active[k]
+            self.stats.drop("incomplete transfer")
 
     def _transfer(self, msg):
         st = self.stats
@@ -207,20 +205,17 @@ class DroneCanDecoder(_Decoder):
         if tail & 0x80:  # start of transfer
             if key in active:
                 st.drop("incomplete transfer")  # restarted before its end: the earlier frames are lost
-            if not tail & 0x40:
-                self.partial_started[key] = ts
-            active[key] = [data]
+            active[key] = (ts, [data])
         elif key not in active:
             st.drop("orphan frame")  # a frame whose start we never saw (missing first frame, stale)
             return None
         else:
-            active[key].append(data)
-        frames = active.pop(key) if tail & 0x40 else None  # end of transfer: complete
-        if self.partial_started:
+            active[key][1].append(data)
+        frames = active.pop(key)[1] if tail & 0x40 else None  # end of transfer: complete
+        if active:
             self._cleanup(ts)
         if frames is None:
             return None
-        self.partial_started.pop(key, None)
         if dtid == FIX2_DTID or not self.fast:  # a GNSS fix (a few per second): dronecan's own DSDL
             tr = self.dronecan.transport.Transfer()
             try:
