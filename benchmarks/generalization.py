@@ -185,9 +185,9 @@ def section_ardupilot(shared, params, name, holdout, jobs):
         pick = min(ARW_CHOICES, key=lambda v: cost[v][train][1])
         r = cost[pick][test][0]
         print(f"   held out: ARW picked on {train} ({pick:g} rad/s/√Hz) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
-    for label, lg, window, res in (("copter33 80-200 s vs ATT", L33, C33_WINDOW, replay_log(L33, params, C33_WINDOW)),
-                                   ("copter47 vs SIM", L47, (None, None), replay_log(L47, params))):
-        r = peer_on_log("vqf", lg, res.declination_rad, window).rms_deg
+    for label, window, res in (("copter33 80-200 s vs ATT", C33_WINDOW, replay_log(L33, params, C33_WINDOW)),
+                               ("copter47 vs SIM", (None, None), replay_log(L47, params))):
+        r = peer_on_log("vqf", res, window).rms_deg
         print(f"   VQF on the same samples (its defaults; the log's declination and trim applied): {label} "
               f"{r[2]:.2f} / {r[1]:.2f} / {r[0]:.2f}")
     given = params.sensor.gyro_arw_rad_s_sqrt_hz
@@ -228,7 +228,7 @@ def section_can(params, name):
                       ("without GNSS", dataclasses.replace(log, gnss=None, has_gnss=None, controls=[]))):
         r = replay_log(lg, params).vs_truth.rms_deg
         print(f"   {name} {label:22s} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
-    rms = peer_on_log("vqf", log, replay_log(log, params).declination_rad).rms_deg
+    rms = peer_on_log("vqf", replay_log(log, params)).rms_deg
     print(f"   VQF (no GNSS input; the session's declination) {rms[2]:.3f} / {rms[1]:.3f} / {rms[0]:.3f}")
 
 

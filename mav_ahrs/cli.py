@@ -347,7 +347,7 @@ def cmd_compare(args) -> int:
             from .peers import PEER_LABELS, peer_on_log
 
             for p in peers:
-                rows.append((PEER_LABELS[p], peer_on_log(p, log, res.declination_rad, window)))
+                rows.append((PEER_LABELS[p], peer_on_log(p, res, window)))
         kind = "truth" if res.vs_truth is not None else "autopilot estimate"
         print(f"  RMS error (deg) against the {kind} ({ref_name}), {log.n_imu} IMU samples")
         if res.notes:

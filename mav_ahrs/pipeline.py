@@ -27,6 +27,7 @@ class ReplayResult:
     declination_source: str
     compass_noise_source: str = "params"
     compass_noise_gauss: float = 0.0  # the magnetometer noise the heading row used at the end (0: compass_std_deg)
+    trim_rad: tuple = (0.0, 0.0)  # the board -> vehicle trim (roll, pitch) the estimate was turned by at the end
     vs_truth: Score | None = None
     vs_autopilot: Score | None = None
     autopilot_vs_truth: Score | None = None
@@ -79,7 +80,7 @@ def replay_log(log: SensorLog, params: Params, window=(None, None), progress=Non
     batch, seg, ses = run_session(log, params, progress)
     r = ReplayResult(log=log, params=params, batch=batch, declination_rad=ses.est.declination_rad,
                      declination_source=ses.declination_source, compass_noise_source=ses.compass_noise_source,
-                     compass_noise_gauss=ses.est.compass_noise_gauss,
+                     compass_noise_gauss=ses.est.compass_noise_gauss, trim_rad=ses.est.trim_rad,
                      notes=list(log.notes), segment=seg)
     valid = batch.valid
     if log.truth is not None:
