@@ -194,9 +194,9 @@ class Session:
 
     def push_imu_block(self, t, gyr, acc, mag, has_mag, n: int) -> None:
         """IMU samples 0..n of arrays (sensor time s, rad/s, m/s², gauss, whether the field is new), exactly as
-        ``push`` of each would handle them (``blocks_ok`` must hold): the clock rule in one compiled pass, the
+        ``push`` of each would handle them: while ``blocks_ok`` holds, the clock rule in one compiled pass and the
         accepted run through the estimator's compiled loop (``_feed_block``); a sample the rule does not simply
-        accept takes ``push``'s own path from there."""
+        accept, and every sample from where blocks may not be taken, goes ``push``'s own way."""
         if self._block is None or self._block.q.shape[0] < n:
             self._block = _Block(max(n, 64))
         i = 0
@@ -431,7 +431,7 @@ class ImuRun:
     """A source's consecutive IMU samples of one wake-up (``add``), handed to the session as one block
     (``push_imu_block``, the estimator's compiled loop) by ``flush`` — which the source calls before any other event,
     so the order is kept, and at the end of its wake-up.  Where blocks may not be taken now (``blocks_ok``: the
-    gate closed, a run held by the clock rule), each sample goes through ``push`` as it would have one by one.  The
+    gate closed, a run held by the clock rule), ``push_imu_block`` sends each sample through ``push``.  The
     CAN source's path (``live/sources.py``); the same estimates and counters as per-sample pushes
     (``tests/test_can.py::test_can_blocks_give_what_samples_give``)."""
 
@@ -457,14 +457,8 @@ class ImuRun:
 
     def flush(self, session: "Session") -> None:
         n, self.k = self.k, 0
-        if not n:
-            return
-        if session.blocks_ok():
+        if n:
             session.push_imu_block(self.t, self.gyr, self.acc, self.mag, self.has_mag, n)
-            return
-        for k in range(n):
-            ev = _sample(self.t, self.gyr, self.acc, self.mag, self.has_mag, k)
-            session.push(ev, ev.t_s)
 
 
 class _Block:

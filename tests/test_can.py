@@ -133,14 +133,14 @@ def test_can_blocks_give_what_samples_give(tmp_path, wake, monkeypatch):
     frames = list(dronecan_messages(sim(duration=20), faults=CanFaults(**FAULTS)))
     p = load_params("default")
     out = {}
-    in_blocks = [0]
-    push_block = Session.push_imu_block
+    in_blocks = [0]  # rows run through the compiled block loop (not push's per-sample way)
+    feed_block = Session._feed_block
 
-    def counted(self, t, gyr, acc, mag, has_mag, n):
-        in_blocks[0] += n
-        return push_block(self, t, gyr, acc, mag, has_mag, n)
+    def counted(self, t, gyr, acc, mag, has_mag, lo, hi):
+        in_blocks[0] += max(hi - lo, 0)
+        return feed_block(self, t, gyr, acc, mag, has_mag, lo, hi)
 
-    monkeypatch.setattr(Session, "push_imu_block", counted)
+    monkeypatch.setattr(Session, "_feed_block", counted)
     for mode in ("sample", "block"):
         dec, run = DroneCanDecoder(), ImuRun(64)
         tel, csv = Every(), CsvSink(tmp_path / f"{mode}.csv")
