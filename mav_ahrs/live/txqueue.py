@@ -35,7 +35,6 @@ class TxQueue:
         self.q: deque = deque()  # whole packets; the first may be partly written (``head_off`` bytes of it)
         self.head_off = 0
         self.queued = 0  # bytes in ``q`` not yet written
-        self.dropped = 0  # packets
         self._fallback = link.write  # pymavlink's own write: its handling of a link that failed
         self._serial = type(link).__name__ == "mavserial"
         if self._serial:
@@ -99,14 +98,10 @@ class TxQueue:
     def _drop_oldest(self) -> None:
         """Drop whole packets from the front (never the one begun, nor the newest) until within the cap."""
         q = self.q
-        keep_first = self.head_off > 0
-        while self.queued > self.cap and len(q) > (2 if keep_first else 1):
-            b = q[1] if keep_first else q[0]
-            if keep_first:
-                del q[1]
-            else:
-                q.popleft()
-            self.queued -= len(b)
+        first = 1 if self.head_off > 0 else 0  # the oldest not begun
+        while self.queued > self.cap and len(q) > first + 1:
+            self.queued -= len(q[first])
+            del q[first]
             self._count(1)
 
     def _fail(self, e: OSError) -> None:
@@ -128,6 +123,5 @@ class TxQueue:
             pass
 
     def _count(self, k: int) -> None:
-        self.dropped += k
         if self.counters is not None:
             self.counters.tx_dropped += k
