@@ -1,6 +1,4 @@
 """``python -m mav_ahrs`` = the ``mav-ahrs`` command."""
-import sys
+from .cli import entry
 
-from .cli import main
-
-sys.exit(main())
+entry()

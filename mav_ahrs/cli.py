@@ -891,8 +891,39 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
+    """The command line, in process (the tests call it): its exit code."""
+    return _dispatch(build_parser().parse_args(argv))
+
+
+# one-shot commands whose outputs are written and closed when they return (``entry``)
+QUICK_EXIT_COMMANDS = ("replay", "compare")
+
+
+def entry() -> None:
+    """The ``mav-ahrs`` command (console script, ``python -m mav_ahrs``): ``main``, then the process ends.
+
+    After ``replay`` or ``compare`` has written and closed its outputs, the interpreter's teardown only frees what
+    the ending process loses anyway — mostly numba's compiled code libraries, 0.15 s of a 1.2 s replay. So the exit
+    handlers run, the standard streams are flushed, and the process ends with ``os._exit``. The other commands (a
+    live service, a fleet run's workers) end the usual way."""
+    args = build_parser().parse_args()
+    rc = _dispatch(args)
+    if args.cmd in QUICK_EXIT_COMMANDS:
+        import atexit
+        import logging
+
+        atexit._run_exitfuncs()
+        logging.shutdown()
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (BrokenPipeError, ValueError):  # a reader that went away, a stream already closed
+            pass
+        os._exit(rc)
+    sys.exit(rc)
+
+
+def _dispatch(args) -> int:
     if not os.environ.get("MAV_AHRS_NUMPY_WARNINGS"):
         # a command's output is its lines and its one-line errors: numpy's floating-point warnings on damaged input
         # (every one of which the readers handle) would print before them; the library itself leaves numpy alone,
@@ -922,4 +953,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -7,6 +7,10 @@ A settings file is small and flat, so the loader is strict:
 * files larger than ``MAX_BYTES`` are refused, and a number too large for Python's int conversion is an error, not
   a traceback.
 
+With libyaml (PyYAML's wheels have it) the file is read by its C parser, ten times faster than the Python one (the
+default set is read on every replay: 0.02 s against 0.002); anchors and aliases are then refused from the parser's
+events.  Without it, by the Python scanner's own hooks.
+
 ``short(value)`` is how an error shows a value: its repr cut to ``SHORT`` characters.
 """
 from __future__ import annotations
@@ -25,18 +29,11 @@ def short(value, n: int = SHORT) -> str:
     return r if len(r) <= n else r[: n - 5] + " …" + r[-2:]
 
 
-def _loader():
+def _no_duplicates(base):
+    """``base`` (a SafeLoader or CSafeLoader) refusing a mapping with a key twice."""
     import yaml
 
-    class StrictLoader(yaml.SafeLoader):
-        def fetch_alias(self):
-            raise yaml.scanner.ScannerError(None, None, "YAML aliases (*name) are not allowed in a settings file",
-                                            self.get_mark())
-
-        def fetch_anchor(self):
-            raise yaml.scanner.ScannerError(None, None, "YAML anchors (&name) are not allowed in a settings file",
-                                            self.get_mark())
-
+    class StrictMappings(base):
         def construct_mapping(self, node, deep=False):
             seen = set()
             for key_node, _ in node.value:
@@ -54,6 +51,42 @@ def _loader():
                     pass
             return super().construct_mapping(node, deep=deep)
 
+    return StrictMappings
+
+
+def _c_loader():
+    """The strict loader on libyaml's parser, or None without libyaml."""
+    import yaml
+
+    base = getattr(yaml, "CSafeLoader", None)
+    return _no_duplicates(base) if base is not None else None
+
+
+def _refuse_anchors_c(text: str) -> None:
+    """Anchors and aliases from libyaml's events (its scanner has no Python hooks)."""
+    import yaml
+
+    for ev in yaml.parse(text, Loader=yaml.CSafeLoader):
+        if isinstance(ev, yaml.AliasEvent):
+            raise yaml.scanner.ScannerError(None, None, "YAML aliases (*name) are not allowed in a settings file",
+                                            ev.start_mark)
+        if getattr(ev, "anchor", None) is not None:
+            raise yaml.scanner.ScannerError(None, None, "YAML anchors (&name) are not allowed in a settings file",
+                                            ev.start_mark)
+
+
+def _loader():
+    import yaml
+
+    class StrictLoader(_no_duplicates(yaml.SafeLoader)):
+        def fetch_alias(self):
+            raise yaml.scanner.ScannerError(None, None, "YAML aliases (*name) are not allowed in a settings file",
+                                            self.get_mark())
+
+        def fetch_anchor(self):
+            raise yaml.scanner.ScannerError(None, None, "YAML anchors (&name) are not allowed in a settings file",
+                                            self.get_mark())
+
     return StrictLoader
 
 
@@ -62,6 +95,10 @@ def parse_yaml(text: str, what: str, error=MavAhrsError):
     import yaml
 
     try:
+        c = _c_loader()
+        if c is not None:
+            _refuse_anchors_c(text)
+            return yaml.load(text, Loader=c)  # noqa: S506 - a CSafeLoader subclass
         return yaml.load(text, Loader=_loader())  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)

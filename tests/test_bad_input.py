@@ -302,3 +302,30 @@ def test_compare_in_flight_over_logs_with_and_without_phases(tmp_path):
     assert cp.returncode == 0, cp.stderr
     assert cp.stdout.count("--in-flight: the log says nothing of its flight phases") == 2, cp.stdout
     assert (tmp_path / "c.json").exists()
+
+
+def test_the_command_ends_quickly_with_its_outputs_whole_and_its_exit_code(tmp_path):
+    """``replay`` and ``compare`` end the process with os._exit after flushing (cli.entry): what they printed and
+    wrote is all there, an error keeps its exit code, and a reader that goes away early is not a traceback."""
+    import json
+    import subprocess
+    import sys
+
+    log = ROOT / "sitl_logs" / "stationary.bin"
+    cp = subprocess.run([sys.executable, "-m", "mav_ahrs", "replay", str(log), "--csv", str(tmp_path / "r.csv"),
+                         "--json", str(tmp_path / "r.json")], capture_output=True, text=True, cwd=ROOT)
+    assert cp.returncode == 0, cp.stderr
+    rows = int(cp.stdout.split("wrote " + str(tmp_path / "r.csv") + " (")[1].split(" rows")[0])
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert len(lines) == rows + 1 and lines[-1].count(",") == lines[0].count(",")
+    assert json.loads((tmp_path / "r.json").read_text())
+    assert cp.stdout.rstrip().endswith(f"wrote {tmp_path / 'r.json'}")
+    cp = subprocess.run([sys.executable, "-m", "mav_ahrs", "replay", str(tmp_path / "none.bin")],
+                        capture_output=True, text=True, cwd=ROOT)
+    assert cp.returncode not in (0, 1) and cp.stderr.startswith("mav-ahrs: error:") and "Traceback" not in cp.stderr
+    p = subprocess.Popen([sys.executable, "-m", "mav_ahrs", "compare", str(log)], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, cwd=ROOT)
+    p.stdout.close()  # the reader went away before anything was printed
+    err = p.stderr.read().decode()
+    p.wait(timeout=120)
+    assert "Traceback" not in err, err

@@ -71,10 +71,49 @@ def cache_is_cold() -> bool:
         return False
 
 
+class _LazyCache:
+    """numba's on-disk ``FunctionCache`` of one function, made when the dispatcher first needs it.  Making one checks
+    that the cache directory is writable by creating a temporary file there (about 0.7 ms): done at import for each
+    of the kernel's 125 functions, that was 0.09 s of every command's start, though a run calls a dozen of them from
+    Python and loads only those (the others are compiled into their callers' machine code).  The dispatcher uses
+    its cache through these four members (numba 0.5x-0.6x)."""
+
+    def __init__(self, py_func):
+        self._py_func = py_func
+        self._real = None
+
+    def _get(self):
+        if self._real is None:
+            from numba.core.caching import FunctionCache
+
+            self._real = FunctionCache(self._py_func)
+        return self._real
+
+    def load_overload(self, sig, target_context):
+        return self._get().load_overload(sig, target_context)
+
+    def save_overload(self, sig, data):
+        return self._get().save_overload(sig, data)
+
+    def flush(self):
+        if self._real is not None:
+            self._real.flush()
+
+    @property
+    def cache_path(self):
+        return self._get().cache_path
+
+
 def njit(func):
-    """Compile ``func`` with numba (nopython, cached on disk) where available, else return it unchanged."""
+    """Compile ``func`` with numba (nopython, cached on disk: ``_LazyCache``) where available, else return it
+    unchanged."""
     if JIT_ENABLED:
-        return _numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")(func)
+        d = _numba.njit(nogil=True, fastmath=False, error_model="numpy")(func)
+        if hasattr(d, "_cache") and hasattr(d, "enable_caching"):
+            d._cache = _LazyCache(func)
+        else:  # pragma: no cover - a numba whose dispatcher keeps its cache elsewhere
+            d.enable_caching()
+        return d
     return func
 
 
