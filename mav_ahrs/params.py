@@ -98,7 +98,7 @@ class OptionsParams:
     rest_gyro_rad_s: float = 0.03  # rest test: |ω − Ĝ_b| below this
     rest_acc_m_s2: float = 0.2  # rest test: | |f| − g | below this
     rest_time_s: float = 1.0  # at rest after this long
-    rest_rate_std_rad_s: float = 0.01  # σ of the zero-rate measurement
+    rest_rate_std_rad_s: float = 0.01  # σ of the zero-rate measurement, rad/s (per sample at r_reference_rate_hz)
     mag_reject: bool = False  # skip the heading row while the field's norm or dip is disturbed
     mag_norm_tol: float = 0.1  # relative norm deviation that counts as disturbed
     mag_dip_tol_deg: float = 10.0  # dip deviation that counts as disturbed

@@ -90,7 +90,7 @@ options:
   rest_gyro_rad_s: 0.03
   rest_acc_m_s2: 0.2
   rest_time_s: 1.5
-  rest_rate_std_rad_s: 0.01
+  rest_rate_std_rad_s: 0.01                # per sample at r_reference_rate_hz, as the other sigmas of R
   mag_reject: true                        # heading row off while the field's norm or dip is disturbed
   mag_norm_tol: 0.1
   mag_dip_tol_deg: 10.0

@@ -315,3 +315,24 @@ def test_the_kernel_cache_is_keyed_by_the_sources_even_when_numba_was_imported_f
         assert env_dir == config_dir and env_dir.startswith(str(tmp_path / "mav-ahrs" / "numba")), cp.stdout
         dirs.append(env_dir)
     assert dirs[0] == dirs[1]
+
+
+def test_the_zero_rate_updates_learn_the_bias_per_second_whatever_the_imu_rate():
+    """The rest update's σ is per sample at the reference rate, as the other rows' R (``ratescale.py``): a gyro at
+    rest for 20 s learns its bias as well at 25 Hz as at 400 Hz (its noise of one density: a per-sample σ ∝
+    √rate).  Per sample at every rate, the 400 Hz gyro was 4x as sure of its bias (σ ratio 4) as the 25 Hz one."""
+    p = load_params_default()
+    rng = np.random.default_rng(7)
+    sd = {}
+    for hz in (25.0, 400.0):
+        n = int(20.0 * hz)
+        t = np.arange(n) / hz
+        k = np.sqrt(hz / 100.0)  # per-sample σ's given at 100 Hz
+        gyr = np.radians([0.3, -0.2, 0.1]) + rng.normal(0, np.radians(0.2) * k, (n, 3))
+        acc = np.array([0.0, 0.0, -9.80665]) + rng.normal(0, 0.02 * k, (n, 3))
+        mag = np.array([0.22, 0.05, 0.45]) + rng.normal(0, 0.002 * k, (n, 3))
+        r = estimate_batch(t, gyr, acc, mag, np.ones(n, bool), p)
+        assert r.stats["rest_updates"] > 0.9 * 17.0 * hz  # at rest from the alignment + rest_time_s on
+        sd[hz] = np.degrees(np.sqrt(r.info[-1, L.I_PDIAG + 3:L.I_PDIAG + 6]))
+    ratio = sd[25.0] / sd[400.0]
+    assert (np.abs(ratio - 1.0) < 0.25).all(), (sd, ratio)

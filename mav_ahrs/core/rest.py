@@ -20,7 +20,8 @@ COEF_FIELDS = [("rest_bias", "f8"), ("rest_gyr", "f8"), ("rest_acc", "f8"), ("re
 def rest_update(st, co, x, dyn):
     """Rest = |ω − Ĝ_b| and | |f| − f_ref | (``dyn``; f_ref the still alignment window's |f|, which carries the
     accelerometer's scale and bias, else g) below their thresholds for ``rest_time`` s; then
-    z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis."""
+    z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis, R = ``rest_rate_std_rad_s``² per sample at
+    ``r_reference_rate_hz`` (× Δt_ref / Δt, ``ratescale.py``): the bias is learnt per second, whatever the rate."""
     t = st.t_last
     wx, wy, wz = st.w[0], st.w[1], st.w[2]
     k = still_scale(st.dt_last)  # rate-aware, as the alignment's stillness test (a 1 kHz gyro's noise alone is
@@ -36,6 +37,8 @@ def rest_update(st, co, x, dyn):
         return
     st.rest = 1.0
     r = co.rest_r
+    if co.r_ref_dt > 0.0 and st.dt_last > 0.0:  # rate-aware, as the other rows' R (ratescale.py)
+        r *= co.r_ref_dt / st.dt_last
     for i in range(3):
         scalar_update(st.P, x, st.work, 3 + i, 1.0, st.w[i] * (1.0 + st.gs[i]), r)
     st.n_rest_upd += 1.0
