@@ -61,7 +61,8 @@ def test_gnss_rows_include_the_heading_coupling(a_n, roll, pitch, yaw):
 H_N = 0.5 * np.array([math.cos(math.radians(60)), 0.0, math.sin(math.radians(60))])
 
 
-def accelerating_run(gnss: bool, latency_s=0.1, assumed_latency_s=None, a=2.0, seconds=60.0, rate=100.0):
+def accelerating_run(gnss: bool, latency_s=0.1, assumed_latency_s=None, a=2.0, seconds=60.0, rate=100.0,
+                     base="xsens_mti"):
     """A multirotor heading north pitches nose down over 5-6 s and holds it: its thrust, along body z, then
     accelerates it north at ``a`` = g tan|θ| m/s².  Its accelerometer reads (0, 0, −g/cos θ) at any tilt, which the
     paper's δf rows (f = −g) take for level flight.  GNSS velocity at 5 Hz, ``latency_s`` late."""
@@ -84,7 +85,7 @@ def accelerating_run(gnss: bool, latency_s=0.1, assumed_latency_s=None, a=2.0, s
         j = max(i - int(round(latency_s * rate)), 0)
         gv[i] = (t[i], v_true[j], 0.0, 0.0)
         has[i] = True
-    p = load_params("xsens_mti").replace(**{
+    p = load_params(base).replace(**{
         "adaptive.th_acc_m_s2": 50.0, "adaptive.k": 1.0,  # keep the δf rows on (no high-acceleration mode)
         "options.heading_tilt": "filter",  # eq. 2 would level the field with the "level" specific force
         "environment.declination_deg": 0.0,
@@ -177,3 +178,48 @@ def test_tune_window_syntax(tmp_path):
         split_window("a.bin@80-200")
     cp = run_cli("tune", "sitl_logs/stationary.bin@x:y", "--budget", "2")
     assert cp.returncode == 2 and "LOG@START:END" in cp.stderr and "Traceback" not in cp.stderr
+
+
+def _still_run(gnss: bool, seconds=40.0, rate=100.0, seed=3):
+    """A level vehicle standing still (noisy gyro, accelerometer, magnetometer), GNSS velocity 0 ± 0.05 m/s at 5 Hz:
+    (tilt error, reported tilt σ) in deg over the last 10 s, with the default set."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, 1.0 / rate)
+    n = t.size
+    gyr = np.radians([0.05, -0.03, 0.02]) + rng.normal(0.0, 0.003, (n, 3))
+    acc = np.array([0.0, 0.0, -G]) + rng.normal(0.0, 0.02, (n, 3))
+    mag = np.asarray(H_N) + rng.normal(0.0, 0.002, (n, 3))
+    gv = np.full((n, 4), np.nan)
+    has = np.zeros(n, bool)
+    k = np.arange(0, n, int(rate / 5))
+    gv[k, 0] = t[k]
+    gv[k, 1:] = rng.normal(0.0, 0.05, (k.size, 3))
+    has[k] = True
+    p = load_params("default").replace(**{"options.gnss_accel": gnss, "environment.declination_deg": 0.0})
+    res = estimate_batch(t, gyr, acc, mag, None, params=p, gnss=gv, has_gnss=has)
+    late = res.valid & (t > seconds - 10.0)
+    e = np.degrees(quat_to_euler(res.q_nb[late]))[:, :2]
+    sd = np.degrees(np.sqrt(res.info[late, 6] + res.info[late, 7]))
+    return np.sqrt(np.mean(np.sum(e ** 2, axis=1))), sd.mean(), res.stats
+
+
+def test_at_rest_gnss_does_not_take_the_accelerometer_rows_away():
+    """At rest the specific force is gravity: the accelerometer rows hold, and their tilt information is several
+    times the GNSS pairs' (velocity noise / 0.2 s).  While GNSS-aided and at rest with the GNSS horizontal velocity
+    zero within 3σ of its noise they are used beside the pairs.  Before, the pairs replaced them there too, and the
+    filter was less sure of a still vehicle's tilt with GNSS than without it."""
+    err_g, sd_g, st = _still_run(gnss=True)
+    err_n, sd_n, _ = _still_run(gnss=False)
+    assert st["gnss_updates"] > 100 and st["rest_updates"] > 0
+    assert sd_g <= 1.05 * sd_n, (sd_g, sd_n)
+    assert err_g < 0.1 and err_g < 2.0 * sd_g, (err_g, sd_g)
+
+
+def test_a_gentle_constant_acceleration_is_no_rest_for_the_tilt():
+    """A multirotor accelerating at 1 m/s² at a constant 5.8° pitch passes the rest test (no rotation, |f| within
+    0.05 m/s² of g) after its 1 s tilt ramp; its GNSS velocity grows past 0.3 m/s within 0.3 s, so the accelerometer
+    rows (which would take the tilt for level) stay off."""
+    t, err, est = accelerating_run(gnss=True, a=1.0, base="default")
+    assert est.stats["rest_updates"] > 0  # the rest test passed (its zero-rate rows are right: nothing turns)
+    late = t > 20.0
+    assert np.abs(err[late, :2]).max() < 0.3, np.abs(err[late, :2]).max()

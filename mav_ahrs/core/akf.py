@@ -27,7 +27,7 @@ from ._jit import njit
 from .accel import accel_rows, innovation_r
 from .adaptive import accel_variance_nav, adaptive_r, dynamic_scalar
 from .align import align_step, clear_alignment, init_covariance
-from .gnss import gnss_aiding, gnss_rows, process_gnss as _process_gnss, reset_gnss_history
+from .gnss import gnss_aiding, gnss_rows, gnss_still, process_gnss as _process_gnss, reset_gnss_history
 from .heading import heading_row
 from .kalman import W_C, W_X
 from .lowpass import lowpass_residual, lowpass_rotate
@@ -101,7 +101,8 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     """Measurement update with Z = [δf_N, δf_E, δψ] (eqs. 13–20) and closed-loop correction.
 
     R comes from the dynamic scalar α (§3.3.2, ``adaptive.py``); then, in this order, the options' rest update,
-    the GNSS-compensated δf rows (which replace the per-sample ones while aided), the per-sample δf rows, and the
+    the GNSS-compensated δf rows (which replace the per-sample ones while aided, except at rest with GNSS still),
+    the per-sample δf rows, and the
     heading row when a new magnetometer sample has arrived (``use_mag``).  After the update Ψ corrects the attitude
     on the navigation side (C_b^n = (I + [Ψ×]) C_b^{nc}, i.e. q ← q{Ψ} ⊗ q), G_b and G_s the gyro, and X resets.
     """
@@ -138,7 +139,11 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     aided = False
     if co.gnss != 0.0:
         aided = gnss_rows(st, co, x, fn, fe, fd)
-    if not aided:  # GNSS-aided: the δf rows come from gnss_rows at the GNSS rate, not from f = −g every sample
+    # GNSS-aided, the δf rows come from gnss_rows at the GNSS rate, not from f = −g every sample: that is wrong on a
+    # vehicle that accelerates.  At rest (rest.py's test) with the GNSS horizontal velocity zero within 3σ of its
+    # noise (gnss_vel_std_m_s) the force is gravity, and the per-sample rows hold several times the pairs' tilt
+    # information: both are used (a gentle constant acceleration passes the rest test, but not the velocity's)
+    if not aided or (st.rest != 0.0 and gnss_still(st, co)):
         accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm)
     if use_mag:
         dt_mag = mag_interval(st)

@@ -30,6 +30,11 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.
   Meanwhile the tilt coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that
   accelerates).
+* **At rest the accelerometer rows come back** beside the pairs (``akf.measurement_update``): with rest detected
+  (``rest.py``) and the latest GNSS horizontal velocity zero within 3σ of its noise (``gnss_still``) the force is
+  gravity, and one second of 100 Hz rows holds several times the tilt information of five pairs (a pair's
+  acceleration is two velocities' noise over 0.2 s).  The velocity test keeps a gentle constant acceleration, which
+  passes the rest test (no rotation, |f| ≈ g), off them.
 * **A doubt waits for its confirmation** (``gnss_confirm_s``, with the span test): a ramp's first second passes the
   span test — the span back from its start holds little of it — but beyond half its gate (SPAN_DOUBT); used at
   once, those pairs pull the tilt by a degree, after which the residual later spans see is smaller by what was
@@ -143,6 +148,15 @@ def gnss_rows(st, co, x, fn, fe, fd):
     if st.gnss_pend != 0.0 and st.gnss_t <= st.t_last:
         gnss_update(st, co, x)
     return gnss_aiding(st, co)
+
+
+@njit
+def gnss_still(st, co):
+    """Does the latest GNSS velocity say the vehicle stands still: its horizontal speed within 3σ of one velocity's
+    noise (``gnss_vel_std_m_s``)?"""
+    if st.gnss_have_prev == 0.0:
+        return False
+    return math.hypot(st.gnss_v_prev[0], st.gnss_v_prev[1]) < 3.0 * math.sqrt(co.gnss_vel_var)
 
 
 @njit
