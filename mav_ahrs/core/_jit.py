@@ -76,7 +76,8 @@ class _LazyCache:
     that the cache directory is writable by creating a temporary file there (about 0.7 ms): done at import for each
     of the kernel's 125 functions, that was 0.09 s of every command's start, though a run calls a dozen of them from
     Python and loads only those (the others are compiled into their callers' machine code).  The dispatcher uses
-    its cache through these four members (numba 0.5x-0.6x)."""
+    its cache through these four members (numba 0.68's ``Dispatcher``); where it has no ``_cache``, ``njit`` lets
+    numba make its own."""
 
     def __init__(self, py_func):
         self._py_func = py_func
