@@ -31,8 +31,8 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   Meanwhile the tilt coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that
   accelerates).
 * **At rest the accelerometer rows come back** beside the pairs (``akf.measurement_update``): with rest detected
-  (``rest.py``) and the latest GNSS horizontal velocity zero within 3σ of its noise (``gnss_still``) the force is
-  gravity, and one second of 100 Hz rows holds several times the tilt information of five pairs (a pair's
+  (``rest.py``) and the GNSS horizontal velocities (the newest and the next pair's first) zero within 3σ of their
+  noise (``gnss_still``) the force is gravity, and one second of 100 Hz rows holds several times the tilt information of five pairs (a pair's
   acceleration is two velocities' noise over 0.2 s).  The velocity test keeps a gentle constant acceleration, which
   passes the rest test (no rotation, |f| ≈ g), off them.
 * **A doubt waits for its confirmation** (``gnss_confirm_s``, with the span test): a ramp's first second passes the
@@ -152,11 +152,13 @@ def gnss_rows(st, co, x, fn, fe, fd):
 
 @njit
 def gnss_still(st, co):
-    """Does the latest GNSS velocity say the vehicle stands still: its horizontal speed within 3σ of one velocity's
-    noise (``gnss_vel_std_m_s``)?"""
+    """Do the GNSS velocities say the vehicle stands still: the newest one that arrived (``gnss_v``, used or not yet)
+    and the first of the next pair (``gnss_v_prev``, which a rejected pair keeps) both with a horizontal speed
+    within 3σ of one velocity's noise (``gnss_vel_std_m_s``)?"""
     if st.gnss_have_prev == 0.0:
         return False
-    return math.hypot(st.gnss_v_prev[0], st.gnss_v_prev[1]) < 3.0 * math.sqrt(co.gnss_vel_var)
+    lim = 3.0 * math.sqrt(co.gnss_vel_var)
+    return math.hypot(st.gnss_v[0], st.gnss_v[1]) < lim and math.hypot(st.gnss_v_prev[0], st.gnss_v_prev[1]) < lim
 
 
 @njit
