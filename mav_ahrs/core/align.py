@@ -113,7 +113,7 @@ def observed_turn(st, w_obs, V) -> bool:
     k = 0
     for j in range(2):
         v, w = (va, wa) if j == 0 else (vm, wm)
-        s_v, n = (st.al_acc, st.al_n) if j == 0 else (st.al_mag, st.al_nmag)
+        s_v = st.al_acc if j == 0 else st.al_mag
         if v <= 0.0:
             continue
         k += 1
