@@ -41,6 +41,19 @@ def simulate_arrays(scenario: str, seed: int, params, duration_s=None):
     return d, mag, has
 
 
+def still_imu(seconds: float, hz: float, rng, bias_deg_s=(0.05, -0.03, 0.02), field_gauss=(0.22, 0.05, 0.45),
+              gyr_std_rad_s=0.003, acc_std_m_s2=0.02, mag_std_gauss=0.002):
+    """A level IMU standing still: (t, gyr, acc, mag) with the gyro's bias (deg/s), each sensor's noise of one
+    density (the σ's per sample at 100 Hz, × √(hz / 100)), the field fixed (gauss, NED = body)."""
+    n = int(round(seconds * hz))
+    t = np.arange(n) / hz
+    k = np.sqrt(hz / 100.0)
+    gyr = np.radians(np.asarray(bias_deg_s, float)) + rng.normal(0.0, gyr_std_rad_s * k, (n, 3))
+    acc = np.array([0.0, 0.0, -9.80665]) + rng.normal(0.0, acc_std_m_s2 * k, (n, 3))
+    mag = np.asarray(field_gauss, float) + rng.normal(0.0, mag_std_gauss * k, (n, 3))
+    return t, gyr, acc, mag
+
+
 def rms_errors_deg(scenario: str, seed: int, params, duration_s=None):
     """RMS roll, pitch, yaw error (deg) of the batch estimator on a fresh simulation, over aligned samples."""
     from mav_ahrs.core.quat import quat_to_euler, wrap_pi

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT, simulate_arrays
+from conftest import ROOT, simulate_arrays, still_imu
 from mav_ahrs.core import state as L
 from mav_ahrs.estimator import Estimator, estimate_batch
 
@@ -325,13 +325,8 @@ def test_the_zero_rate_updates_learn_the_bias_per_second_whatever_the_imu_rate()
     rng = np.random.default_rng(7)
     sd = {}
     for hz in (25.0, 400.0):
-        n = int(20.0 * hz)
-        t = np.arange(n) / hz
-        k = np.sqrt(hz / 100.0)  # per-sample σ's given at 100 Hz
-        gyr = np.radians([0.3, -0.2, 0.1]) + rng.normal(0, np.radians(0.2) * k, (n, 3))
-        acc = np.array([0.0, 0.0, -9.80665]) + rng.normal(0, 0.02 * k, (n, 3))
-        mag = np.array([0.22, 0.05, 0.45]) + rng.normal(0, 0.002 * k, (n, 3))
-        r = estimate_batch(t, gyr, acc, mag, np.ones(n, bool), p)
+        t, gyr, acc, mag = still_imu(20.0, hz, rng, bias_deg_s=(0.3, -0.2, 0.1), gyr_std_rad_s=np.radians(0.2))
+        r = estimate_batch(t, gyr, acc, mag, np.ones(t.size, bool), p)
         assert r.stats["rest_updates"] > 0.9 * 17.0 * hz  # at rest from the alignment + rest_time_s on
         sd[hz] = np.degrees(np.sqrt(r.info[-1, L.I_PDIAG + 3:L.I_PDIAG + 6]))
     ratio = sd[25.0] / sd[400.0]

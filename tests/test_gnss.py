@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import ROOT, run_cli
+from conftest import ROOT, run_cli, still_imu
 from mav_ahrs.core.quat import quat_from_euler, quat_from_rotvec, quat_mul, quat_to_dcm, quat_to_euler
 from mav_ahrs.estimator import Estimator, estimate_batch
 from mav_ahrs.io.mavlog import read_log
@@ -184,11 +184,8 @@ def _still_run(gnss: bool, seconds=40.0, rate=100.0, seed=3):
     """A level vehicle standing still (noisy gyro, accelerometer, magnetometer), GNSS velocity 0 ± 0.05 m/s at 5 Hz:
     (tilt error, reported tilt σ) in deg over the last 10 s, with the default set."""
     rng = np.random.default_rng(seed)
-    t = np.arange(0.0, seconds, 1.0 / rate)
+    t, gyr, acc, mag = still_imu(seconds, rate, rng, field_gauss=H_N)
     n = t.size
-    gyr = np.radians([0.05, -0.03, 0.02]) + rng.normal(0.0, 0.003, (n, 3))
-    acc = np.array([0.0, 0.0, -G]) + rng.normal(0.0, 0.02, (n, 3))
-    mag = np.asarray(H_N) + rng.normal(0.0, 0.002, (n, 3))
     gv = np.full((n, 4), np.nan)
     has = np.zeros(n, bool)
     k = np.arange(0, n, int(rate / 5))
