@@ -399,3 +399,50 @@ def test_a_vibration_line_in_the_gyro_is_notched_and_motion_is_not():
     on = load_params("default")
     sim = simulate_case(on, "multirotor", (), seed=SEED, rate_hz=25.0)
     assert run_sim(on, sim).stats["notches"] == 0
+
+
+def _clipped(axes, range_rad_s, duration):
+    """The multirotor with its gyro clipped at ``range_rad_s`` on ``axes`` (a sensor set to a range its motion
+    exceeds), the estimator told that range: the clipped samples are saturated, skipped and counted."""
+    import dataclasses
+
+    p = load_params("default").replace(**{"sensor.gyro_range_rad_s": range_rad_s})
+    sim = simulate_case(p, "multirotor", (), seed=SEED, duration_s=duration)
+    g = sim.gyr_rad_s.copy()
+    g[:, axes] = np.clip(g[:, axes], -range_rad_s, range_rad_s)
+    sim = dataclasses.replace(sim, gyr_rad_s=g)
+    return sim, run_sim(p, sim)
+
+
+def test_a_flip_that_clips_the_gyro_is_relevelled_and_sigma_covers_it():
+    """The multirotor's flip (≈ 8 rad/s at 50 Hz) on a gyro clipped at 6 rad/s: 34 samples, 0.7 s of the roll,
+    are saturated and skipped, so half a turn is missing from the integration.  P grows by the range over the
+    skipped time (covariance.py), the tilt is lost and re-levelled from the accelerometer once the force is
+    gravity again (guard.relevel): within 2 s of the flip's end the tilt is back under 2°, and the error is within
+    2 reported σ throughout.  Before, the estimate stayed upside down (170°) with a reported σ of 2.5°."""
+    from mav_ahrs.sim.trajectory import MULTIROTOR_FLIP_S
+
+    sim, r = _clipped([0, 1, 2], 6.0, 70.0)
+    assert r.stats["skipped_saturated"] > 20
+    c = consistency(r, sim)
+    end = sim.t_imu_s[0] + MULTIROTOR_FLIP_S[1]
+    after = c.t_s >= end
+    assert (c.tilt_err_deg[after] <= 2.0 * c.tilt_std_deg[after]).all()
+    late = c.t_s >= end + 2.0
+    assert c.tilt_err_deg[late].max() < 2.0
+    assert r.stats["recoveries"] >= 1
+
+
+def test_a_spin_that_clips_the_gyro_takes_its_heading_from_the_compass():
+    """The multirotor's 60 °/s yaw spin on a z gyro clipped at 0.8 rad/s: 3 s of skipped samples, the heading σ
+    beyond the small-angle model, and the next compass sample gives the yaw: within 2 s of the spin's end the
+    heading is back under 5°, the error within 2 reported σ from then on."""
+    from mav_ahrs.sim.trajectory import MULTIROTOR_SPINS_S
+
+    sim, r = _clipped([2], 0.8, 45.0)
+    assert r.stats["skipped_saturated"] > 100
+    c = consistency(r, sim)
+    end = sim.t_imu_s[0] + MULTIROTOR_SPINS_S[0][1]
+    late = c.t_s >= end + 2.0
+    assert c.head_err_deg[late].max() < 5.0
+    assert (c.head_err_deg[late] <= 2.0 * c.head_std_deg[late]).all()

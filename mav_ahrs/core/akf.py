@@ -34,11 +34,11 @@ from .lowpass import lowpass_residual, lowpass_rotate
 from .noise import use_params_noise
 from .predict import predict, quat_rotate_nav
 from .quat import quat_to_dcm_into
-from .guard import bound_states
+from .guard import bound_states, relevel
 from .ratescale import mag_interval
 from .rest import rest_update
 from .cause import cause_bits
-from .covariance import condition, finite, gap_step
+from .covariance import clear_saturation, condition, finite, gap_step, note_saturation, saturation_step
 from .notch import notch_push, notch_reset
 from .spike import came_back, hold, jump, remember
 from .state import (I_ALPHA, I_CAUSE, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN,
@@ -93,6 +93,10 @@ def _reset(st, co):
     st.t_badsample = -math.inf
     st.have_raw = 0.0
     st.sp_hold = 0.0
+    clear_saturation(st)
+    st.tilt_lost = 0.0
+    st.head_lost = 0.0
+    st.rl_n = 0.0
     notch_reset(st)
 
 
@@ -134,6 +138,10 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     x = st.work[W_X]
     for i in range(9):
         x[i] = 0.0
+    if st.tilt_lost != 0.0 and relevel(st, co, ax, ay, az):  # beyond the small-angle model: no rows (guard.py)
+        st.mag_pending = 0.0
+        correct(st, co, x)
+        return
     if co.rest_bias != 0.0:
         rest_update(st, co, x, abs(fnorm - st.f_ref))  # |f| at rest is the sensor's g
     aided = False
@@ -247,6 +255,7 @@ def _process_imu(st, co, t, gx, gy, gz, ax, ay, az):
     if abs(gx) >= gr or abs(gy) >= gr or abs(gz) >= gr or abs(ax) >= ar or abs(ay) >= ar or abs(az) >= ar:
         st.skip_saturated += 1.0
         st.t_badsample = st.t_last
+        note_saturation(st, co, t, gx, gy, gz)  # the rotation it held is unknown: P grows (covariance.py)
         return ST_SKIP_SATURATED
     if ax == 0.0 and ay == 0.0 and az == 0.0:
         st.skip_saturated += 1.0  # a dead accelerometer: no specific force at all
@@ -305,6 +314,8 @@ def _accept(st, co, t, gx, gy, gz, ax, ay, az):
         if co.notch_ratio > 0.0:  # a vibration line in the gyro (notch.py)
             gx, gy, gz = notch_push(st, co, gx, gy, gz)
         predict(st, co, gx, gy, gz, dt)
+    if st.sat_pend != 0.0:  # the step spanned skipped saturated gyro samples (covariance.py)
+        saturation_step(st)
     measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
     if not finite(st):  # never emitted: a new alignment from the sensors (covariance.py)
         _reset(st, co)

@@ -8,6 +8,14 @@
   uniformly); the second a rate that wandered between the two known ends as a random walk of intensity
   q = ``timing.gap_rate_walk_rad_s_sqrt_s`` (the integral of a Brownian bridge).  1 s at q = 0.5 rad/s/√s is 8°.
   The first rows after the gap are then accepted instead of gated, and σ covers the error.
+* **A saturated gyro** (``note_saturation``, ``saturation_step``).  A gyro sample at its range is skipped (its
+  rate is only known to be at least the range), and the next sample's rate is integrated over both intervals.
+  The rotation about each axis that saturated is then unknown by up to the range's worth of rate over the time
+  the sample covers: σ = range × Δt (40° at 2000 °/s and 50 Hz), added up linearly over a burst (a rate beyond
+  the range lasts; its errors do not average out) and rotated into the navigation frame as over a gap.  Without
+  it a tumble that clipped the gyro left the attitude tens of degrees off with the σ of a level hover, every row
+  after it gated away as an outlier.  Where that σ could have moved the vertical beyond the small-angle model
+  (``LOST_STD_RAD``), the attitude is re-levelled from the sensors instead of updated (guard.relevel).
 * **Bounds of the estimates** (``bound_states``): a bias or scale clipped to its physical limit moved by δ without
   a measurement, so its variance grows by δ² and its cross terms stay as they were (P stays positive definite).
 * **Floors and ceilings** (``condition``): every epoch the attitude variances stay in [``p_att_min``, ceilings
@@ -32,12 +40,19 @@ from .quat import quat_to_dcm_into
 
 # re-initialisations after a non-finite state, P repairs, epochs since the last full check (FilterState fields
 # this module owns; core/state.py collects them)
-STATE_FIELDS = [("n_reinit", "f8"), ("n_p_repair", "f8"), ("n_epoch", "f8")]
+STATE_FIELDS = [("n_reinit", "f8"), ("n_p_repair", "f8"), ("n_epoch", "f8"),
+                ("sat_sig", "f8", 3), ("sat_pend", "f8"),  # the rotation missed in skipped saturated gyro samples
+                ("sat_t", "f8"),  # … and the time of the last of them, s
+                ("tilt_lost", "f8"), ("head_lost", "f8")]  # 1: beyond the small-angle error model (guard.relevel)
 # coefficients (Coefficients fields this module owns): the random walk of the unknown rate over an IMU gap
 # (rad/s/√s); the attitude variance floor and the tilt and heading ceilings (rad²)
 COEF_FIELDS = [("gap_rate_walk", "f8"), ("p_att_min", "f8"), ("p_tilt_max", "f8"), ("p_head_max", "f8"),
                ("p_lo", "f8", 9), ("p_hi", "f8", 9)]  # … and every variance's floor and ceiling (``p_bounds``)
 
+# Beyond a 30° σ the error state's small-angle model (C^{nc} = (I − [Ψ×]) C, sin Ψ ≈ Ψ) no longer holds: the linear
+# rows cannot take such an error out (upside down, the δf rows see no horizontal residual at all), so the attitude
+# is re-levelled from the sensors instead (guard.relevel)
+LOST_STD_RAD = math.radians(30.0)
 P_GB_MIN = 1e-14  # (rad/s)²: a bias variance floor (1e-7 rad/s, far below any gyro's instability)
 P_GS_MIN = 1e-14
 CHOLESKY_EVERY = 64  # epochs between positive-definiteness tests
@@ -64,6 +79,69 @@ def gap_step(st, co, gx, gy, gz, dt):
             P[i, j] += C[i, 0] * C[j, 0] * s0 + C[i, 1] * C[j, 1] * s1 + C[i, 2] * C[j, 2] * s2
     add_process_noise(st, dt, co)
     st.alp_set = 0.0  # the low-passed force no longer describes the attitude
+
+
+@njit
+def note_saturation(st, co, t, gx, gy, gz):
+    """A skipped gyro sample at its range (``akf._process_imu``) at time ``t``: the rotation it held is unknown by up
+    to range × the time it covers (since the last sample, accepted or clipped; at most max_dt, nothing for a
+    repeated time stamp) about each axis that saturated.  Once aligned."""
+    if st.aligned == 0.0:
+        return
+    t_ref = max(st.t_last, st.sat_t)
+    if not t > t_ref:
+        return
+    d = co.gyr_range * min(t - t_ref, co.max_dt)
+    st.sat_t = t
+    gr = co.gyr_range
+    if abs(gx) >= gr:
+        st.sat_sig[0] += d
+        st.sat_pend = 1.0
+    if abs(gy) >= gr:
+        st.sat_sig[1] += d
+        st.sat_pend = 1.0
+    if abs(gz) >= gr:
+        st.sat_sig[2] += d
+        st.sat_pend = 1.0
+
+
+@njit
+def saturation_step(st):
+    """After the time update that spanned skipped saturated gyro samples: P_ΨΨ += C diag(σ²) Cᵀ with σ per body axis
+    from ``note_saturation``.
+
+    Then is the attitude lost, beyond the small-angle model (``LOST_STD_RAD``)?  The heading when its σ is.  The tilt
+    when the rotations could have moved the vertical that far: a turn by θ about a body axis b moves the down
+    direction by 2 asin(sin(θ/2) |b × e_D|) — nothing about a vertical axis, however large θ (a yaw spin keeps the
+    tilt), θ itself about a horizontal one (a flip) — with θ = min(σ, π) per axis, added in quadrature."""
+    P = st.P
+    sg0, sg1, sg2 = st.sat_sig[0], st.sat_sig[1], st.sat_sig[2]
+    C = st.work[W_C:W_C + 3, 0:3]
+    quat_to_dcm_into(st.q, C)
+    for i in range(3):
+        for j in range(3):
+            P[i, j] += C[i, 0] * C[j, 0] * sg0 * sg0 + C[i, 1] * C[j, 1] * sg1 * sg1 + C[i, 2] * C[j, 2] * sg2 * sg2
+    tilt2 = 0.0
+    for k in range(3):
+        horiz = math.sqrt(C[0, k] * C[0, k] + C[1, k] * C[1, k])  # |b_k × e_D|: body axis k's horizontal part
+        v = math.sin(0.5 * min(st.sat_sig[k], math.pi)) * horiz
+        tau = 2.0 * math.asin(min(v, 1.0))
+        tilt2 += tau * tau
+    lim = LOST_STD_RAD * LOST_STD_RAD
+    if tilt2 > lim:
+        st.tilt_lost = 1.0
+    if P[2, 2] > lim:
+        st.head_lost = 1.0
+    clear_saturation(st)
+
+
+@njit
+def clear_saturation(st):
+    st.sat_sig[0] = 0.0
+    st.sat_sig[1] = 0.0
+    st.sat_sig[2] = 0.0
+    st.sat_pend = 0.0
+    st.sat_t = -math.inf
 
 
 @njit

@@ -12,6 +12,13 @@
   ``recovery_s`` of IMU time — gated, or held off in high-acc mode although |f| ≈ g (then it is the filter's tilt that
   disagrees, not an acceleration) — roll and pitch re-initialise from the accelerometer and their covariance from
   P0; when the heading row has been gated that long, the yaw re-initialises from the compass.  Counted.
+* **A lost attitude** (``relevel``): after a clipped gyro or a gap grew the tilt σ beyond 30° (covariance.py's
+  ``LOST_STD_RAD``, where the small-angle error model ends) no row is used: roll and pitch re-initialise from the
+  mean force of the samples that are gravity by eq. 25's own test (| |f| − g | within the non-acceleration bound
+  α₀) while the body turns slower than ``RELEVEL_RATE_RAD_S``, once a run of them spans the alignment's window;
+  their σ is then that bound's lean, α₀ / g, on top of P0.  A
+  heading σ beyond 30° likewise re-initialises the yaw from the next compass sample (heading.py), levelled with
+  the re-levelled tilt.  Counted as recoveries.
 * **Bounds**: Ĝ_b stays within ±``gyro_bias_max`` rad/s and Ĝ_s within ±``gyro_scale_max`` per axis (a MEMS gyro's
   turn-on bias and scale error are bounded by its datasheet; an estimate outside is divergence).  Counted.
 """
@@ -27,7 +34,8 @@ from .quat import euler_to_quat_into
 
 # time without an accepted δf pair / heading row (s), recoveries, epochs with a bounded Ĝ_b or Ĝ_s (FilterState
 # fields this module owns; core/state.py collects them)
-STATE_FIELDS = [("acc_rej_t", "f8"), ("head_rej_t", "f8"), ("n_recover", "f8"), ("n_bounded", "f8")]
+STATE_FIELDS = [("acc_rej_t", "f8"), ("head_rej_t", "f8"), ("n_recover", "f8"), ("n_bounded", "f8"),
+                ("rl_n", "f8"), ("rl_t0", "f8"), ("rl_f", "f8", 3)]  # relevel's window: samples, start (s), Σ f^b
 # coefficients (Coefficients fields this module owns): innovation gates, σ (0 = off); recovery after this long
 # rejected (s, 0 = off); bounds of Ĝ_b (rad/s) and Ĝ_s (0 = none)
 COEF_FIELDS = [("acc_gate", "f8"), ("head_gate", "f8"), ("gnss_gate", "f8"), ("recovery_s", "f8"),
@@ -76,6 +84,38 @@ def recover_tilt(st, co, ax, ay, az):
     st.n_recover += 1.0
 
 
+RELEVEL_RATE_RAD_S = 1.0  # below this the accelerometer's centripetal part is < 0.1 m/s² for an IMU 0.1 m off the
+#                          centre of rotation: the force is gravity if its norm is
+
+
+@njit
+def relevel(st, co, ax, ay, az):
+    """With the tilt lost (covariance.saturation_step): re-level from the mean force of the samples that are gravity
+    measurements (module docstring) once they span the alignment's window (``init.align_window_s``) in a row.
+    Returns True while the tilt is still lost (the epoch's rows are skipped)."""
+    w = st.w
+    fnorm = math.sqrt(ax * ax + ay * ay + az * az)
+    if abs(fnorm - co.g) > st.alpha0 or w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > RELEVEL_RATE_RAD_S ** 2:
+        st.rl_n = 0.0
+        return True
+    if st.rl_n == 0.0:
+        st.rl_t0 = st.t_last
+        st.rl_f[0], st.rl_f[1], st.rl_f[2] = 0.0, 0.0, 0.0
+    st.rl_n += 1.0
+    st.rl_f[0] += ax
+    st.rl_f[1] += ay
+    st.rl_f[2] += az
+    if st.t_last - st.rl_t0 < co.align_win:
+        return True
+    recover_tilt(st, co, st.rl_f[0], st.rl_f[1], st.rl_f[2])
+    lean = st.alpha0 / co.g  # a mean force within α₀ of g in norm may still lean by α₀ / g
+    st.P[0, 0] += lean * lean
+    st.P[1, 1] += lean * lean
+    st.tilt_lost = 0.0
+    st.rl_n = 0.0
+    return False
+
+
 @njit
 def accel_rejected(st, co, ax, ay, az):
     """One more IMU step without an accepted δf pair; recovers once that has lasted ``recovery_s``."""
@@ -89,12 +129,18 @@ def heading_gated(st, co, dpsi, dt_mag):
     """A gated heading row; after ``recovery_s`` of them, yaw from the compass (ψ̂ − δψ) and P's yaw row from P0."""
     st.head_rej_t += dt_mag
     if co.recovery_s > 0.0 and st.head_rej_t > co.recovery_s:
-        quat_rotate_nav(st.q, 0.0, 0.0, -dpsi)
-        reset_block(st.P, 2, 3, co.p0_head2)
-        st.head_rej_t = 0.0
-        st.n_recover += 1.0
+        heading_from_compass(st, co, dpsi)
         return True
     return False
+
+
+@njit
+def heading_from_compass(st, co, dpsi):
+    """Yaw from the compass (ψ̂ − δψ), P's yaw row and column from P0.  Counted as a recovery."""
+    quat_rotate_nav(st.q, 0.0, 0.0, -dpsi)
+    reset_block(st.P, 2, 3, co.p0_head2)
+    st.head_rej_t = 0.0
+    st.n_recover += 1.0
 
 
 @njit

@@ -5,7 +5,7 @@ import math
 
 from ._jit import njit
 from .compass import accel_tilt_sincos, level_field_sc, tilt_sincos
-from .guard import heading_gated
+from .guard import heading_from_compass, heading_gated
 from .kalman import att_form, scalar_update, scalar_update_att
 from .magrej import magnetic_disturbance
 from .adaptive import heading_variance
@@ -75,6 +75,10 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     d2 = nu * nu / S
     st.nis_acc += d2
     st.nis_dof += 1.0
+    if st.head_lost != 0.0:  # beyond the small-angle model (covariance.saturation_step): the yaw from this compass sample
+        heading_from_compass(st, co, dpsi)
+        st.head_lost = 0.0
+        return
     gate = co.head_gate
     if gate > 0.0 and d2 > gate * gate:  # χ², 1 degree of freedom
         st.n_gated += 1.0
