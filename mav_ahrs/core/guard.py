@@ -12,13 +12,14 @@
   ``recovery_s`` of IMU time — gated, or held off in high-acc mode although |f| ≈ g (then it is the filter's tilt that
   disagrees, not an acceleration) — roll and pitch re-initialise from the accelerometer and their covariance from
   P0; when the heading row has been gated that long, the yaw re-initialises from the compass.  Counted.
-* **A lost attitude** (``relevel``): after a clipped gyro or a gap grew the tilt σ beyond 30° (covariance.py's
-  ``LOST_STD_RAD``, where the small-angle error model ends) no row is used: roll and pitch re-initialise from the
-  mean force of the samples that are gravity by eq. 25's own test (| |f| − g | within the non-acceleration bound
-  α₀) while the body turns slower than ``RELEVEL_RATE_RAD_S``, once a run of them spans the alignment's window;
-  their σ is then that bound's lean, α₀ / g, on top of P0.  A
-  heading σ beyond 30° likewise re-initialises the yaw from the next compass sample (heading.py), levelled with
-  the re-levelled tilt.  Counted as recoveries.
+* **A lost attitude** (``relevel``): after clipped gyro samples whose hidden rotation could have moved the vertical
+  beyond 30° (covariance.saturation_step; ``LOST_STD_RAD``, where the small-angle error model ends) no row is
+  used: roll and pitch re-initialise from the mean force of the samples that are gravity by eq. 25's own test
+  (| |f| − g | within the non-acceleration bound α₀) while the body turns slower than ``RELEVEL_RATE_RAD_S``, once
+  a run of them spans the alignment's window; their σ is then that bound's lean, α₀ / g, on top of P0.  A heading
+  σ beyond 30° likewise re-initialises the yaw from the next compass sample (heading.py), levelled with the
+  filter's tilt.  Counted as recoveries.  Not after an IMU gap: an aircraft in a turn after a telemetry gap feels
+  1 g in norm leaning with the bank (docs/robustness.md).
 * **Bounds**: Ĝ_b stays within ±``gyro_bias_max`` rad/s and Ĝ_s within ±``gyro_scale_max`` per axis (a MEMS gyro's
   turn-on bias and scale error are bounded by its datasheet; an estimate outside is divergence).  Counted.
 """
