@@ -91,7 +91,22 @@ class _LazyCache:
         return self._real
 
     def load_overload(self, sig, target_context):
-        return self._get().load_overload(sig, target_context)
+        """numba's own ``load_overload`` first refreshes the target context: it imports and installs every
+        implementation registry numba has (258 here, 0.2-0.3 s of every command's start), so that a compile would find
+        them.  Loading cached machine code needs none of that, only numba's runtime (NRT) for the functions that
+        allocate.  A compile still refreshes on its own (``CompilerBase``), as does a lowering that misses an
+        implementation (``BaseContext.get_function``)."""
+        real = self._get()
+        load = getattr(real, "_load_overload", None)
+        guard = getattr(real, "_guard_against_spurious_io_errors", None)
+        if load is None or guard is None:  # pragma: no cover - another numba: its own way
+            return real.load_overload(sig, target_context)
+        from numba.core.runtime import rtsys
+
+        rtsys.initialize(target_context)
+        with guard():
+            return load(sig, target_context)
+        return None  # pragma: no cover - the guard swallowed an I/O error: compile instead
 
     def save_overload(self, sig, data):
         return self._get().save_overload(sig, data)
