@@ -329,3 +329,24 @@ def test_the_command_ends_quickly_with_its_outputs_whole_and_its_exit_code(tmp_p
     err = p.stderr.read().decode()
     p.wait(timeout=120)
     assert "Traceback" not in err, err
+
+
+def test_cached_kernels_load_without_numbas_compile_registries():
+    """A warm start loads the cached machine code without refreshing numba's CPU target (core._jit._LazyCache): none
+    of the implementation modules only a compile needs is imported, and the estimate is the one compiled code
+    gives.  (The first run may compile: it warms the cache.)"""
+    import subprocess
+    import sys
+
+    code = ("import sys, numpy as np\n"
+            "from mav_ahrs.estimator import estimate_batch\n"
+            "t = np.arange(400) * 0.01\n"
+            "g = np.zeros((400, 3)); a = np.tile([0.0, 0.0, -9.80665], (400, 1))\n"
+            "m = np.tile([0.2, 0.0, 0.4], (400, 1))\n"
+            "r = estimate_batch(t, g, a, m)\n"
+            "assert np.isfinite(r.q_nb).all() and r.valid.any()\n"
+            "print(*[int(k in sys.modules) for k in ('numba.np.linalg', 'numba.np.polynomial.polynomial_core', 'numba.cpython.cmathimpl')])\n")
+    for _ in range(2):
+        cp = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=300)
+        assert cp.returncode == 0, cp.stderr
+    assert cp.stdout.split() == ["0", "0", "0"], cp.stdout
