@@ -446,3 +446,21 @@ def test_a_spin_that_clips_the_gyro_takes_its_heading_from_the_compass():
     late = c.t_s >= end + 2.0
     assert c.head_err_deg[late].max() < 5.0
     assert (c.head_err_deg[late] <= 2.0 * c.head_std_deg[late]).all()
+
+
+def test_one_damaged_gyro_value_beyond_the_range_is_not_a_tumble(clean):
+    """One gyro value far beyond the range after slow rates (a flipped exponent bit in a log, a glitch), at 50 Hz: it
+    is skipped and counted as saturated, but a rate cannot reach the range from a slow turn within one sample, so
+    it hides no rotation: P does not grow, nothing is re-levelled, the attitude is the clean run's."""
+    import dataclasses
+
+    sim0, r0 = clean
+    sim, _ = _case()
+    g = sim.gyr_rad_s.copy()
+    i = int(np.searchsorted(sim.t_imu_s, sim.t_imu_s[0] + 40.0))
+    g[i, 1] = 3.0e6
+    sim = dataclasses.replace(sim, gyr_rad_s=g)
+    r = run_sim(load_params("default"), sim)
+    assert r.stats["skipped_saturated"] == 1 and r.stats["recoveries"] == 0
+    d = np.degrees(np.linalg.norm(psi_error(r.q_nb, r0.q_nb), axis=1))
+    assert d[r.valid & r0.valid].max() < 0.5

@@ -85,24 +85,30 @@ def gap_step(st, co, gx, gy, gz, dt):
 def note_saturation(st, co, t, gx, gy, gz):
     """A skipped gyro sample at its range (``akf._process_imu``) at time ``t``: the rotation it held is unknown by up
     to range × the time it covers (since the last sample, accepted or clipped; at most max_dt, nothing for a
-    repeated time stamp) about each axis that saturated.  Once aligned."""
+    repeated time stamp) about each axis that saturated, once aligned.  Only where the sample before (the last
+    accepted, or one the spike test holds) already turned at half the range or more about that axis: a rate ramps up
+    to its range, and a value beyond it straight after a slow turn is a damaged sample (a flipped bit, a glitch),
+    which hides no rotation."""
     if st.aligned == 0.0:
         return
     t_ref = max(st.t_last, st.sat_t)
     if not t > t_ref:
         return
-    d = co.gyr_range * min(t - t_ref, co.max_dt)
-    st.sat_t = t
     gr = co.gyr_range
-    if abs(gx) >= gr:
+    d = gr * min(t - t_ref, co.max_dt)
+    half = 0.5 * gr
+    held = st.sp_hold != 0.0  # the sample before may be one the spike test holds (spike.py)
+    if abs(gx) >= gr and max(abs(st.raw_g[0]), abs(st.sp_g[0]) if held else 0.0) >= half:
         st.sat_sig[0] += d
         st.sat_pend = 1.0
-    if abs(gy) >= gr:
+    if abs(gy) >= gr and max(abs(st.raw_g[1]), abs(st.sp_g[1]) if held else 0.0) >= half:
         st.sat_sig[1] += d
         st.sat_pend = 1.0
-    if abs(gz) >= gr:
+    if abs(gz) >= gr and max(abs(st.raw_g[2]), abs(st.sp_g[2]) if held else 0.0) >= half:
         st.sat_sig[2] += d
         st.sat_pend = 1.0
+    if st.sat_pend != 0.0:
+        st.sat_t = t
 
 
 @njit
