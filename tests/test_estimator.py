@@ -331,3 +331,46 @@ def test_the_zero_rate_updates_learn_the_bias_per_second_whatever_the_imu_rate()
         sd[hz] = np.degrees(np.sqrt(r.info[-1, L.I_PDIAG + 3:L.I_PDIAG + 6]))
     ratio = sd[25.0] / sd[400.0]
     assert (np.abs(ratio - 1.0) < 0.25).all(), (sd, ratio)
+
+
+def test_rest_learns_the_bias_from_its_window_at_once_not_from_its_first_noisy_samples():
+    """When rest is detected, the rest_time of still samples it waited for are one row per axis with R / n (as VQF
+    learns its bias from the rest window): 0.1 s later the bias is within 0.04 °/s RMS of the truth over 10 still
+    starts (gyro noise 0.3 °/s per sample at 100 Hz, as a parked PX4's), and the tilt stays within 0.1° on average.
+    Learnt sample by sample from the detection on, the first samples' noise moved the bias by 0.06-0.10 °/s RMS
+    while its P was still the alignment's, and the tilt integrated it (0.13° on average)."""
+    from mav_ahrs.core.quat import quat_to_euler
+
+    p = load_params_default()
+    bias = np.array([0.3, -0.2, 0.1])
+    err, tilt = [], []
+    for seed in range(10):
+        t, gyr, acc, mag = still_imu(6.0, 100.0, np.random.default_rng(100 + seed), bias_deg_s=bias,
+                                     gyr_std_rad_s=np.radians(0.3))
+        r = estimate_batch(t, gyr, acc, mag, np.ones(t.size, bool), p)
+        i = np.searchsorted(t, 1.0 + p.options.rest_time_s + 0.1)  # 0.1 s after rest is detected
+        err.append(np.degrees(r.info[i, L.I_GB:L.I_GB + 3]) - bias)
+        tilt.append(np.abs(np.degrees(quat_to_euler(r.q_nb[r.valid]))[:, :2]).max())
+    rms = np.sqrt(np.mean(np.square(err), axis=0))
+    assert (rms < 0.04).all(), rms
+    assert np.mean(tilt) < 0.1, tilt
+
+
+def test_a_slow_turn_after_motion_is_no_rest_window_for_the_bias():
+    """A slow turn passes the rest test (0.8 °/s, below its 1.7 °/s).  After a faster turn, rest's wait then holds
+    only the slow one: its mean disagrees with the bias learnt so far beyond χ²(3) at p = 0.001 and is not used, so
+    the z bias stays within 0.05 °/s of the truth (used, it was 0.11-0.17 °/s off)."""
+    p = load_params_default()
+    for seed in range(3):
+        t, gyr, acc, mag = still_imu(14.0, 100.0, np.random.default_rng(200 + seed), bias_deg_s=(0.3, -0.2, 0.1),
+                                     gyr_std_rad_s=np.radians(0.3))
+        w = np.where((t >= 7.0) & (t < 8.0), np.radians(5.0), 0.0) + np.where((t >= 8.0) & (t < 9.6),
+                                                                              np.radians(0.8), 0.0)
+        gyr[:, 2] += w
+        psi = np.cumsum(w) / 100.0  # the body turns about z: the field turns the other way in the body
+        m = mag.copy()
+        mag[:, 0] = np.cos(psi) * m[:, 0] + np.sin(psi) * m[:, 1]
+        mag[:, 1] = -np.sin(psi) * m[:, 0] + np.cos(psi) * m[:, 1]
+        r = estimate_batch(t, gyr, acc, mag, np.ones(t.size, bool), p)
+        after = t >= 9.6
+        assert np.abs(np.degrees(r.info[after, L.I_GB + 2]) - 0.1).max() < 0.05, seed
