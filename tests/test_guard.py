@@ -209,11 +209,14 @@ def test_the_heading_row_stays_on_in_high_acc_mode_with_heading_in_high_acc(keep
     """The turntable of the test above (0.12 m off the axis: 7.7 m/s², so ‖f‖ − g > Th_acc and the recovery does not
     count it) with α of the raw force (high-acc mode nearly every epoch) and a gyro z bias of 1.1 °/s the filter
     does not know: with ``heading_in_high_acc`` the compass, levelled with the filter's tilt, keeps the yaw (and
-    the bias estimate moves towards the truth); with eq. 27's heading row off the yaw drifts with the bias."""
+    the bias estimate moves towards the truth); with eq. 27's heading row off the yaw drifts with the bias.  The
+    still start is the alignment and no rest: a rest would learn the bias 0 with confidence, which the turntable's
+    bias then is not (rest.py uses the rest window's mean at once)."""
     p = load_params("default").replace(**{"options.alpha_lowpass": False, "options.heading_in_high_acc": keep})
     est = Estimator(p)
     w, rate, bias = 8.0, 200.0, 0.02
-    modes, yaw = turntable(est, run(est, 0.0, 3.0), w=w, r=0.12, rate=rate, gyr_bias_z=bias)
+    start = p.init.align_window_s + 0.5 * p.options.rest_time_s  # aligned, not yet at rest
+    modes, yaw = turntable(est, run(est, 0.0, start), w=w, r=0.12, rate=rate, gyr_bias_z=bias)
     assert sum(mo == "high-acc" for mo in modes[int(5 * rate):]) / len(modes[int(5 * rate):]) > 0.9
     yaw_err = math.degrees(abs(math.remainder(quat_to_euler(est.quaternion)[2] - yaw, 2 * math.pi)))
     if keep:
