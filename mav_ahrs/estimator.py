@@ -128,6 +128,12 @@ class Estimator:
         σ_ψ = atan(σ / |H_h|) per magnetometer sample (``sensor.compass_noise_gauss``; 0 = compass_std_deg)."""
         self.coef.mag_noise[0] = float(gauss)
 
+    def limit_gyro_range(self, limit_rad_s: float) -> None:
+        """The gyro range in use (a sample at or beyond it is saturated, skipped and counted, and P grows by what it
+        hid: core/covariance.py) becomes the smaller of ``sensor.gyro_range_rad_s`` and ``limit_rad_s``: the most
+        the source's encoding can say (an int16 mrad/s telemetry message, ``io.mavmsg.INT16_GYRO_LIMIT_RAD_S``)."""
+        self.coef.gyr_range[0] = min(float(self.params.sensor.gyro_range_rad_s), float(limit_rad_s))
+
     @property
     def compass_noise_gauss(self) -> float:
         return float(self.coef.mag_noise[0])

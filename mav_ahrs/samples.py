@@ -156,6 +156,8 @@ class SensorLog:
     # ``io.phases``); empty when the log says nothing about it
     secondary: Reference | None = None  # the autopilot's second estimate, where logged (AHR2: ArduPilot's DCM)
     bad_packets: int = 0
+    gyr_limit_rad_s: float = float("inf")  # the largest rate the source's encoding can carry (an int16 mrad/s
+    # telemetry message: io.mavmsg.INT16_GYRO_LIMIT_RAD_S); a sample at it is saturated
 
     @property
     def n_imu(self) -> int:

@@ -30,7 +30,7 @@ import numpy as np
 from . import clock
 from .core import state as L
 from .estimator import BatchResult, Estimator
-from .io.mavmsg import IMU_MESSAGES, events_from_msg, imu_sample_from_msg
+from .io.mavmsg import INT16_GYRO_LIMIT_RAD_S, INT16_IMU_MESSAGES, IMU_MESSAGES, events_from_msg, imu_sample_from_msg
 from .params import Params
 from .samples import AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValue, Reboot, SensorLog
 from .vehicle import ARDUPILOT_PARAMS, VehicleSettings
@@ -73,6 +73,7 @@ class Session:
         self.ap_att: AutopilotAttitude | None = None
         self._block = None  # ``push_imu_block``'s output arrays (``_Block``)
         self._kinds = None  # ``_sink_kinds``' answer and the sinks it was for
+        self._gyr_limited = False  # the gyro range limited to an int16 message's (push_mavlink)
         self.declination_source = "params environment.declination_deg"
         self.compass_noise_source = "params"  # where the heading row's σ came from (vehicle.py)
 
@@ -243,7 +244,11 @@ class Session:
         """One MAVLink message of the followed autopilot (after the link's own checks): an IMU message's sample on
         its own clock, else the message's events (``io.mavmsg``).  The live source calls this; a replay of the
         recording reads the same messages into the same events (``tests/test_live_equals_replay.py``)."""
-        if msg.get_type() in IMU_MESSAGES:
+        kind = msg.get_type()
+        if kind in IMU_MESSAGES:
+            if kind in INT16_IMU_MESSAGES and not self._gyr_limited:  # as a replay of the recording (run_log)
+                self.est.limit_gyro_range(INT16_GYRO_LIMIT_RAD_S)
+                self._gyr_limited = True
             smp = imu_sample_from_msg(msg)
             self.push(smp, smp.t_s)
             return
@@ -333,6 +338,8 @@ class Session:
         events pushed one at a time."""
         n = log.n_imu
         t = log.t_s
+        if math.isfinite(log.gyr_limit_rad_s):  # what the encoding can say (an int16 telemetry message)
+            self.est.limit_gyro_range(log.gyr_limit_rad_s)
         self._out_q = np.empty((n, 4))
         self._out_info = np.empty((n, L.N_INFO))
         self._seg = np.zeros(n, dtype=np.int32)  # boot segment of each row

@@ -263,3 +263,38 @@ def test_a_wild_gnss_velocity_is_not_used():
     r = replay_log(log, p)
     assert r.batch.stats["skipped_gnss"] >= clean.batch.stats["skipped_gnss"] + 1
     assert np.allclose(r.primary.rms_deg, clean.primary.rms_deg, atol=0.05)
+
+
+def test_an_int16_gyro_at_its_limit_is_saturated_in_replay_and_live(tmp_path):
+    """SCALED_IMU2's rates are int16 mrad/s: 32 767 mrad/s (1877 °/s) is the most it can say, below a 2000 °/s gyro's
+    range, so the autopilot clips a faster rate there.  A sample at that limit is saturated (skipped, counted, P
+    grows by what it hid): by both tlog readers and by the live session fed the same messages by pymavlink."""
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from mav_ahrs.io.mavmsg import INT16_GYRO_LIMIT_RAD_S
+    from mav_ahrs.params import load_params
+    from mav_ahrs.pipeline import replay_log
+    from mav_ahrs.session import Session
+
+    p = tmp_path / "clip.tlog"
+    m = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    rates = [0] * 300 + [20000] * 5 + [32767, 32767, -32768] + [20000] * 5 + [0] * 100  # mrad/s about x
+    with open(p, "wb") as f:
+        for k, wx in enumerate(rates):
+            t = 1.0 + 0.01 * k
+            msg = mav.MAVLink_scaled_imu2_message(int(t * 1000), 0, 0, -1000, wx, 0, 0, 200, 0, 400)
+            f.write(struct.pack(">Q", int(t * 1e6)) + msg.pack(m))
+    params = load_params("default")
+    for reader in ("fast", "pymavlink"):
+        log = read_log(p, imu_instance=1, reader=reader)
+        assert log.gyr_limit_rad_s == INT16_GYRO_LIMIT_RAD_S
+        r = replay_log(log, params)
+        assert r.batch.stats["skipped_saturated"] == 3, reader
+    ses = Session(params, expect=())
+    conn = mavutil.mavlink_connection(str(p), dialect="ardupilotmega")
+    while (msg := conn.recv_match()) is not None:
+        if msg.get_type() == "SCALED_IMU2":
+            ses.push_mavlink(msg)
+    ses.finish()
+    assert ses.est.stats["skipped_saturated"] == 3

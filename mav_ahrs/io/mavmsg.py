@@ -13,6 +13,11 @@ from ..conventions import GRAVITY_M_S2
 from ..samples import AutopilotAttitude, GnssSample, GpsFix, ImuSample, ParamValue
 
 IMU_MESSAGES = ("HIGHRES_IMU", "SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
+# the messages whose rates are int16 mrad/s: 32 767 mrad/s is the most they can say, so a rate at that limit is a
+# saturated sample whatever the gyro's own range (1877 °/s, below a 2000 °/s gyro's); the estimator's range is the
+# smaller of the two (``Estimator.limit_gyro_range``), the limit less half a unit so that 32 767 meets it exactly
+INT16_IMU_MESSAGES = ("SCALED_IMU", "SCALED_IMU2", "SCALED_IMU3", "RAW_IMU")
+INT16_GYRO_LIMIT_RAD_S = 32.7665
 IMU_MSG_IDS = {"HIGHRES_IMU": 105, "SCALED_IMU": 26, "SCALED_IMU2": 116, "SCALED_IMU3": 129, "RAW_IMU": 27}
 MG_TO_M_S2 = GRAVITY_M_S2 / 1000.0
 HIGHRES_MAG_BITS = (1 << 6) | (1 << 7) | (1 << 8)

@@ -17,8 +17,8 @@ from ..samples import (GnssSample, GpsFix, ParamValue, SensorLog,
 from ..vehicle import VEHICLE_PARAMS, estimator_of
 from .dataflash_log import _FIRMWARE_RE
 from .mavlog import _reference
-from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, MG_TO_M_S2, events_from_msg, gps_raw_int_events,
-                     imu_sample_from_msg, param_value_events)
+from .mavmsg import (HIGHRES_MAG_BITS, IMU_MESSAGES, INT16_GYRO_LIMIT_RAD_S, INT16_IMU_MESSAGES, MG_TO_M_S2,
+                     events_from_msg, gps_raw_int_events, imu_sample_from_msg, param_value_events)
 
 
 def _read_tlog(path: Path, imu_instance: int, progress) -> SensorLog:
@@ -231,6 +231,7 @@ def _tlog_log(path, chosen, imu_a, mag_rows, has, placed, sim, att) -> SensorLog
         else:
             controls.append((r, ev))
     return SensorLog(path=str(path), kind="tlog", imu_source=chosen, mag_source=chosen + " (magnetometer fields)",
+                     gyr_limit_rad_s=INT16_GYRO_LIMIT_RAD_S if chosen in INT16_IMU_MESSAGES else math.inf,
                      t_s=t, gyr_rad_s=imu_a[:, 1:4], acc_m_s2=imu_a[:, 4:7], mag_gauss=mag_rows, has_mag=has,
                      gnss=gnss_rows, has_gnss=has_gnss, controls=controls, notes=notes,
                      truth=_reference("SIMSTATE", sim, deg=False), autopilot=_reference("ATTITUDE", att, deg=False))
