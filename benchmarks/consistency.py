@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from mav_ahrs.params import load_params  # noqa: E402
 from mav_ahrs.samples import merge_onto_imu  # noqa: E402
 from mav_ahrs.sim.consistency import consistency, psi_error, run_sim, simulate_case  # noqa: E402
+from mav_ahrs.sim.faults import fault_params  # noqa: E402
 
 CASES = [
     ("multirotor", ()), ("multirotor", (("gps-spike", 40.0),)), ("multirotor", (("gps-step", 40.0),)),
@@ -34,7 +35,7 @@ CASES = [
     ("multirotor", (("imu-gap", 31.0),)), ("multirotor", (("imu-gap", 76.5),)),
     ("multirotor", (("gyro-spike", 40.0),)), ("multirotor", (("acc-spike", 40.0),)),
     ("multirotor", (("mag-throttle", 0.0),)), ("multirotor", (("mag-anomaly", 45.0),)),
-    ("multirotor", (("log25", 0.0),)),
+    ("multirotor", (("log25", 0.0),)), ("multirotor", (("gyro-clip", 50.0),)),  # the flip saturates the gyro
     ("multirotor", (("log25", 0.0), ("gps-spike", 30.0), ("gps-ramp", 60.0), ("gps-spike", 90.0),
                     ("gps-spike", 100.0))),  # repeated glitches with vibration, 25 Hz: the real flight
     ("high-dynamic", ()), ("high-dynamic", (("gps-spike", 40.0),)), ("high-dynamic", (("gps-ramp", 60.0),)),
@@ -67,7 +68,7 @@ def run(case):
     p = load_params(params_name)
     rate = 1000.0 if any(f == "log25" for f, _ in faults) else None
     sim = simulate_case(p, scen, faults, seed=seed, rate_hz=rate)
-    r = run_sim(p, sim)
+    r = run_sim(fault_params(p, faults), sim)
     c = consistency(r, sim)
     out = {"case": case, "c": c, "stats": r.stats, "vqf": vqf_rms(sim)}
     if faults:

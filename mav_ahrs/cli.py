@@ -193,6 +193,11 @@ def cmd_simulate(args) -> int:
     with_faults = f", faults {', '.join(f'{n}@{t:g}s' for n, t in faults)}" if faults else ""
     print(f"wrote {out}: {args.scenario}, {sim.t_imu_s.size} IMU samples at {rate:.4g} Hz, "
           f"{sim.t_mag_s.size} magnetometer samples, seed {args.seed}{with_faults}")
+    from .sim.fault_names import FAULT_PARAMS
+
+    for name in sorted({n for n, _ in faults if n in FAULT_PARAMS}):
+        sets = " ".join(f"--set {k}={v:g}" for k, v in FAULT_PARAMS[name].items())
+        print(f"  {name}: the estimator must know the sensor's setting: replay with {sets}")
     return 0
 
 

@@ -21,6 +21,9 @@ IMU:
                  imbalance of 0.8 rad/s on roll), low-passed at 20 Hz (INS_GYRO_FILTER / INS_ACCEL_FILTER) and
                  then every 40th sample taken — instantaneous, aliased (the 32.3 Hz line lands at 7.3 Hz, as in
                  ArduPilot SITL's 25 Hz logs), not integrated.  Replaces the IMU rate (the simulation must run at 1 kHz: ``--rate 1000``).
+* ``gyro-clip``  from T (default 50 s) on the gyro clips at ±6 rad/s (a sensor set to a 344 °/s range): the multirotor's flip
+                 (8 rad/s) saturates 0.7 s of it.  The estimator must know that range (``FAULT_PARAMS``: replay with
+                 ``--set sensor.gyro_range_rad_s=6``), as it knows a real gyro's.
 Magnetometer:
 * ``mag-throttle`` a body-fixed field from the motor current, proportional to the throttle (|f^b| / g beyond
                  hover, 0.6 at hover): (0.05, 0.02, 0.12) gauss per unit throttle (+12 % on the norm at hover) — steady while the throttle is.
@@ -37,7 +40,7 @@ import numpy as np
 from ..conventions import GRAVITY_M_S2
 from ..core.quat import quat_to_dcm
 from ..errors import MavAhrsError
-from .fault_names import DEFAULT_AT_S, FAULTS  # noqa: F401  (the names, importable without numba)
+from .fault_names import DEFAULT_AT_S, FAULT_PARAMS, FAULTS, GYRO_CLIP_RAD_S  # noqa: F401  (without numba)
 from .sensors import SimData
 
 
@@ -157,6 +160,21 @@ def _acc_spike(sim, t):
     return _copy(sim, acc_m_s2=a)
 
 
+def _gyro_clip(sim, t):
+    g = sim.gyr_rad_s.copy()
+    on = sim.t_imu_s >= t
+    g[on] = np.clip(g[on], -GYRO_CLIP_RAD_S, GYRO_CLIP_RAD_S)
+    return _copy(sim, gyr_rad_s=g)
+
+
+def fault_params(p, faults):
+    """``p`` with what the faults need the estimator to know (``FAULT_PARAMS``: gyro-clip's range)."""
+    for name, _ in faults:
+        if name in FAULT_PARAMS:
+            p = p.replace(**FAULT_PARAMS[name])
+    return p
+
+
 def _lowpass(x, fc_hz, fs_hz):
     """A second-order Butterworth low-pass (ArduPilot's LowPassFilter2p), forward only, per column."""
     from math import pi, tan
@@ -246,4 +264,4 @@ def _mag_anomaly(sim, t):
 
 _APPLY = {"gps-spike": _gps_spike, "gps-step": _gps_step, "gps-ramp": _gps_ramp, "gps-loss": _gps_loss, "gps-poor": _gps_poor,
           "imu-gap": _imu_gap, "gyro-spike": _gyro_spike, "acc-spike": _acc_spike, "log25": _log25,
-          "mag-throttle": _mag_throttle, "mag-anomaly": _mag_anomaly}
+          "mag-throttle": _mag_throttle, "mag-anomaly": _mag_anomaly, "gyro-clip": _gyro_clip}
