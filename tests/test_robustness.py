@@ -17,7 +17,7 @@ from mav_ahrs.core.quat import quat_from_euler, quat_to_dcm
 from mav_ahrs.estimator import Estimator
 from mav_ahrs.params import load_params
 from mav_ahrs.sim.consistency import consistency, psi_error, run_sim, simulate_case
-from mav_ahrs.sim.faults import parse_faults
+from mav_ahrs.sim.faults import fault_params, parse_faults
 
 SEED = 4  # not a seed any value was chosen on
 
@@ -25,7 +25,7 @@ SEED = 4  # not a seed any value was chosen on
 def _case(faults=(), scenario="multirotor", duration=60.0, rate=None):
     p = load_params("default")
     sim = simulate_case(p, scenario, faults, seed=SEED, duration_s=duration, rate_hz=rate)
-    return sim, run_sim(p, sim)
+    return sim, run_sim(fault_params(p, faults), sim)
 
 
 def _errors(r, sim):
@@ -415,14 +415,14 @@ def _clipped(axes, range_rad_s, duration):
 
 
 def test_a_flip_that_clips_the_gyro_is_relevelled_and_sigma_covers_it():
-    """The multirotor's flip (≈ 8 rad/s at 50 Hz) on a gyro clipped at 6 rad/s: 34 samples, 0.7 s of the roll,
-    are saturated and skipped, so half a turn is missing from the integration.  P grows by the range over the
+    """The multirotor's flip (≈ 8 rad/s at 50 Hz) on a gyro clipped at 6 rad/s (the fault ``gyro-clip``): 34
+    samples, 0.7 s of the roll, are saturated and skipped, so half a turn is missing from the integration.  P grows by the range over the
     skipped time (covariance.py), the tilt is lost and re-levelled from the accelerometer once the force is
     gravity again (guard.relevel): within 2 s of the flip's end the tilt is back under 2°, and the error is within
     2 reported σ throughout.  Before, the estimate stayed upside down (170°) with a reported σ of 2.5°."""
     from mav_ahrs.sim.trajectory import MULTIROTOR_FLIP_S
 
-    sim, r = _clipped([0, 1, 2], 6.0, 70.0)
+    sim, r = _case((("gyro-clip", 50.0),), duration=70.0)
     assert r.stats["skipped_saturated"] > 20
     c = consistency(r, sim)
     end = sim.t_imu_s[0] + MULTIROTOR_FLIP_S[1]
