@@ -75,7 +75,7 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
     d2 = nu * nu / S
     st.nis_acc += d2
     st.nis_dof += 1.0
-    if st.head_lost != 0.0:  # beyond the small-angle model (covariance.saturation_step): the yaw from this compass sample
+    if st.head_lost != 0.0:  # beyond the small-angle model (covariance.saturation_step): the yaw from this sample
         heading_from_compass(st, co, dpsi)
         st.head_lost = 0.0
         return

@@ -25,7 +25,9 @@ def rest_update(st, co, x, dyn):
     """Rest = |ω − Ĝ_b| and | |f| − f_ref | (``dyn``; f_ref the still alignment window's |f|, which carries the
     accelerometer's scale and bias, else g) below their thresholds for ``rest_time`` s; then
     z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis, R = ``rest_rate_std_rad_s``² per sample at
-    ``r_reference_rate_hz`` (× Δt_ref / Δt, ``ratescale.py``): the bias is learnt per second, whatever the rate."""
+    ``r_reference_rate_hz`` (× Δt_ref / Δt, ``ratescale.py``): the bias is learnt per second, whatever the rate.
+    When rest is first detected, the samples of the ``rest_time`` it waited for are one row per axis, their mean
+    with R / n, unless that mean disagrees with the bias so far beyond χ²(3) at p = 0.001 (a slow turn)."""
     t = st.t_last
     wx, wy, wz = st.w[0], st.w[1], st.w[2]
     k = still_scale(st.dt_last)  # rate-aware, as the alignment's stillness test (a 1 kHz gyro's noise alone is
