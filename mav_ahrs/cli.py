@@ -248,7 +248,8 @@ def cmd_replay(args) -> int:
     print(f"  faults seen: {st['skipped_spike']} spikes skipped, {st['imu_gaps']} IMU gaps, "
           f"{st['gnss_updates']} of {st['gnss']} GNSS velocities used ({st['gnss_rejected']} rejected, "
           f"{st['gnss_distrusted']} distrust episodes), {st['mag_rejected']} compass samples rejected, "
-          f"{st['recoveries']} recoveries, {st['reinit']} re-initialisations, {st['p_repairs']} P repairs")
+          f"{st['recoveries']} recoveries, {st['reinit']} re-initialisations, {st['p_repairs']} P repairs, "
+          f"{st['gyro_clip_bursts']} clipped-gyro bursts ({st['relevels']} re-levelled)")
     if st["gnss"] and params.options.gnss_accel:
         how = "estimated in flight" if st["gnss_latency_moves"] else "configured (options.gnss_latency_s)"
         print(f"  GNSS latency behind the IMU: {st['gnss_latency_ms']} ms, {how}")

@@ -41,6 +41,8 @@ STATS_FIELDS = {
     "gnss_unconfirmed": "n_gnss_unconf",  # pairs that passed, dropped while waiting: a later span test failed
     "skipped_spike": "skip_spike", "reinit": "n_reinit", "p_repairs": "n_p_repair",
     "notches": "n_notch",  # vibration-line notches set (core/notch.py)
+    "gyro_clip_bursts": "n_sat_burst",  # runs of saturated gyro samples whose hidden rotation grew P (covariance.py)
+    "relevels": "n_relevel",  # lost tilts re-levelled from the accelerometer (guard.relevel; also recoveries)
 }
 
 

@@ -430,7 +430,7 @@ def test_a_flip_that_clips_the_gyro_is_relevelled_and_sigma_covers_it():
     assert (c.tilt_err_deg[after] <= 2.0 * c.tilt_std_deg[after]).all()
     late = c.t_s >= end + 2.0
     assert c.tilt_err_deg[late].max() < 2.0
-    assert r.stats["recoveries"] >= 1
+    assert r.stats["recoveries"] >= 1 and r.stats["gyro_clip_bursts"] >= 1 and r.stats["relevels"] == 1
 
 
 def test_a_spin_that_clips_the_gyro_takes_its_heading_from_the_compass():
@@ -461,6 +461,6 @@ def test_one_damaged_gyro_value_beyond_the_range_is_not_a_tumble(clean):
     g[i, 1] = 3.0e6
     sim = dataclasses.replace(sim, gyr_rad_s=g)
     r = run_sim(load_params("default"), sim)
-    assert r.stats["skipped_saturated"] == 1 and r.stats["recoveries"] == 0
+    assert r.stats["skipped_saturated"] == 1 and r.stats["recoveries"] == 0 and r.stats["gyro_clip_bursts"] == 0
     d = np.degrees(np.linalg.norm(psi_error(r.q_nb, r0.q_nb), axis=1))
     assert d[r.valid & r0.valid].max() < 0.5

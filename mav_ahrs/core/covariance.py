@@ -43,7 +43,8 @@ from .quat import quat_to_dcm_into
 STATE_FIELDS = [("n_reinit", "f8"), ("n_p_repair", "f8"), ("n_epoch", "f8"),
                 ("sat_sig", "f8", 3), ("sat_pend", "f8"),  # the rotation missed in skipped saturated gyro samples
                 ("sat_t", "f8"),  # … and the time of the last of them, s
-                ("tilt_lost", "f8"), ("head_lost", "f8")]  # 1: beyond the small-angle error model (guard.relevel)
+                ("tilt_lost", "f8"), ("head_lost", "f8"),  # 1: beyond the small-angle error model (guard.relevel)
+                ("n_sat_burst", "f8")]  # clipped-gyro bursts whose hidden rotation grew P
 # coefficients (Coefficients fields this module owns): the random walk of the unknown rate over an IMU gap
 # (rad/s/√s); the attitude variance floor and the tilt and heading ceilings (rad²)
 COEF_FIELDS = [("gap_rate_walk", "f8"), ("p_att_min", "f8"), ("p_tilt_max", "f8"), ("p_head_max", "f8"),
@@ -138,6 +139,7 @@ def saturation_step(st):
         st.tilt_lost = 1.0
     if P[2, 2] > lim:
         st.head_lost = 1.0
+    st.n_sat_burst += 1.0
     clear_saturation(st)
 
 

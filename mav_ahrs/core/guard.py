@@ -36,7 +36,8 @@ from .quat import euler_to_quat_into
 # time without an accepted δf pair / heading row (s), recoveries, epochs with a bounded Ĝ_b or Ĝ_s (FilterState
 # fields this module owns; core/state.py collects them)
 STATE_FIELDS = [("acc_rej_t", "f8"), ("head_rej_t", "f8"), ("n_recover", "f8"), ("n_bounded", "f8"),
-                ("rl_n", "f8"), ("rl_t0", "f8"), ("rl_f", "f8", 3)]  # relevel's window: samples, start (s), Σ f^b
+                ("rl_n", "f8"), ("rl_t0", "f8"), ("rl_f", "f8", 3),  # relevel's window: samples, start (s), Σ f^b
+                ("n_relevel", "f8")]  # lost tilts re-levelled (also counted as recoveries)
 # coefficients (Coefficients fields this module owns): innovation gates, σ (0 = off); recovery after this long
 # rejected (s, 0 = off); bounds of Ĝ_b (rad/s) and Ĝ_s (0 = none)
 COEF_FIELDS = [("acc_gate", "f8"), ("head_gate", "f8"), ("gnss_gate", "f8"), ("recovery_s", "f8"),
@@ -114,6 +115,7 @@ def relevel(st, co, ax, ay, az):
     st.P[1, 1] += lean * lean
     st.tilt_lost = 0.0
     st.rl_n = 0.0
+    st.n_relevel += 1.0
     return False
 
 
