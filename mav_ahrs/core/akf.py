@@ -138,7 +138,7 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     x = st.work[W_X]
     for i in range(9):
         x[i] = 0.0
-    if st.tilt_lost != 0.0 and relevel(st, co, ax, ay, az):  # beyond the small-angle model: no rows (guard.py)
+    if st.tilt_lost != 0.0 and relevel(st, co, ax, ay, az, fnorm):  # beyond the small-angle model: no rows (guard.py)
         st.mag_pending = 0.0
         correct(st, co, x)
         return

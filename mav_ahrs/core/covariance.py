@@ -62,7 +62,7 @@ CHOLESKY_EVERY = 64  # epochs between positive-definiteness tests
 @njit
 def gap_step(st, co, gx, gy, gz, dt):
     """An IMU step of ``dt`` s longer than max_dt: turn by the mean rate, grow P by the gap's uncertainty."""
-    gb, gs, P = st.gb, st.gs, st.P
+    gb, gs = st.gb, st.gs
     wa0 = (gx - gb[0]) / (1.0 + gs[0])
     wa1 = (gy - gb[1]) / (1.0 + gs[1])
     wa2 = (gz - gb[2]) / (1.0 + gs[2])
@@ -73,13 +73,21 @@ def gap_step(st, co, gx, gy, gz, dt):
     s0 = ((wa0 - wb0) * dt) ** 2 / 12.0 + walk
     s1 = ((wa1 - wb1) * dt) ** 2 / 12.0 + walk
     s2 = ((wa2 - wb2) * dt) ** 2 / 12.0 + walk
+    grow_attitude(st, s0, s1, s2)
+    add_process_noise(st, dt, co)
+    st.alp_set = 0.0  # the low-passed force no longer describes the attitude
+
+
+@njit
+def grow_attitude(st, s0, s1, s2):
+    """P_ΨΨ += C diag(s0, s1, s2) Cᵀ: rotation variances about the body axes (rad²) into the navigation frame, C the
+    attitude as it is now (left in the work rows W_C for the caller)."""
+    P = st.P
     C = st.work[W_C:W_C + 3, 0:3]
     quat_to_dcm_into(st.q, C)
     for i in range(3):
         for j in range(3):
             P[i, j] += C[i, 0] * C[j, 0] * s0 + C[i, 1] * C[j, 1] * s1 + C[i, 2] * C[j, 2] * s2
-    add_process_noise(st, dt, co)
-    st.alp_set = 0.0  # the low-passed force no longer describes the attitude
 
 
 @njit
@@ -97,17 +105,13 @@ def note_saturation(st, co, t, gx, gy, gz):
         return
     gr = co.gyr_range
     d = gr * min(t - t_ref, co.max_dt)
-    half = 0.5 * gr
     held = st.sp_hold != 0.0  # the sample before may be one the spike test holds (spike.py)
-    if abs(gx) >= gr and max(abs(st.raw_g[0]), abs(st.sp_g[0]) if held else 0.0) >= half:
-        st.sat_sig[0] += d
-        st.sat_pend = 1.0
-    if abs(gy) >= gr and max(abs(st.raw_g[1]), abs(st.sp_g[1]) if held else 0.0) >= half:
-        st.sat_sig[1] += d
-        st.sat_pend = 1.0
-    if abs(gz) >= gr and max(abs(st.raw_g[2]), abs(st.sp_g[2]) if held else 0.0) >= half:
-        st.sat_sig[2] += d
-        st.sat_pend = 1.0
+    for k in range(3):
+        g = gx if k == 0 else (gy if k == 1 else gz)
+        before = max(abs(st.raw_g[k]), abs(st.sp_g[k]) if held else 0.0)
+        if abs(g) >= gr and before >= 0.5 * gr:
+            st.sat_sig[k] += d
+            st.sat_pend = 1.0
     if st.sat_pend != 0.0:
         st.sat_t = t
 
@@ -121,13 +125,9 @@ def saturation_step(st):
     when the rotations could have moved the vertical that far: a turn by θ about a body axis b moves the down
     direction by 2 asin(sin(θ/2) |b × e_D|) — nothing about a vertical axis, however large θ (a yaw spin keeps the
     tilt), θ itself about a horizontal one (a flip) — with θ = min(σ, π) per axis, added in quadrature."""
-    P = st.P
-    sg0, sg1, sg2 = st.sat_sig[0], st.sat_sig[1], st.sat_sig[2]
+    sg = st.sat_sig
+    grow_attitude(st, sg[0] * sg[0], sg[1] * sg[1], sg[2] * sg[2])
     C = st.work[W_C:W_C + 3, 0:3]
-    quat_to_dcm_into(st.q, C)
-    for i in range(3):
-        for j in range(3):
-            P[i, j] += C[i, 0] * C[j, 0] * sg0 * sg0 + C[i, 1] * C[j, 1] * sg1 * sg1 + C[i, 2] * C[j, 2] * sg2 * sg2
     tilt2 = 0.0
     for k in range(3):
         horiz = math.sqrt(C[0, k] * C[0, k] + C[1, k] * C[1, k])  # |b_k × e_D|: body axis k's horizontal part
@@ -137,7 +137,7 @@ def saturation_step(st):
     lim = LOST_STD_RAD * LOST_STD_RAD
     if tilt2 > lim:
         st.tilt_lost = 1.0
-    if P[2, 2] > lim:
+    if st.P[2, 2] > lim:
         st.head_lost = 1.0
     st.n_sat_burst += 1.0
     clear_saturation(st)

@@ -91,12 +91,12 @@ RELEVEL_RATE_RAD_S = 1.0  # below this the accelerometer's centripetal part is <
 
 
 @njit
-def relevel(st, co, ax, ay, az):
+def relevel(st, co, ax, ay, az, fnorm):
     """With the tilt lost (covariance.saturation_step): re-level from the mean force of the samples that are gravity
     measurements (module docstring) once they span the alignment's window (``init.align_window_s``) in a row.
-    Returns True while the tilt is still lost (the epoch's rows are skipped)."""
+    ``fnorm`` = |f^b| of this sample (m/s²).  Returns True while the tilt is still lost (the epoch's rows are
+    skipped)."""
     w = st.w
-    fnorm = math.sqrt(ax * ax + ay * ay + az * az)
     if abs(fnorm - co.g) > st.alpha0 or w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > RELEVEL_RATE_RAD_S ** 2:
         st.rl_n = 0.0
         return True
