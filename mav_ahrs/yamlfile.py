@@ -29,6 +29,10 @@ def short(value, n: int = SHORT) -> str:
     return r if len(r) <= n else r[: n - 5] + " …" + r[-2:]
 
 
+ALIAS_REFUSED = "YAML aliases (*name) are not allowed in a settings file"
+ANCHOR_REFUSED = "YAML anchors (&name) are not allowed in a settings file"
+
+
 def _no_duplicates(base):
     """``base`` (a SafeLoader or CSafeLoader) refusing a mapping with a key twice."""
     import yaml
@@ -68,11 +72,9 @@ def _refuse_anchors_c(text: str) -> None:
 
     for ev in yaml.parse(text, Loader=yaml.CSafeLoader):
         if isinstance(ev, yaml.AliasEvent):
-            raise yaml.scanner.ScannerError(None, None, "YAML aliases (*name) are not allowed in a settings file",
-                                            ev.start_mark)
+            raise yaml.scanner.ScannerError(None, None, ALIAS_REFUSED, ev.start_mark)
         if getattr(ev, "anchor", None) is not None:
-            raise yaml.scanner.ScannerError(None, None, "YAML anchors (&name) are not allowed in a settings file",
-                                            ev.start_mark)
+            raise yaml.scanner.ScannerError(None, None, ANCHOR_REFUSED, ev.start_mark)
 
 
 def _loader():
@@ -80,12 +82,10 @@ def _loader():
 
     class StrictLoader(_no_duplicates(yaml.SafeLoader)):
         def fetch_alias(self):
-            raise yaml.scanner.ScannerError(None, None, "YAML aliases (*name) are not allowed in a settings file",
-                                            self.get_mark())
+            raise yaml.scanner.ScannerError(None, None, ALIAS_REFUSED, self.get_mark())
 
         def fetch_anchor(self):
-            raise yaml.scanner.ScannerError(None, None, "YAML anchors (&name) are not allowed in a settings file",
-                                            self.get_mark())
+            raise yaml.scanner.ScannerError(None, None, ANCHOR_REFUSED, self.get_mark())
 
     return StrictLoader
 
