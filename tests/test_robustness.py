@@ -416,10 +416,11 @@ def _clipped(axes, range_rad_s, duration):
 
 def test_a_flip_that_clips_the_gyro_is_relevelled_and_sigma_covers_it():
     """The multirotor's flip (≈ 8 rad/s at 50 Hz) on a gyro clipped at 6 rad/s (the fault ``gyro-clip``): 34
-    samples, 0.7 s of the roll, are saturated and skipped, so half a turn is missing from the integration.  P grows by the range over the
-    skipped time (covariance.py), the tilt is lost and re-levelled from the accelerometer once the force is
-    gravity again (guard.relevel): within 2 s of the flip's end the tilt is back under 2°, and the error is within
-    2 reported σ throughout.  Before, the estimate stayed upside down (170°) with a reported σ of 2.5°."""
+    samples, 0.7 s of the roll, are saturated and skipped, so half a turn is missing from the integration.  P grows
+    by the range over the skipped time (covariance.py), the tilt is lost and re-levelled from the accelerometer
+    once the force is gravity again (guard.relevel): within 2 s of the flip's end the tilt is back under 2°, and
+    the error is within 2 reported σ throughout.  Before, the estimate stayed upside down (170°) with a reported σ
+    of 2.5°."""
     from mav_ahrs.sim.trajectory import MULTIROTOR_FLIP_S
 
     sim, r = _case((("gyro-clip", 50.0),), duration=70.0)
