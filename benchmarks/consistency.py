@@ -12,6 +12,12 @@ the faults of ``mav_ahrs/sim/faults.py`` edited in.  Per case: RMS tilt |Ψ_NE| 
 dof: 1), the largest change of tilt against the clean run within 20 s of the fault (|ΔΨ_NE|, the vector), and — for the issue's
 targets — the heading error against its σ after an IMU gap and the time it takes to fall below 5°.  Beside each
 row, VQF (its defaults, 9D, no GNSS) on the same samples: RMS tilt / heading.  The last lines pool the cases.
+
+Then the same fractions on real recordings with truth, where the BROAD trials are (``--broad DIR``, by default
+``../shared/data/broad`` beside the repository; ``--broad ''`` skips them): their IMU and magnetometer, the optical
+reference, BROAD's own inclination and heading errors against the reported tilt and heading σ over the trials'
+movement samples.  BROAD chose the default's compass σ and accelerometer noise (docs/results.md): in-sample for
+those values, but no value was chosen on its coverage.
 """
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from mav_ahrs.core import state as L  # noqa: E402
 from mav_ahrs.params import load_params  # noqa: E402
 from mav_ahrs.samples import merge_onto_imu  # noqa: E402
 from mav_ahrs.sim.consistency import consistency, psi_error, run_sim, simulate_case  # noqa: E402
@@ -84,7 +91,7 @@ def run(case):
             # of its size (which a move along the clean run's own error hides)
             out["dtilt"] = float(np.hypot(e[:, 0] - ec[:, 0], e[:, 1] - ec[:, 1])[win].max()) if win.any() else np.nan
         head = np.abs(e[:, 2])
-        sd = np.degrees(np.sqrt(r.info[:, 6 + 2]))
+        sd = np.degrees(np.sqrt(r.info[:, L.I_PDIAG + 2] + r.info[:, L.I_HCON]))  # the reported heading σ
         aft = (r.t_s > t0 + 1.0) & r.valid & (r.t_s < t0 + 30.0)
         if aft.any():
             out["head_k"] = float((head[aft] / sd[aft]).max())  # worst heading error in σ after the fault
@@ -94,11 +101,35 @@ def run(case):
     return out
 
 
+def broad_coverage(directory, params_name):
+    """Per BROAD trial: RMS inclination and heading error (deg, BROAD's definitions, movement samples) and their
+    fractions within the reported 1σ and 2σ."""
+    from mav_ahrs.broad import broad_errors_deg, find_trials, load_trial, ned_to_enu
+    from mav_ahrs.estimator import estimate_batch
+
+    p = load_params(params_name)
+    rows = []
+    for path in find_trials(directory):
+        tr = load_trial(path)
+        t = np.arange(tr.gyr_rad_s.shape[0]) / tr.rate_hz
+        mag = tr.mag_ut * 0.01
+        r = estimate_batch(t, tr.gyr_rad_s, tr.acc_m_s2, mag, np.isfinite(mag).all(axis=1), p)
+        _, head, inc = broad_errors_deg(ned_to_enu(r.q_nb), tr.opt_quat_enu)
+        m = tr.movement & np.isfinite(inc) & np.isfinite(head) & r.valid
+        ts = np.degrees(np.sqrt(r.info[:, L.I_PDIAG] + r.info[:, L.I_PDIAG + 1]))[m]
+        hs = np.degrees(np.sqrt(r.info[:, L.I_PDIAG + 2] + r.info[:, L.I_HCON]))[m]
+        inc, head = inc[m], head[m]
+        rows.append((tr.name, float(np.sqrt(np.mean(inc ** 2))), float(np.sqrt(np.mean(head ** 2))),
+                     [float(np.mean(inc <= k * ts)) for k in (1, 2)] + [float(np.mean(head <= k * hs)) for k in (1, 2)]))
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--params", default="default")
     ap.add_argument("--seeds", default="1,2")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--broad", default=str(Path(__file__).resolve().parent.parent.parent / "shared" / "data" / "broad"))
     a = ap.parse_args(argv)
     seeds = [int(s) for s in a.seeds.split(",")]
     cases = [(a.params, s, f, seed) for seed in seeds for s, f in CASES]
@@ -124,6 +155,16 @@ def main(argv=None) -> int:
                   f"{w[3]:4.2f}  NEES {np.mean(c.nees):6.2f} NIS {c.nis:5.2f}{extra}{peer}", flush=True)
     print(f"# pooled over {len(cases)} cases (mean of per-case fractions): tilt within 1σ {np.mean(pooled['t1']):.3f}, "
           f"2σ {np.mean(pooled['t2']):.3f}; heading within 1σ {np.mean(pooled['h1']):.3f}, 2σ {np.mean(pooled['h2']):.3f}")
+    if a.broad and Path(a.broad).is_dir():
+        rows = broad_coverage(a.broad, a.params)
+        print(f"# BROAD ({a.broad}), real IMU and magnetometer, optical truth: RMS inclination / heading (deg); "
+              f"within 1σ, 2σ (tilt | heading)")
+        for name, ri, rh, w in rows:
+            print(f"{name:38s} {ri:5.2f} {rh:6.2f}  {w[0]:4.2f} {w[1]:4.2f} | {w[2]:4.2f} {w[3]:4.2f}")
+        if rows:
+            w = np.mean([r[3] for r in rows], axis=0)
+            print(f"# pooled over {len(rows)} BROAD trials: tilt within 1σ {w[0]:.3f}, 2σ {w[1]:.3f}; heading within "
+                  f"1σ {w[2]:.3f}, 2σ {w[3]:.3f}")
     return 0
 
 

@@ -65,6 +65,7 @@ class Estimate:
     recoveries: int = 0  # re-initialisations from the sensors so far (guard.py, adaptive.recovery_s)
     gnss_state: int = 0  # 1 GNSS-aided, 0 not, −1 GNSS rejected in the last CAUSE_WINDOW_S (gated or distrusted)
     cause: str = ""  # the likely cause we can see of a disagreement with the autopilot (``core.cause``)
+    heading_consider_var: float = 0.0  # rad²: what a shifted compass field may have put in the heading (magrej.py)
 
     @property
     def euler_rad(self) -> np.ndarray:
@@ -89,7 +90,9 @@ class Estimate:
 
     @property
     def heading_std_rad(self) -> float:
-        return math.sqrt(max(self.p_diag[2], 0.0))
+        """1σ of the heading error: √(P_DD + the consider variance of a shifted compass field,
+        ``heading_consider_var``)."""
+        return math.sqrt(max(self.p_diag[2], 0.0) + self.heading_consider_var)
 
     @property
     def tilt_std_rad(self) -> float:
@@ -253,6 +256,7 @@ class Estimator:
             recoveries=int(s[L.S_RECOV]),
             gnss_state=self._gnss_state(bits, aided),
             cause=cause_text(bits),
+            heading_consider_var=float(s[L.S_HCON]),
         )
 
     @property

@@ -14,8 +14,9 @@ import pytest
 
 from mav_ahrs.core import state as L
 from mav_ahrs.core.quat import quat_from_euler, quat_to_dcm
-from mav_ahrs.estimator import Estimator
+from mav_ahrs.estimator import Estimator, estimate_batch
 from mav_ahrs.params import load_params
+from mav_ahrs.samples import merge_onto_imu
 from mav_ahrs.sim.consistency import consistency, psi_error, run_sim, simulate_case
 from mav_ahrs.sim.faults import fault_params, parse_faults
 
@@ -353,6 +354,26 @@ def test_the_receivers_own_speed_accuracy_is_read_and_used(tmp_path, suffix):
     assert st["gnss_rejected"] >= 75
     off = replay_log(log, p.replace(**{"options.gnss_max_speed_acc_m_s": 0.0, "options.gnss_span_s": 0.0}))
     assert off.batch.stats["gnss_rejected"] < st["gnss_rejected"]  # the pair gate alone lets some noisy ones in
+
+
+def test_a_compass_shifted_by_motor_current_reports_the_heading_sigma_it_may_cost(clean):
+    """The motor current's field (fault ``mag-throttle``: +12 % on the norm at hover) is steady, so after 20 s it is
+    accepted as the new field and the heading follows a compass biased by it, 3-7° off.  The reported heading σ
+    carries the bias that field shift may hold (magrej.heading_consider), so the error stays within 2σ; the
+    estimates are the same.  A run without a disturbance has no such term."""
+    sim, r = _case((("mag-throttle", 0.0),), duration=120.0)
+    c = consistency(r, sim)
+    assert c.rms("head") > 2.0  # the premise: the compass is biased, and the heading with it
+    assert c.within(2, "head") >= 0.9, c.within(2, "head")
+    assert c.within(1, "head") < 1.0 or c.head_std_deg.max() < 20.0  # not an unbounded σ
+    e = Estimator(fault_params(load_params("default"), (("mag-throttle", 0.0),)))  # the live estimate says the same
+    mag, has = merge_onto_imu(sim.t_imu_s, sim.t_mag_s, sim.mag_gauss)
+    rb = estimate_batch(sim.t_imu_s, sim.gyr_rad_s, sim.acc_m_s2, mag, has, estimator=e)
+    est = e.estimate()
+    assert est.heading_consider_var > 0.0
+    assert est.heading_std_rad == pytest.approx(math.sqrt(rb.info[-1, L.I_PDIAG + 2] + rb.info[-1, L.I_HCON]))
+    _, r0 = clean
+    assert (r0.info[:, L.I_HCON] == 0.0).all()
 
 
 def test_the_off_by_default_options_do_what_they_say():

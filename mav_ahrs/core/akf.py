@@ -41,8 +41,8 @@ from .cause import cause_bits
 from .covariance import clear_saturation, condition, finite, gap_step, note_saturation, saturation_step
 from .notch import notch_push, notch_reset
 from .spike import came_back, hold, jump, remember
-from .state import (I_ALPHA, I_CAUSE, I_GB, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN,
-                    S_AIDED, S_ALIGNED, S_ALPHA, S_CAUSE, S_GB, S_GS, S_MAG_DIST, S_MODE, S_PDIAG, S_Q, S_RECOV, S_REST,
+from .state import (I_ALPHA, I_CAUSE, I_GB, I_HCON, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN,
+                    S_AIDED, S_ALIGNED, S_ALPHA, S_CAUSE, S_GB, S_GS, S_HCON, S_MAG_DIST, S_MODE, S_PDIAG, S_Q, S_RECOV, S_REST,
                     S_W, ST_GAP, ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME)
 
 
@@ -73,6 +73,9 @@ def _reset(st, co):
     st.mag_ref_norm = 0.0
     st.mag_ref0_norm = 0.0
     st.mag_soft_var = 0.0
+    st.mag_seen_dist = 0.0
+    st.mag_bias_sd = 0.0
+    st.head_con_sd = 0.0
     st.mag_ok_t0 = -math.inf
     st.mag_dist = 0.0
     st.alp_set = 0.0
@@ -212,6 +215,7 @@ def snapshot(state, coef, out):
     out[S_AIDED] = 1.0 if co.gnss != 0.0 and gnss_aiding(st, co) else 0.0
     out[S_RECOV] = st.n_recover
     out[S_CAUSE] = cause_bits(st, co)
+    out[S_HCON] = st.head_con_sd * st.head_con_sd
 
 
 @njit
@@ -371,6 +375,7 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
         out_info[i, I_NIS] = st.nis_acc
         out_info[i, I_NDOF] = st.nis_dof
         out_info[i, I_CAUSE] = cause_bits(st, co)
+        out_info[i, I_HCON] = st.head_con_sd * st.head_con_sd
         if status < 0:
             bad += 1
         elif status != ST_HELD and status != ST_REINIT:

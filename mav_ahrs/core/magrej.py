@@ -13,6 +13,9 @@ STATE_FIELDS = [
     ("mag_ok_t0", "f8"),  # start of the undisturbed stretch after a disturbance, s (nan: disturbed now)
     ("mag_ref0_norm", "f8"), ("mag_ref0_dip", "f8"), ("mag_soft_var", "f8"), ("n_mag_soft", "f8"),  # the first
     #   field; the epoch's extra heading variance (rad²); samples used de-weighted
+    ("mag_seen_dist", "f8"),  # 1 once a disturbance has been seen: the first field (mag_ref0_*) is frozen then
+    ("mag_bias_sd", "f8"),  # 1σ of the heading bias the field in use may carry (rad; ``heading_consider``)
+    ("head_con_sd", "f8"),  # 1σ of the heading error the compass rows used so far may have put in (rad)
 ]
 # coefficients (Coefficients fields this module owns): 0/1, 1, rad, s; the soft limit, rad (0 = off)
 COEF_FIELDS = [("mag_reject", "f8"), ("mag_norm_thr", "f8"), ("mag_dip_thr", "f8"), ("mag_new_field", "f8"),
@@ -20,12 +23,14 @@ COEF_FIELDS = [("mag_reject", "f8"), ("mag_norm_thr", "f8"), ("mag_dip_thr", "f8
 
 MAG_SETTLE_S = 1.0  # s within tolerance after a disturbance before the heading row is used again
 MAG_STEADY_S = 2.0  # option mag_soft: a shifted field steady this long is used, de-weighted
+SQRT_HALF = math.sqrt(0.5)
 
 
 @njit
 def field_shift_rad(st, hnorm, dip, h_horiz):
     """The heading error a field shift could cause, rad: |ΔH| / |H_h| with |ΔH|² ≈ Δnorm² + (norm Δdip)² against
-    the first reference (the field before anything shifted it: on the ground, motors off)."""
+    the first reference (the field before anything shifted it: on the ground, motors off; it follows the slowly
+    tracked reference until the first disturbance is seen, then stays)."""
     if st.mag_ref0_norm <= 0.0 or h_horiz <= 0.0:
         return 0.0
     dn = hnorm - st.mag_ref0_norm
@@ -57,6 +62,7 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
         st.mag_ref_dip = dip
         st.mag_ref0_norm = hnorm
         st.mag_ref0_dip = dip
+        st.mag_bias_sd = 0.0
         return False
     h_horiz = hnorm * math.cos(dip)
     shift = field_shift_rad(st, hnorm, dip, h_horiz) if co.mag_soft_max > 0.0 else 0.0
@@ -64,6 +70,7 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     disturbed = (abs(hnorm - ref) > co.mag_norm_thr * ref
                  or abs(dip - st.mag_ref_dip) > co.mag_dip_thr)
     if disturbed:
+        st.mag_seen_dist = 1.0
         st.mag_ok_t0 = math.nan
         if st.mag_dist == 0.0 or (abs(hnorm - st.mag_cand[0]) > 0.5 * co.mag_norm_thr * st.mag_cand[0]
                                   or abs(dip - st.mag_cand[1]) > 0.5 * co.mag_dip_thr):
@@ -82,10 +89,12 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
                 st.mag_dist = 0.0
                 st.mag_ok_t0 = -math.inf
                 st.mag_soft_var = shift * shift
+                st.mag_bias_sd = bias_sd(st, st.mag_ref_norm, st.mag_ref_dip)
                 return False
             if co.mag_soft_max > 0.0 and t - st.mag_dist_t0 >= MAG_STEADY_S and shift <= co.mag_soft_max:
                 st.mag_soft_var = shift * shift  # steady and moderate (motor current): used, de-weighted
                 st.n_mag_soft += 1.0
+                st.mag_bias_sd = bias_sd(st, st.mag_cand[0], st.mag_cand[1])
                 return False
         st.n_mag_rej += 1.0
         return True
@@ -98,5 +107,30 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     # follow slow changes of an undisturbed field
     st.mag_ref_norm += 0.001 * (hnorm - ref)
     st.mag_ref_dip += 0.001 * (dip - st.mag_ref_dip)
+    if st.mag_seen_dist == 0.0:  # nothing has shifted it yet: the first field is the tracked one
+        st.mag_ref0_norm = st.mag_ref_norm
+        st.mag_ref0_dip = st.mag_ref_dip
     st.mag_soft_var = shift * shift  # a shift from the first field, accepted earlier, still bounds the heading
+    st.mag_bias_sd = bias_sd(st, st.mag_ref_norm, st.mag_ref_dip)
     return False
+
+
+@njit
+def bias_sd(st, norm, dip):
+    """1σ of the heading bias a field of mean ``norm`` (gauss) and ``dip`` (rad) may carry, shifted from the first
+    field (``field_shift_rad``; rad).  The shift is a disturbance vector d seen in two of its three components: along
+    the field (the norm) and across it in its vertical plane (the dip).  The heading sees only the third, horizontal
+    and across the field, which norm and dip cannot show; for a d of any direction its expected square is half the
+    two seen: σ = shift / √2."""
+    return field_shift_rad(st, norm, dip, norm * math.cos(dip)) * SQRT_HALF
+
+
+@njit
+def heading_consider(st, k):
+    """The heading's consider σ (``head_con_sd``, rad) after a compass row with gain ``k`` on the heading (|K_D|;
+    1: the yaw taken from the compass): a Schmidt consider parameter's cross covariance for one bias per field,
+    fully correlated, (1 − k) σ_c + k σ_b with σ_b the field's ``mag_bias_sd``.  Not in P: the gains stay the
+    filter's; the reported heading σ is √(P_DD + σ_c²) (``state.I_HCON``), so a compass biased by a shifted field
+    (motor current accepted as a new field) does not report the σ of an undisturbed one."""
+    k = min(abs(k), 1.0)
+    st.head_con_sd = (1.0 - k) * st.head_con_sd + k * st.mag_bias_sd

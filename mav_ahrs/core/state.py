@@ -163,7 +163,8 @@ I_POFF = 16  # 16..18 P_NE, P_ND, P_ED (the attitude block's cross terms)
 I_NIS = 19  # Σ d² of the epoch's innovations (used or gated)
 I_NDOF = 20  # ... and their degrees of freedom
 I_CAUSE = 21  # cause.py's bits: what we can see that explains a disagreement with the autopilot
-N_INFO = 22
+I_HCON = 22  # the heading's consider variance, rad² (magrej.heading_consider): the reported heading σ² is P_DD + it
+N_INFO = 23
 
 # ---- one estimate's values (``akf.snapshot``, for ``Estimator.estimate``) ----
 S_Q = 0  # 0..3 the board's q_nb
@@ -179,7 +180,8 @@ S_MAG_DIST = 26
 S_AIDED = 27  # 1: the δf rows are GNSS-aided (gnss.gnss_aiding, with option gnss_accel)
 S_RECOV = 28
 S_CAUSE = 29  # cause.py's bits
-N_SNAP = 30
+S_HCON = 30  # the heading's consider variance, rad² (I_HCON)
+N_SNAP = 31
 
 
 def new_state() -> np.recarray:

@@ -7,7 +7,8 @@ error, D the heading error, and P's attitude block is their reported covariance.
 
 * tilt: |Ψ_NE| against σ_tilt = √(P_NN + P_EE) (``tilt_std_deg``); for a 2-D Gaussian error the fraction within
   1σ is 63 % and within 2σ 98 %.
-* heading: |Ψ_D| against σ_ψ = √P_DD (``heading_std_deg``): 68 % and 95 %.
+* heading: |Ψ_D| against σ_ψ = √(P_DD + the consider variance of a shifted compass field, ``state.I_HCON``)
+  (``heading_std_deg``): 68 % and 95 %.
 * NEES: Ψᵀ P_ΨΨ⁻¹ Ψ (3 degrees of freedom: mean 3 when consistent); NIS: the innovations' d² per degree of freedom
   the kernel reports (``core.state.I_NIS``/``I_NDOF``: mean 1 when consistent).
 """
@@ -97,7 +98,8 @@ def consistency(r: BatchResult, sim: SimData, settle_s: float = 5.0) -> Consiste
     pd = info[:, L.I_PDIAG:L.I_PDIAG + 3]
     po = info[:, L.I_POFF:L.I_POFF + 3]  # P_NE, P_ND, P_ED
     Pa = np.empty((psi.shape[0], 3, 3))
-    Pa[:, 0, 0], Pa[:, 1, 1], Pa[:, 2, 2] = pd[:, 0], pd[:, 1], pd[:, 2]
+    hvar = pd[:, 2] + info[:, L.I_HCON]  # the reported heading variance: P_DD and a shifted field's consider part
+    Pa[:, 0, 0], Pa[:, 1, 1], Pa[:, 2, 2] = pd[:, 0], pd[:, 1], hvar
     Pa[:, 0, 1] = Pa[:, 1, 0] = po[:, 0]
     Pa[:, 0, 2] = Pa[:, 2, 0] = po[:, 1]
     Pa[:, 1, 2] = Pa[:, 2, 1] = po[:, 2]
@@ -105,5 +107,5 @@ def consistency(r: BatchResult, sim: SimData, settle_s: float = 5.0) -> Consiste
     d = np.degrees
     return Consistency(t_s=r.t_s[valid], tilt_err_deg=d(np.hypot(psi[:, 0], psi[:, 1])),
                        head_err_deg=d(np.abs(psi[:, 2])), tilt_std_deg=d(np.sqrt(pd[:, 0] + pd[:, 1])),
-                       head_std_deg=d(np.sqrt(pd[:, 2])), nees=nees,
+                       head_std_deg=d(np.sqrt(hvar)), nees=nees,
                        nis_sum=float(r.info[r.valid, L.I_NIS].sum()), nis_dof=float(r.info[r.valid, L.I_NDOF].sum()))
