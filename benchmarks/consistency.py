@@ -116,7 +116,7 @@ def broad_coverage(directory, params_name):
         r = estimate_batch(t, tr.gyr_rad_s, tr.acc_m_s2, mag, np.isfinite(mag).all(axis=1), p)
         _, head, inc = broad_errors_deg(ned_to_enu(r.q_nb), tr.opt_quat_enu)
         m = tr.movement & np.isfinite(inc) & np.isfinite(head) & r.valid
-        ts = np.degrees(np.sqrt(r.info[:, L.I_PDIAG] + r.info[:, L.I_PDIAG + 1]))[m]
+        ts = np.degrees(np.sqrt(r.info[:, L.I_PDIAG] + r.info[:, L.I_PDIAG + 1] + r.info[:, L.I_TCON]))[m]
         hs = np.degrees(np.sqrt(r.info[:, L.I_PDIAG + 2] + r.info[:, L.I_HCON]))[m]
         inc, head = inc[m], head[m]
         rows.append((tr.name, float(np.sqrt(np.mean(inc ** 2))), float(np.sqrt(np.mean(head ** 2))),

@@ -66,6 +66,7 @@ class Estimate:
     gnss_state: int = 0  # 1 GNSS-aided, 0 not, −1 GNSS rejected in the last CAUSE_WINDOW_S (gated or distrusted)
     cause: str = ""  # the likely cause we can see of a disagreement with the autopilot (``core.cause``)
     heading_consider_var: float = 0.0  # rad²: what a shifted compass field may have put in the heading (magrej.py)
+    tilt_consider_var: float = 0.0  # rad²: what the accelerations the δf rows took may have put in the tilt (accel.py)
 
     @property
     def euler_rad(self) -> np.ndarray:
@@ -96,8 +97,8 @@ class Estimate:
 
     @property
     def tilt_std_rad(self) -> float:
-        """1σ of the tilt error: √(P_NN + P_EE) (the RMS of the 2-D tilt error Ψ_N, Ψ_E)."""
-        return math.sqrt(max(self.p_diag[0] + self.p_diag[1], 0.0))
+        """1σ of the tilt error: √(P_NN + P_EE + ``tilt_consider_var``) (the RMS of the 2-D tilt error Ψ_N, Ψ_E)."""
+        return math.sqrt(max(self.p_diag[0] + self.p_diag[1], 0.0) + self.tilt_consider_var)
 
 
 class Estimator:
@@ -257,6 +258,7 @@ class Estimator:
             gnss_state=self._gnss_state(bits, aided),
             cause=cause_text(bits),
             heading_consider_var=float(s[L.S_HCON]),
+            tilt_consider_var=float(s[L.S_TCON]),
         )
 
     @property

@@ -356,6 +356,21 @@ def test_the_receivers_own_speed_accuracy_is_read_and_used(tmp_path, suffix):
     assert off.batch.stats["gnss_rejected"] < st["gnss_rejected"]  # the pair gate alone lets some noisy ones in
 
 
+def test_a_dash_without_gnss_is_in_the_reported_tilt_sigma(clean):
+    """GNSS lost at 40 s, then the multirotor's ±3 m/s² dashes: the δf rows take the acceleration for a tilt (eq.
+    25's α hardly sees a horizontal one) and the tilt goes 3-7° off.  P alone said 0.45° (NEES ≈ 105); the tilt's
+    consider term (accel.tilt_consider) carries what the rows' innovations may have put in.  The estimates are the
+    same; a clean run keeps the term small."""
+    sim, r = _case((("gps-loss", 40.0),))
+    c = consistency(r, sim)
+    after = c.t_s - sim.t_imu_s[0] >= 40.0
+    assert c.rms("tilt", after) > 2.0  # the premise
+    assert c.within(2, "tilt", after) >= 0.6, c.within(2, "tilt", after)
+    assert np.mean(c.nees[after]) < 20.0
+    _, r0 = clean
+    assert np.degrees(np.sqrt(r0.info[r0.valid, L.I_TCON])).max() < 0.5
+
+
 def test_a_compass_shifted_by_motor_current_reports_the_heading_sigma_it_may_cost(clean):
     """The motor current's field (fault ``mag-throttle``: +12 % on the norm at hover) is steady, so after 20 s it is
     accepted as the new field and the heading follows a compass biased by it, 3-7° off.  The reported heading σ

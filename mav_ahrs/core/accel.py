@@ -7,6 +7,8 @@ eq. 24 and above by ``r_innov_max``; the paper's α modes (eqs. 26, 27) then act
 """
 from __future__ import annotations
 
+import math
+
 from ._jit import njit
 from .guard import accel_mahalanobis2, accel_rejected
 from .kalman import scalar_update
@@ -14,7 +16,8 @@ from .state import MODE_HIGH_ACC
 
 # option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)² (FilterState fields
 # this module owns; core/state.py collects them)
-STATE_FIELDS = [("nu2", "f8", 2), ("nu2_set", "f8")]
+STATE_FIELDS = [("nu2", "f8", 2), ("nu2_set", "f8"),
+                ("tilt_con_sd", "f8")]  # 1σ of the tilt error the δf rows used so far may have put in (rad)
 # coefficients (Coefficients fields this module owns): option r_from_innovations: 0/1, the window's time
 # constant s, the ceiling (m/s²)²
 COEF_FIELDS = [("r_innov", "f8"), ("r_innov_tau", "f8"), ("r_innov_max", "f8")]
@@ -76,5 +79,37 @@ def accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm):
         st.acc_rej_t = 0.0
     if R[0] >= co.th_l and R[1] >= co.th_l:
         return  # eq. 27's R = Th_L: the gain ≈ 0 of "stand-alone SINS", exactly 0 here (and no work)
+    g2 = g * g
+    kn = g2 * P[1, 1] / (g2 * P[1, 1] + R[0])  # the share of each row's residual the tilt takes (K h)
+    ke = g2 * P[0, 0] / (g2 * P[0, 0] + R[1])
+    nu_n = zn + g * x[1]  # the pair's innovation: the horizontal force the rows would take as a tilt
+    nu_e = ze - g * x[0]
+    tilt_consider(st, 0.5 * (kn + ke), math.sqrt(nu_n * nu_n + nu_e * nu_e) / g)
     scalar_update(P, x, st.work, 1, -g, zn, R[0])
     scalar_update(P, x, st.work, 0, g, ze, R[1])
+
+
+@njit
+def tilt_consider(st, k, b):
+    """The tilt's consider σ (``tilt_con_sd``, rad) after δf rows whose residual the tilt takes a share ``k`` of
+    (K h, the mean of the two rows), ``b`` = |ν| / g the tilt their innovation ν stands for: (1 − k) σ_c + k b,
+    a Schmidt consider parameter fully correlated from epoch to epoch.
+
+    The rows take the horizontal force as the tilt's error: a sustained horizontal acceleration (a dash without
+    GNSS, which eq. 25's | |f| − g | hardly sees: 3 m/s² is α = 0.45 m/s²), a hand's motion, the low-passed
+    residual of ``acc_lowpass_s`` (correlated over seconds) are taken epoch after epoch as if independent, so P
+    shrinks while the error they leave is a slow one.  Where ν is the tilt's own error the rows take it out, ν
+    shrinks and σ_c with it; where it is an acceleration, σ_c covers what the rows put in.  With white noise alone
+    ν is the low-passed noise, a tenth of a degree.  Not in P: the gains stay the filter's; the reported tilt σ is
+    √(P_NN + P_EE + σ_c²) (``state.I_TCON``).  Rows of other sources (GNSS pairs) shrink it with the tilt's
+    variance (``tilt_consider_shrink``); a tilt taken from the accelerometer clears it (P from P0 covers it)."""
+    k = min(max(k, 0.0), 1.0)
+    st.tilt_con_sd = (1.0 - k) * st.tilt_con_sd + k * b
+
+
+@njit
+def tilt_consider_shrink(st, ptilt_before):
+    """After rows that do not carry the acceleration (the GNSS pairs): σ_c × (P_NN + P_EE after / before)."""
+    after = st.P[0, 0] + st.P[1, 1]
+    if ptilt_before > 0.0 and after < ptilt_before:
+        st.tilt_con_sd *= after / ptilt_before

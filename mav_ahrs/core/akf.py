@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .accel import accel_rows, innovation_r
+from .accel import accel_rows, innovation_r, tilt_consider_shrink
 from .adaptive import accel_variance_nav, adaptive_r, dynamic_scalar
 from .align import align_step, clear_alignment, init_covariance
 from .gnss import gnss_aiding, gnss_rows, gnss_still, process_gnss as _process_gnss, reset_gnss_history
@@ -41,9 +41,10 @@ from .cause import cause_bits
 from .covariance import clear_saturation, condition, finite, gap_step, note_saturation, saturation_step
 from .notch import notch_push, notch_reset
 from .spike import came_back, hold, jump, remember
-from .state import (I_ALPHA, I_CAUSE, I_GB, I_HCON, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS, MODE_ALIGN,
-                    S_AIDED, S_ALIGNED, S_ALPHA, S_CAUSE, S_GB, S_GS, S_HCON, S_MAG_DIST, S_MODE, S_PDIAG, S_Q, S_RECOV, S_REST,
-                    S_W, ST_GAP, ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE, ST_SKIP_SATURATED, ST_SKIP_TIME)
+from .state import (I_ALPHA, I_CAUSE, I_GB, I_HCON, I_MODE, I_NDOF, I_NIS, I_PDIAG, I_POFF, I_RECOV, I_STATUS,
+                    I_TCON, MODE_ALIGN, ST_GAP, ST_HELD, ST_OK, ST_REINIT, ST_SKIP_NONFINITE,
+                    ST_SKIP_SATURATED, ST_SKIP_TIME, S_AIDED, S_ALIGNED, S_ALPHA, S_CAUSE, S_GB, S_GS, S_HCON,
+                    S_MAG_DIST, S_MODE, S_PDIAG, S_Q, S_RECOV, S_REST, S_TCON, S_W)
 
 
 @njit
@@ -76,6 +77,7 @@ def _reset(st, co):
     st.mag_seen_dist = 0.0
     st.mag_bias_sd = 0.0
     st.head_con_sd = 0.0
+    st.tilt_con_sd = 0.0
     st.mag_ok_t0 = -math.inf
     st.mag_dist = 0.0
     st.alp_set = 0.0
@@ -149,7 +151,9 @@ def measurement_update(st, co, ax, ay, az, use_mag):
         rest_update(st, co, x, abs(fnorm - st.f_ref))  # |f| at rest is the sensor's g
     aided = False
     if co.gnss != 0.0:
+        ptilt = st.P[0, 0] + st.P[1, 1]
         aided = gnss_rows(st, co, x, fn, fe, fd)
+        tilt_consider_shrink(st, ptilt)
     # GNSS-aided, the δf rows come from gnss_rows at the GNSS rate, not from f = −g every sample: that is wrong on a
     # vehicle that accelerates.  At rest (rest.py's test) with the GNSS horizontal velocity zero within 3σ of its
     # noise (gnss_vel_std_m_s) the force is gravity, and the per-sample rows hold several times the pairs' tilt
@@ -216,6 +220,7 @@ def snapshot(state, coef, out):
     out[S_RECOV] = st.n_recover
     out[S_CAUSE] = cause_bits(st, co)
     out[S_HCON] = st.head_con_sd * st.head_con_sd
+    out[S_TCON] = st.tilt_con_sd * st.tilt_con_sd
 
 
 @njit
@@ -376,6 +381,7 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
         out_info[i, I_NDOF] = st.nis_dof
         out_info[i, I_CAUSE] = cause_bits(st, co)
         out_info[i, I_HCON] = st.head_con_sd * st.head_con_sd
+        out_info[i, I_TCON] = st.tilt_con_sd * st.tilt_con_sd
         if status < 0:
             bad += 1
         elif status != ST_HELD and status != ST_REINIT:

@@ -164,7 +164,8 @@ I_NIS = 19  # Σ d² of the epoch's innovations (used or gated)
 I_NDOF = 20  # ... and their degrees of freedom
 I_CAUSE = 21  # cause.py's bits: what we can see that explains a disagreement with the autopilot
 I_HCON = 22  # the heading's consider variance, rad² (magrej.heading_consider): the reported heading σ² is P_DD + it
-N_INFO = 23
+I_TCON = 23  # the tilt's consider variance, rad² (accel.tilt_consider): the reported tilt σ² is P_NN + P_EE + it
+N_INFO = 24
 
 # ---- one estimate's values (``akf.snapshot``, for ``Estimator.estimate``) ----
 S_Q = 0  # 0..3 the board's q_nb
@@ -181,7 +182,8 @@ S_AIDED = 27  # 1: the δf rows are GNSS-aided (gnss.gnss_aiding, with option gn
 S_RECOV = 28
 S_CAUSE = 29  # cause.py's bits
 S_HCON = 30  # the heading's consider variance, rad² (I_HCON)
-N_SNAP = 31
+S_TCON = 31  # the tilt's consider variance, rad² (I_TCON)
+N_SNAP = 32
 
 
 def new_state() -> np.recarray:

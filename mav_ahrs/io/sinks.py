@@ -37,8 +37,8 @@ class CsvSink:
 
     def write(self, t_s, q, euler_rad, mode: int, alpha, gb, heading_var, tilt_var, status: int,
               recoveries: int) -> None:
-        """``heading_var`` P_DD + the heading's consider variance, ``tilt_var`` P_NN + P_EE (rad²): written as 1σ in
-        degrees."""
+        """``heading_var`` P_DD + the heading's consider variance, ``tilt_var`` P_NN + P_EE + the tilt's (rad²):
+        written as 1σ in degrees."""
         self.f.write(table.csv_bytes(table.table_arrays(t_s, q, euler_rad, mode, alpha, gb, heading_var, tilt_var,
                                                         status, recoveries)))
         self.rows += 1
@@ -47,8 +47,8 @@ class CsvSink:
         if not e.aligned:
             return  # no attitude row before the alignment has finished (its yaw may not have seen a compass)
         self.write(e.time_s, e.q_nb, e.euler_rad, MODE_IDS[e.mode], e.alpha_m_s2,
-                   e.gyro_bias_rad_s, e.p_diag[2] + e.heading_consider_var, e.p_diag[0] + e.p_diag[1], status,
-                   e.recoveries)
+                   e.gyro_bias_rad_s, e.p_diag[2] + e.heading_consider_var,
+                   e.p_diag[0] + e.p_diag[1] + e.tilt_consider_var, status, e.recoveries)
 
     def on_rows(self, t_s, q_nb, info) -> None:
         """A live block's rows (``Session.push_imu_block``): those ``on_estimate`` writes one at a time (accepted,
@@ -76,7 +76,7 @@ def rows_table(t_s, q_nb, info) -> np.ndarray:
     inf, q = info[rows], q_nb[rows]
     return table.table_arrays(t_s[rows], q, quat_to_euler(q), inf[:, L.I_MODE], inf[:, L.I_ALPHA],
                               inf[:, L.I_GB:L.I_GB + 3], inf[:, L.I_PDIAG + 2] + inf[:, L.I_HCON],
-                              inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1],
+                              inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1] + inf[:, L.I_TCON],
                               inf[:, L.I_STATUS], inf[:, L.I_RECOV])
 
 

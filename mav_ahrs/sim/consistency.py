@@ -5,8 +5,8 @@ The filter's error state is the psi-angle Ψ (``core/akf.py``): C_b^{nc} = (I �
 estimate is the rotation vector of q_true ⊗ q_est⁻¹ (navigation frame, rad).  Its N, E components are the tilt
 error, D the heading error, and P's attitude block is their reported covariance.
 
-* tilt: |Ψ_NE| against σ_tilt = √(P_NN + P_EE) (``tilt_std_deg``); for a 2-D Gaussian error the fraction within
-  1σ is 63 % and within 2σ 98 %.
+* tilt: |Ψ_NE| against σ_tilt = √(P_NN + P_EE + the tilt's consider variance, ``state.I_TCON``) (``tilt_std_deg``);
+  for a 2-D Gaussian error the fraction within 1σ is 63 % and within 2σ 98 %.
 * heading: |Ψ_D| against σ_ψ = √(P_DD + the consider variance of a shifted compass field, ``state.I_HCON``)
   (``heading_std_deg``): 68 % and 95 %.
 * NEES: Ψᵀ P_ΨΨ⁻¹ Ψ (3 degrees of freedom: mean 3 when consistent); NIS: the innovations' d² per degree of freedom
@@ -99,13 +99,14 @@ def consistency(r: BatchResult, sim: SimData, settle_s: float = 5.0) -> Consiste
     po = info[:, L.I_POFF:L.I_POFF + 3]  # P_NE, P_ND, P_ED
     Pa = np.empty((psi.shape[0], 3, 3))
     hvar = pd[:, 2] + info[:, L.I_HCON]  # the reported heading variance: P_DD and a shifted field's consider part
-    Pa[:, 0, 0], Pa[:, 1, 1], Pa[:, 2, 2] = pd[:, 0], pd[:, 1], hvar
+    tcon = info[:, L.I_TCON]  # the tilt's consider variance (accel.tilt_consider), half on each tilt axis
+    Pa[:, 0, 0], Pa[:, 1, 1], Pa[:, 2, 2] = pd[:, 0] + 0.5 * tcon, pd[:, 1] + 0.5 * tcon, hvar
     Pa[:, 0, 1] = Pa[:, 1, 0] = po[:, 0]
     Pa[:, 0, 2] = Pa[:, 2, 0] = po[:, 1]
     Pa[:, 1, 2] = Pa[:, 2, 1] = po[:, 2]
     nees = np.einsum("ni,ni->n", psi, np.linalg.solve(Pa, psi[..., None])[..., 0]) if psi.size else np.zeros(0)
     d = np.degrees
     return Consistency(t_s=r.t_s[valid], tilt_err_deg=d(np.hypot(psi[:, 0], psi[:, 1])),
-                       head_err_deg=d(np.abs(psi[:, 2])), tilt_std_deg=d(np.sqrt(pd[:, 0] + pd[:, 1])),
+                       head_err_deg=d(np.abs(psi[:, 2])), tilt_std_deg=d(np.sqrt(pd[:, 0] + pd[:, 1] + tcon)),
                        head_std_deg=d(np.sqrt(hvar)), nees=nees,
                        nis_sum=float(r.info[r.valid, L.I_NIS].sum()), nis_dof=float(r.info[r.valid, L.I_NDOF].sum()))
