@@ -375,7 +375,7 @@ def test_a_compass_shifted_by_motor_current_reports_the_heading_sigma_it_may_cos
     """The motor current's field (fault ``mag-throttle``: +12 % on the norm at hover) is steady, so after 20 s it is
     accepted as the new field and the heading follows a compass biased by it, 3-7° off.  The reported heading σ
     carries the bias that field shift may hold (magrej.heading_consider), so the error stays within 2σ; the
-    estimates are the same.  A run without a disturbance has no such term."""
+    estimates are the same.  A run without a disturbance keeps the term small (its innovations' low-pass alone)."""
     sim, r = _case((("mag-throttle", 0.0),), duration=120.0)
     c = consistency(r, sim)
     assert c.rms("head") > 2.0  # the premise: the compass is biased, and the heading with it
@@ -388,7 +388,7 @@ def test_a_compass_shifted_by_motor_current_reports_the_heading_sigma_it_may_cos
     assert est.heading_consider_var > 0.0
     assert est.heading_std_rad == pytest.approx(math.sqrt(rb.info[-1, L.I_PDIAG + 2] + rb.info[-1, L.I_HCON]))
     _, r0 = clean
-    assert (r0.info[:, L.I_HCON] == 0.0).all()
+    assert np.degrees(np.sqrt(r0.info[r0.valid, L.I_HCON])).max() < 1.0
 
 
 def test_the_off_by_default_options_do_what_they_say():

@@ -77,6 +77,7 @@ def _reset(st, co):
     st.mag_seen_dist = 0.0
     st.mag_bias_sd = 0.0
     st.head_con_sd = 0.0
+    st.head_nu_lp = 0.0
     st.tilt_con_sd = 0.0
     st.mag_ok_t0 = -math.inf
     st.mag_dist = 0.0

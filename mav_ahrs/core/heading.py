@@ -91,5 +91,8 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
         scalar_update_att(P, x, st.work, h0, h1, -1.0, dpsi, r_psi, co.head_tilt_upd == 0.0)
     else:
         scalar_update(P, x, st.work, 2, -1.0, dpsi, r_psi)
+    if co.acc_lp > 0.0:
+        a = dt_mag / (co.acc_lp + dt_mag)
+        st.head_nu_lp += a * (nu - st.head_nu_lp)
     heading_consider(st, st.work[W_K, 2])  # the share of this field's possible bias now in the heading (magrej.py)
     st.n_head_upd += 1.0

@@ -16,6 +16,7 @@ STATE_FIELDS = [
     ("mag_seen_dist", "f8"),  # 1 once a disturbance has been seen: the first field (mag_ref0_*) is frozen then
     ("mag_bias_sd", "f8"),  # 1σ of the heading bias the field in use may carry (rad; ``heading_consider``)
     ("head_con_sd", "f8"),  # 1σ of the heading error the compass rows used so far may have put in (rad)
+    ("head_nu_lp", "f8"),  # the heading rows' innovation, low-passed (rad; heading_consider)
 ]
 # coefficients (Coefficients fields this module owns): 0/1, 1, rad, s; the soft limit, rad (0 = off)
 COEF_FIELDS = [("mag_reject", "f8"), ("mag_norm_thr", "f8"), ("mag_dip_thr", "f8"), ("mag_new_field", "f8"),
@@ -129,8 +130,13 @@ def bias_sd(st, norm, dip):
 def heading_consider(st, k):
     """The heading's consider σ (``head_con_sd``, rad) after a compass row with gain ``k`` on the heading (|K_D|;
     1: the yaw taken from the compass): a Schmidt consider parameter's cross covariance for one bias per field,
-    fully correlated, (1 − k) σ_c + k σ_b with σ_b the field's ``mag_bias_sd``.  Not in P: the gains stay the
-    filter's; the reported heading σ is √(P_DD + σ_c²) (``state.I_HCON``), so a compass biased by a shifted field
-    (motor current accepted as a new field) does not report the σ of an undisturbed one."""
+    fully correlated, (1 − k) σ_c + k σ_b.  σ_b² = the field's ``mag_bias_sd``² + the rows' innovation low-passed
+    (``head_nu_lp``, with ``acc_lowpass_s``, as the δf rows' residual): a compass error that lasts (a calibration
+    residual that changes with the orientation, a disturbance inside the rejection's tolerance) is taken row after
+    row as if independent, as the δf rows take an acceleration (accel.tilt_consider); white noise alone leaves a
+    fraction of a degree.  Not in P: the gains stay the filter's; the reported heading σ is √(P_DD + σ_c²)
+    (``state.I_HCON``), so a compass biased by a shifted field (motor current accepted as a new field) does not
+    report the σ of an undisturbed one."""
     k = min(abs(k), 1.0)
-    st.head_con_sd = (1.0 - k) * st.head_con_sd + k * st.mag_bias_sd
+    b = math.sqrt(st.mag_bias_sd * st.mag_bias_sd + st.head_nu_lp * st.head_nu_lp)
+    st.head_con_sd = (1.0 - k) * st.head_con_sd + k * b
