@@ -43,6 +43,7 @@ STATS_FIELDS = {
     "notches": "n_notch",  # vibration-line notches set (core/notch.py)
     "gyro_clip_bursts": "n_sat_burst",  # runs of saturated gyro samples whose hidden rotation grew P (covariance.py)
     "relevels": "n_relevel",  # lost tilts re-levelled from the accelerometer (guard.relevel; also recoveries)
+    "acc_saturated": "n_acc_sat",  # accelerometer values at the range (or dead), skipped: the rate used alone
 }
 
 

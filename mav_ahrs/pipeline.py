@@ -99,6 +99,9 @@ def replay_log(log: SensorLog, params: Params, window=(None, None), progress=Non
         r.notes.append(f"skipped samples: {st['skipped_nonfinite'] - off_clock} non-finite, {off_clock} off the "
                        f"clock (a time stamp jump no run of samples confirmed), {st['skipped_saturated']} saturated,"
                        f" {st['skipped_time']} out of time order, {st['skipped_mag']} magnetometer")
+    if st["acc_saturated"]:
+        r.notes.append(f"{st['acc_saturated']} accelerometer values at their range (or dead) skipped: those samples' "
+                       f"rates integrated alone")
     if st["imu_gaps"]:
         r.notes.append(f"{st['imu_gaps']} IMU gaps longer than {params.timing.max_dt_s} s")
     if ses.n.reboots:

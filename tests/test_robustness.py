@@ -485,6 +485,32 @@ def test_a_spin_that_clips_the_gyro_takes_its_heading_from_the_compass():
     assert (c.head_err_deg[late] <= 2.0 * c.head_std_deg[late]).all()
 
 
+def test_an_accelerometer_at_its_range_keeps_the_rate():
+    """A hard landing: the accelerometer at its range for three samples while the body rolls at 5 rad/s.  The
+    accelerometer's values are skipped and counted; the rates are integrated, so the roll they hold is not lost
+    (the code before skipped the whole samples: 8.6° missing, the next sample's zero rate over the step)."""
+    est, m_b = _aligned(tilt_deg=(0.0, 0.0))
+    g = 9.80665
+    t = 1.5
+    for _ in range(10):
+        t += 0.01
+        est.update_imu(t, (0.0, 0.0, 0.0), (0.0, 0.0, -g))
+    roll0 = est.estimate().euler_rad[0]
+    for _ in range(3):
+        t += 0.01
+        est.update_imu(t, (5.0, 0.0, 0.0), (0.0, 300.0, -1000.0))  # beyond any accelerometer's range
+    ang = 0.15  # rad rolled
+    f_b = (0.0, -g * math.sin(ang), -g * math.cos(ang))  # gravity seen after the roll
+    for _ in range(5):
+        t += 0.01
+        est.update_imu(t, (0.0, 0.0, 0.0), f_b)
+    e = est.estimate()
+    assert abs(math.degrees(e.euler_rad[0] - roll0) - math.degrees(ang)) < 0.5, math.degrees(e.euler_rad[0] - roll0)
+    assert np.isfinite(e.q_nb).all() and abs(np.linalg.norm(e.q_nb) - 1.0) < 1e-9
+    st = est.stats
+    assert st["acc_saturated"] == 3 and st["skipped_saturated"] == 0
+
+
 def test_one_damaged_gyro_value_beyond_the_range_is_not_a_tumble(clean):
     """One gyro value far beyond the range after slow rates (a flipped exponent bit in a log, a glitch), at 50 Hz: it
     is skipped and counted as saturated, but a rate cannot reach the range from a slow turn within one sample, so

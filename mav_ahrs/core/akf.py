@@ -262,14 +262,22 @@ def _process_imu(st, co, t, gx, gy, gz, ax, ay, az):
         return ST_SKIP_NONFINITE
     gr = co.gyr_range
     ar = co.acc_range
-    if abs(gx) >= gr or abs(gy) >= gr or abs(gz) >= gr or abs(ax) >= ar or abs(ay) >= ar or abs(az) >= ar:
+    if abs(gx) >= gr or abs(gy) >= gr or abs(gz) >= gr:
         st.skip_saturated += 1.0
         st.t_badsample = st.t_last
         note_saturation(st, co, t, gx, gy, gz)  # the rotation it held is unknown: P grows (covariance.py)
         return ST_SKIP_SATURATED
-    if ax == 0.0 and ay == 0.0 and az == 0.0:
-        st.skip_saturated += 1.0  # a dead accelerometer: no specific force at all
-        return ST_SKIP_SATURATED
+    if (abs(ax) >= ar or abs(ay) >= ar or abs(az) >= ar) or (ax == 0.0 and ay == 0.0 and az == 0.0):
+        # the accelerometer at its range (a hard landing, clipping vibration) or dead (no specific force at all):
+        # its value is skipped and counted; once aligned, and in time order, the rate is still integrated
+        # (``_accept`` without the measurement update), as for an accelerometer spike (spike.py)
+        if (st.aligned == 0.0 or st.sp_hold != 0.0 or (st.have_t != 0.0 and t <= st.t_last)
+                or (co.spike_gyr > 0.0 and jump(st, co, gx, gy, gz, st.raw_a[0], st.raw_a[1], st.raw_a[2]))):
+            st.skip_saturated += 1.0  # … not while aligning, nor with a held sample or a rate jump (spike.py)
+            return ST_SKIP_SATURATED
+        st.n_acc_sat += 1.0
+        st.t_badsample = st.t_last
+        return _accept(st, co, t, gx, gy, gz, st.raw_a[0], st.raw_a[1], st.raw_a[2], False)
     if st.have_t != 0.0 and t <= st.t_last:
         st.skip_time += 1.0
         return ST_SKIP_TIME
@@ -284,18 +292,22 @@ def _process_imu(st, co, t, gx, gy, gz, ax, ay, az):
                 st.skip_spike += 1.0
                 st.t_badsample = st.t_last
             if kind == 0:
-                _accept(st, co, st.sp_t, st.sp_g[0], st.sp_g[1], st.sp_g[2], st.sp_a[0], st.sp_a[1], st.sp_a[2])
+                _accept(st, co, st.sp_t, st.sp_g[0], st.sp_g[1], st.sp_g[2], st.sp_a[0], st.sp_a[1], st.sp_a[2],
+                        True)
             elif kind == 2:  # the accelerometer alone spiked: the rate is used, the force before it stands in
-                _accept(st, co, st.sp_t, st.sp_g[0], st.sp_g[1], st.sp_g[2], st.raw_a[0], st.raw_a[1], st.raw_a[2])
+                _accept(st, co, st.sp_t, st.sp_g[0], st.sp_g[1], st.sp_g[2], st.raw_a[0], st.raw_a[1], st.raw_a[2],
+                        True)
         if st.aligned != 0.0 and jump(st, co, gx, gy, gz, ax, ay, az):
             hold(st, t, gx, gy, gz, ax, ay, az)
             return ST_HELD
-    return _accept(st, co, t, gx, gy, gz, ax, ay, az)
+    return _accept(st, co, t, gx, gy, gz, ax, ay, az, True)
 
 
 @njit
-def _accept(st, co, t, gx, gy, gz, ax, ay, az):
-    """One sample that passed every check: the alignment, or the time update and the measurement update."""
+def _accept(st, co, t, gx, gy, gz, ax, ay, az, force):
+    """One sample that passed every check: the alignment, or the time update and the measurement update.  With
+    ``force`` False (an accelerometer value at its range, ``_process_imu``) the time update only: (ax, ay, az) is
+    then the last accepted force, kept for the spike test, and no row is used (a pending compass sample waits)."""
     st.n_imu += 1.0
     st.have_t = 1.0
     t_prev = st.t_last
@@ -326,7 +338,10 @@ def _accept(st, co, t, gx, gy, gz, ax, ay, az):
         predict(st, co, gx, gy, gz, dt)
     if st.sat_pend != 0.0:  # the step spanned skipped saturated gyro samples (covariance.py)
         saturation_step(st)
-    measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
+    if force:
+        measurement_update(st, co, ax, ay, az, st.mag_pending != 0.0)
+    else:
+        condition(st, co)  # P's floors and ceilings, as after an update
     if not finite(st):  # never emitted: a new alignment from the sensors (covariance.py)
         _reset(st, co)
         st.n_reinit += 1.0

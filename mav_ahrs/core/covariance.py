@@ -44,7 +44,8 @@ STATE_FIELDS = [("n_reinit", "f8"), ("n_p_repair", "f8"), ("n_epoch", "f8"),
                 ("sat_sig", "f8", 3), ("sat_pend", "f8"),  # the rotation missed in skipped saturated gyro samples
                 ("sat_t", "f8"),  # … and the time of the last of them, s
                 ("tilt_lost", "f8"), ("head_lost", "f8"),  # 1: beyond the small-angle error model (guard.relevel)
-                ("n_sat_burst", "f8")]  # clipped-gyro bursts whose hidden rotation grew P
+                ("n_sat_burst", "f8"),  # clipped-gyro bursts whose hidden rotation grew P
+                ("n_acc_sat", "f8")]  # samples whose accelerometer was at its range (or dead), used for the rate only
 # coefficients (Coefficients fields this module owns): the random walk of the unknown rate over an IMU gap
 # (rad/s/√s); the attitude variance floor and the tilt and heading ceilings (rad²)
 COEF_FIELDS = [("gap_rate_walk", "f8"), ("p_att_min", "f8"), ("p_tilt_max", "f8"), ("p_head_max", "f8"),
