@@ -112,7 +112,8 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
         st.mag_ref0_norm = st.mag_ref_norm
         st.mag_ref0_dip = st.mag_ref_dip
     st.mag_soft_var = shift * shift  # a shift from the first field, accepted earlier, still bounds the heading
-    st.mag_bias_sd = bias_sd(st, st.mag_ref_norm, st.mag_ref_dip)
+    # nothing shifted yet: the first field is the one in use (no sine, cosine or root on the undisturbed path)
+    st.mag_bias_sd = bias_sd(st, st.mag_ref_norm, st.mag_ref_dip) if st.mag_seen_dist != 0.0 else 0.0
     return False
 
 
