@@ -243,10 +243,10 @@ def positive_definite(P, W):
 
 @njit
 def finite(st):
-    """Are q, Ĝ_b, Ĝ_s and P's diagonal finite (a NaN anywhere in P reaches its diagonal within an epoch)?  One
-    test on their sum: a NaN or an infinity in any of them makes it non-finite (so does an overflow, which is no
-    state either)."""
-    s = st.q[0] + st.q[1] + st.q[2] + st.q[3]
+    """Are q, Ĝ_b, Ĝ_s, P's diagonal and the consider σ's finite (a NaN anywhere in P reaches its diagonal within an
+    epoch)?  One test on their sum: a NaN or an infinity in any of them makes it non-finite (so does an overflow,
+    which is no state either)."""
+    s = st.q[0] + st.q[1] + st.q[2] + st.q[3] + st.tilt_con_sd + st.head_con_sd  # … and the σ reported beside P
     for i in range(3):
         s += st.gb[i] + st.gs[i]
     for i in range(9):
