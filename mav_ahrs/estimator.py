@@ -265,7 +265,7 @@ class Estimator:
     @property
     def cause_bits(self) -> int:
         """``core.cause`` bits: what we can see that explains a disagreement with the autopilot (IMU gap, GNSS
-        rejected, compass disturbed, vibration/clipping in the last CAUSE_WINDOW_S)."""
+        rejected, unaided acceleration, compass disturbed, vibration/clipping in the last CAUSE_WINDOW_S)."""
         return int(akf.likely_cause_bits(self._ks, self._kc))
 
     @property

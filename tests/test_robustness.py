@@ -326,6 +326,24 @@ def test_the_likely_cause_is_named():
     assert len(f"mav-ahrs: 180 deg off AP: {cause_text(15)}") <= 50
 
 
+def test_an_unaided_acceleration_and_a_shifted_compass_are_named():
+    """The dashes after a GNSS loss are named "unaided acceleration" while the δf rows' consider σ is beyond P's, a
+    motor-current field accepted as the compass's "compass disturbed" while its possible bias is beyond the heading's
+    σ; a clean run names neither (the bits the STATUSTEXT and the fleet's events use)."""
+    from mav_ahrs.core.cause import CAUSE_ACCEL, CAUSE_MAG, cause_text
+
+    def share(r, bit):
+        return float(np.mean(r.info[r.valid, L.I_CAUSE].astype(int) & bit > 0))
+
+    _, loss = _case((("gps-loss", 40.0),))
+    _, shifted = _case((("mag-throttle", 0.0),), duration=120.0)
+    _, clean = _case()
+    assert share(loss, CAUSE_ACCEL) > 0.05 and share(clean, CAUSE_ACCEL) == 0.0
+    assert share(shifted, CAUSE_MAG) > 0.5 and share(clean, CAUSE_MAG) == 0.0
+    assert cause_text(CAUSE_ACCEL | CAUSE_MAG) == "unaided acceleration"  # 30 characters at most: the first fits
+    assert len(f"mav-ahrs: 180 deg off AP: {cause_text(31)}") <= 50
+
+
 def test_fault_specs_are_checked():
     from mav_ahrs.errors import MavAhrsError
 
