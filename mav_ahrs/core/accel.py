@@ -11,7 +11,7 @@ import math
 
 from ._jit import njit
 from .guard import accel_mahalanobis2, accel_rejected
-from .kalman import scalar_update
+from .kalman import W_K, scalar_update
 from .state import MODE_HIGH_ACC
 
 # option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)² (FilterState fields
@@ -79,14 +79,13 @@ def accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm):
         st.acc_rej_t = 0.0
     if R[0] >= co.th_l and R[1] >= co.th_l:
         return  # eq. 27's R = Th_L: the gain ≈ 0 of "stand-alone SINS", exactly 0 here (and no work)
-    g2 = g * g
-    kn = g2 * P[1, 1] / (g2 * P[1, 1] + R[0])  # the share of each row's residual the tilt takes (K h)
-    ke = g2 * P[0, 0] / (g2 * P[0, 0] + R[1])
     nu_n = zn + g * x[1]  # the pair's innovation: the horizontal force the rows would take as a tilt
     nu_e = ze - g * x[0]
-    tilt_consider(st, 0.5 * (kn + ke), math.sqrt(nu_n * nu_n + nu_e * nu_e) / g)
+    K = st.work[W_K]
     scalar_update(P, x, st.work, 1, -g, zn, R[0])
+    kn = -g * K[1]  # the share of the row's residual the tilt takes (K h)
     scalar_update(P, x, st.work, 0, g, ze, R[1])
+    tilt_consider(st, 0.5 * (kn + g * K[0]), math.sqrt(nu_n * nu_n + nu_e * nu_e) / g)
 
 
 @njit

@@ -139,5 +139,6 @@ def heading_consider(st, k):
     (``state.I_HCON``), so a compass biased by a shifted field (motor current accepted as a new field) does not
     report the σ of an undisturbed one."""
     k = min(abs(k), 1.0)
-    b = math.sqrt(st.mag_bias_sd * st.mag_bias_sd + st.head_nu_lp * st.head_nu_lp)
+    mb = st.mag_bias_sd
+    b = abs(st.head_nu_lp) if mb == 0.0 else math.sqrt(mb * mb + st.head_nu_lp * st.head_nu_lp)
     st.head_con_sd = (1.0 - k) * st.head_con_sd + k * b
