@@ -75,6 +75,7 @@ def _reset(st, co):
     st.mag_ref0_norm = 0.0
     st.mag_soft_var = 0.0
     st.mag_seen_dist = 0.0
+    st.mag_first = 0.0
     st.mag_bias_sd = 0.0
     st.head_con_sd = 0.0
     st.head_nu_lp = 0.0

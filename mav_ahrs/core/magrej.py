@@ -17,6 +17,8 @@ STATE_FIELDS = [
     ("mag_bias_sd", "f8"),  # 1σ of the heading bias the field in use may carry (rad; ``heading_consider``)
     ("head_con_sd", "f8"),  # 1σ of the heading error the compass rows used so far may have put in (rad)
     ("head_nu_lp", "f8"),  # the heading rows' innovation, low-passed (rad; heading_consider)
+    ("mag_lp", "f8", 2), ("mag_lp_t", "f8"),  # the used field's norm (gauss) and dip (rad) low-passed, and when
+    ("mag_first", "f8"),  # the first field: 0 following the field (nothing moved yet), 1 at the first rest, 2 fixed
 ]
 # coefficients (Coefficients fields this module owns): 0/1, 1, rad, s; the soft limit, rad (0 = off)
 COEF_FIELDS = [("mag_reject", "f8"), ("mag_norm_thr", "f8"), ("mag_dip_thr", "f8"), ("mag_new_field", "f8"),
@@ -25,6 +27,7 @@ COEF_FIELDS = [("mag_reject", "f8"), ("mag_norm_thr", "f8"), ("mag_dip_thr", "f8
 MAG_SETTLE_S = 1.0  # s within tolerance after a disturbance before the heading row is used again
 MAG_STEADY_S = 2.0  # option mag_soft: a shifted field steady this long is used, de-weighted
 SQRT_HALF = math.sqrt(0.5)
+MAG_LP_S = 2.0  # s: the used field's low-pass for its shift from the first field (the δf rows' acc_lowpass_s)
 
 
 @njit
@@ -63,6 +66,7 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
         st.mag_ref_dip = dip
         st.mag_ref0_norm = hnorm
         st.mag_ref0_dip = dip
+        st.mag_lp[0], st.mag_lp[1], st.mag_lp_t = hnorm, dip, t
         st.mag_bias_sd = 0.0
         return False
     h_horiz = hnorm * math.cos(dip)
@@ -90,6 +94,7 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
                 st.mag_dist = 0.0
                 st.mag_ok_t0 = -math.inf
                 st.mag_soft_var = shift * shift
+                st.mag_lp[0], st.mag_lp[1], st.mag_lp_t = st.mag_cand[0], st.mag_cand[1], t
                 st.mag_bias_sd = bias_sd(st, st.mag_ref_norm, st.mag_ref_dip)
                 return False
             if co.mag_soft_max > 0.0 and t - st.mag_dist_t0 >= MAG_STEADY_S and shift <= co.mag_soft_max:
@@ -108,23 +113,42 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     # follow slow changes of an undisturbed field
     st.mag_ref_norm += 0.001 * (hnorm - ref)
     st.mag_ref_dip += 0.001 * (dip - st.mag_ref_dip)
-    if st.mag_seen_dist == 0.0:  # nothing has shifted it yet: the first field is the tracked one
+    # the first field follows the tracked one until a disturbance is seen or the first rest ends (the field the
+    # heading was found in, before anything moved); then it stays
+    if st.mag_first == 0.0 and st.rest != 0.0:
+        st.mag_first = 1.0
+    elif st.mag_first == 1.0 and st.rest == 0.0:
+        st.mag_first = 2.0
+    if st.mag_seen_dist == 0.0 and st.mag_first < 2.0:
         st.mag_ref0_norm = st.mag_ref_norm
         st.mag_ref0_dip = st.mag_ref_dip
     st.mag_soft_var = shift * shift  # a shift from the first field, accepted earlier, still bounds the heading
-    # nothing shifted yet: the first field is the one in use (no sine, cosine or root on the undisturbed path)
-    st.mag_bias_sd = bias_sd(st, st.mag_ref_norm, st.mag_ref_dip) if st.mag_seen_dist != 0.0 else 0.0
+    # the field in use, low-passed (a calibration residual shifts it with the orientation), against the first one
+    dtl = t - st.mag_lp_t
+    if dtl > 0.0:
+        a = dtl / (MAG_LP_S + dtl)
+        st.mag_lp[0] += a * (hnorm - st.mag_lp[0])
+        st.mag_lp[1] += a * (dip - st.mag_lp[1])
+        st.mag_lp_t = t
+    st.mag_bias_sd = bias_sd(st, st.mag_lp[0], st.mag_lp[1])
     return False
 
 
 @njit
 def bias_sd(st, norm, dip):
     """1σ of the heading bias a field of mean ``norm`` (gauss) and ``dip`` (rad) may carry, shifted from the first
-    field (``field_shift_rad``; rad).  The shift is a disturbance vector d seen in two of its three components: along
-    the field (the norm) and across it in its vertical plane (the dip).  The heading sees only the third, horizontal
-    and across the field, which norm and dip cannot show; for a d of any direction its expected square is half the
-    two seen: σ = shift / √2."""
-    return field_shift_rad(st, norm, dip, norm * math.cos(dip)) * SQRT_HALF
+    field (rad).  The shift is a disturbance vector d seen in two of its three components: along the field (the
+    norm) and across it in its vertical plane (the dip).  The heading sees only the third, horizontal and across the
+    field, which norm and dip cannot show; for a d of any direction its expected square is half the two seen:
+    σ = |ΔH| / |H_h| / √2 (``field_shift_rad``'s shift).  The dip is seen through the filter's own tilt, so only its
+    change beyond twice the tilt's σ counts (a tilt error is no field shift; the heading row's full Jacobian carries
+    the tilt's share of the heading already)."""
+    h_horiz = norm * math.cos(dip)
+    if st.mag_ref0_norm <= 0.0 or h_horiz <= 0.0:
+        return 0.0
+    dn = norm - st.mag_ref0_norm
+    dd = st.mag_ref0_norm * max(abs(dip - st.mag_ref0_dip) - 2.0 * math.sqrt(st.P[0, 0] + st.P[1, 1]), 0.0)
+    return math.sqrt(dn * dn + dd * dd) / h_horiz * SQRT_HALF
 
 
 @njit
