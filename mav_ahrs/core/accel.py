@@ -103,7 +103,7 @@ def tilt_consider(st, k, b):
     √(P_NN + P_EE + σ_c²) (``state.I_TCON``).  Rows of other sources (GNSS pairs) shrink it with the tilt's
     variance (``tilt_consider_shrink``); a tilt taken from the accelerometer clears it (P from P0 covers it)."""
     k = min(max(k, 0.0), 1.0)
-    st.tilt_con_sd = (1.0 - k) * st.tilt_con_sd + k * b
+    st.tilt_con_sd = (1.0 - k) * st.tilt_con_sd + k * min(b, 0.5 * math.pi)  # no tilt σ beyond a quarter turn
 
 
 @njit

@@ -143,7 +143,7 @@ def heading_from_compass(st, co, dpsi):
     """Yaw from the compass (ψ̂ − δψ), P's yaw row and column from P0.  Counted as a recovery."""
     quat_rotate_nav(st.q, 0.0, 0.0, -dpsi)
     reset_block(st.P, 2, 3, co.p0_head2)
-    st.head_con_sd = st.mag_bias_sd  # the yaw is the compass's now, with its field's possible bias (magrej.py)
+    st.head_con_sd = min(st.mag_bias_sd, math.pi)  # the yaw is the compass's now, with its field's possible bias
     st.head_nu_lp = 0.0  # … and the innovations before were against another yaw
     st.head_rej_t = 0.0
     st.n_recover += 1.0

@@ -165,4 +165,4 @@ def heading_consider(st, k):
     k = min(abs(k), 1.0)
     mb = st.mag_bias_sd
     b = abs(st.head_nu_lp) if mb == 0.0 else math.sqrt(mb * mb + st.head_nu_lp * st.head_nu_lp)
-    st.head_con_sd = (1.0 - k) * st.head_con_sd + k * b
+    st.head_con_sd = (1.0 - k) * st.head_con_sd + k * min(b, math.pi)  # no heading σ beyond half a turn
