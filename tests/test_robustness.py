@@ -383,7 +383,7 @@ def test_a_dash_without_gnss_is_in_the_reported_tilt_sigma(clean):
     c = consistency(r, sim)
     after = c.t_s - sim.t_imu_s[0] >= 40.0
     assert c.rms("tilt", after) > 2.0  # the premise
-    assert c.within(2, "tilt", after) >= 0.6, c.within(2, "tilt", after)
+    assert c.within(2, "tilt", after) >= 0.75, c.within(2, "tilt", after)
     assert np.mean(c.nees[after]) < 20.0
     _, r0 = clean
     assert np.degrees(np.sqrt(r0.info[r0.valid, L.I_TCON])).max() < 0.5

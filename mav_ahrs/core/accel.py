@@ -17,7 +17,8 @@ from .state import MODE_HIGH_ACC
 # option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)² (FilterState fields
 # this module owns; core/state.py collects them)
 STATE_FIELDS = [("nu2", "f8", 2), ("nu2_set", "f8"),
-                ("tilt_con_sd", "f8")]  # 1σ of the tilt error the δf rows used so far may have put in (rad)
+                ("tilt_con_sd", "f8"),  # 1σ of the tilt error the δf rows used so far may have put in (rad)
+                ("tilt_moved", "f8", 2)]  # the tilt the δf rows moved lately (rad, Ψ_N and Ψ_E; tilt_consider)
 # coefficients (Coefficients fields this module owns): option r_from_innovations: 0/1, the window's time
 # constant s, the ceiling (m/s²)²
 COEF_FIELDS = [("r_innov", "f8"), ("r_innov_tau", "f8"), ("r_innov_max", "f8")]
@@ -82,17 +83,25 @@ def accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm):
     nu_n = zn + g * x[1]  # the pair's innovation: the horizontal force the rows would take as a tilt
     nu_e = ze - g * x[0]
     K = st.work[W_K]
+    x0, x1 = x[0], x[1]
     scalar_update(P, x, st.work, 1, -g, zn, R[0])
     kn = -g * K[1]  # the share of the row's residual the tilt takes (K h)
     scalar_update(P, x, st.work, 0, g, ze, R[1])
-    tilt_consider(st, 0.5 * (kn + g * K[0]), math.sqrt(nu_n * nu_n + nu_e * nu_e) / g)
+    k = 0.5 * (kn + g * K[0])
+    m = st.tilt_moved  # what the rows moved the tilt by, forgotten at their own rate (tilt_consider)
+    m[0] = (1.0 - k) * m[0] + (x[0] - x0)
+    m[1] = (1.0 - k) * m[1] + (x[1] - x1)
+    b = max(math.sqrt(nu_n * nu_n + nu_e * nu_e) / g, math.sqrt(m[0] * m[0] + m[1] * m[1]))
+    tilt_consider(st, k, b)
 
 
 @njit
 def tilt_consider(st, k, b):
     """The tilt's consider σ (``tilt_con_sd``, rad) after δf rows whose residual the tilt takes a share ``k`` of
-    (K h, the mean of the two rows), ``b`` = |ν| / g the tilt their innovation ν stands for: (1 − k) σ_c + k b,
-    a Schmidt consider parameter fully correlated from epoch to epoch.
+    (K h, the mean of the two rows), ``b`` the tilt their innovation ν stands for, |ν| / g, or what the rows moved
+    the tilt by lately if that is more (an acceleration they absorb shrinks ν while the error stays: ``tilt_moved``,
+    the rows' corrections with each epoch's weight (1 − k) on the ones before): (1 − k) σ_c + k b, a Schmidt
+    consider parameter fully correlated from epoch to epoch.
 
     The rows take the horizontal force as the tilt's error: a sustained horizontal acceleration (a dash without
     GNSS, which eq. 25's | |f| − g | hardly sees: 3 m/s² is α = 0.45 m/s²), a hand's motion, the low-passed

@@ -80,6 +80,8 @@ def _reset(st, co):
     st.head_con_sd = 0.0
     st.head_nu_lp = 0.0
     st.tilt_con_sd = 0.0
+    st.tilt_moved[0] = 0.0
+    st.tilt_moved[1] = 0.0
     st.mag_ok_t0 = -math.inf
     st.mag_dist = 0.0
     st.alp_set = 0.0
