@@ -1,4 +1,5 @@
-"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20), their χ² gate (guard.py), and option ``r_from_innovations``.
+"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20), their χ² gate (guard.py), the tilt's consider term beside P
+(``tilt_consider``, not in the paper), and option ``r_from_innovations``.
 
 ``r_from_innovations`` (not in the paper) is covariance matching (Mehra 1970, "On the identification of variances
 and adaptive Kalman filtering", IEEE TAC 15(2); in INS form Mohamed & Schwarz 1999, J. Geodesy 73): the base R of
@@ -14,8 +15,8 @@ from .guard import accel_mahalanobis2, accel_rejected
 from .kalman import W_K, scalar_update
 from .state import MODE_HIGH_ACC
 
-# option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)² (FilterState fields
-# this module owns; core/state.py collects them)
+# option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)²; the tilt's consider
+# term (FilterState fields this module owns; core/state.py collects them)
 STATE_FIELDS = [("nu2", "f8", 2), ("nu2_set", "f8"),
                 ("tilt_con_sd", "f8"),  # 1σ of the tilt error the δf rows used so far may have put in (rad)
                 ("tilt_moved", "f8", 2)]  # the tilt the δf rows moved lately (rad, Ψ_N and Ψ_E; tilt_consider)

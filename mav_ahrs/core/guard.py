@@ -82,6 +82,8 @@ def recover_tilt(st, co, ax, ay, az):
     euler_to_quat_into(roll, pitch, yaw, st.q)
     reset_block(st.P, 0, 2, co.p0_tilt2)
     st.tilt_con_sd = 0.0  # the tilt is the accelerometer's now, P0 its σ (accel.tilt_consider)
+    st.tilt_moved[0] = 0.0
+    st.tilt_moved[1] = 0.0
     st.alp_set = 0.0
     st.acc_rej_t = 0.0
     st.n_recover += 1.0
