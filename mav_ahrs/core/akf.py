@@ -10,7 +10,8 @@ name) that numba compiles; without numba the same functions run as plain Python.
   options, not in the paper: rest.py (rest_bias), magrej.py (mag_reject), lowpass.py (acc_lowpass_s),
   gnss.py (gnss_accel); and what keeps it honest on data nobody tuned it on: guard.py (gates, recovery, bounds),
   covariance.py (IMU gaps, clipping, floors and ceilings, a non-finite state), spike.py (single-sample spikes),
-  cause.py (the likely cause of a disagreement with the autopilot).
+  cause.py (the likely cause of a disagreement with the autopilot); the reported σ's consider terms beside P,
+  accel.tilt_consider and magrej.heading_consider.
 
 Error state X = [Ψ_N Ψ_E Ψ_D, G_bx G_by G_bz, G_sx G_sy G_sz] (eq. 9):
   Ψ  rotation vector from the true n frame to the computed n_c frame, rad (C_b^{nc} = (I − [Ψ×]) C_b^n, eq. 16);
