@@ -66,8 +66,8 @@ class Estimate:
     recoveries: int = 0  # re-initialisations from the sensors so far (guard.py, adaptive.recovery_s)
     gnss_state: int = 0  # 1 GNSS-aided, 0 not, −1 GNSS rejected in the last CAUSE_WINDOW_S (gated or distrusted)
     cause: str = ""  # the likely cause we can see of a disagreement with the autopilot (``core.cause``)
-    heading_consider_var: float = 0.0  # rad²: what a shifted compass field may have put in the heading (magrej.py)
-    tilt_consider_var: float = 0.0  # rad²: what the accelerations the δf rows took may have put in the tilt (accel.py)
+    heading_consider_var: float = 0.0  # rad²: what the compass rows may have put in the heading (core/consider.py)
+    tilt_consider_var: float = 0.0  # rad²: what the δf rows may have put in the tilt (core/consider.py)
 
     @property
     def euler_rad(self) -> np.ndarray:
@@ -92,8 +92,7 @@ class Estimate:
 
     @property
     def heading_std_rad(self) -> float:
-        """1σ of the heading error: √(P_DD + the consider variance of a shifted compass field,
-        ``heading_consider_var``)."""
+        """1σ of the heading error: √(P_DD + ``heading_consider_var``)."""
         return math.sqrt(max(self.p_diag[2], 0.0) + self.heading_consider_var)
 
     @property

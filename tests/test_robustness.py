@@ -377,7 +377,7 @@ def test_the_receivers_own_speed_accuracy_is_read_and_used(tmp_path, suffix):
 def test_a_dash_without_gnss_is_in_the_reported_tilt_sigma(clean):
     """GNSS lost at 40 s, then the multirotor's ±3 m/s² dashes: the δf rows take the acceleration for a tilt (eq.
     25's α hardly sees a horizontal one) and the tilt goes 3-7° off.  P alone said 0.45° (NEES ≈ 105); the tilt's
-    consider term (accel.tilt_consider) carries what the rows' innovations may have put in.  The estimates are the
+    consider term (consider.tilt_rows) carries what the rows' innovations may have put in.  The estimates are the
     same; a clean run keeps the term small."""
     sim, r = _case((("gps-loss", 40.0),))
     c = consistency(r, sim)
@@ -392,7 +392,7 @@ def test_a_dash_without_gnss_is_in_the_reported_tilt_sigma(clean):
 def test_a_compass_shifted_by_motor_current_reports_the_heading_sigma_it_may_cost(clean):
     """The motor current's field (fault ``mag-throttle``: +12 % on the norm at hover) is steady, so after 20 s it is
     accepted as the new field and the heading follows a compass biased by it, 3-7° off.  The reported heading σ
-    carries the bias that field shift may hold (magrej.heading_consider), so the error stays within 2σ; the
+    carries the bias that field shift may hold (consider.heading_row), so the error stays within 2σ; the
     estimates are the same.  A run without a disturbance keeps the term small (its innovations' low-pass alone)."""
     sim, r = _case((("mag-throttle", 0.0),), duration=120.0)
     c = consistency(r, sim)

@@ -1,5 +1,4 @@
-"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20), their χ² gate (guard.py), the tilt's consider term beside P
-(``tilt_consider``, not in the paper), and option ``r_from_innovations``.
+"""The accelerometer rows δf_N, δf_E (eqs. 12, 17, 20), their χ² gate (guard.py), and option ``r_from_innovations``.
 
 ``r_from_innovations`` (not in the paper) is covariance matching (Mehra 1970, "On the identification of variances
 and adaptive Kalman filtering", IEEE TAC 15(2); in INS form Mohamed & Schwarz 1999, J. Geodesy 73): the base R of
@@ -8,18 +7,15 @@ eq. 24 and above by ``r_innov_max``; the paper's α modes (eqs. 26, 27) then act
 """
 from __future__ import annotations
 
-import math
-
 from ._jit import njit
+from .consider import tilt_rows
 from .guard import accel_mahalanobis2, accel_rejected
 from .kalman import W_K, scalar_update
 from .state import MODE_HIGH_ACC
 
-# option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)²; the tilt's consider
-# term (FilterState fields this module owns; core/state.py collects them)
-STATE_FIELDS = [("nu2", "f8", 2), ("nu2_set", "f8"),
-                ("tilt_con_sd", "f8"),  # 1σ of the tilt error the δf rows used so far may have put in (rad)
-                ("tilt_moved", "f8", 2)]  # the tilt the δf rows moved lately (rad, Ψ_N and Ψ_E; tilt_consider)
+# option r_from_innovations: exponentially windowed mean of the δf innovations², (m/s²)² (FilterState fields
+# this module owns; core/state.py collects them)
+STATE_FIELDS = [("nu2", "f8", 2), ("nu2_set", "f8")]
 # coefficients (Coefficients fields this module owns): option r_from_innovations: 0/1, the window's time
 # constant s, the ceiling (m/s²)²
 COEF_FIELDS = [("r_innov", "f8"), ("r_innov_tau", "f8"), ("r_innov_max", "f8")]
@@ -88,37 +84,4 @@ def accel_rows(st, co, x, zn, ze, ax, ay, az, fnorm):
     scalar_update(P, x, st.work, 1, -g, zn, R[0])
     kn = -g * K[1]  # the share of the row's residual the tilt takes (K h)
     scalar_update(P, x, st.work, 0, g, ze, R[1])
-    k = 0.5 * (kn + g * K[0])
-    m = st.tilt_moved  # what the rows moved the tilt by, forgotten at their own rate (tilt_consider)
-    m[0] = (1.0 - k) * m[0] + (x[0] - x0)
-    m[1] = (1.0 - k) * m[1] + (x[1] - x1)
-    b = max(math.sqrt(nu_n * nu_n + nu_e * nu_e) / g, math.sqrt(m[0] * m[0] + m[1] * m[1]))
-    tilt_consider(st, k, b)
-
-
-@njit
-def tilt_consider(st, k, b):
-    """The tilt's consider σ (``tilt_con_sd``, rad) after δf rows whose residual the tilt takes a share ``k`` of
-    (K h, the mean of the two rows), ``b`` the tilt their innovation ν stands for, |ν| / g, or what the rows moved
-    the tilt by lately if that is more (an acceleration they absorb shrinks ν while the error stays: ``tilt_moved``,
-    the rows' corrections with each epoch's weight (1 − k) on the ones before): (1 − k) σ_c + k b, a Schmidt
-    consider parameter fully correlated from epoch to epoch.
-
-    The rows take the horizontal force as the tilt's error: a sustained horizontal acceleration (a dash without
-    GNSS, which eq. 25's | |f| − g | hardly sees: 3 m/s² is α = 0.45 m/s²), a hand's motion, the low-passed
-    residual of ``acc_lowpass_s`` (correlated over seconds) are taken epoch after epoch as if independent, so P
-    shrinks while the error they leave is a slow one.  Where ν is the tilt's own error the rows take it out, ν
-    shrinks and σ_c with it; where it is an acceleration, σ_c covers what the rows put in.  With white noise alone
-    ν is the low-passed noise, a tenth of a degree.  Not in P: the gains stay the filter's; the reported tilt σ is
-    √(P_NN + P_EE + σ_c²) (``state.I_TCON``).  Rows of other sources (GNSS pairs) shrink it with the tilt's
-    variance (``tilt_consider_shrink``); a tilt taken from the accelerometer clears it (P from P0 covers it)."""
-    k = min(max(k, 0.0), 1.0)
-    st.tilt_con_sd = (1.0 - k) * st.tilt_con_sd + k * min(b, 0.5 * math.pi)  # no tilt σ beyond a quarter turn
-
-
-@njit
-def tilt_consider_shrink(st, ptilt_before):
-    """After rows that do not carry the acceleration (the GNSS pairs): σ_c × (P_NN + P_EE after / before)."""
-    after = st.P[0, 0] + st.P[1, 1]
-    if ptilt_before > 0.0 and after < ptilt_before:
-        st.tilt_con_sd *= after / ptilt_before
+    tilt_rows(st, 0.5 * (kn + g * K[0]), nu_n, nu_e, g, x[0] - x0, x[1] - x1)  # the reported σ (consider.py)

@@ -10,8 +10,8 @@ name) that numba compiles; without numba the same functions run as plain Python.
   options, not in the paper: rest.py (rest_bias), magrej.py (mag_reject), lowpass.py (acc_lowpass_s),
   gnss.py (gnss_accel); and what keeps it honest on data nobody tuned it on: guard.py (gates, recovery, bounds),
   covariance.py (IMU gaps, clipping, floors and ceilings, a non-finite state), spike.py (single-sample spikes),
-  cause.py (the likely cause of a disagreement with the autopilot); the reported σ's consider terms beside P,
-  accel.tilt_consider and magrej.heading_consider.
+  cause.py (the likely cause of a disagreement with the autopilot), consider.py (the reported σ's consider terms
+  beside P).
 
 Error state X = [Ψ_N Ψ_E Ψ_D, G_bx G_by G_bz, G_sx G_sy G_sz] (eq. 9):
   Ψ  rotation vector from the true n frame to the computed n_c frame, rad (C_b^{nc} = (I − [Ψ×]) C_b^n, eq. 16);
@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
-from .accel import accel_rows, innovation_r, tilt_consider_shrink
+from .accel import accel_rows, innovation_r
 from .adaptive import accel_variance_nav, adaptive_r, dynamic_scalar
 from .align import align_step, clear_alignment, init_covariance
 from .gnss import gnss_aiding, gnss_rows, gnss_still, process_gnss as _process_gnss, reset_gnss_history
@@ -39,6 +39,7 @@ from .guard import bound_states, relevel
 from .ratescale import mag_interval
 from .rest import rest_update
 from .cause import cause_bits
+from .consider import clear as clear_consider, heading_var, tilt_shrink, tilt_var
 from .covariance import clear_saturation, condition, finite, gap_step, note_saturation, saturation_step
 from .notch import notch_push, notch_reset
 from .spike import came_back, hold, jump, remember
@@ -75,14 +76,9 @@ def _reset(st, co):
     st.mag_ref_norm = 0.0
     st.mag_ref0_norm = 0.0
     st.mag_soft_var = 0.0
-    st.mag_seen_dist = 0.0
     st.mag_first = 0.0
     st.mag_bias_sd = 0.0
-    st.head_con_sd = 0.0
-    st.head_nu_lp = 0.0
-    st.tilt_con_sd = 0.0
-    st.tilt_moved[0] = 0.0
-    st.tilt_moved[1] = 0.0
+    clear_consider(st)
     st.mag_ok_t0 = -math.inf
     st.mag_dist = 0.0
     st.alp_set = 0.0
@@ -158,7 +154,7 @@ def measurement_update(st, co, ax, ay, az, use_mag):
     if co.gnss != 0.0:
         ptilt = st.P[0, 0] + st.P[1, 1]
         aided = gnss_rows(st, co, x, fn, fe, fd)
-        tilt_consider_shrink(st, ptilt)
+        tilt_shrink(st, ptilt)
     # GNSS-aided, the δf rows come from gnss_rows at the GNSS rate, not from f = −g every sample: that is wrong on a
     # vehicle that accelerates.  At rest (rest.py's test) with the GNSS horizontal velocity zero within 3σ of its
     # noise (gnss_vel_std_m_s) the force is gravity, and the per-sample rows hold several times the pairs' tilt
@@ -224,8 +220,8 @@ def snapshot(state, coef, out):
     out[S_AIDED] = 1.0 if co.gnss != 0.0 and gnss_aiding(st, co) else 0.0
     out[S_RECOV] = st.n_recover
     out[S_CAUSE] = cause_bits(st, co)
-    out[S_HCON] = st.head_con_sd * st.head_con_sd
-    out[S_TCON] = st.tilt_con_sd * st.tilt_con_sd
+    out[S_HCON] = heading_var(st)
+    out[S_TCON] = tilt_var(st)
 
 
 @njit
@@ -400,8 +396,8 @@ def run_batch(t, gyr, acc, mag, has_mag, gnss, has_gnss, state, coef, out_q, out
         out_info[i, I_NIS] = st.nis_acc
         out_info[i, I_NDOF] = st.nis_dof
         out_info[i, I_CAUSE] = cause_bits(st, co)
-        out_info[i, I_HCON] = st.head_con_sd * st.head_con_sd
-        out_info[i, I_TCON] = st.tilt_con_sd * st.tilt_con_sd
+        out_info[i, I_HCON] = heading_var(st)
+        out_info[i, I_TCON] = tilt_var(st)
         if status < 0:
             bad += 1
         elif status != ST_HELD and status != ST_REINIT:

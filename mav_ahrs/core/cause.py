@@ -4,6 +4,7 @@ from the kernel's own state, for the live STATUSTEXT (``estimator.likely_cause``
 from __future__ import annotations
 
 from ._jit import njit
+from .consider import tilt_var
 
 # IMU time of the last GNSS rejection, IMU gap, bad sample, s (FilterState fields this module owns;
 # core/state.py collects them)
@@ -14,7 +15,7 @@ CAUSE_GAP = 1  # an IMU gap (a step longer than timing.max_dt_s)
 CAUSE_GNSS = 2  # GNSS rejected: a pair gated, a receiver that reports a poor speed accuracy, GNSS distrusted
 CAUSE_MAG = 4  # the compass disturbed (option mag_reject)
 CAUSE_VIBE = 8  # vibration or clipping: saturated or spiking samples
-CAUSE_ACCEL = 16  # an acceleration the δf rows took for a tilt: their consider σ beyond P's (accel.tilt_consider)
+CAUSE_ACCEL = 16  # an acceleration the δf rows took for a tilt: their consider σ beyond P's (consider.py)
 CAUSE_NAMES = ((CAUSE_GAP, "IMU gap"), (CAUSE_GNSS, "GNSS rejected"), (CAUSE_ACCEL, "unaided acceleration"),
                (CAUSE_MAG, "compass disturbed"), (CAUSE_VIBE, "vibration/clipping"))  # most telling first
 
@@ -27,7 +28,7 @@ def cause_bits(st, co):
         b |= CAUSE_GAP
     if co.gnss != 0.0 and (st.gnss_bad != 0.0 or t - st.t_gnss_rej < CAUSE_WINDOW_S):
         b |= CAUSE_GNSS
-    if st.tilt_con_sd * st.tilt_con_sd > st.P[0, 0] + st.P[1, 1]:
+    if tilt_var(st) > st.P[0, 0] + st.P[1, 1]:
         b |= CAUSE_ACCEL
     if st.mag_dist != 0.0 or st.mag_bias_sd * st.mag_bias_sd > st.P[2, 2]:  # … or the field in use is shifted by
         b |= CAUSE_MAG  # more than the heading's σ without it (magrej.bias_sd)

@@ -29,6 +29,7 @@ import math
 
 from ._jit import njit
 from .compass import accel_tilt
+from .consider import clear_tilt, heading_from_compass as consider_yaw_reset
 from .covariance import clip_state
 from .predict import quat_rotate_nav
 from .quat import euler_to_quat_into
@@ -81,9 +82,7 @@ def recover_tilt(st, co, ax, ay, az):
     yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
     euler_to_quat_into(roll, pitch, yaw, st.q)
     reset_block(st.P, 0, 2, co.p0_tilt2)
-    st.tilt_con_sd = 0.0  # the tilt is the accelerometer's now, P0 its σ (accel.tilt_consider)
-    st.tilt_moved[0] = 0.0
-    st.tilt_moved[1] = 0.0
+    clear_tilt(st)  # the tilt is the accelerometer's now, P0 its σ (consider.py)
     st.alp_set = 0.0
     st.acc_rej_t = 0.0
     st.n_recover += 1.0
@@ -145,8 +144,7 @@ def heading_from_compass(st, co, dpsi):
     """Yaw from the compass (ψ̂ − δψ), P's yaw row and column from P0.  Counted as a recovery."""
     quat_rotate_nav(st.q, 0.0, 0.0, -dpsi)
     reset_block(st.P, 2, 3, co.p0_head2)
-    st.head_con_sd = min(st.mag_bias_sd, math.pi)  # the yaw is the compass's now, with its field's possible bias
-    st.head_nu_lp = 0.0  # … and the innovations before were against another yaw
+    consider_yaw_reset(st)  # the reported σ (consider.py)
     st.head_rej_t = 0.0
     st.n_recover += 1.0
 

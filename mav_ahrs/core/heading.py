@@ -5,9 +5,10 @@ import math
 
 from ._jit import njit
 from .compass import accel_tilt_sincos, level_field_sc, tilt_sincos
+from .consider import heading_row as consider_heading
 from .guard import heading_from_compass, heading_gated
 from .kalman import W_K, att_form, scalar_update, scalar_update_att
-from .magrej import heading_consider, magnetic_disturbance
+from .magrej import magnetic_disturbance
 from .adaptive import heading_variance
 
 
@@ -91,8 +92,5 @@ def heading_row(st, co, x, C, ax, ay, az, dt_mag):
         scalar_update_att(P, x, st.work, h0, h1, -1.0, dpsi, r_psi, co.head_tilt_upd == 0.0)
     else:
         scalar_update(P, x, st.work, 2, -1.0, dpsi, r_psi)
-    if co.acc_lp > 0.0:
-        a = dt_mag / (co.acc_lp + dt_mag)
-        st.head_nu_lp += a * (nu - st.head_nu_lp)
-    heading_consider(st, st.work[W_K, 2])  # the share of this field's possible bias now in the heading (magrej.py)
+    consider_heading(st, co, st.work[W_K, 2], nu, dt_mag)  # the reported σ (consider.py)
     st.n_head_upd += 1.0

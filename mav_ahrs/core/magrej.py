@@ -13,12 +13,10 @@ STATE_FIELDS = [
     ("mag_ok_t0", "f8"),  # start of the undisturbed stretch after a disturbance, s (nan: disturbed now)
     ("mag_ref0_norm", "f8"), ("mag_ref0_dip", "f8"), ("mag_soft_var", "f8"), ("n_mag_soft", "f8"),  # the first
     #   field; the epoch's extra heading variance (rad²); samples used de-weighted
-    ("mag_seen_dist", "f8"),  # 1 once a disturbance has been seen: the first field (mag_ref0_*) is frozen then
-    ("mag_bias_sd", "f8"),  # 1σ of the heading bias the field in use may carry (rad; ``heading_consider``)
-    ("head_con_sd", "f8"),  # 1σ of the heading error the compass rows used so far may have put in (rad)
-    ("head_nu_lp", "f8"),  # the heading rows' innovation, low-passed (rad; heading_consider)
+    ("mag_bias_sd", "f8"),  # 1σ of the heading bias the field in use may carry (rad; consider.heading_row)
     ("mag_lp", "f8", 2), ("mag_lp_t", "f8"),  # the used field's norm (gauss) and dip (rad) low-passed, and when
     ("mag_first", "f8"),  # the first field: 0 following the field (nothing moved yet), 1 at the first rest, 2 fixed
+    #   (the first rest ended, or a disturbance was seen)
 ]
 # coefficients (Coefficients fields this module owns): 0/1, 1, rad, s; the soft limit, rad (0 = off)
 COEF_FIELDS = [("mag_reject", "f8"), ("mag_norm_thr", "f8"), ("mag_dip_thr", "f8"), ("mag_new_field", "f8"),
@@ -75,7 +73,7 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
     disturbed = (abs(hnorm - ref) > co.mag_norm_thr * ref
                  or abs(dip - st.mag_ref_dip) > co.mag_dip_thr)
     if disturbed:
-        st.mag_seen_dist = 1.0
+        st.mag_first = 2.0  # the first field stays what it was
         st.mag_ok_t0 = math.nan
         if st.mag_dist == 0.0 or (abs(hnorm - st.mag_cand[0]) > 0.5 * co.mag_norm_thr * st.mag_cand[0]
                                   or abs(dip - st.mag_cand[1]) > 0.5 * co.mag_dip_thr):
@@ -119,7 +117,7 @@ def magnetic_disturbance(st, co, C, mx, my, mz, hnorm):
         st.mag_first = 1.0
     elif st.mag_first == 1.0 and st.rest == 0.0:
         st.mag_first = 2.0
-    if st.mag_seen_dist == 0.0 and st.mag_first < 2.0:
+    if st.mag_first < 2.0:
         st.mag_ref0_norm = st.mag_ref_norm
         st.mag_ref0_dip = st.mag_ref_dip
     st.mag_soft_var = shift * shift  # a shift from the first field, accepted earlier, still bounds the heading
@@ -149,20 +147,3 @@ def bias_sd(st, norm, dip):
     dn = norm - st.mag_ref0_norm
     dd = st.mag_ref0_norm * max(abs(dip - st.mag_ref0_dip) - 2.0 * math.sqrt(st.P[0, 0] + st.P[1, 1]), 0.0)
     return math.sqrt(dn * dn + dd * dd) / h_horiz * SQRT_HALF
-
-
-@njit
-def heading_consider(st, k):
-    """The heading's consider σ (``head_con_sd``, rad) after a compass row with gain ``k`` on the heading (|K_D|;
-    1: the yaw taken from the compass): a Schmidt consider parameter's cross covariance for one bias per field,
-    fully correlated, (1 − k) σ_c + k σ_b.  σ_b² = the field's ``mag_bias_sd``² + the rows' innovation low-passed
-    (``head_nu_lp``, with ``acc_lowpass_s``, as the δf rows' residual): a compass error that lasts (a calibration
-    residual that changes with the orientation, a disturbance inside the rejection's tolerance) is taken row after
-    row as if independent, as the δf rows take an acceleration (accel.tilt_consider); white noise alone leaves a
-    fraction of a degree.  Not in P: the gains stay the filter's; the reported heading σ is √(P_DD + σ_c²)
-    (``state.I_HCON``), so a compass biased by a shifted field (motor current accepted as a new field) does not
-    report the σ of an undisturbed one."""
-    k = min(abs(k), 1.0)
-    mb = st.mag_bias_sd
-    b = abs(st.head_nu_lp) if mb == 0.0 else math.sqrt(mb * mb + st.head_nu_lp * st.head_nu_lp)
-    st.head_con_sd = (1.0 - k) * st.head_con_sd + k * min(b, math.pi)  # no heading σ beyond half a turn

@@ -78,7 +78,7 @@ CORE_FIELDS = [
 ]
 # the modules that own a part of the record (each its ``STATE_FIELDS``)
 OWNERS = ("align", "noise", "accel", "ratescale", "guard", "rest", "magrej", "lowpass", "gnss", "gnss_lag", "covariance",
-          "cause", "spike", "notch")
+          "cause", "spike", "notch", "consider")
 
 
 def _collect_state() -> tuple[list, np.dtype]:
@@ -163,8 +163,8 @@ I_POFF = 16  # 16..18 P_NE, P_ND, P_ED (the attitude block's cross terms)
 I_NIS = 19  # Σ d² of the epoch's innovations (used or gated)
 I_NDOF = 20  # ... and their degrees of freedom
 I_CAUSE = 21  # cause.py's bits: what we can see that explains a disagreement with the autopilot
-I_HCON = 22  # the heading's consider variance, rad² (magrej.heading_consider): the reported heading σ² is P_DD + it
-I_TCON = 23  # the tilt's consider variance, rad² (accel.tilt_consider): the reported tilt σ² is P_NN + P_EE + it
+I_HCON = 22  # the heading's consider variance, rad² (consider.py): the reported heading σ² is P_DD + it
+I_TCON = 23  # the tilt's consider variance, rad² (consider.py): the reported tilt σ² is P_NN + P_EE + it
 N_INFO = 24
 
 # ---- one estimate's values (``akf.snapshot``, for ``Estimator.estimate``) ----

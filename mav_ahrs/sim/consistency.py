@@ -99,7 +99,7 @@ def consistency(r: BatchResult, sim: SimData, settle_s: float = 5.0) -> Consiste
     po = info[:, L.I_POFF:L.I_POFF + 3]  # P_NE, P_ND, P_ED
     Pa = np.empty((psi.shape[0], 3, 3))
     hvar = pd[:, 2] + info[:, L.I_HCON]  # the reported heading variance: P_DD and a shifted field's consider part
-    tcon = info[:, L.I_TCON]  # the tilt's consider variance (accel.tilt_consider), half on each tilt axis
+    tcon = info[:, L.I_TCON]  # the tilt's consider variance (consider.tilt_rows), half on each tilt axis
     Pa[:, 0, 0], Pa[:, 1, 1], Pa[:, 2, 2] = pd[:, 0] + 0.5 * tcon, pd[:, 1] + 0.5 * tcon, hvar
     Pa[:, 0, 1] = Pa[:, 1, 0] = po[:, 0]
     Pa[:, 0, 2] = Pa[:, 2, 0] = po[:, 1]
