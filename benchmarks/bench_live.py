@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Live service throughput and latency over UDP on 127.0.0.1 (not a test; prints figures).
 
-    python benchmarks/bench_live.py [--rate 1000] [--seconds 10] [--latency S] [--matrix]
+    python benchmarks/bench_live.py [--rate 1000] [--seconds 10] [--latency S] [--repeat 3] [--matrix]
 
 A pymavlink "autopilot" in this process streams HIGHRES_IMU at --rate to ``mav-ahrs run`` (a subprocess, with
 --attitude-rate equal to the IMU rate so that every sample is answered) and receives its ATTITUDE_QUATERNION on
@@ -169,33 +169,48 @@ def main() -> int:
     ap.add_argument("--floor-every", type=int, default=1, help=argparse.SUPPRESS)  # ... answering every k-th
     ap.add_argument("--floor-period", type=float, default=0.0, help=argparse.SUPPRESS)  # ... or batched
     ap.add_argument("--no-floor", action="store_true", help="skip the bare-receiver floor measurement")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of the service (each beside a floor run); the median run is printed (CPU time of a "
+                         "process that wakes 50 times a second varies by ±25 %% between runs on a shared VM)")
     args = ap.parse_args()
     if args.floor_rx:
         return floor_receiver(args.floor_rx, args.seconds + 3, args.floor_every, args.floor_period)
     if args.matrix:
         return matrix(args.seconds)
-    r = measure(args.rate, args.seconds, args.attitude_rate or args.rate, None if args.latency < 0 else args.latency,
-                args.burst)
+    latency = None if args.latency < 0 else args.latency
+    att = args.attitude_rate or args.rate
+    every = max(1, int(round(args.rate / att)))
+    period = 0.0 if args.latency == 0.0 else args.latency if args.latency > 0 else min(1.0 / att, 0.05)
+    runs, floors = [], []
+    for k in range(max(1, args.repeat)):  # the service and the floor in turns: a noisy moment falls on both
+        runs.append(measure(args.rate, args.seconds, att, latency, args.burst))
+        if not args.no_floor:
+            floors.append(floor(args.rate, args.seconds, args.burst, every, period))
+        if args.repeat > 1:
+            print(f"run {k + 1}: service CPU {runs[-1]['cpu_us']:.1f} µs per IMU message"
+                  + (f", floor {floors[-1]:.1f} µs per datagram" if floors else ""), flush=True)
+    r = runs[int(np.argsort([x["cpu_us"] for x in runs])[len(runs) // 2])]  # the median run's figures
     n, est, lat = r["n"], r["received"], r["lat_ms"]
-    print(f"# {n} HIGHRES_IMU at {args.rate:g} Hz sent ({r['achieved_hz']:.0f} Hz achieved)")
+    print(f"# {n} HIGHRES_IMU at {args.rate:g} Hz sent ({r['achieved_hz']:.0f} Hz achieved)"
+          + (f"; the median of {len(runs)} runs" if len(runs) > 1 else ""))
     print(f"samples received by the service: {est} of {n} ({n - est} dropped)")
     print(f"ATTITUDE_QUATERNION answered: {lat.size} (the first second is the alignment window)")
     if lat.size:
         print(f"latency IMU sent -> ATTITUDE_QUATERNION received (ms): p50 {np.percentile(lat, 50):.3f}  "
               f"p99 {np.percentile(lat, 99):.3f}  max {lat.max():.3f}")
+    cpus = sorted(x["cpu_us"] for x in runs)
+    spread = f" (runs: {', '.join(f'{c:.1f}' for c in cpus)})" if len(runs) > 1 else ""
     print(f"service CPU (after the first {WARM_S:g} s): {r['cpu_us']:.1f} µs per IMU message "
-          f"({r['core'] * 100:.0f} % of one core)")
+          f"({r['core'] * 100:.0f} % of one core){spread}")
     print(r["summary"])
     print(f"in one process, without the wake-ups: {in_process():.1f} µs per IMU message (every sample answered)")
-    if not args.no_floor:
-        att = args.attitude_rate or args.rate
-        every = max(1, int(round(args.rate / att)))
-        period = 0.0 if args.latency == 0.0 else args.latency if args.latency > 0 else min(1.0 / att, 0.05)
-        f = floor(args.rate, args.seconds, args.burst, every, period)
+    if floors:
+        f = float(np.median(floors))
         how = (f"waking every {period * 1e3:g} ms and answering once" if period > 0
                else f"woken per datagram, answering every {every}. datagram")
-        print(f"floor, a bare Python receiver {how}: {f:.1f} µs per datagram; the "
-              f"service's own share: {r['cpu_us'] - f:.1f} µs per IMU message")
+        print(f"floor, a bare Python receiver {how}: {f:.1f} µs per datagram"
+              + (f" (median of {len(floors)})" if len(floors) > 1 else "")
+              + f"; the service's own share: {r['cpu_us'] - f:.1f} µs per IMU message")
     return 0
 
 
