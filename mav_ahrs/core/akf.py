@@ -6,7 +6,7 @@ name) that numba compiles; without numba the same functions run as plain Python.
 
   predict.py   time update (eqs. 7, 10, 22)          adaptive.py  α, modes and R (eqs. 23–27, §3.3.2)
   accel.py     δf_N, δf_E rows (eqs. 12, 17, 20)     heading.py   δψ row (eqs. 2–6, 18, 20)
-  kalman.py    scalar updates, Joseph form           align.py     initial alignment, P0
+  kalman.py    scalar updates (P − K bᵀ, Joseph)     align.py     initial alignment, P0
   options, not in the paper: rest.py (rest_bias), magrej.py (mag_reject), lowpass.py (acc_lowpass_s),
   gnss.py (gnss_accel); and what keeps it honest on data nobody tuned it on: guard.py (gates, recovery, bounds),
   covariance.py (IMU gaps, clipping, floors and ceilings, a non-finite state), spike.py (single-sample spikes),

@@ -1,4 +1,5 @@
-"""Sequential scalar Kalman updates (filterpy's names: P, x, h, r, S, K), Joseph form."""
+"""Sequential scalar Kalman updates (filterpy's names: P, x, h, r, S, K): P − K S Kᵀ for the optimal gain, the
+Joseph form for a consider state's."""
 from __future__ import annotations
 
 import math
@@ -11,7 +12,7 @@ W_M = 3  # rows 3..5: first block row of Φ P
 W_C = 6  # rows 6..8, cols 0..2: C_b^{nc}
 W_B = 9  # P hᵀ of a scalar update
 W_K = 10  # Kalman gain
-W_U = 11  # (I − K h) P hᵀ
+# row 11: free
 W_X = 12  # error state X of the epoch
 W_H = 13  # a dense row h (``scalar_update_h``)
 
@@ -20,39 +21,57 @@ W_H = 13  # a dense row h (``scalar_update_h``)
 def scalar_update(P, x, W, j, c, z, r):
     """Sequential scalar update with the row h = c·e_j (every row of eq. 20 has a single non-zero).
 
-    S = h P hᵀ + r, K = P hᵀ / S, x ← x + K (z − h x), and the Joseph form
-    P ← (I − K h) P (I − K h)ᵀ + K r Kᵀ, which keeps P symmetric positive definite.  Returns the innovation
+    S = h P hᵀ + r, K = P hᵀ / S, x ← x + K (z − h x), P ← P − K S Kᵀ = P − b bᵀ / S (b = P hᵀ).  For the optimal
+    gain that is the Joseph form P ← (I − K h) P (I − K h)ᵀ + K r Kᵀ exactly, at a third of its cost; computed on
+    one triangle and mirrored, P stays exactly symmetric, and ``covariance.condition``'s floors and periodic
+    Cholesky test keep it positive definite (as EKF2's and EKF3's covariance updates do).  Returns the innovation
     normalised by √S.  The one non-zero keeps this hot path short; ``scalar_update2`` takes two.
     """
     n = 9
     b = W[W_B]
     K = W[W_K]
-    u = W[W_U]
     for i in range(n):
         b[i] = c * P[i, j]
     S = c * b[j] + r
     inv = 1.0 / S
-    for i in range(n):
-        K[i] = b[i] * inv
     innov = z - c * x[j]
-    for i in range(n):
-        x[i] += K[i] * innov
-    # U = P − K bᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c U[:, j]
-    bj = b[j]
-    for i in range(n):
-        u[i] = c * (P[i, j] - K[i] * bj)
-    joseph(P, b, K, u, r)
+    gain(x, b, K, inv, innov)
+    optimal_downdate(P, b, K)
     return innov / math.sqrt(S)
 
 
-@njit  # not inlined at numba's IR level (inline="always"): the same speed, and the first compile 8 % shorter
-def joseph(P, b, K, u, r):
-    """P ← P − K bᵀ − u Kᵀ + r K Kᵀ (the Joseph form with b = P hᵀ, u = (I − K h) P hᵀ), kept symmetric."""
+@njit
+def gain(x, b, K, inv, innov):
+    """K = b / S (``inv`` = 1/S; W[W_K] holds it afterwards for the callers' consider terms), x ← x + K ν."""
     for i in range(9):
-        ki, ui = K[i], u[i]
-        rki = r * ki
+        k = b[i] * inv
+        K[i] = k
+        x[i] += k * innov
+
+
+@njit
+def optimal_downdate(P, b, K):
+    """P ← P − K bᵀ (= P − b bᵀ / S): the covariance after a scalar update with the optimal gain, symmetric."""
+    for i in range(9):
+        ki = K[i]
         for l in range(i, 9):
-            v = P[i, l] - ki * b[l] - ui * K[l] + rki * K[l]
+            v = P[i, l] - ki * b[l]
+            P[i, l] = v
+            P[l, i] = v
+
+
+@njit  # not inlined at numba's IR level (inline="always"): the same speed, and the first compile 8 % shorter
+def joseph(P, b, K, S):
+    """P ← P − K bᵀ − b Kᵀ + S K Kᵀ (b = P hᵀ, S = h P hᵀ + r): the Joseph form (I − K h) P (I − K h)ᵀ + K r Kᵀ
+    for any gain K (a consider state's zeroed one), written P − K wᵀ − w Kᵀ with w = b − S K / 2; symmetric."""
+    w = b  # overwritten in place: b is not needed after this
+    hs = 0.5 * S
+    for i in range(9):
+        w[i] = b[i] - hs * K[i]
+    for i in range(9):
+        ki, wi = K[i], w[i]
+        for l in range(i, 9):
+            v = P[i, l] - ki * w[l] - wi * K[l]
             P[i, l] = v
             P[l, i] = v
 
@@ -63,22 +82,13 @@ def scalar_update2(P, x, W, j1, c1, j2, c2, z, r):
     n = 9
     b = W[W_B]
     K = W[W_K]
-    u = W[W_U]
     for i in range(n):
         b[i] = c1 * P[i, j1] + c2 * P[i, j2]
     S = c1 * b[j1] + c2 * b[j2] + r
     inv = 1.0 / S
-    for i in range(n):
-        K[i] = b[i] * inv
     innov = z - (c1 * x[j1] + c2 * x[j2])
-    for i in range(n):
-        x[i] += K[i] * innov
-    # U = P − K bᵀ (= (I − K h) P);  P' = U − (U hᵀ) Kᵀ + r K Kᵀ with U hᵀ = c1 U[:, j1] + c2 U[:, j2]
-    b1 = b[j1]
-    b2 = b[j2]
-    for i in range(n):
-        u[i] = c1 * (P[i, j1] - K[i] * b1) + c2 * (P[i, j2] - K[i] * b2)
-    joseph(P, b, K, u, r)
+    gain(x, b, K, inv, innov)
+    optimal_downdate(P, b, K)
     return innov / math.sqrt(S)
 
 
@@ -110,7 +120,6 @@ def scalar_update_h(P, x, W, n_h, z, r, consider_tilt=False):
     h = W[W_H]
     b = W[W_B]
     K = W[W_K]
-    u = W[W_U]
     for i in range(n):
         v = 0.0
         for j in range(n_h):
@@ -123,15 +132,16 @@ def scalar_update_h(P, x, W, n_h, z, r, consider_tilt=False):
         hx += h[j] * x[j]
     S = hb + r
     inv = 1.0 / S
+    innov = z - hx
+    if not consider_tilt:
+        gain(x, b, K, inv, innov)
+        optimal_downdate(P, b, K)
+        return innov / math.sqrt(S)
     for i in range(n):
         K[i] = b[i] * inv
-    if consider_tilt:
-        K[0] = 0.0
-        K[1] = 0.0
-    innov = z - hx
+    K[0] = 0.0
+    K[1] = 0.0
     for i in range(n):
         x[i] += K[i] * innov
-    for i in range(n):
-        u[i] = b[i] - K[i] * hb
-    joseph(P, b, K, u, r)
+    joseph(P, b, K, S)
     return innov / math.sqrt(S)
