@@ -178,8 +178,8 @@ def p_bounds(c) -> None:
 @njit
 def condition(st, co):
     """Floors and ceilings of P's variances every epoch; every CHOLESKY_EVERY epochs the cross terms within their
-    bounds (symmetric) and a Cholesky test.  The scalar updates keep P exactly symmetric (kalman.py) and, with these floors,
-    positive definite, so the full check need not run on every sample's hot path."""
+    bounds (symmetric) and a Cholesky test.  The scalar updates keep P exactly symmetric (kalman.py) and, with
+    these floors, positive definite, so the full check need not run on every sample's hot path."""
     P = st.P
     repaired = False
     for i in range(9):
