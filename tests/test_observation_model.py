@@ -160,3 +160,44 @@ def test_a_row_at_eq27s_th_l_changes_nothing():
     x = np.zeros(9)
     accel_rows(st, co, x, 0.4, -0.3, 1.0, 0.5, -9.0, 9.1)
     assert np.array_equal(st.P, P0) and not x.any()
+
+
+def _joseph(P, h, r, K):
+    """The textbook Joseph form (I − K h) P (I − K h)ᵀ + K r Kᵀ, in numpy."""
+    A = np.eye(9) - np.outer(K, h)
+    return A @ P @ A.T + r * np.outer(K, K)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_every_scalar_update_is_the_joseph_form_of_its_gain(seed):
+    """kalman.py: the optimal-gain rows (P − K bᵀ) and the consider-tilt heading row (K_N = K_E = 0, P − K wᵀ − w Kᵀ)
+    give the Joseph form of the gain they used, exactly symmetric, and the state correction x + K ν."""
+    from mav_ahrs.core import kalman as KL
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(9, 9)) * np.logspace(-4, 0, 9)[:, None]
+    P0 = A @ A.T + 1e-8 * np.eye(9)
+    for kind in ("single", "pair", "dense", "consider"):
+        P, x, W = P0.copy(), rng.normal(size=9) * 1e-3, np.zeros((16, 9))
+        x0 = x.copy()
+        h = np.zeros(9)
+        z, r = 0.01 * rng.normal(), 10 ** rng.uniform(-4, 0)
+        if kind == "single":
+            h[4] = -2.0
+            nu_n = KL.scalar_update(P, x, W, 4, -2.0, z, r)
+        elif kind == "pair":
+            h[1], h[2] = 0.7, -1.3
+            nu_n = KL.scalar_update2(P, x, W, 1, 0.7, 2, -1.3, z, r)
+        else:
+            h[:3] = rng.normal(size=3)
+            nu_n = KL.scalar_update_att(P, x, W, h[0], h[1], h[2], z, r, kind == "consider")
+        S = h @ P0 @ h + r
+        K = P0 @ h / S
+        if kind == "consider":
+            K[:2] = 0.0  # the tilt a consider state: no gain
+        np.testing.assert_allclose(W[KL.W_K], K, rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(x, x0 + K * (z - h @ x0), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(P, _joseph(P0, h, r, K), rtol=1e-9, atol=1e-15)
+        assert np.array_equal(P, P.T)
+        assert np.linalg.eigvalsh(P).min() > 0
+        assert nu_n == pytest.approx((z - h @ x0) / math.sqrt(S), rel=1e-12)
