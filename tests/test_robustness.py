@@ -389,6 +389,23 @@ def test_a_dash_without_gnss_is_in_the_reported_tilt_sigma(clean):
     assert np.degrees(np.sqrt(r0.info[r0.valid, L.I_TCON])).max() < 0.5
 
 
+def test_while_gnss_and_the_gyro_disagree_the_tilt_sigma_covers_the_disagreement():
+    """The gyro, not GNSS, is wrong: half a second of a roll rate the vehicle did not make (as point-sampled
+    vibration integrates, copter33's IMU 0 at take-off) puts the tilt 5° off.  GNSS is clean, and the span test
+    rejects its pairs for up to ``gnss_span_max_s``: either side may be wrong, and the tilt coasts.  P alone kept
+    its 0.5-1° (the error within 2σ 0 % of the time); the reported σ now covers the tilt error that would explain
+    the span's residual (consider.tilt_disagreement).  The estimates are the same."""
+    p = load_params("default")
+    sim = simulate_case(p, "multirotor", (), seed=SEED, duration_s=60.0)
+    t = sim.t_imu_s - sim.t_imu_s[0]
+    sim.gyr_rad_s[(t >= 40.0) & (t < 40.5), 0] += math.radians(5.0) / 0.5
+    r = run_sim(p, sim)
+    c = consistency(r, sim)
+    after = (c.t_s - sim.t_imu_s[0] >= 40.5) & (c.t_s - sim.t_imu_s[0] < 46.0)
+    assert r.stats["gnss_span_rejected"] > 10 and c.rms("tilt", after) > 3.0  # the premise
+    assert c.within(2, "tilt", after) >= 0.8, c.within(2, "tilt", after)
+
+
 def test_a_compass_shifted_by_motor_current_reports_the_heading_sigma_it_may_cost(clean):
     """The motor current's field (fault ``mag-throttle``: +12 % on the norm at hover) is steady, so after 20 s it is
     accepted as the new field and the heading follows a compass biased by it, 3-7° off.  The reported heading σ

@@ -13,7 +13,10 @@ P: the gains, and so every estimate, stay the filter's; the reported σ² is P's
   rows take it out, ν shrinks and σ_c with it; where it is an acceleration, σ_c covers what the rows put in; and as
   the tilt absorbs an acceleration ν shrinks while the error stays, which the moved tilt (the rows' corrections,
   each epoch weighting the ones before by 1 − k) still shows.  With white noise alone ν is the low-passed noise, a
-  tenth of a degree.  The GNSS pairs shrink σ_c with the tilt's variance (``tilt_shrink``); a tilt taken from the
+  tenth of a degree.  While the GNSS span test rejects (gnss.py: GNSS and the IMU disagree, the tilt coasts on
+  the gyro), σ_c is at least the tilt error that would explain the disagreement (``tilt_disagreement``): a
+  receiver's manoeuvre error or a glitch, or a gyro that point-sampled vibration leads astray, cannot be told
+  apart until it ends.  The GNSS pairs shrink σ_c with the tilt's variance (``tilt_shrink``); a tilt taken from the
   accelerometer clears it (``clear_tilt``: P from P0 covers it).
 * **Heading** (``heading_row``, after a compass row, heading.py): b² = the field's possible bias² (magrej.bias_sd:
   the field in use against the first one) + the rows' innovation low-passed² (with ``acc_lowpass_s``, as the δf
@@ -56,6 +59,16 @@ def tilt_rows(st, k, nu_n, nu_e, g, dx0, dx1):
     m[1] = (1.0 - k) * m[1] + dx1
     b = max(math.sqrt(nu_n * nu_n + nu_e * nu_e) / g, math.sqrt(m[0] * m[0] + m[1] * m[1]))
     st.tilt_con_sd = (1.0 - k) * st.tilt_con_sd + k * min(b, 0.5 * math.pi)  # no tilt σ beyond a quarter turn
+
+
+@njit
+def tilt_disagreement(st, nu_n, nu_e, g):
+    """While GNSS and the IMU disagree (a span test rejecting, gnss.py) the tilt coasts on the gyro and either side
+    may be wrong: σ_c covers the tilt error that would explain the span's residual (ν_N, ν_E) (m/s²), |ν| / g (the
+    relation the span test's "GNSS is right" rule grows P by)."""
+    b = min(math.sqrt(nu_n * nu_n + nu_e * nu_e) / g, 0.5 * math.pi)
+    if b > st.tilt_con_sd:
+        st.tilt_con_sd = b
 
 
 @njit

@@ -26,7 +26,8 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   a ramp whose first second pulled the tilt a little then passes just under the gate for seconds (d² 7-9 of 9 on
   the aircraft), and used, those pairs pulled it by 2°.  A receiver cannot keep an acceleration
   error for long — its velocity would run away —, so after ``gnss_span_max_s`` of disagreement GNSS is right:
-  the tilt variance grows by what the span's residual says and the pairs are used again.  The S is scaled by
+  the tilt variance grows by what the span's residual says and the pairs are used again.  Meanwhile the reported
+  tilt σ covers the tilt error that would explain the residual (consider.tilt_disagreement; P unchanged).  The S is scaled by
   the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.
   Meanwhile the tilt coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that
   accelerates).
@@ -60,6 +61,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
+from .consider import tilt_disagreement
 from .kalman import W_C, W_H, att_form, scalar_update2, scalar_update_h
 from .gnss_lag import lag_due, lag_queue, lag_std
 from .ring import FINE_MAX_DT_S, ring_interp, ring_push
@@ -459,6 +461,7 @@ def _span_ok(st, co, x, an, ae):
     rejecting = math.isfinite(st.gnss_span_t0)
     hold = SPAN_DOUBT_D2 if rejecting and st.gnss_span_nis <= 1.0 else 1.0  # hysteresis (module docstring)
     if d2m > hold * g2 * scale:
+        tilt_disagreement(st, nu_n, nu_e, co.g)  # the reported σ covers the disagreement (consider.py)
         if not rejecting:
             st.gnss_span_t0 = st.t_last
         st.n_gnss_span += 1.0
