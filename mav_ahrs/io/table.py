@@ -38,9 +38,9 @@ _LIMIT = 9.0e18  # |x| · 10^d beyond int64: such a row is formatted by Python i
 def table_arrays(t_s, q_nb, euler_rad, mode, alpha, gyro_bias, heading_var, tilt_var, status,
                  recoveries) -> np.ndarray:
     """(N, 17) float64 in COLUMNS order: time s, q (w, x, y, z) (N, 4), roll/pitch/yaw rad (N, 3) written in deg,
-    mode code, α m/s², Ĝ_b rad/s (N, 3), the heading and tilt variances rad² (P_DD, P_NN + P_EE) written as σ in
-    deg, status, recoveries.  The one place a row is made: replay with N rows, the live sink with one (so both give
-    the same bits to the formatter)."""
+    mode code, α m/s², Ĝ_b rad/s (N, 3), the heading and tilt variances rad² (P_DD, P_NN + P_EE, each with its
+    consider variance, core/consider.py) written as σ in deg, status, recoveries.  The one place a row is made:
+    replay with N rows, the live sink with one (so both give the same bits to the formatter)."""
     t_s = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
     a = np.empty((t_s.shape[0], len(COLUMNS)), dtype=np.float64)
     a[:, 0] = t_s

@@ -3,7 +3,7 @@
 NAMED_VALUE_FLOAT names (at ``telemetry_rate_hz``, see README):
   AHRS_MODE  adaptive mode (-1 align, 0 non-acc, 1 low-acc, 2 high-acc)     AHRS_ALPHA dynamic scalar α, m/s²
   AHRS_GBX/Y/Z gyro bias estimate, rad/s                                       AHRS_HSTD  heading 1σ, deg
-  AHRS_TSTD  tilt 1σ, deg (√(P_NN + P_EE): the RMS of the 2-D tilt error)
+  AHRS_TSTD  tilt 1σ, deg (the RMS of the 2-D tilt error: √(P_NN + P_EE + the consider variance, core/consider.py))
   AHRS_DATT  attitude difference to the autopilot's ATTITUDE, deg (total)    AHRS_DYAW  its yaw part, deg
   AHRS_SKIP  IMU samples the estimator skipped (non-finite, saturated, time order)
   AHRS_GAPS  link gaps so far (the link silent for longer than silence_report_s)
