@@ -26,11 +26,11 @@ GNSS that can fail (a glitching receiver, spoofing, multipath):
   a ramp whose first second pulled the tilt a little then passes just under the gate for seconds (d² 7-9 of 9 on
   the aircraft), and used, those pairs pulled it by 2°.  A receiver cannot keep an acceleration
   error for long — its velocity would run away —, so after ``gnss_span_max_s`` of disagreement GNSS is right:
-  the tilt variance grows by what the span's residual says and the pairs are used again.  Meanwhile the reported
-  tilt σ covers the tilt error that would explain the residual (consider.tilt_disagreement; P unchanged).  The S is scaled by
+  the tilt variance grows by what the span's residual says and the pairs are used again.  The S is scaled by
   the test's own recent d² (real pairs are noisier than the model), and there is no span test below a 20 Hz IMU.
   Meanwhile the tilt coasts on the gyro (no δf rows: the accelerometer rows are wrong on a vehicle that
-  accelerates).
+  accelerates), and the reported tilt σ covers the tilt error that would explain the residual
+  (consider.tilt_disagreement; P unchanged).
 * **At rest the accelerometer rows come back** beside the pairs (``akf.measurement_update``): with rest detected
   (``rest.py``) and the GNSS horizontal velocities (the newest and the next pair's first) zero within 3σ of their
   noise (``gnss_still``) the force is gravity, and one second of 100 Hz rows holds several times the tilt information of five pairs (a pair's
