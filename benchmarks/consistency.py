@@ -91,7 +91,7 @@ def run(case):
             # of its size (which a move along the clean run's own error hides)
             out["dtilt"] = float(np.hypot(e[:, 0] - ec[:, 0], e[:, 1] - ec[:, 1])[win].max()) if win.any() else np.nan
         head = np.abs(e[:, 2])
-        sd = np.degrees(np.sqrt(r.info[:, L.I_PDIAG + 2] + r.info[:, L.I_HCON]))  # the reported heading σ
+        sd = np.degrees(np.sqrt(L.reported_heading_var(r.info)))
         aft = (r.t_s > t0 + 1.0) & r.valid & (r.t_s < t0 + 30.0)
         if aft.any():
             out["head_k"] = float((head[aft] / sd[aft]).max())  # worst heading error in σ after the fault
@@ -116,8 +116,8 @@ def broad_coverage(directory, params_name):
         r = estimate_batch(t, tr.gyr_rad_s, tr.acc_m_s2, mag, np.isfinite(mag).all(axis=1), p)
         _, head, inc = broad_errors_deg(ned_to_enu(r.q_nb), tr.opt_quat_enu)
         m = tr.movement & np.isfinite(inc) & np.isfinite(head) & r.valid
-        ts = np.degrees(np.sqrt(r.info[:, L.I_PDIAG] + r.info[:, L.I_PDIAG + 1] + r.info[:, L.I_TCON]))[m]
-        hs = np.degrees(np.sqrt(r.info[:, L.I_PDIAG + 2] + r.info[:, L.I_HCON]))[m]
+        ts = np.degrees(np.sqrt(L.reported_tilt_var(r.info)))[m]
+        hs = np.degrees(np.sqrt(L.reported_heading_var(r.info)))[m]
         inc, head = inc[m], head[m]
         rows.append((tr.name, float(np.sqrt(np.mean(inc ** 2))), float(np.sqrt(np.mean(head ** 2))),
                      [float(np.mean(inc <= k * ts)) for k in (1, 2)] + [float(np.mean(head <= k * hs)) for k in (1, 2)]))

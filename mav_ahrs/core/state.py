@@ -167,6 +167,19 @@ I_HCON = 22  # the heading's consider variance, rad² (consider.py): the reporte
 I_TCON = 23  # the tilt's consider variance, rad² (consider.py): the reported tilt σ² is P_NN + P_EE + it
 N_INFO = 24
 
+
+def reported_tilt_var(info):
+    """The reported tilt variance of info rows (N, N_INFO), rad²: P_NN + P_EE + the tilt's consider variance
+    (``tilt_std_deg`` squared; consider.py)."""
+    return info[:, I_PDIAG] + info[:, I_PDIAG + 1] + info[:, I_TCON]
+
+
+def reported_heading_var(info):
+    """The reported heading variance of info rows, rad²: P_DD + the heading's consider variance
+    (``heading_std_deg`` squared)."""
+    return info[:, I_PDIAG + 2] + info[:, I_HCON]
+
+
 # ---- one estimate's values (``akf.snapshot``, for ``Estimator.estimate``) ----
 S_Q = 0  # 0..3 the board's q_nb
 S_GB = 4  # 4..6 gyro bias estimate, rad/s

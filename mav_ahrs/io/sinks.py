@@ -75,8 +75,7 @@ def rows_table(t_s, q_nb, info) -> np.ndarray:
     rows = np.flatnonzero(L.valid_status(info[:, L.I_STATUS]))
     inf, q = info[rows], q_nb[rows]
     return table.table_arrays(t_s[rows], q, quat_to_euler(q), inf[:, L.I_MODE], inf[:, L.I_ALPHA],
-                              inf[:, L.I_GB:L.I_GB + 3], inf[:, L.I_PDIAG + 2] + inf[:, L.I_HCON],
-                              inf[:, L.I_PDIAG] + inf[:, L.I_PDIAG + 1] + inf[:, L.I_TCON],
+                              inf[:, L.I_GB:L.I_GB + 3], L.reported_heading_var(inf), L.reported_tilt_var(inf),
                               inf[:, L.I_STATUS], inf[:, L.I_RECOV])
 
 

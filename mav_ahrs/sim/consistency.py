@@ -98,7 +98,7 @@ def consistency(r: BatchResult, sim: SimData, settle_s: float = 5.0) -> Consiste
     pd = info[:, L.I_PDIAG:L.I_PDIAG + 3]
     po = info[:, L.I_POFF:L.I_POFF + 3]  # P_NE, P_ND, P_ED
     Pa = np.empty((psi.shape[0], 3, 3))
-    hvar = pd[:, 2] + info[:, L.I_HCON]  # the reported heading variance: P_DD and a shifted field's consider part
+    hvar = L.reported_heading_var(info)  # P_DD and the heading's consider part
     tcon = info[:, L.I_TCON]  # the tilt's consider variance (consider.tilt_rows), half on each tilt axis
     Pa[:, 0, 0], Pa[:, 1, 1], Pa[:, 2, 2] = pd[:, 0] + 0.5 * tcon, pd[:, 1] + 0.5 * tcon, hvar
     Pa[:, 0, 1] = Pa[:, 1, 0] = po[:, 0]
@@ -107,6 +107,6 @@ def consistency(r: BatchResult, sim: SimData, settle_s: float = 5.0) -> Consiste
     nees = np.einsum("ni,ni->n", psi, np.linalg.solve(Pa, psi[..., None])[..., 0]) if psi.size else np.zeros(0)
     d = np.degrees
     return Consistency(t_s=r.t_s[valid], tilt_err_deg=d(np.hypot(psi[:, 0], psi[:, 1])),
-                       head_err_deg=d(np.abs(psi[:, 2])), tilt_std_deg=d(np.sqrt(pd[:, 0] + pd[:, 1] + tcon)),
+                       head_err_deg=d(np.abs(psi[:, 2])), tilt_std_deg=d(np.sqrt(L.reported_tilt_var(info))),
                        head_std_deg=d(np.sqrt(hvar)), nees=nees,
                        nis_sum=float(r.info[r.valid, L.I_NIS].sum()), nis_dof=float(r.info[r.valid, L.I_NDOF].sum()))
