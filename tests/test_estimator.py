@@ -374,3 +374,33 @@ def test_a_slow_turn_after_motion_is_no_rest_window_for_the_bias():
         r = estimate_batch(t, gyr, acc, mag, np.ones(t.size, bool), p)
         after = t >= 9.6
         assert np.abs(np.degrees(r.info[after, L.I_GB + 2]) - 0.1).max() < 0.05, seed
+
+
+def test_a_slow_rocking_the_gyro_calls_rest_is_not_learnt_as_bias():
+    """A body that stays in place but rocks (roll ±3° over 20 s: at most 0.94 °/s, below the rest test's 1.7 °/s,
+    as a ground vehicle on its suspension or a boat) passes the gyro's rest test sample by sample, and while the
+    bias is still uncertain the wait's mean cannot tell the rocking from a bias.  The accelerometer sees gravity
+    turn in the body frame over the wait (the alignment's line-fit test, χ² at p = 0.001), so there is no rest; once
+    the bias is known, the low-passed rate shows the rocking against it.
+    Taken for rest (the per-sample test alone, before 2026-12-18), the x bias was learnt as the rocking: 0.61-0.64
+    °/s off over these seeds, the roll 1.4-1.7° RMS off.  What is left (0.07-0.2 °/s, roll 0.12-0.53°) is rocking
+    slower than the accelerometer can see in 1.5 s, near its turning points, where the body is as good as still."""
+    from mav_ahrs.core.quat import quat_to_euler
+
+    p = load_params_default()
+    hz = 100.0
+    for seed in range(4):
+        t, gyr, acc, mag = still_imu(40.0, hz, np.random.default_rng(300 + seed), bias_deg_s=(0.1, -0.05, 0.05),
+                                     gyr_std_rad_s=np.radians(0.3))
+        ph = np.random.default_rng(400 + seed).uniform(0.0, 2.0 * np.pi)
+        roll = np.radians(3.0) * np.sin(2.0 * np.pi * t / 20.0 + ph)
+        gyr[:, 0] += np.radians(3.0) * 2.0 * np.pi / 20.0 * np.cos(2.0 * np.pi * t / 20.0 + ph)
+        c, s = np.cos(roll), np.sin(roll)  # a roll of the body: the fixed vectors turn the other way in it
+        a, m = acc.copy(), mag.copy()
+        acc[:, 1], acc[:, 2] = c * a[:, 1] + s * a[:, 2], -s * a[:, 1] + c * a[:, 2]
+        mag[:, 1], mag[:, 2] = c * m[:, 1] + s * m[:, 2], -s * m[:, 1] + c * m[:, 2]
+        r = estimate_batch(t, gyr, acc, mag, np.ones(t.size, bool), p)
+        late = t >= 10.0
+        assert np.abs(np.degrees(r.info[late, L.I_GB]) - 0.1).max() < 0.3, seed
+        e = np.degrees(quat_to_euler(r.q_nb[late & r.valid])[:, 0] - roll[late & r.valid])
+        assert np.sqrt(np.mean(e ** 2)) < 0.8, seed

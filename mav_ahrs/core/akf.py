@@ -73,6 +73,8 @@ def _reset(st, co):
     clear_alignment(st)
     st.rest_t0 = math.nan
     st.rest = 0.0
+    for i in range(3):
+        st.rest_wm[i] = 0.0
     st.mag_ref_norm = 0.0
     st.mag_ref0_norm = 0.0
     st.mag_soft_var = 0.0
@@ -149,7 +151,7 @@ def measurement_update(st, co, ax, ay, az, use_mag):
         correct(st, co, x)
         return
     if co.rest_bias != 0.0:
-        rest_update(st, co, x, abs(fnorm - st.f_ref))  # |f| at rest is the sensor's g
+        rest_update(st, co, x, abs(fnorm - st.f_ref), ax, ay, az, use_mag)  # |f| at rest is the sensor's g
     aided = False
     if co.gnss != 0.0:
         ptilt = st.P[0, 0] + st.P[1, 1]

@@ -70,7 +70,7 @@ def clear_alignment(st):
 
 
 @njit
-def _turn_rate(n, s_t, s_t2, s_v, s_v2, s_tv, out):
+def turn_rate(n, s_t, s_t2, s_v, s_v2, s_tv, out):
     """The rate (rad/s) at which a vector seen ``n`` times turned in the body frame — a straight line fitted to each
     component over time, ω⊥ = −(v̄ × v̇)/|v̄|² (a fixed vector in a turning body: v̇ = −ω × v) — into ``out``; returns
     the variance of each of its components (rad/s)², from the fit's own residuals, or 0 when it cannot tell."""
@@ -97,23 +97,25 @@ def _turn_rate(n, s_t, s_t2, s_v, s_v2, s_tv, out):
 
 
 @njit
-def observed_turn(st, w_obs, V) -> bool:
-    """Did the body turn during the window?  Each of the accelerometer and the magnetometer shows a turn about the
-    axes across it (2 dof); its straight-line fit (``_turn_rate``, the variance from the fit's own residuals) gives
-    a χ² against no turn, the sum tested at p = 0.001 (the kernel's gates' p).  ``w_obs``: the turn rate (rad/s,
-    body axes) the two saw, combined by least squares with their variances, and ``V`` its covariance (what neither
-    sees: a huge variance about 0)."""
+def vectors_turned(nf, f_t, f_t2, f_s, f_s2, f_tf, nm, m_t, m_t2, m_s, m_s2, m_tm, w_obs, V) -> bool:
+    """Did the body turn over a window?  Each of the accelerometer (``nf`` samples: Σt, Σt², Σf, Σf², Σt·f, t from
+    the window's start) and the magnetometer (``nm`` samples, the same sums) shows a turn about the axes across it
+    (2 dof); its straight-line fit (``turn_rate``, the variance from the fit's own residuals) gives a χ² against no
+    turn, the sum tested at p = 0.001 (the kernel's gates' p).  ``w_obs``: the turn rate (rad/s, body axes) the two
+    saw, combined by least squares with their variances, and ``V`` its covariance (what neither sees: a huge
+    variance about 0).  A force that changes without a turn (an acceleration that begins) is taken for one: the
+    rest test then waits (rest.py), which costs it nothing but time."""
     wa = np.zeros(3)
     wm = np.zeros(3)
-    va = _turn_rate(st.al_n, st.al_st, st.al_st2, st.al_acc, st.al_acc2, st.al_stf, wa)
-    vm = _turn_rate(st.al_nmag, st.al_mt, st.al_mt2, st.al_mag, st.al_mag2, st.al_mtm, wm)
+    va = turn_rate(nf, f_t, f_t2, f_s, f_s2, f_tf, wa)
+    vm = turn_rate(nm, m_t, m_t2, m_s, m_s2, m_tm, wm)
     A = np.zeros((3, 3))
     b = np.zeros(3)
     chi2 = 0.0
     k = 0
     for j in range(2):
         v, w = (va, wa) if j == 0 else (vm, wm)
-        s_v = st.al_acc if j == 0 else st.al_mag
+        s_v = f_s if j == 0 else m_s
         if v <= 0.0:
             continue
         k += 1
@@ -137,6 +139,13 @@ def observed_turn(st, w_obs, V) -> bool:
         for q in range(3):
             V[i, q] = Ai[i, q]
     return chi2 > CHI2_P001[k]
+
+
+@njit
+def observed_turn(st, w_obs, V) -> bool:
+    """Did the body turn during the alignment window? (``vectors_turned`` on its samples.)"""
+    return vectors_turned(st.al_n, st.al_st, st.al_st2, st.al_acc, st.al_acc2, st.al_stf, st.al_nmag, st.al_mt,
+                          st.al_mt2, st.al_mag, st.al_mag2, st.al_mtm, w_obs, V)
 
 
 @njit

@@ -1,16 +1,44 @@
-"""Option ``rest_bias``: zero-rate updates of the gyro bias at rest (the paper's future work)."""
+"""Option ``rest_bias``: zero-rate updates of the gyro bias at rest (the paper's future work).
+
+Rest means the body does not turn.  Three tests, each at the kernel's p = 0.001 where it is a statistical one:
+
+* **every sample**: the rate |ω − Ĝ_b| and the force | |f| − f_ref | below their thresholds (``rest_gyro_rad_s``,
+  ``rest_acc_m_s2``, per sample at STILL_REF_HZ), which fast motion fails at once;
+* **the mean rate**: the corrected rate low-passed over a third of ``rest_time`` (0.5 s, VQF's restFilterTau), on
+  every sample, below the rate threshold and within χ²(3) of zero against its own noise (R low-passed) and the
+  bias's variance.  Once the bias is known, a rocking or a slow drift shows there within a fraction of a second;
+* **the turn over each window** of ``rest_time`` s of such samples: the accelerometer's and the magnetometer's
+  samples fitted with straight lines (``align.vectors_turned``, the alignment's test).  While the bias is still
+  uncertain, the gyro cannot tell a rocking below its threshold (a ground vehicle on its suspension, a boat, a
+  hovering multirotor drifting by a degree a second) from a bias; gravity and the field turning in the body can.
+
+The first window that passes is rest: its mean rate is one zero-rate row per axis with R / n (as VQF learns its
+bias from a rest window's low-passed rate), unless it disagrees with the bias so far beyond χ²(3) (a slow turn
+neither vector sees); from then on every sample is a row, while the next windows are tested as they fill.  Rest
+holds until a sample or the mean fails, or a window shows a turn.  With the per-sample test alone (until
+2026-12-18) a rocking body's samples taught the bias the rocking, 0.3-0.6 °/s, and the tilt followed it
+(``tests/test_estimator.py::test_a_slow_rocking_the_gyro_calls_rest_is_not_learnt_as_bias``).
+"""
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ._jit import njit
-from .align import still_scale
+from .align import still_scale, vectors_turned
 from .kalman import scalar_update
 
 # option rest_bias (FilterState fields this module owns; core/state.py collects them)
 STATE_FIELDS = [
     ("rest_t0", "f8"), ("rest", "f8"), ("n_rest_upd", "f8"),
-    ("rest_sum", "f8", 3), ("rest_n", "f8"),  # the wait for rest_time: its samples' measured rates (rad/s), count
+    ("rest_sum", "f8", 3), ("rest_n", "f8"),  # the window: its samples' measured rates (rad/s), count
+    ("rest_wm", "f8", 3),  # the corrected rate low-passed over REST_MEAN_FRACTION of rest_time, rad/s
+    # ... its force samples (Σt, Σt² with t from the window's start, s; Σf, Σf², Σt·f, m/s²) and its magnetometer
+    # samples (count, Σt, Σt², Σm, Σm², Σt·m, gauss), for the turn test
+    ("rest_st", "f8"), ("rest_st2", "f8"), ("rest_sf", "f8", 3), ("rest_sf2", "f8", 3), ("rest_stf", "f8", 3),
+    ("rest_mn", "f8"), ("rest_mt", "f8"), ("rest_mt2", "f8"), ("rest_sm", "f8", 3), ("rest_sm2", "f8", 3),
+    ("rest_stm", "f8", 3),
     ("f_ref", "f8"),  # |f| at rest, m/s²: the still alignment window's, else g
 ]
 # coefficients (Coefficients fields this module owns): 0/1, rad/s, m/s², s, (rad/s)²
@@ -18,43 +46,102 @@ COEF_FIELDS = [("rest_bias", "f8"), ("rest_gyr", "f8"), ("rest_acc", "f8"), ("re
 
 
 CHI2_3_P001 = 16.27  # χ² of 3 degrees of freedom at p = 0.001 (the kernel's gates' p)
+REST_MEAN_FRACTION = 1.0 / 3.0  # the mean rate's low-pass at rest: 0.5 s of a 1.5 s rest_time (VQF's restFilterTau)
 
 
 @njit
-def rest_update(st, co, x, dyn):
-    """Rest = |ω − Ĝ_b| and | |f| − f_ref | (``dyn``; f_ref the still alignment window's |f|, which carries the
-    accelerometer's scale and bias, else g) below their thresholds for ``rest_time`` s; then
-    z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis, R = ``rest_rate_std_rad_s``² per sample at
-    ``r_reference_rate_hz`` (× Δt_ref / Δt, ``ratescale.py``): the bias is learnt per second, whatever the rate.
-    When rest is first detected, the samples of the ``rest_time`` it waited for are one row per axis, their mean
-    with R / n, unless that mean disagrees with the bias so far beyond χ²(3) at p = 0.001 (a slow turn)."""
+def _start_window(st, t):
+    st.rest_t0 = t
+    st.rest_n = 0.0
+    st.rest_st = 0.0
+    st.rest_st2 = 0.0
+    st.rest_mn = 0.0
+    st.rest_mt = 0.0
+    st.rest_mt2 = 0.0
+    for i in range(3):
+        st.rest_sum[i] = 0.0
+        st.rest_sf[i] = 0.0
+        st.rest_sf2[i] = 0.0
+        st.rest_stf[i] = 0.0
+        st.rest_sm[i] = 0.0
+        st.rest_sm2[i] = 0.0
+        st.rest_stm[i] = 0.0
+
+
+@njit
+def _window_turned(st) -> bool:
+    w = np.zeros(3)
+    V = np.zeros((3, 3))
+    return vectors_turned(st.rest_n, st.rest_st, st.rest_st2, st.rest_sf, st.rest_sf2, st.rest_stf, st.rest_mn,
+                          st.rest_mt, st.rest_mt2, st.rest_sm, st.rest_sm2, st.rest_stm, w, V)
+
+
+@njit
+def rest_update(st, co, x, dyn, ax, ay, az, use_mag):
+    """One sample of the rest test (``dyn`` = | |f| − f_ref |, f_ref the still alignment window's |f|, which carries
+    the accelerometer's scale and bias, else g; (ax, ay, az) the force, m/s²; ``use_mag``: st.mag is a new
+    magnetometer sample).  At rest z = ω̃ − Ĝ_b = X_b + noise, H = [0 I 0], one scalar row per axis, R =
+    ``rest_rate_std_rad_s``² per sample at ``r_reference_rate_hz`` (× Δt_ref / Δt, ``ratescale.py``): the bias is
+    learnt per second, whatever the rate; the first window's mean is one row with R / n."""
     t = st.t_last
     wx, wy, wz = st.w[0], st.w[1], st.w[2]
     k = still_scale(st.dt_last)  # rate-aware, as the alignment's stillness test (a 1 kHz gyro's noise alone is
     #                              above 0.03 rad/s per sample)
     still = math.sqrt(wx * wx + wy * wy + wz * wz) * k < co.rest_gyr and dyn * k < co.rest_acc
+    r = co.rest_r
+    if co.r_ref_dt > 0.0 and st.dt_last > 0.0:  # rate-aware, as the other rows' R (ratescale.py)
+        r *= co.r_ref_dt / st.dt_last
+    # the mean rate, low-passed over every sample (after a motion it still holds it), against its noise (R
+    # low-passed: a / (2 − a) of it) and the bias's: once the bias is known a rocking or a drift is told from it long
+    # before a window's end, and a mean of 1.7 °/s (rest_gyro_rad_s) is no rest, whatever the bias's P
+    a = st.dt_last / (REST_MEAN_FRACTION * co.rest_time + st.dt_last) if st.dt_last > 0.0 else 1.0
+    m = st.rest_wm
+    m[0] += a * (wx - m[0])
+    m[1] += a * (wy - m[1])
+    m[2] += a * (wz - m[2])
+    vm = r * a / (2.0 - a)
+    d2m = m[0] * m[0] / (st.P[3, 3] + vm) + m[1] * m[1] / (st.P[4, 4] + vm) + m[2] * m[2] / (st.P[5, 5] + vm)
+    still = still and d2m < CHI2_3_P001 and m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < co.rest_gyr * co.rest_gyr
     if not still:
         st.rest_t0 = math.nan
         st.rest = 0.0
         return
     if math.isnan(st.rest_t0):
-        st.rest_t0 = t
-        st.rest_n = 0.0
+        _start_window(st, t)
+    tw = t - st.rest_t0
+    st.rest_st += tw
+    st.rest_st2 += tw * tw
+    f = (ax, ay, az)
+    for i in range(3):  # the measured rate ω̃ = (1 + Ĝ_s) ω + Ĝ_b, whatever the estimates do meanwhile
+        st.rest_sum[i] += st.w[i] * (1.0 + st.gs[i]) + st.gb[i]
+        st.rest_sf[i] += f[i]
+        st.rest_sf2[i] += f[i] * f[i]
+        st.rest_stf[i] += tw * f[i]
+    st.rest_n += 1.0
+    if use_mag:
+        st.rest_mn += 1.0
+        st.rest_mt += tw
+        st.rest_mt2 += tw * tw
         for i in range(3):
-            st.rest_sum[i] = 0.0
-    r = co.rest_r
-    if co.r_ref_dt > 0.0 and st.dt_last > 0.0:  # rate-aware, as the other rows' R (ratescale.py)
-        r *= co.r_ref_dt / st.dt_last
-    if t - st.rest_t0 < co.rest_time:
-        for i in range(3):  # the measured rate ω̃ = (1 + Ĝ_s) ω + Ĝ_b, whatever the estimates do meanwhile
-            st.rest_sum[i] += st.w[i] * (1.0 + st.gs[i]) + st.gb[i]
-        st.rest_n += 1.0
+            st.rest_sm[i] += st.mag[i]
+            st.rest_sm2[i] += st.mag[i] * st.mag[i]
+            st.rest_stm[i] += tw * st.mag[i]
+    if st.rest != 0.0:  # at rest: every sample is a row (until this window's test says otherwise)
+        for i in range(3):
+            scalar_update(st.P, x, st.work, 3 + i, 1.0, st.w[i] * (1.0 + st.gs[i]), r)
+        st.n_rest_upd += 1.0
+    if tw + 1e-9 < co.rest_time:
         return
-    if st.rest == 0.0 and st.rest_n > 0.0:
-        # rest is detected: the wait's samples were at rest too, and their mean is one row per axis with R / n
-        # (VQF learns its bias from the rest window's low-passed rate).  Used one by one as they come, the first
-        # samples' noise moved the bias while its P was still wide, and the attitude integrated that.  A slow
-        # turn passes the rest test too: a mean that disagrees with the bias known so far beyond χ²(3) at
+    # the window is full: the next sample starts the next one
+    st.rest_t0 = math.nan
+    if _window_turned(st):
+        st.rest = 0.0
+        return
+    if st.rest == 0.0:
+        # rest is detected: the window's samples were at rest, and their mean is one row per axis with R / n (VQF
+        # learns its bias from the rest window's low-passed rate).  Used one by one as they came, the first
+        # samples' noise moved the bias while its P was still wide, and the attitude integrated that.  A slow turn
+        # that neither vector sees passes too: a mean that disagrees with the bias known so far beyond χ²(3) at
         # p = 0.001 was motion, and is not used
         st.rest = 1.0
         n = st.rest_n
@@ -66,8 +153,3 @@ def rest_update(st, co, x, dyn):
             for i in range(3):
                 scalar_update(st.P, x, st.work, 3 + i, 1.0, st.rest_sum[i] / n - st.gb[i], r / n)
             st.n_rest_upd += 1.0
-        return
-    st.rest = 1.0
-    for i in range(3):
-        scalar_update(st.P, x, st.work, 3 + i, 1.0, st.w[i] * (1.0 + st.gs[i]), r)
-    st.n_rest_upd += 1.0
