@@ -562,3 +562,32 @@ def test_one_damaged_gyro_value_beyond_the_range_is_not_a_tumble(clean):
     assert r.stats["skipped_saturated"] == 1 and r.stats["recoveries"] == 0 and r.stats["gyro_clip_bursts"] == 0
     d = np.degrees(np.linalg.norm(psi_error(r.q_nb, r0.q_nb), axis=1))
     assert d[r.valid & r0.valid].max() < 0.5
+
+
+def test_a_lost_tilt_is_relevelled_from_the_force_carried_by_the_gyro_while_the_body_still_turns():
+    """After a tumble that clipped the gyro (the tilt lost), the body keeps rolling at 0.8 rad/s while its force is
+    gravity (a multirotor still turning out of its flip).  The re-levelling window's force samples are carried into
+    the newest sample's body frame by the gyro before they are averaged (guard.relevel): just after the re-level the
+    roll is within 2° of the truth.  The body-frame mean alone (the code before) smeared the window's 46° of roll
+    into a tilt 23° behind."""
+    g = 9.80665
+    est, m_b = _aligned(tilt_deg=(0.0, 0.0), yaw_deg=0.0)
+    rng = est.params.sensor.gyro_range_rad_s
+    t, dt = 1.5, 0.01
+    for w in (0.6 * rng, rng, rng, rng, rng, 0.6 * rng):  # a tumble about x: four samples at the range
+        t += dt
+        est.update_imu(t, (w, 0.0, 0.0), (0.0, 0.0, -g))
+    assert est.stats["gyro_clip_bursts"] == 1
+    roll, rate = 0.0, 0.8
+    relevelled_at = None
+    for _ in range(300):
+        t += dt
+        roll += rate * dt
+        f_b = (0.0, -g * math.sin(roll), -g * math.cos(roll))  # gravity in the rolling body
+        est.update_imu(t, (rate, 0.0, 0.0), f_b)
+        if relevelled_at is None and est.stats["relevels"] == 1:
+            relevelled_at = roll
+            err = math.degrees(math.remainder(est.estimate().euler_rad[0] - roll, 2.0 * math.pi))
+            break
+    assert relevelled_at is not None
+    assert abs(err) < 2.0, err

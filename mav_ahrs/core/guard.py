@@ -15,8 +15,9 @@
 * **A lost attitude** (``relevel``): after clipped gyro samples whose hidden rotation could have moved the vertical
   beyond 30° (covariance.saturation_step; ``LOST_STD_RAD``, where the small-angle error model ends) no row is
   used: roll and pitch re-initialise from the mean force of the samples that are gravity by eq. 25's own test
-  (| |f| − g | within the non-acceleration bound α₀) while the body turns slower than ``RELEVEL_RATE_RAD_S``, once
-  a run of them spans the alignment's window; their σ is then that bound's lean, α₀ / g, on top of P0.  A heading
+  (| |f| − g | within the non-acceleration bound α₀, and the centripetal force of an IMU ``RELEVEL_ARM_M`` off the
+  centre within it too), carried into the newest sample's body frame by the gyro, once a run of them spans the
+  alignment's window; their σ is then that bound's lean, α₀ / g, on top of P0.  A heading
   σ beyond 30° likewise re-initialises the yaw from the next compass sample (heading.py), levelled with the
   filter's tilt.  Counted as recoveries.  Not after an IMU gap: an aircraft in a turn after a telemetry gap feels
   1 g in norm leaning with the bank (docs/robustness.md).
@@ -88,8 +89,8 @@ def recover_tilt(st, co, ax, ay, az):
     st.n_recover += 1.0
 
 
-RELEVEL_RATE_RAD_S = 1.0  # below this the accelerometer's centripetal part is < 0.1 m/s² for an IMU 0.1 m off the
-#                          centre of rotation: the force is gravity if its norm is
+RELEVEL_ARM_M = 0.1  # an IMU this far off the centre of rotation: its centripetal force ω² r must stay within α₀,
+#                     the bound whose lean the re-levelled tilt's σ already carries (3.2 rad/s at α₀ = 1 m/s²)
 
 
 @njit
@@ -99,12 +100,26 @@ def relevel(st, co, ax, ay, az, fnorm):
     ``fnorm`` = |f^b| of this sample (m/s²).  Returns True while the tilt is still lost (the epoch's rows are
     skipped)."""
     w = st.w
-    if abs(fnorm - co.g) > st.alpha0 or w[0] * w[0] + w[1] * w[1] + w[2] * w[2] > RELEVEL_RATE_RAD_S ** 2:
+    w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    if abs(fnorm - co.g) > st.alpha0 or w2 * RELEVEL_ARM_M > st.alpha0:
         st.rl_n = 0.0
         return True
     if st.rl_n == 0.0:
         st.rl_t0 = st.t_last
         st.rl_f[0], st.rl_f[1], st.rl_f[2] = 0.0, 0.0, 0.0
+    elif w2 > 0.0:
+        # the sum so far into this sample's body frame (a fixed vector turns by −ω dt in a body turning by ω dt,
+        # Rodrigues): a multirotor spinning at 60 °/s after its flip, or a body rolling at 1 rad/s, no longer smears
+        # the mean force by up to half the window's turn
+        wn = math.sqrt(w2)
+        th = wn * st.dt_last
+        kx, ky, kz = w[0] / wn, w[1] / wn, w[2] / wn
+        v0, v1, v2 = st.rl_f[0], st.rl_f[1], st.rl_f[2]
+        c, sn = math.cos(th), math.sin(th)
+        kv = (kx * v0 + ky * v1 + kz * v2) * (1.0 - c)
+        st.rl_f[0] = v0 * c - (ky * v2 - kz * v1) * sn + kx * kv
+        st.rl_f[1] = v1 * c - (kz * v0 - kx * v2) * sn + ky * kv
+        st.rl_f[2] = v2 * c - (kx * v1 - ky * v0) * sn + kz * kv
     st.rl_n += 1.0
     st.rl_f[0] += ax
     st.rl_f[1] += ay
