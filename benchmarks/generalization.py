@@ -15,7 +15,7 @@ Prints (RMS, deg; nothing here is tuned unless it says so):
    picks the grid point with the lowest mean on the other 7 trials and is scored on the one left out (≈ 10 s).
 3. The ArduPilot logs against ArduPilot's EKF (copter33, 80-200 s, ATT) or the SITL truth (copter47, SIM).  The
    default's gyro ARW was picked from ARW_CHOICES on these two logs: held out, each log scored with the pick made on
-   the other one.
+   the other one; its gyro bias random walk from RRW_CHOICES the same way, after the BROAD grid (1b).
 4. The simulator's committed logs against their truth (held out: no set was tuned on seeds 1001-1003); 4b. the
    committed DroneCAN log with and without its GNSS frames, beside VQF.
 5. With ``--ablation``: each mechanism of the set switched off in turn, on BROAD, the two ArduPilot logs and the
@@ -62,6 +62,7 @@ def section_broad(trials, params):
 
 
 ARW_CHOICES = (2.0e-3, 5.0e-3)  # the default's gyro ARW, picked on the ArduPilot logs (section 3)
+RRW_CHOICES = (3.0e-5, 1.0e-4, 3.0e-4)  # ... and its gyro bias random walk, picked after the grid the same way
 # the default's grid (params/default.yaml's header): its point with the lowest BROAD mean is the default
 DEFAULT_GRID = {
     "options.acc_lowpass_s": [1.0, 2.0, 3.0],
@@ -194,6 +195,23 @@ def section_ardupilot(shared, params, name, holdout, jobs):
     both = min(ARW_CHOICES, key=lambda v: cost[v]["copter33"][1] + cost[v]["copter47"][1])
     if given != both:
         print(f"   note: the set's ARW {given:g} is not the pick on both logs ({both:g})")
+    # the gyro bias random walk, picked after the BROAD grid on the same two logs, each scored with the other's pick
+    rcost = {}
+    for rrw in RRW_CHOICES:
+        q = params.replace(**{"sensor.gyro_rrw_rad_s2_sqrt_hz": rrw})
+        r33 = replay_log(L33, q, C33_WINDOW).vs_autopilot.rms_deg
+        r47 = replay_log(L47, q).vs_truth.rms_deg
+        rcost[rrw] = {"copter33": (r33, _cost(r33)), "copter47": (r47, _cost(r47))}
+        print(f"   RRW {rrw:g} rad/s²/√Hz: copter33 {r33[2]:.3f} / {r33[1]:.3f} / {r33[0]:.3f} (cost {_cost(r33):.3f})   "
+              f"copter47 {r47[2]:.3f} / {r47[1]:.3f} / {r47[0]:.3f} (cost {_cost(r47):.4f})")
+    for train, test in (("copter47", "copter33"), ("copter33", "copter47")):
+        pick = min(RRW_CHOICES, key=lambda v: rcost[v][train][1])
+        r = rcost[pick][test][0]
+        print(f"   held out: RRW picked on {train} ({pick:g}) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+    given = params.sensor.gyro_rrw_rad_s2_sqrt_hz
+    both = min(RRW_CHOICES, key=lambda v: rcost[v]["copter33"][1] + rcost[v]["copter47"][1])
+    if given != both:
+        print(f"   note: the set's RRW {given:g} is not the pick on both logs ({both:g})")
 
 
 def _cost(rms_roll_pitch_yaw):

@@ -10,6 +10,11 @@
 # - acc_lowpass_s in {1, 2, 3}, acc_std in {0.2, 0.35, 0.59}, compass_std in {10.3, 16, 25} (27 points, at that
 #   ARW): the best point on the 8 BROAD trials, checked by leave-one-out (benchmarks/generalization.py, sections
 #   1b and 3). In-sample on BROAD for these three values: 2.24 deg; held out: 2.29 deg.
+# - gyro RRW in {3e-5, 1e-4, 3e-4}: picked after the grid, on the two ArduPilot logs as the ARW (section 3). copter47
+#   cannot tell them apart (costs within 0.001 deg), copter33 picks 1e-4: in-sample for copter33. Held out: BROAD
+#   leave-one-out 2.29 -> 2.27 deg (in-sample at the grid point above 2.24 -> 2.25), the simulator's logs and fresh seeds.
+#   At this RRW the grid's in-sample best on BROAD is acc_lowpass_s 3 (2.24 against 2.25); the grid is not picked
+#   again after the RRW (the held-out 2.27 is the leave-one-out's, which picks per fold).
 # - Both sigmas of R are per sample at 100 Hz (r_reference_rate_hz, heading_rate_aware): the corrections' time
 #   constants are in seconds whatever the rates, as VQF's are.
 # - An ArduPilot source gives its EKF's magnetometer noise (EK3_MAG_M_NSE; EKF_MAG_NOISE on Copter 3.3): the
@@ -25,7 +30,7 @@ strategy: liwang2013
 
 sensor:
   gyro_arw_rad_s_sqrt_hz: 5.0e-3          # Q_a: a flying MEMS gyro (vibration, aliasing, coning), not its datasheet
-  gyro_rrw_rad_s2_sqrt_hz: 3.0e-5         # Q_b
+  gyro_rrw_rad_s2_sqrt_hz: 1.0e-4         # Q_b: a flying gyro's bias moves (in-flight shifts of 0.2-1 deg/s), not its datasheet's
   gyro_scale_stability_per_sqrt_s: 1.0e-5 # Q_s
   gyro_bias_init_rad_s: 0.01745           # 1 deg/s (1 sigma) -> P0
   gyro_scale_init: 1.0e-4                 # ArduPilot / lab IMUs are scale-calibrated -> P0
