@@ -175,43 +175,42 @@ def section_ardupilot(shared, params, name, holdout, jobs):
           f"(ArduPilot EKF vs SIM {ekf[2]:.3f} / {ekf[1]:.3f} / {ekf[0]:.3f})")
     if name != "default":
         return
-    # the default's ARW was picked from ARW_CHOICES on these two logs: each log scored with the other's pick
-    cost = {}
-    for arw in ARW_CHOICES:
-        q = params.replace(**{"sensor.gyro_arw_rad_s_sqrt_hz": arw})
-        r33 = replay_log(L33, q, C33_WINDOW).vs_autopilot.rms_deg
-        r47 = replay_log(L47, q).vs_truth.rms_deg
-        cost[arw] = {"copter33": (r33, _cost(r33)), "copter47": (r47, _cost(r47))}
-    for train, test in (("copter47", "copter33"), ("copter33", "copter47")):
-        pick = min(ARW_CHOICES, key=lambda v: cost[v][train][1])
-        r = cost[pick][test][0]
-        print(f"   held out: ARW picked on {train} ({pick:g} rad/s/√Hz) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+    # the default's ARW was picked from ARW_CHOICES on these two logs, each log scored with the other's pick; its
+    # gyro bias random walk from RRW_CHOICES the same way, after the BROAD grid
+    _held_out_pick(params, L33, L47, "ARW", "sensor.gyro_arw_rad_s_sqrt_hz", ARW_CHOICES, "rad/s/√Hz")
     for label, window, res in (("copter33 80-200 s vs ATT", C33_WINDOW, replay_log(L33, params, C33_WINDOW)),
                                ("copter47 vs SIM", (None, None), replay_log(L47, params))):
         r = peer_on_log("vqf", res, window).rms_deg
         print(f"   VQF on the same samples (its defaults; the log's declination and trim applied): {label} "
               f"{r[2]:.2f} / {r[1]:.2f} / {r[0]:.2f}")
-    given = params.sensor.gyro_arw_rad_s_sqrt_hz
-    both = min(ARW_CHOICES, key=lambda v: cost[v]["copter33"][1] + cost[v]["copter47"][1])
-    if given != both:
-        print(f"   note: the set's ARW {given:g} is not the pick on both logs ({both:g})")
-    # the gyro bias random walk, picked after the BROAD grid on the same two logs, each scored with the other's pick
-    rcost = {}
-    for rrw in RRW_CHOICES:
-        q = params.replace(**{"sensor.gyro_rrw_rad_s2_sqrt_hz": rrw})
+    _held_out_pick(params, L33, L47, "RRW", "sensor.gyro_rrw_rad_s2_sqrt_hz", RRW_CHOICES, "rad/s²/√Hz", show=True)
+
+
+def _held_out_pick(params, L33, L47, label, key, choices, unit, show=False):
+    """``key`` picked from ``choices`` on the two ArduPilot logs by the tune command's cost: each log scored with
+    the pick made on the other one; a note when the set's own value is not the pick on both."""
+    cost = {}
+    for v in choices:
+        q = params.replace(**{key: v})
         r33 = replay_log(L33, q, C33_WINDOW).vs_autopilot.rms_deg
         r47 = replay_log(L47, q).vs_truth.rms_deg
-        rcost[rrw] = {"copter33": (r33, _cost(r33)), "copter47": (r47, _cost(r47))}
-        print(f"   RRW {rrw:g} rad/s²/√Hz: copter33 {r33[2]:.3f} / {r33[1]:.3f} / {r33[0]:.3f} (cost {_cost(r33):.3f})   "
-              f"copter47 {r47[2]:.3f} / {r47[1]:.3f} / {r47[0]:.3f} (cost {_cost(r47):.4f})")
+        cost[v] = {"copter33": (r33, _cost(r33)), "copter47": (r47, _cost(r47))}
+        if show:
+            print(f"   {label} {v:g} {unit}: copter33 {r33[2]:.3f} / {r33[1]:.3f} / {r33[0]:.3f} (cost {_cost(r33):.3f})"
+                  f"   copter47 {r47[2]:.3f} / {r47[1]:.3f} / {r47[0]:.3f} (cost {_cost(r47):.4f})")
     for train, test in (("copter47", "copter33"), ("copter33", "copter47")):
-        pick = min(RRW_CHOICES, key=lambda v: rcost[v][train][1])
-        r = rcost[pick][test][0]
-        print(f"   held out: RRW picked on {train} ({pick:g}) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
-    given = params.sensor.gyro_rrw_rad_s2_sqrt_hz
-    both = min(RRW_CHOICES, key=lambda v: rcost[v]["copter33"][1] + rcost[v]["copter47"][1])
+        pick = min(choices, key=lambda v: cost[v][train][1])
+        r = cost[pick][test][0]
+        print(f"   held out: {label} picked on {train} ({pick:g} {unit}) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
+    given = _get(params, key)
+    both = min(choices, key=lambda v: cost[v]["copter33"][1] + cost[v]["copter47"][1])
     if given != both:
-        print(f"   note: the set's RRW {given:g} is not the pick on both logs ({both:g})")
+        print(f"   note: the set's {label} {given:g} is not the pick on both logs ({both:g})")
+
+
+def _get(params, key):
+    section, name = key.split(".")
+    return getattr(getattr(params, section), name)
 
 
 def _cost(rms_roll_pitch_yaw):
