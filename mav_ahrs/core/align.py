@@ -8,21 +8,18 @@ import numpy as np
 
 from ._jit import njit
 from .compass import accel_tilt, tilt_compensated_heading
+from .linefit import LF_N, LF_NI, LF_V, LF_V2, inv3, lf_add, lf_clear, vectors_turned
 from .noise import measure_rest_noise
 from .quat import euler_to_quat_into
 from .state import MODE_NON_ACC, ST_ALIGNED, ST_ALIGNING
 
 # the alignment's accumulators (FilterState fields this module owns; core/state.py collects them)
 STATE_FIELDS = [
-    ("al_n", "f8"), ("al_t0", "f8"), ("al_acc", "f8", 3), ("al_nmag", "f8"), ("al_gyr", "f8", 3),
-    ("al_gyr2", "f8", 3), ("al_acc2", "f8", 3),
+    ("al_t0", "f8"), ("al_gyr", "f8", 3), ("al_gyr2", "f8", 3),  # the window's start (s), Σω, Σω² (rad/s)
     ("al_mlast", "f8", 3),  # the window's latest magnetometer sample, gauss
-    # for the rotation the accelerometer and the magnetometer saw (``observed_rotation``): Σt, Σt², Σt·f of the
-    # IMU samples (t from the window's start, s), and Σt, Σt², Σm, Σm², Σt·m of its magnetometer samples
-    ("al_st", "f8"), ("al_st2", "f8"), ("al_stf", "f8", 3),
-    ("al_mt", "f8"), ("al_mt2", "f8"), ("al_mag", "f8", 3), ("al_mag2", "f8", 3), ("al_mtm", "f8", 3),
+    # the force's and the field's line-fit accumulators (linefit.py): their means, spreads and the turn they saw
+    ("al_f", "f8", LF_N), ("al_m", "f8", LF_N),
 ]
-CHI2_P001 = (0.0, 13.82, 18.47)  # χ² at p = 0.001 for 2 and 4 dof: the window's field vectors turned (``turned``)
 
 STILL_REF_HZ = 100.0  # init.still_* and options.rest_* thresholds are per-sample values at this rate
 
@@ -51,101 +48,18 @@ def init_covariance(P, co):
 
 @njit
 def clear_alignment(st):
-    st.al_n = 0.0
     st.al_t0 = 0.0
-    st.al_nmag = 0.0
-    st.al_st = 0.0
-    st.al_st2 = 0.0
-    st.al_mt = 0.0
-    st.al_mt2 = 0.0
+    lf_clear(st.al_f)
+    lf_clear(st.al_m)
     for i in range(3):
-        st.al_acc[i] = 0.0
         st.al_gyr[i] = 0.0
         st.al_gyr2[i] = 0.0
-        st.al_acc2[i] = 0.0
-        st.al_stf[i] = 0.0
-        st.al_mag[i] = 0.0
-        st.al_mag2[i] = 0.0
-        st.al_mtm[i] = 0.0
-
-
-@njit
-def turn_rate(n, s_t, s_t2, s_v, s_v2, s_tv, out):
-    """The rate (rad/s) at which a vector seen ``n`` times turned in the body frame — a straight line fitted to each
-    component over time, ω⊥ = −(v̄ × v̇)/|v̄|² (a fixed vector in a turning body: v̇ = −ω × v) — into ``out``; returns
-    the variance of each of its components (rad/s)², from the fit's own residuals, or 0 when it cannot tell."""
-    for i in range(3):
-        out[i] = 0.0
-    if n < 4.0:
-        return 0.0
-    stt = s_t2 - s_t * s_t / n
-    if stt <= 0.0:
-        return 0.0
-    m = (s_v[0] / n, s_v[1] / n, s_v[2] / n)
-    m2 = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
-    if m2 <= 0.0:
-        return 0.0
-    d = [0.0, 0.0, 0.0]
-    res = 0.0
-    for i in range(3):
-        d[i] = (s_tv[i] - s_t * s_v[i] / n) / stt
-        res += max(s_v2[i] - s_v[i] * s_v[i] / n - d[i] * d[i] * stt, 0.0) / (n - 2.0)
-    out[0] = -(m[1] * d[2] - m[2] * d[1]) / m2
-    out[1] = -(m[2] * d[0] - m[0] * d[2]) / m2
-    out[2] = -(m[0] * d[1] - m[1] * d[0]) / m2
-    return max(res / 3.0 / stt / m2, 1e-12)
-
-
-@njit
-def vectors_turned(nf, f_t, f_t2, f_s, f_s2, f_tf, nm, m_t, m_t2, m_s, m_s2, m_tm, w_obs, V) -> bool:
-    """Did the body turn over a window?  Each of the accelerometer (``nf`` samples: Σt, Σt², Σf, Σf², Σt·f, t from
-    the window's start) and the magnetometer (``nm`` samples, the same sums) shows a turn about the axes across it
-    (2 dof); its straight-line fit (``turn_rate``, the variance from the fit's own residuals) gives a χ² against no
-    turn, the sum tested at p = 0.001 (the kernel's gates' p).  ``w_obs``: the turn rate (rad/s, body axes) the two
-    saw, combined by least squares with their variances, and ``V`` its covariance (what neither sees: a huge
-    variance about 0).  A force that changes without a turn (an acceleration that begins) is taken for one: the
-    rest test then waits (rest.py), which costs it nothing but time."""
-    wa = np.zeros(3)
-    wm = np.zeros(3)
-    va = turn_rate(nf, f_t, f_t2, f_s, f_s2, f_tf, wa)
-    vm = turn_rate(nm, m_t, m_t2, m_s, m_s2, m_tm, wm)
-    A = np.zeros((3, 3))
-    b = np.zeros(3)
-    chi2 = 0.0
-    k = 0
-    for j in range(2):
-        v, w = (va, wa) if j == 0 else (vm, wm)
-        s_v = f_s if j == 0 else m_s
-        if v <= 0.0:
-            continue
-        k += 1
-        un = math.sqrt(s_v[0] * s_v[0] + s_v[1] * s_v[1] + s_v[2] * s_v[2])
-        u = (s_v[0] / un, s_v[1] / un, s_v[2] / un)
-        for i in range(3):
-            b[i] += w[i] / v
-            chi2 += w[i] * w[i] / v
-            for q in range(3):
-                A[i, q] += ((1.0 if i == q else 0.0) - u[i] * u[q]) / v  # the projector across the vector
-    for i in range(3):
-        w_obs[i] = 0.0
-    if k == 0:
-        return False
-    tr = A[0, 0] + A[1, 1] + A[2, 2]
-    for i in range(3):
-        A[i, i] += 1e-9 * tr  # what neither vector sees: no turn
-    Ai = _inv3(A)
-    for i in range(3):
-        w_obs[i] = Ai[i, 0] * b[0] + Ai[i, 1] * b[1] + Ai[i, 2] * b[2]
-        for q in range(3):
-            V[i, q] = Ai[i, q]
-    return chi2 > CHI2_P001[k]
 
 
 @njit
 def observed_turn(st, w_obs, V) -> bool:
     """Did the body turn during the alignment window? (``vectors_turned`` on its samples.)"""
-    return vectors_turned(st.al_n, st.al_st, st.al_st2, st.al_acc, st.al_acc2, st.al_stf, st.al_nmag, st.al_mt,
-                          st.al_mt2, st.al_mag, st.al_mag2, st.al_mtm, w_obs, V)
+    return vectors_turned(st.al_f, st.al_m, w_obs, V)
 
 
 @njit
@@ -167,13 +81,13 @@ def _bias_after_turn(st, co, w_obs, V, T):
         for q in range(3):
             R[i, q] = V[i, q]
         R[i, i] += st.arw2 / max(T, 1e-3)
-    Ri = _inv3(R)
+    Ri = inv3(R)
     M = np.zeros((3, 3))
     for i in range(3):
         for q in range(3):
             M[i, q] = Ri[i, q]
         M[i, i] += 1.0 / co.p0_bias2
-    S = _inv3(M)
+    S = inv3(M)
     for i in range(3):
         st.gb[i] = 0.0
         for q in range(3):
@@ -184,34 +98,15 @@ def _bias_after_turn(st, co, w_obs, V, T):
 
 
 @njit
-def _inv3(A):
-    """The inverse of a symmetric positive definite 3×3 (cofactors; numba's LAPACK would need SciPy)."""
-    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
-    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
-    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
-    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
-    out = np.zeros((3, 3))
-    out[0, 0] = c00 / det
-    out[1, 0] = c01 / det
-    out[2, 0] = c02 / det
-    out[0, 1] = (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) / det
-    out[1, 1] = (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) / det
-    out[2, 1] = (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) / det
-    out[0, 2] = (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) / det
-    out[1, 2] = (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) / det
-    out[2, 2] = (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) / det
-    return out
-
-
-@njit
 def alignment_attitude(st, co):
     """Attitude of the electronic compass from the window's mean f^b and its latest H^b (eqs. 2 and 6 +
     declination)."""
-    n = st.al_n
-    ax, ay, az = st.al_acc[0] / n, st.al_acc[1] / n, st.al_acc[2] / n
+    f = st.al_f
+    n = f[LF_NI]
+    ax, ay, az = f[LF_V] / n, f[LF_V + 1] / n, f[LF_V + 2] / n
     pitch, roll = accel_tilt(ax, ay, az)
     yaw = 0.0
-    if st.al_nmag > 0:  # the latest magnetometer sample: a mean over a turning window would lag
+    if st.al_m[LF_NI] > 0:  # the latest magnetometer sample: a mean over a turning window would lag
         yaw = tilt_compensated_heading(pitch, roll, st.al_mlast[0], st.al_mlast[1], st.al_mlast[2]) + co.decl
     euler_to_quat_into(roll, pitch, yaw, st.q)
 
@@ -219,38 +114,27 @@ def alignment_attitude(st, co):
 @njit
 def align_step(st, co, t, gx, gy, gz, ax, ay, az):
     """Accumulate one sample of the initial alignment; finish when the window is full and a compass sample exists."""
-    if st.al_n == 0.0:
+    if st.al_f[LF_NI] == 0.0:
         st.al_t0 = t
-    st.al_n += 1.0
-    f = (ax, ay, az)
-    w = (gx, gy, gz)
     tw = t - st.al_t0
-    st.al_st += tw
-    st.al_st2 += tw * tw
+    lf_add(st.al_f, tw, ax, ay, az)
+    w = (gx, gy, gz)
     for i in range(3):
-        st.al_acc[i] += f[i]
-        st.al_acc2[i] += f[i] * f[i]
         st.al_gyr[i] += w[i]
         st.al_gyr2[i] += w[i] * w[i]
-        st.al_stf[i] += tw * f[i]
     if st.mag_pending != 0.0:
         st.t_mag_prev = t  # the first heading epoch after alignment measures its interval from here (ratescale.py)
-        st.al_nmag += 1.0
-        st.al_mt += tw
-        st.al_mt2 += tw * tw
+        lf_add(st.al_m, tw, st.mag[0], st.mag[1], st.mag[2])
         for i in range(3):
             st.al_mlast[i] = st.mag[i]
-            st.al_mag[i] += st.mag[i]
-            st.al_mag2[i] += st.mag[i] * st.mag[i]
-            st.al_mtm[i] += tw * st.mag[i]
         st.mag_pending = 0.0
     alignment_attitude(st, co)  # provisional attitude, refined as the window fills
     st.w[0] = gx
     st.w[1] = gy
     st.w[2] = gz
-    if t - st.al_t0 + 1e-9 < co.align_win or st.al_nmag < 1.0:
+    if t - st.al_t0 + 1e-9 < co.align_win or st.al_m[LF_NI] < 1.0:
         return ST_ALIGNING
-    n = st.al_n
+    n = st.al_f[LF_NI]
     bias_set = False
     moved = False
     V = np.zeros((3, 3))
@@ -264,8 +148,8 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
                 still = False
             if co.gb_max > 0.0 and abs(m) > co.gb_max:
                 still = False  # a steady rotation, not a bias: no MEMS bias is that large
-            ma = st.al_acc[i] / n
-            vara = max(st.al_acc2[i] / n - ma * ma, 0.0)
+            ma = st.al_f[LF_V + i] / n
+            vara = max(st.al_f[LF_V2 + i] / n - ma * ma, 0.0)
             if math.sqrt(vara) * k > co.align_acc_std:
                 still = False
         w_obs = np.zeros(3)
@@ -279,7 +163,7 @@ def align_step(st, co, t, gx, gy, gz, ax, ay, az):
                 measure_rest_noise(st, co, n, t - st.al_t0)
             bias_set = not moved
             # the accelerometer's own |g| (its scale and bias included): the rest test's reference
-            st.f_ref = math.sqrt((st.al_acc[0] / n) ** 2 + (st.al_acc[1] / n) ** 2 + (st.al_acc[2] / n) ** 2)
+            st.f_ref = math.sqrt(st.al_f[LF_V] ** 2 + st.al_f[LF_V + 1] ** 2 + st.al_f[LF_V + 2] ** 2) / n
             for i in range(3):
                 st.gb[i] = st.al_gyr[i] / n
             if moved:

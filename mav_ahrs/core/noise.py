@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 
 from ._jit import njit
+from .linefit import LF_V, LF_V2
 
 # option noise_from_rest (FilterState fields this module owns; core/state.py collects them)
 STATE_FIELDS = [
@@ -54,8 +55,8 @@ def measure_rest_noise(st, co, n, span_s):
     st.arw2 = max(arw * arw, co.arw2)  # raise, never lower, the set's value
     s = 0.0
     for i in range(3):
-        m = st.al_acc[i] / n
-        sd = math.sqrt(max(st.al_acc2[i] / n - m * m, 0.0) * n / (n - 1.0))
+        m = st.al_f[LF_V + i] / n
+        sd = math.sqrt(max(st.al_f[LF_V2 + i] / n - m * m, 0.0) * n / (n - 1.0))
         if co.r_ref_dt > 0.0:
             sd *= math.sqrt(dt / co.r_ref_dt)  # rate-aware R: the set's σ is per sample at the reference rate
         sd = min(max(sd, co.acc_std_min), co.acc_std_max)

@@ -8,7 +8,7 @@ Rest means the body does not turn.  Three tests, each at the kernel's p = 0.001 
   every sample, below the rate threshold and within χ²(3) of zero against its own noise (R low-passed) and the
   bias's variance.  Once the bias is known, a rocking or a slow drift shows there within a fraction of a second;
 * **the turn over each window** of ``rest_time`` s of such samples: the accelerometer's and the magnetometer's
-  samples fitted with straight lines (``align.vectors_turned``, the alignment's test).  While the bias is still
+  samples fitted with straight lines (``linefit.vectors_turned``, the alignment's test).  While the bias is still
   uncertain, the gyro cannot tell a rocking below its threshold (a ground vehicle on its suspension, a boat, a
   hovering multirotor drifting by a degree a second) from a bias; gravity and the field turning in the body can.
 
@@ -26,19 +26,18 @@ import math
 import numpy as np
 
 from ._jit import njit
-from .align import still_scale, vectors_turned
+from .align import still_scale
+from .linefit import LF_N, LF_NI, lf_add, lf_clear, vectors_turned
 from .kalman import scalar_update
 
 # option rest_bias (FilterState fields this module owns; core/state.py collects them)
 STATE_FIELDS = [
     ("rest_t0", "f8"), ("rest", "f8"), ("n_rest_upd", "f8"),
-    ("rest_sum", "f8", 3), ("rest_n", "f8"),  # the window: its samples' measured rates (rad/s), count
+    ("rest_sum", "f8", 3),  # the window: its samples' measured rates (rad/s)
     ("rest_wm", "f8", 3),  # the corrected rate low-passed over REST_MEAN_FRACTION of rest_time, rad/s
-    # ... its force samples (Σt, Σt² with t from the window's start, s; Σf, Σf², Σt·f, m/s²) and its magnetometer
-    # samples (count, Σt, Σt², Σm, Σm², Σt·m, gauss), for the turn test
-    ("rest_st", "f8"), ("rest_st2", "f8"), ("rest_sf", "f8", 3), ("rest_sf2", "f8", 3), ("rest_stf", "f8", 3),
-    ("rest_mn", "f8"), ("rest_mt", "f8"), ("rest_mt2", "f8"), ("rest_sm", "f8", 3), ("rest_sm2", "f8", 3),
-    ("rest_stm", "f8", 3),
+    # ... its force's and field's line-fit accumulators (linefit.py; the force's count is the window's), for the
+    # turn test
+    ("rest_f", "f8", LF_N), ("rest_m", "f8", LF_N),
     ("f_ref", "f8"),  # |f| at rest, m/s²: the still alignment window's, else g
 ]
 # coefficients (Coefficients fields this module owns): 0/1, rad/s, m/s², s, (rad/s)²
@@ -52,28 +51,17 @@ REST_MEAN_FRACTION = 1.0 / 3.0  # the mean rate's low-pass at rest: 0.5 s of a 1
 @njit
 def _start_window(st, t):
     st.rest_t0 = t
-    st.rest_n = 0.0
-    st.rest_st = 0.0
-    st.rest_st2 = 0.0
-    st.rest_mn = 0.0
-    st.rest_mt = 0.0
-    st.rest_mt2 = 0.0
+    lf_clear(st.rest_f)
+    lf_clear(st.rest_m)
     for i in range(3):
         st.rest_sum[i] = 0.0
-        st.rest_sf[i] = 0.0
-        st.rest_sf2[i] = 0.0
-        st.rest_stf[i] = 0.0
-        st.rest_sm[i] = 0.0
-        st.rest_sm2[i] = 0.0
-        st.rest_stm[i] = 0.0
 
 
 @njit
 def _window_turned(st) -> bool:
     w = np.zeros(3)
     V = np.zeros((3, 3))
-    return vectors_turned(st.rest_n, st.rest_st, st.rest_st2, st.rest_sf, st.rest_sf2, st.rest_stf, st.rest_mn,
-                          st.rest_mt, st.rest_mt2, st.rest_sm, st.rest_sm2, st.rest_stm, w, V)
+    return vectors_turned(st.rest_f, st.rest_m, w, V)
 
 
 @njit
@@ -109,23 +97,11 @@ def rest_update(st, co, x, dyn, ax, ay, az, use_mag):
     if math.isnan(st.rest_t0):
         _start_window(st, t)
     tw = t - st.rest_t0
-    st.rest_st += tw
-    st.rest_st2 += tw * tw
-    f = (ax, ay, az)
+    lf_add(st.rest_f, tw, ax, ay, az)
     for i in range(3):  # the measured rate ω̃ = (1 + Ĝ_s) ω + Ĝ_b, whatever the estimates do meanwhile
         st.rest_sum[i] += st.w[i] * (1.0 + st.gs[i]) + st.gb[i]
-        st.rest_sf[i] += f[i]
-        st.rest_sf2[i] += f[i] * f[i]
-        st.rest_stf[i] += tw * f[i]
-    st.rest_n += 1.0
     if use_mag:
-        st.rest_mn += 1.0
-        st.rest_mt += tw
-        st.rest_mt2 += tw * tw
-        for i in range(3):
-            st.rest_sm[i] += st.mag[i]
-            st.rest_sm2[i] += st.mag[i] * st.mag[i]
-            st.rest_stm[i] += tw * st.mag[i]
+        lf_add(st.rest_m, tw, st.mag[0], st.mag[1], st.mag[2])
     if st.rest != 0.0:  # at rest: every sample is a row (until this window's test says otherwise)
         for i in range(3):
             scalar_update(st.P, x, st.work, 3 + i, 1.0, st.w[i] * (1.0 + st.gs[i]), r)
@@ -144,7 +120,7 @@ def rest_update(st, co, x, dyn, ax, ay, az, use_mag):
         # that neither vector sees passes too: a mean that disagrees with the bias known so far beyond χ²(3) at
         # p = 0.001 was motion, and is not used
         st.rest = 1.0
-        n = st.rest_n
+        n = st.rest_f[LF_NI]
         d2 = 0.0
         for i in range(3):
             nu = st.rest_sum[i] / n - st.gb[i] - x[3 + i]
