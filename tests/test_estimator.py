@@ -383,7 +383,7 @@ def test_a_slow_rocking_the_gyro_calls_rest_is_not_learnt_as_bias():
     turn in the body frame over the wait (the alignment's line-fit test, χ² at p = 0.001), so there is no rest; once
     the bias is known, the low-passed rate shows the rocking against it.
     Taken for rest (the per-sample test alone, before 2026-12-18), the x bias was learnt as the rocking: 0.61-0.64
-    °/s off over these seeds, the roll 1.4-1.7° RMS off.  What is left (0.07-0.2 °/s, roll 0.12-0.53°) is rocking
+    °/s off over these seeds, the roll 1.4-1.7° RMS off.  What is left (0.07-0.2 °/s, roll 0.12-0.50°) is rocking
     slower than the accelerometer can see in 1.5 s, near its turning points, where the body is as good as still."""
     from mav_ahrs.core.quat import quat_to_euler
 
