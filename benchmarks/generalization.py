@@ -202,15 +202,10 @@ def _held_out_pick(params, L33, L47, label, key, choices, unit, show=False):
         pick = min(choices, key=lambda v: cost[v][train][1])
         r = cost[pick][test][0]
         print(f"   held out: {label} picked on {train} ({pick:g} {unit}) -> {test} {r[2]:.3f} / {r[1]:.3f} / {r[0]:.3f}")
-    given = _get(params, key)
+    given = params.get(key)
     both = min(choices, key=lambda v: cost[v]["copter33"][1] + cost[v]["copter47"][1])
     if given != both:
         print(f"   note: the set's {label} {given:g} is not the pick on both logs ({both:g})")
-
-
-def _get(params, key):
-    section, name = key.split(".")
-    return getattr(getattr(params, section), name)
 
 
 def _cost(rms_roll_pitch_yaw):

@@ -202,6 +202,11 @@ class Params:
     options: OptionsParams = field(default_factory=OptionsParams)
     simulation: SimulationParams = field(default_factory=SimulationParams)
 
+    def get(self, key: str):
+        """The value of a dotted section field, ``p.get('adaptive.k')`` (``replace``'s counterpart)."""
+        sec, name = key.split(".", 1)
+        return getattr(getattr(self, sec), name)
+
     def replace(self, **changes) -> "Params":
         """Copy with top-level fields or dotted section fields replaced: ``p.replace(**{'adaptive.k': 2})``.  A
         dotted value is checked as a params file's is (ParamsError: an unknown key, a value out of its range or

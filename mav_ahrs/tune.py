@@ -44,11 +44,6 @@ OPTION_SPACE = {
 }
 
 
-def _get(p: Params, key):
-    sec, name = key.split(".")
-    return getattr(getattr(p, sec), name)
-
-
 @dataclass
 class Dataset:
     broad: list  # Trial objects
@@ -145,7 +140,7 @@ def base_values(base: Params, keys) -> dict:
     values outside the search space are left for the sampler."""
     out = {}
     for key in keys:
-        v = _get(base, key)
+        v = base.get(key)
         v = v[0] if isinstance(v, (list, tuple)) else v
         kind, args = _distribution_args(key)
         if kind == "float":

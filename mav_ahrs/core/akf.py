@@ -37,7 +37,7 @@ from .predict import predict, quat_rotate_nav
 from .quat import quat_to_dcm_into
 from .guard import bound_states, relevel
 from .ratescale import mag_interval
-from .rest import rest_update
+from .rest import clear_rest, rest_update
 from .cause import cause_bits
 from .consider import clear as clear_consider, heading_var, tilt_shrink, tilt_var
 from .covariance import clear_saturation, condition, finite, gap_step, note_saturation, saturation_step
@@ -71,10 +71,7 @@ def _reset(st, co):
     st.alpha = 0.0
     st.mag_pending = 0.0
     clear_alignment(st)
-    st.rest_t0 = math.nan
-    st.rest = 0.0
-    for i in range(3):
-        st.rest_wm[i] = 0.0
+    clear_rest(st)
     st.mag_ref_norm = 0.0
     st.mag_ref0_norm = 0.0
     st.mag_soft_var = 0.0

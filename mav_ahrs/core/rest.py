@@ -49,6 +49,15 @@ REST_MEAN_FRACTION = 1.0 / 3.0  # the mean rate's low-pass at rest: 0.5 s of a 1
 
 
 @njit
+def clear_rest(st):
+    """No rest, no window, no mean rate (a reset)."""
+    st.rest_t0 = math.nan
+    st.rest = 0.0
+    for i in range(3):
+        st.rest_wm[i] = 0.0
+
+
+@njit
 def _start_window(st, t):
     st.rest_t0 = t
     lf_clear(st.rest_f)
@@ -87,9 +96,10 @@ def rest_update(st, co, x, dyn, ax, ay, az, use_mag):
     m[0] += a * (wx - m[0])
     m[1] += a * (wy - m[1])
     m[2] += a * (wz - m[2])
-    vm = r * a / (2.0 - a)
-    d2m = m[0] * m[0] / (st.P[3, 3] + vm) + m[1] * m[1] / (st.P[4, 4] + vm) + m[2] * m[2] / (st.P[5, 5] + vm)
-    still = still and d2m < CHI2_3_P001 and m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < co.rest_gyr * co.rest_gyr
+    if still:
+        vm = r * a / (2.0 - a)
+        d2m = m[0] * m[0] / (st.P[3, 3] + vm) + m[1] * m[1] / (st.P[4, 4] + vm) + m[2] * m[2] / (st.P[5, 5] + vm)
+        still = d2m < CHI2_3_P001 and m[0] * m[0] + m[1] * m[1] + m[2] * m[2] < co.rest_gyr * co.rest_gyr
     if not still:
         st.rest_t0 = math.nan
         st.rest = 0.0
